@@ -1,0 +1,82 @@
+"""Command line: ``python -m graphmatic_pl {generate,fit,validate,test,predict} ...``.
+
+``generate`` writes a dataset (see :mod:`graphmatic_pl.data.generate`); the other subcommands are
+LightningCLI's. Errors a user can cause print one line and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from graphmatic_pl.errors import UserInputError
+
+__all__ = ["main", "generate_main"]
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse prints the whole usage block; one line is enough
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _generate_parser() -> argparse.ArgumentParser:
+    parser = _OneLineParser(
+        prog="python -m graphmatic_pl generate",
+        description="Generate a collision-free, 1-degree-distinct dataset of a manipulator family.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--family", required=True, help="dof3, dof5, dof6 or the path of a family YAML file")
+    parser.add_argument("--root", default="data", help="data root; the dataset gets a folder named by its arguments")
+    parser.add_argument("--samples-per-config", type=int, required=True, help="accepted samples per configuration")
+    parser.add_argument("--configs", type=int, default=10, help="configurations: 1 extrapolation, the rest training")
+    parser.add_argument("--validation-samples", type=int, default=10_000, help="samples of the validation set")
+    parser.add_argument("--validation-configs", type=int, default=10,
+                        help="configurations the validation samples are spread over")
+    parser.add_argument("--seed", type=int, default=0, help="random seed")
+    parser.add_argument("--collision", choices=("vectorized", "fcl"), default="vectorized",
+                        help="collision backend: batched torch (fast) or python-fcl (reference)")
+    parser.add_argument("--workers", type=int, default=1, help="processes; the files do not depend on it")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar and summary")
+    return parser
+
+
+def generate_main(argv: Sequence[str]) -> int:
+    """Run ``generate`` with command-line arguments ``argv``; returns the exit code."""
+    args = _generate_parser().parse_args(list(argv))
+    from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
+    from graphmatic_pl.kinematics.family import load_family
+
+    spec = GenerationSpec(
+        family=load_family(args.family),
+        samples_per_config=args.samples_per_config,
+        configs=args.configs,
+        validation_samples=args.validation_samples,
+        validation_configs=args.validation_configs,
+        seed=args.seed,
+        collision=args.collision,
+    )
+    folder = generate_dataset(spec, args.root, workers=args.workers, progress=not args.quiet)
+    if args.quiet:
+        print(folder)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Entry point of ``python -m graphmatic_pl``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv and argv[0] == "generate":
+            code = generate_main(argv[1:])
+        else:
+            from graphmatic_pl.training.cli import cli_main
+
+            cli_main(argv)
+            code = 0
+    except UserInputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        code = 2
+    except KeyboardInterrupt:
+        print("interrupted: rerun the same command to resume", file=sys.stderr)
+        code = 130
+    sys.exit(code)

@@ -1,0 +1,138 @@
+"""Parquet storage of samples: the column schema, atomic writes, checksums and the manifest.
+
+The schema is documented in ``docs/data.md``. Files only ever get their final name once complete:
+everything is written to a hidden temporary file in the same folder and renamed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from graphmatic_pl.errors import UserInputError
+
+__all__ = [
+    "POSE_COLUMNS",
+    "JOINT_COLUMNS",
+    "columns",
+    "samples_table",
+    "write_atomic",
+    "write_parquet",
+    "write_json",
+    "sha256_file",
+    "read_manifest",
+    "read_samples",
+]
+
+#: Per-joint columns, repeated for i = 1..n as ``theta_i``, ``theta_deg_i``, ...
+JOINT_COLUMNS = ("theta", "theta_deg", "a", "d", "alpha", "theta_off")
+#: End-effector pose columns (metres, radians; quaternion w, x, y, z with w >= 0).
+POSE_COLUMNS = ("x", "y", "z", "roll", "pitch", "yaw", "qw", "qx", "qy", "qz")
+MANIFEST = "manifest.json"
+
+
+def columns(dof: int) -> list[str]:
+    """All column names of a sample file of a ``dof``-joint family, in file order."""
+    joint = [f"{name}_{i}" for i in range(1, dof + 1) for name in JOINT_COLUMNS]
+    return ["config_id", *joint, *POSE_COLUMNS]
+
+
+def samples_table(config_id: np.ndarray, theta: np.ndarray, dh: dict[str, np.ndarray], pose: np.ndarray) -> pa.Table:
+    """Build the Arrow table of samples.
+
+    Args:
+        config_id: (N,) configuration of every sample.
+        theta: (N, n) joint angles, radians.
+        dh: per-sample D-H parameters ``a``, ``d``, ``alpha``, ``theta_off``, each (N, n).
+        pose: (N, 10) end-effector poses in :data:`POSE_COLUMNS` order.
+    """
+    n = theta.shape[1]
+    data: dict[str, Any] = {"config_id": pa.array(config_id.astype(np.int32))}
+    per_joint = {"theta": theta, "theta_deg": np.degrees(theta), **dh}
+    for i in range(n):
+        for name in JOINT_COLUMNS:
+            data[f"{name}_{i + 1}"] = pa.array(np.ascontiguousarray(per_joint[name][:, i], dtype=np.float64))
+    for k, name in enumerate(POSE_COLUMNS):
+        data[name] = pa.array(np.ascontiguousarray(pose[:, k], dtype=np.float64))
+    return pa.table(data)
+
+
+def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Call ``write(tmp)`` on a hidden temporary file beside ``path``, then rename it to ``path``."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        write(tmp)
+        with open(tmp, "rb") as handle:
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_parquet(table: pa.Table, path: Path) -> None:
+    """Write ``table`` to ``path`` atomically; same table, same bytes (no timestamps are stored)."""
+    write_atomic(path, lambda tmp: pq.write_table(table, tmp, compression="zstd", use_dictionary=False))
+
+
+def write_json(obj: Any, path: Path) -> None:
+    """Write ``obj`` as indented, key-sorted JSON to ``path`` atomically."""
+    write_atomic(path, lambda tmp: tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n"))
+
+
+def sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def read_manifest(folder: Path, verify: bool = False) -> dict[str, Any]:
+    """The manifest of a generated dataset folder.
+
+    Args:
+        folder: the dataset folder.
+        verify: also check the sha256 of every file it lists.
+
+    Raises:
+        UserInputError: the manifest is missing or unreadable, or a file is missing or corrupted.
+    """
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise UserInputError(f"dataset '{folder}' has no {MANIFEST}: expected a folder written by "
+                             "'python -m graphmatic_pl generate'")
+    try:
+        manifest = json.loads(path.read_text())
+        files = manifest["files"]
+    except (json.JSONDecodeError, KeyError, TypeError):
+        raise UserInputError(f"'{path}' is not a valid dataset manifest") from None
+    if verify:
+        for name, expected in files.items():
+            file = folder / name
+            if not file.is_file():
+                raise UserInputError(f"dataset file '{file}' is missing (listed in {MANIFEST})")
+            if sha256_file(file) != expected:
+                raise UserInputError(f"dataset file '{file}' is corrupted: its sha256 differs from {MANIFEST}")
+    return manifest
+
+
+def read_samples(path: Path, columns: list[str] | None = None) -> pa.Table:
+    """Read a sample file (all columns unless ``columns`` is given).
+
+    Raises:
+        UserInputError: the file is missing or is not a readable Parquet file.
+    """
+    if not path.is_file():
+        raise UserInputError(f"sample file '{path}' does not exist")
+    try:
+        return pq.read_table(path, columns=columns)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise UserInputError(f"sample file '{path}' is not a readable Parquet file ({err})") from None

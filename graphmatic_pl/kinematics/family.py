@@ -1,0 +1,288 @@
+"""Manipulator families: a D-H table with ranges, read from YAML, and the paper's link-length rule.
+
+A *family* is a serial chain of revolute joints described by standard D-H rows whose link lengths vary
+within ranges. A *configuration* is one member of the family: every link length fixed. Everything
+inside the package is in metres and radians; a family file may be written in cm / mm and degrees
+(the bundled ``dof3``, ``dof5`` and ``dof6`` are the paper's Tables III-V, in cm and degrees).
+
+Family file layout (YAML)::
+
+    name: dof3
+    units: {length: cm, angle: deg}     # optional, default {length: m, angle: rad}
+    link_radius: 2.0                    # collision capsule radius (default 2 cm)
+    length_rule: {ratio: [0.6, 0.9], min: 5.0}   # optional, the paper's rule (min in `length` units)
+    joints:                             # one standard D-H row per revolute joint
+      - {theta: [0, 360], theta_off: 0, a: 0, d: [40, 60], alpha: 90, length: d}
+
+Each of ``a`` and ``d`` is a number or ``[min, max]``; ``length`` names which of them is the joint's
+link length U_i (the other one must be a single number).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from graphmatic_pl.errors import UserInputError
+
+__all__ = ["JointSpec", "Family", "DHTable", "load_family", "bundled_families"]
+
+_LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+_ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
+_JOINT_KEYS = {"theta", "theta_off", "a", "d", "alpha", "length"}
+_TOP_KEYS = {"name", "units", "link_radius", "length_rule", "joints"}
+#: Default collision capsule radius, in metres (see docs/data.md).
+DEFAULT_LINK_RADIUS = 0.02
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One standard D-H row of a family, in metres and radians.
+
+    ``a`` and ``d`` are ``(min, max)`` ranges; ``min == max`` means the value is fixed.
+    ``length`` names the parameter that is the joint's link length U_i.
+    """
+
+    theta_range: tuple[float, float]
+    theta_off: float
+    a: tuple[float, float]
+    d: tuple[float, float]
+    alpha: float
+    length: Literal["a", "d"]
+
+    @property
+    def length_range(self) -> tuple[float, float]:
+        return self.a if self.length == "a" else self.d
+
+    @property
+    def is_periodic(self) -> bool:
+        """Whether the joint turns a full circle, so that its angle wraps around."""
+        lo, hi = self.theta_range
+        return abs((hi - lo) - _TWO_PI) < 1e-9
+
+
+@dataclass(frozen=True)
+class DHTable:
+    """The D-H rows of one configuration: arrays of shape (n,), metres and radians."""
+
+    a: np.ndarray
+    d: np.ndarray
+    alpha: np.ndarray
+    theta_off: np.ndarray
+
+    @property
+    def dof(self) -> int:
+        return len(self.a)
+
+
+@dataclass(frozen=True)
+class Family:
+    """A family of serial manipulators: D-H rows with link-length ranges and the link-length rule."""
+
+    name: str
+    joints: tuple[JointSpec, ...]
+    link_radius: float = DEFAULT_LINK_RADIUS
+    length_ratio: tuple[float, float] = (0.6, 0.9)
+    min_length: float = 0.05
+
+    @property
+    def dof(self) -> int:
+        return len(self.joints)
+
+    def sample_link_lengths(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw the link lengths U_1..U_n of one configuration (metres), by the paper's rule.
+
+        U_1 is uniform in its range; U_(i+1) = max(U_i * u, min_length) with u uniform in
+        ``length_ratio``, clipped to joint i+1's range. A length with a single value stays fixed
+        (and draws nothing from ``rng``).
+        """
+        lengths = np.empty(self.dof)
+        for i, joint in enumerate(self.joints):
+            lo, hi = joint.length_range
+            if lo == hi:
+                lengths[i] = lo
+            elif i == 0:
+                lengths[i] = rng.uniform(lo, hi)
+            else:
+                u = rng.uniform(*self.length_ratio)
+                lengths[i] = min(max(max(lengths[i - 1] * u, self.min_length), lo), hi)
+        return lengths
+
+    def dh_table(self, lengths: np.ndarray) -> DHTable:
+        """The D-H rows of the configuration with link lengths ``lengths`` (shape (n,), metres)."""
+        lengths = np.asarray(lengths, dtype=np.float64)
+        if lengths.shape != (self.dof,):
+            raise ValueError(f"expected {self.dof} link lengths, got shape {lengths.shape}")
+        a = np.array([u if j.length == "a" else j.a[0] for u, j in zip(lengths, self.joints)])
+        d = np.array([u if j.length == "d" else j.d[0] for u, j in zip(lengths, self.joints)])
+        alpha = np.array([j.alpha for j in self.joints])
+        theta_off = np.array([j.theta_off for j in self.joints])
+        return DHTable(a=a, d=d, alpha=alpha, theta_off=theta_off)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The whole family in metres and radians: what the manifest stores and what hashes name."""
+        return {
+            "name": self.name,
+            "units": {"length": "m", "angle": "rad"},
+            "link_radius": self.link_radius,
+            "length_rule": {"ratio": list(self.length_ratio), "min": self.min_length},
+            "joints": [
+                {
+                    "theta": list(j.theta_range),
+                    "theta_off": j.theta_off,
+                    "a": list(j.a),
+                    "d": list(j.d),
+                    "alpha": j.alpha,
+                    "length": j.length,
+                }
+                for j in self.joints
+            ],
+        }
+
+    def digest(self) -> str:
+        """A short content hash: two families with the same table have the same digest."""
+        text = json.dumps(self.to_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:8]
+
+    @classmethod
+    def from_dict(cls, raw: Any, source: str = "<dict>") -> Family:
+        """Build a family from the parsed YAML layout of the module docstring, validating every key."""
+        return _parse_family(raw, source)
+
+
+def bundled_families() -> list[str]:
+    """Names of the families shipped with the package (``dof3``, ``dof5``, ``dof6``)."""
+    folder = resources.files("graphmatic_pl.kinematics") / "families"
+    return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def load_family(name_or_path: str | Path) -> Family:
+    """Load a bundled family by name (``"dof6"``) or a user's family file by path.
+
+    Raises:
+        UserInputError: the name is unknown, the file is missing, or its content is malformed.
+    """
+    text_name = str(name_or_path)
+    if text_name in bundled_families():
+        resource = resources.files("graphmatic_pl.kinematics") / "families" / f"{text_name}.yaml"
+        source, text = text_name, resource.read_text()
+    else:
+        path = Path(text_name)
+        if not (path.suffix in {".yaml", ".yml"} or path.exists()):
+            raise UserInputError(
+                f"unknown family '{text_name}': expected one of {', '.join(bundled_families())} "
+                "or the path of a family YAML file"
+            )
+        if not path.is_file():
+            raise UserInputError(f"family file '{text_name}' does not exist")
+        source, text = text_name, path.read_text()
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark is not None else ""
+        raise UserInputError(f"family file '{source}' is not valid YAML{where}") from None
+    return _parse_family(raw, source)
+
+
+def _parse_family(raw: Any, source: str) -> Family:
+    def fail(where: str, expected: str, got: Any) -> UserInputError:
+        return UserInputError(f"family '{source}': {where}: expected {expected}, got {got!r}")
+
+    if not isinstance(raw, dict):
+        raise fail("top level", "a mapping with keys name, joints, ...", raw)
+    unknown = set(raw) - _TOP_KEYS
+    if unknown:
+        raise fail("top level", f"only the keys {sorted(_TOP_KEYS)}", sorted(unknown))
+    units = raw.get("units") or {}
+    if not isinstance(units, dict) or set(units) - {"length", "angle"}:
+        raise fail("units", "a mapping {length: m|cm|mm, angle: rad|deg}", units)
+    length_unit, angle_unit = units.get("length", "m"), units.get("angle", "rad")
+    if length_unit not in _LENGTH_UNITS:
+        raise fail("units.length", "one of m, cm, mm", length_unit)
+    if angle_unit not in _ANGLE_UNITS:
+        raise fail("units.angle", "one of rad, deg", angle_unit)
+    to_m, to_rad = _LENGTH_UNITS[length_unit], _ANGLE_UNITS[angle_unit]
+
+    def number(value: Any, where: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise fail(where, "a finite number", value)
+        return float(value)
+
+    def value_range(value: Any, where: str) -> tuple[float, float]:
+        if isinstance(value, list):
+            if len(value) != 2:
+                raise fail(where, "a number or [min, max]", value)
+            lo, hi = number(value[0], where), number(value[1], where)
+            if lo > hi:
+                raise fail(where, "[min, max] with min <= max", value)
+            return lo, hi
+        v = number(value, where)
+        return v, v
+
+    name = raw.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name or any(c in name for c in "/\\ "):
+        raise fail("name", "a non-empty name without spaces or slashes", name)
+    joints_raw = raw.get("joints")
+    if not isinstance(joints_raw, list) or not joints_raw:
+        raise fail("joints", "a non-empty list of D-H rows", joints_raw)
+
+    joints = []
+    for i, row in enumerate(joints_raw):
+        where = f"joints[{i}]"
+        if not isinstance(row, dict):
+            raise fail(where, "a mapping with keys theta, theta_off, a, d, alpha, length", row)
+        missing, extra = _JOINT_KEYS - set(row), set(row) - _JOINT_KEYS
+        if missing or extra:
+            raise fail(where, f"exactly the keys {sorted(_JOINT_KEYS)}", sorted(row))
+        theta = value_range(row["theta"], f"{where}.theta")
+        width = (theta[1] - theta[0]) * to_rad
+        if not 0 < width <= _TWO_PI + 1e-9:
+            raise fail(f"{where}.theta", "[min, max] with 0 < max - min <= one full turn", row["theta"])
+        length = row["length"]
+        if length not in ("a", "d"):
+            raise fail(f"{where}.length", "'a' or 'd'", length)
+        a = value_range(row["a"], f"{where}.a")
+        d = value_range(row["d"], f"{where}.d")
+        other = "d" if length == "a" else "a"
+        other_range = d if length == "a" else a
+        if other_range[0] != other_range[1]:
+            raise fail(f"{where}.{other}", f"a single number (the link length of this joint is '{length}')",
+                       row[other])
+        u_lo = (a if length == "a" else d)[0]
+        if u_lo <= 0:
+            raise fail(f"{where}.{length}", "a link length > 0", row[length])
+        joints.append(
+            JointSpec(
+                theta_range=(theta[0] * to_rad, theta[1] * to_rad),
+                theta_off=number(row["theta_off"], f"{where}.theta_off") * to_rad,
+                a=(a[0] * to_m, a[1] * to_m),
+                d=(d[0] * to_m, d[1] * to_m),
+                alpha=number(row["alpha"], f"{where}.alpha") * to_rad,
+                length=length,
+            )
+        )
+
+    radius = number(raw.get("link_radius", DEFAULT_LINK_RADIUS / to_m), "link_radius") * to_m
+    if radius <= 0:
+        raise fail("link_radius", "a radius > 0", raw.get("link_radius"))
+    rule = raw.get("length_rule") or {}
+    if not isinstance(rule, dict) or set(rule) - {"ratio", "min"}:
+        raise fail("length_rule", "a mapping {ratio: [lo, hi], min: length}", rule)
+    ratio = value_range(rule.get("ratio", [0.6, 0.9]), "length_rule.ratio")
+    if ratio[0] <= 0:
+        raise fail("length_rule.ratio", "[lo, hi] with 0 < lo <= hi", rule.get("ratio"))
+    min_length = number(rule.get("min", 0.05 / to_m), "length_rule.min") * to_m
+    if min_length < 0:
+        raise fail("length_rule.min", "a length >= 0", rule.get("min"))
+    return Family(name=name, joints=tuple(joints), link_radius=radius, length_ratio=ratio,
+                  min_length=min_length)
