@@ -1,0 +1,134 @@
+"""The GraphMatic message-passing layer (edge model ``phi_e``, sum aggregation, node model ``phi_v``)."""
+
+import torch
+from torch import Tensor
+from torch_geometric.nn import MLP
+from torch_geometric.nn.conv import MessagePassing
+from torch_geometric.typing import Adj
+
+__all__ = ["GraphMaticConv"]
+
+
+def _mlp(in_channels: int, out_channels: int, hidden_layers: int, hidden_units: int) -> MLP:
+    """A plain ReLU MLP ``in -> [hidden_units] * hidden_layers -> out`` (no norm, no dropout)."""
+    return MLP(
+        channel_list=[in_channels] + [hidden_units] * hidden_layers + [out_channels],
+        act="relu",
+        norm=None,
+        dropout=0.0,
+        plain_last=True,
+    )
+
+
+class GraphMaticConv(MessagePassing):
+    r"""The GraphMatic graph network block from the "The Road to Learning
+    Explainable Inverse Kinematic Models" paper (eqs. 1-3).
+
+    .. math::
+        \mathbf{m}_{ij} &= \phi_e\left(\mathbf{v}_i \, \Vert \, \mathbf{v}_j
+        \, \Vert \, \mathbf{e}_{ij}\right)
+
+        \mathbf{m}_j &= \sum_{i \in \mathcal{N}(j)} \mathbf{m}_{ij}
+
+        \mathbf{v}^{\prime}_j &= \phi_v\left(\mathbf{v}_j \, \Vert \,
+        \mathbf{m}_j\right)
+
+    where :math:`i` is the sender and :math:`j` the receiver of edge
+    :math:`(i, j)`, and :math:`\phi_e` and :math:`\phi_v` are ReLU MLPs shared
+    over all edges and all nodes, respectively. For inverse kinematics the
+    output :math:`\mathbf{v}^{\prime}_j` is the predicted joint angle
+    :math:`\theta_j`.
+
+    With PyG's default :obj:`flow="source_to_target"`, the sender :math:`i` of
+    the paper is the *source* :obj:`edge_index[0]`, which PyG hands to
+    :meth:`message` as :obj:`x_j`, and the receiver :math:`j` of the paper is
+    the *target* :obj:`edge_index[1]`, handed over as :obj:`x_i`. Hence
+    :math:`\phi_e(\mathbf{v}_{\text{sender}}, \mathbf{v}_{\text{receiver}},
+    \mathbf{e})` is computed as :obj:`phi_e(cat([x_j, x_i, edge_attr]))`.
+
+    Args:
+        node_channels (int): Size of each input node feature vector
+            :math:`\mathbf{v}`.
+        edge_channels (int): Size of each edge feature vector
+            :math:`\mathbf{e}_{ij}`.
+        out_channels (int, optional): Size of each output node feature vector
+            :math:`\mathbf{v}^{\prime}`. (default: :obj:`1`)
+        message_channels (int, optional): Size of each message
+            :math:`\mathbf{m}_{ij}`. (default: :obj:`6`)
+        hidden_layers (int, optional): Number of hidden layers of both
+            :math:`\phi_e` and :math:`\phi_v`. (default: :obj:`2`)
+        hidden_units (int, optional): Number of units of each hidden layer.
+            (default: :obj:`32`)
+        **kwargs (optional): Additional arguments of
+            :class:`torch_geometric.nn.conv.MessagePassing`.
+
+    Shapes:
+        - **input:**
+          node features :math:`(|\mathcal{V}|, F_{v})`,
+          edge indices :math:`(2, |\mathcal{E}|)`,
+          edge features :math:`(|\mathcal{E}|, F_{e})`
+        - **output:** node features :math:`(|\mathcal{V}|, F_{out})`
+    """
+
+    def __init__(
+        self,
+        node_channels: int,
+        edge_channels: int,
+        out_channels: int = 1,
+        message_channels: int = 6,
+        hidden_layers: int = 2,
+        hidden_units: int = 32,
+        **kwargs,
+    ) -> None:
+        super().__init__(aggr="sum", **kwargs)
+        self.node_channels = node_channels
+        self.edge_channels = edge_channels
+        self.out_channels = out_channels
+        self.message_channels = message_channels
+        self.hidden_layers = hidden_layers
+        self.hidden_units = hidden_units
+
+        self.phi_e = _mlp(2 * node_channels + edge_channels, message_channels, hidden_layers, hidden_units)
+        self.phi_v = _mlp(node_channels + message_channels, out_channels, hidden_layers, hidden_units)
+
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        super().reset_parameters()
+        self.phi_e.reset_parameters()
+        self.phi_v.reset_parameters()
+
+    def forward(self, x: Tensor, edge_index: Adj, edge_attr: Tensor) -> Tensor:
+        """Returns the updated node features :math:`\\mathbf{v}^{\\prime}` of shape ``(N, out_channels)``."""
+        # propagate_type: (x: Tensor, edge_attr: Tensor)
+        return self.propagate(edge_index, x=x, edge_attr=edge_attr)
+
+    def message(self, x_i: Tensor, x_j: Tensor, edge_attr: Tensor) -> Tensor:
+        # x_j: sender (paper's v_i), x_i: receiver (paper's v_j) for flow="source_to_target".
+        return self.phi_e(torch.cat([x_j, x_i, edge_attr], dim=-1))
+
+    def update(self, aggr_out: Tensor, x: Tensor) -> Tensor:
+        return self.phi_v(torch.cat([x, aggr_out], dim=-1))
+
+    def edge_messages(self, x: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
+        """Returns the per-edge messages :math:`\\mathbf{m}_{ij}` of shape ``(E, message_channels)``.
+
+        Row ``k`` is the message sent along edge ``edge_index[:, k]``, in the
+        same order as :obj:`edge_attr`. Useful for distilling :math:`\\phi_e`
+        into symbolic expressions.
+        """
+        if not isinstance(edge_index, Tensor) or edge_index.dim() != 2 or edge_index.size(0) != 2:
+            raise ValueError("edge_messages expects a dense edge_index tensor of shape (2, E)")
+        # Sender/receiver rows depend on the message-passing direction.
+        sender, receiver = (0, 1) if self.flow == "source_to_target" else (1, 0)
+        x_j = x.index_select(0, edge_index[sender])
+        x_i = x.index_select(0, edge_index[receiver])
+        return self.message(x_i, x_j, edge_attr)
+
+    def __repr__(self) -> str:
+        return (
+            f"{self.__class__.__name__}(node_channels={self.node_channels}, "
+            f"edge_channels={self.edge_channels}, out_channels={self.out_channels}, "
+            f"message_channels={self.message_channels}, hidden_layers={self.hidden_layers}, "
+            f"hidden_units={self.hidden_units})"
+        )

@@ -1,0 +1,280 @@
+"""Tests for :class:`graphmatic_pl.models.conv.GraphMaticConv`.
+
+Every expected value is recomputed independently by a plain Python loop over the edges that calls the
+layer's own sub-blocks ``phi_e`` / ``phi_v`` (graph_nets ``test_same_as_subblocks`` style).
+"""
+
+import itertools
+
+import pytest
+import torch
+from torch import Tensor
+from torch_geometric.data import Batch, Data
+
+from graphmatic_pl.models import GraphMaticConv
+
+# Neighbour connectivity of a 4-joint chain, both directions.
+CHAIN_EDGES = [(0, 1), (1, 0), (1, 2), (2, 1), (2, 3), (3, 2)]
+# Full connectivity: every ordered pair i != j.
+FULL_EDGES = [(i, j) for i, j in itertools.permutations(range(4), 2)]
+
+
+@pytest.fixture(autouse=True)
+def _seed() -> None:
+    torch.manual_seed(0)
+
+
+def _edge_index(edges: list[tuple[int, int]]) -> Tensor:
+    """``edge_index[0]`` are the senders, ``edge_index[1]`` the receivers."""
+    return torch.tensor(edges, dtype=torch.long).t().contiguous()
+
+
+def _loop_reference(layer: GraphMaticConv, x: Tensor, edge_index: Tensor, edge_attr: Tensor):
+    """Returns ``(node_outputs, edge_messages)`` computed one edge and one node at a time."""
+    num_nodes = x.size(0)
+    messages = []
+    incoming = [torch.zeros(layer.message_channels, dtype=x.dtype) for _ in range(num_nodes)]
+    for k in range(edge_index.size(1)):
+        sender, receiver = int(edge_index[0, k]), int(edge_index[1, k])
+        edge_input = torch.cat([x[sender], x[receiver], edge_attr[k]]).unsqueeze(0)
+        m_ij = layer.phi_e(edge_input).squeeze(0)
+        messages.append(m_ij)
+        incoming[receiver] = incoming[receiver] + m_ij
+    outputs = []
+    for n in range(num_nodes):
+        node_input = torch.cat([x[n], incoming[n]]).unsqueeze(0)
+        outputs.append(layer.phi_v(node_input).squeeze(0))
+    if messages:
+        msg = torch.stack(messages)
+    else:
+        msg = torch.empty(0, layer.message_channels, dtype=x.dtype)
+    return torch.stack(outputs), msg
+
+
+def _random_graph(edges, num_nodes: int, node_channels: int, edge_channels: int, dtype=torch.float32):
+    x = torch.randn(num_nodes, node_channels, dtype=dtype)
+    edge_index = _edge_index(edges)
+    edge_attr = torch.randn(edge_index.size(1), edge_channels, dtype=dtype)
+    return x, edge_index, edge_attr
+
+
+@pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["chain", "full"])
+def test_same_as_subblocks(edges) -> None:
+    layer = GraphMaticConv(node_channels=4, edge_channels=3)
+    x, edge_index, edge_attr = _random_graph(edges, 4, 4, 3)
+
+    out = layer(x, edge_index, edge_attr)
+    expected, _ = _loop_reference(layer, x, edge_index, edge_attr)
+
+    assert out.shape == (4, 1)
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("node_channels", "edge_channels", "message_channels", "out_channels"),
+    [(8, 2, 6, 1), (3, 5, 4, 2)],
+)
+@pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["chain", "full"])
+def test_unequal_feature_sizes(edges, node_channels, edge_channels, message_channels, out_channels) -> None:
+    layer = GraphMaticConv(
+        node_channels=node_channels,
+        edge_channels=edge_channels,
+        out_channels=out_channels,
+        message_channels=message_channels,
+    )
+    x, edge_index, edge_attr = _random_graph(edges, 4, node_channels, edge_channels)
+
+    out = layer(x, edge_index, edge_attr)
+    msg = layer.edge_messages(x, edge_index, edge_attr)
+    expected_out, expected_msg = _loop_reference(layer, x, edge_index, edge_attr)
+
+    assert out.shape == (4, out_channels)
+    assert msg.shape == (len(edges), message_channels)
+    torch.testing.assert_close(out, expected_out, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(msg, expected_msg, rtol=1e-5, atol=1e-6)
+
+
+def test_message_direction_single_edge() -> None:
+    """Edge 0 -> 1: node 1 receives phi_e(cat[v_0, v_1, e]); node 0 receives nothing."""
+    layer = GraphMaticConv(node_channels=3, edge_channels=2)
+    x = torch.randn(2, 3)
+    edge_index = torch.tensor([[0], [1]])
+    edge_attr = torch.randn(1, 2)
+
+    out = layer(x, edge_index, edge_attr)
+
+    m_01 = layer.phi_e(torch.cat([x[0], x[1], edge_attr[0]]).unsqueeze(0))
+    expected_1 = layer.phi_v(torch.cat([x[1:2], m_01], dim=-1))
+    expected_0 = layer.phi_v(torch.cat([x[0:1], torch.zeros(1, layer.message_channels)], dim=-1))
+    torch.testing.assert_close(out[1:2], expected_1)
+    torch.testing.assert_close(out[0:1], expected_0)
+    # Swapping sender and receiver must matter (guards against an x_i / x_j mix-up).
+    m_10 = layer.phi_e(torch.cat([x[1], x[0], edge_attr[0]]).unsqueeze(0))
+    assert not torch.allclose(m_01, m_10)
+    torch.testing.assert_close(layer.edge_messages(x, edge_index, edge_attr), m_01)
+
+
+def test_node_without_incoming_edges_gets_zero_message() -> None:
+    # Directed chain 0 -> 1 -> 2 plus an isolated node 3: nodes 0 and 3 receive nothing.
+    layer = GraphMaticConv(node_channels=5, edge_channels=2)
+    x, edge_index, edge_attr = _random_graph([(0, 1), (1, 2)], 4, 5, 2)
+
+    out = layer(x, edge_index, edge_attr)
+
+    zeros = torch.zeros(2, layer.message_channels)
+    expected = layer.phi_v(torch.cat([x[[0, 3]], zeros], dim=-1))
+    torch.testing.assert_close(out[[0, 3]], expected)
+    expected_all, _ = _loop_reference(layer, x, edge_index, edge_attr)
+    torch.testing.assert_close(out, expected_all, rtol=1e-5, atol=1e-6)
+
+
+def test_output_depends_only_on_own_features_and_incoming_messages() -> None:
+    # Directed chain 0 -> 1 -> 2 -> 3.
+    layer = GraphMaticConv(node_channels=4, edge_channels=2)
+    x, edge_index, edge_attr = _random_graph([(0, 1), (1, 2), (2, 3)], 4, 4, 2)
+    out = layer(x, edge_index, edge_attr)
+
+    # Node 0 is read by itself and by its only receiver, node 1.
+    x_perturbed = x.clone()
+    x_perturbed[0] += 1.0
+    out_perturbed = layer(x_perturbed, edge_index, edge_attr)
+    changed = ~torch.isclose(out, out_perturbed).all(dim=-1)
+    assert changed.tolist() == [True, True, False, False]
+
+    # The feature of edge 2 -> 3 only reaches node 3.
+    edge_attr_perturbed = edge_attr.clone()
+    edge_attr_perturbed[2] += 1.0
+    out_perturbed = layer(x, edge_index, edge_attr_perturbed)
+    changed = ~torch.isclose(out, out_perturbed).all(dim=-1)
+    assert changed.tolist() == [False, False, False, True]
+
+
+@pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["chain", "full"])
+def test_edge_messages_match_loop(edges) -> None:
+    layer = GraphMaticConv(node_channels=4, edge_channels=3)
+    x, edge_index, edge_attr = _random_graph(edges, 4, 4, 3)
+
+    msg = layer.edge_messages(x, edge_index, edge_attr)
+    _, expected = _loop_reference(layer, x, edge_index, edge_attr)
+
+    assert msg.shape == (len(edges), 6)
+    torch.testing.assert_close(msg, expected, rtol=1e-5, atol=1e-6)
+
+    # Summing the messages per receiver and applying phi_v reproduces forward().
+    summed = torch.zeros(4, 6).index_add_(0, edge_index[1], msg)
+    torch.testing.assert_close(
+        layer.phi_v(torch.cat([x, summed], dim=-1)), layer(x, edge_index, edge_attr), rtol=1e-5, atol=1e-6
+    )
+
+
+@pytest.mark.parametrize(("hidden_layers", "hidden_units"), [(2, 32), (1, 16), (3, 8)])
+def test_mlp_layer_sizes(hidden_layers: int, hidden_units: int) -> None:
+    node_channels, edge_channels, message_channels, out_channels = 7, 3, 5, 2
+    layer = GraphMaticConv(
+        node_channels,
+        edge_channels,
+        out_channels=out_channels,
+        message_channels=message_channels,
+        hidden_layers=hidden_layers,
+        hidden_units=hidden_units,
+    )
+
+    def sizes(mlp) -> list[tuple[int, int]]:
+        return [tuple(lin.weight.shape[::-1]) for lin in mlp.lins]
+
+    widths_e = [2 * node_channels + edge_channels] + [hidden_units] * hidden_layers + [message_channels]
+    widths_v = [node_channels + message_channels] + [hidden_units] * hidden_layers + [out_channels]
+    assert sizes(layer.phi_e) == list(itertools.pairwise(widths_e))
+    assert sizes(layer.phi_v) == list(itertools.pairwise(widths_v))
+    for mlp in (layer.phi_e, layer.phi_v):
+        assert isinstance(mlp.act, torch.nn.ReLU)
+        assert all(isinstance(norm, torch.nn.Identity) for norm in mlp.norms)
+        assert mlp.plain_last
+        assert all(p == 0.0 for p in mlp.dropout)
+
+
+def test_defaults_and_repr() -> None:
+    layer = GraphMaticConv(node_channels=4, edge_channels=3)
+    assert layer.aggr == "sum"
+    hyper = (layer.out_channels, layer.message_channels, layer.hidden_layers, layer.hidden_units)
+    assert hyper == (1, 6, 2, 32)
+    assert len(layer.phi_e.lins) == 3 and len(layer.phi_v.lins) == 3
+    text = repr(layer)
+    assert text.startswith("GraphMaticConv(")
+    assert "node_channels=4" in text and "edge_channels=3" in text and "message_channels=6" in text
+
+
+def test_gradient_flows_to_both_mlps() -> None:
+    layer = GraphMaticConv(node_channels=4, edge_channels=3)
+    x, edge_index, edge_attr = _random_graph(CHAIN_EDGES, 4, 4, 3)
+    x.requires_grad_(True)
+    edge_attr.requires_grad_(True)
+
+    layer(x, edge_index, edge_attr).pow(2).sum().backward()
+
+    for name, mlp in (("phi_e", layer.phi_e), ("phi_v", layer.phi_v)):
+        grads = [p.grad for p in mlp.parameters()]
+        assert all(g is not None for g in grads), name
+        assert any(g.abs().sum() > 0 for g in grads), name
+    assert x.grad is not None and x.grad.abs().sum() > 0
+    assert edge_attr.grad is not None and edge_attr.grad.abs().sum() > 0
+
+
+def test_reset_parameters_changes_weights() -> None:
+    layer = GraphMaticConv(node_channels=4, edge_channels=3)
+    before = {k: v.clone() for k, v in layer.state_dict().items()}
+
+    layer.reset_parameters()
+
+    after = layer.state_dict()
+    assert before.keys() == after.keys()
+    weights = [k for k in before if k.endswith("weight")]
+    assert {k.split(".")[0] for k in weights} == {"phi_e", "phi_v"}
+    for k in weights:
+        assert before[k].shape == after[k].shape
+        assert not torch.equal(before[k], after[k]), k
+
+
+def test_float64() -> None:
+    layer = GraphMaticConv(node_channels=4, edge_channels=3, out_channels=2).double()
+    x, edge_index, edge_attr = _random_graph(FULL_EDGES, 4, 4, 3, dtype=torch.float64)
+
+    out = layer(x, edge_index, edge_attr)
+    msg = layer.edge_messages(x, edge_index, edge_attr)
+    expected_out, expected_msg = _loop_reference(layer, x, edge_index, edge_attr)
+
+    assert out.dtype == torch.float64 and msg.dtype == torch.float64
+    torch.testing.assert_close(out, expected_out)
+    torch.testing.assert_close(msg, expected_msg)
+
+
+def test_batched_graphs_match_separate_graphs() -> None:
+    layer = GraphMaticConv(node_channels=4, edge_channels=3)
+    x_a, ei_a, ea_a = _random_graph(CHAIN_EDGES, 4, 4, 3)
+    full_3 = [(i, j) for i, j in itertools.permutations(range(3), 2)]
+    x_b, ei_b, ea_b = _random_graph(full_3, 3, 4, 3)
+    graph_a = Data(x=x_a, edge_index=ei_a, edge_attr=ea_a)
+    graph_b = Data(x=x_b, edge_index=ei_b, edge_attr=ea_b)
+
+    batch = Batch.from_data_list([graph_a, graph_b])
+    out = layer(batch.x, batch.edge_index, batch.edge_attr)
+    msg = layer.edge_messages(batch.x, batch.edge_index, batch.edge_attr)
+
+    out_a, out_b = layer(x_a, ei_a, ea_a), layer(x_b, ei_b, ea_b)
+    assert out.shape == (7, 1)
+    torch.testing.assert_close(out[:4], out_a, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out[4:], out_b, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out[:4], _loop_reference(layer, x_a, ei_a, ea_a)[0], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out[4:], _loop_reference(layer, x_b, ei_b, ea_b)[0], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(
+        msg,
+        torch.cat([layer.edge_messages(x_a, ei_a, ea_a), layer.edge_messages(x_b, ei_b, ea_b)]),
+        rtol=1e-5,
+        atol=1e-6,
+    )
+
+
+def test_edge_messages_rejects_bad_edge_index() -> None:
+    layer = GraphMaticConv(node_channels=2, edge_channels=1)
+    with pytest.raises(ValueError, match="edge_index"):
+        layer.edge_messages(torch.randn(3, 2), torch.tensor([0, 1, 2]), torch.randn(3, 1))
