@@ -64,14 +64,14 @@ def generate_main(argv: Sequence[str]) -> int:
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Entry point of ``python -m graphmatic_pl``."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    args = list(sys.argv[1:] if argv is None else argv)
     try:
-        if argv and argv[0] == "generate":
-            code = generate_main(argv[1:])
+        if args and args[0] == "generate":
+            code = generate_main(args[1:])
         else:
-            from graphmatic_pl.training.cli import cli_main
+            from graphmatic_pl.trainer_cli import cli_main
 
-            cli_main(argv)
+            cli_main(None if argv is None else args)
             code = 0
     except UserInputError as err:
         print(f"error: {err}", file=sys.stderr)

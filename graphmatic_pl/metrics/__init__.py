@@ -1,5 +1,6 @@
 """Metrics: pose errors between predicted and target end-effector poses, and their summaries."""
 
+from graphmatic_pl.metrics.callback import PoseMetrics, pose_metrics
 from graphmatic_pl.metrics.pose_errors import (
     angle_difference,
     euler_error_deg,
@@ -10,6 +11,8 @@ from graphmatic_pl.metrics.pose_errors import (
 )
 
 __all__ = [
+    "PoseMetrics",
+    "pose_metrics",
     "angle_difference",
     "euler_error_deg",
     "geodesic_error_deg",

@@ -1,0 +1,29 @@
+# Read first by every subcommand (fit, validate, test, predict); a config or the command line overrides it.
+seed_everything: 0
+trainer:
+  max_epochs: 1000
+  accelerator: auto
+  devices: 1
+  log_every_n_steps: 10
+  logger:
+    class_path: lightning.pytorch.loggers.TensorBoardLogger
+    init_args:
+      save_dir: runs
+      name: graphmatic          # replaced by the config file's name
+      default_hp_metric: false  # the final metrics are logged as hparam metrics after test
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.EarlyStopping
+      init_args:
+        monitor: early_stop/loss
+        mode: min
+        patience: 10
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        monitor: early_stop/loss
+        mode: min
+        filename: best-{epoch}
+        save_last: true
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args:
+        logging_interval: epoch
+    - class_path: graphmatic_pl.metrics.PoseMetrics

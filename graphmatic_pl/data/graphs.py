@@ -1,0 +1,308 @@
+"""Manipulator graphs: one graph per sample, one node per joint, and fast batches of them.
+
+Node i carries the target pose and the joint's angular offset, ``[x, y, z, roll, pitch, yaw, theta_off_i]``
+(plus ``theta_ref_i`` for reference-guided ``rg`` mode); the target is ``theta_i`` (radians).
+A directed edge i -> j carries ``[alpha_i, l_i]``, the twist and link length U_i of the *sender's* link.
+With ``neighbour`` connectivity the edges are the chain in both directions; with ``full`` every ordered
+pair. Non-neighbour pairs carry the sender's link too: this puts every link's geometry into the graph in
+both connectivities (with receiver-side or pair-wise features one link of the chain would be missing in
+neighbour mode), and phi_e sees one kind of edge feature on every edge, so N and F differ only in who
+talks to whom.
+
+Storage is compact: per sample the pose, theta (and theta_ref) and a configuration row; per configuration
+the D-H rows. All graphs share one topology, so :meth:`ManipulatorGraphs.batch` cuts a
+``torch_geometric.data.Batch`` of B graphs from these tensors with one edge template offset per graph;
+``dataset[i]`` builds the same graph as a ``Data`` object for PyG's own tools.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch_geometric.data import Batch, Data, InMemoryDataset
+from torch_geometric.io import fs
+
+from graphmatic_pl.data.storage import MANIFEST, POSE_COLUMNS, read_manifest, read_samples
+from graphmatic_pl.errors import UserInputError
+
+__all__ = ["ManipulatorGraphs", "edge_template", "SPLIT_ROLES", "IndexLoaderDataset", "fast_loader"]
+
+Mode = Literal["de", "rg"]
+Connectivity = Literal["neighbour", "full"]
+#: Which configuration roles of the manifest make up each split of stored graphs.
+SPLIT_ROLES = {"train": "train", "extrapolation": "extrapolation", "validation": "validation"}
+_PROCESSING_VERSION = 1
+
+
+def edge_template(num_nodes: int, connectivity: Connectivity) -> Tensor:
+    """Edges of one graph, shape (2, E), rows (sender, receiver).
+
+    ``neighbour``: (0,1), (1,0), (1,2), (2,1), ...; ``full``: every ordered pair i != j, by sender.
+    """
+    if connectivity == "neighbour":
+        pairs = [(i, j) for i in range(num_nodes - 1) for (i, j) in ((i, i + 1), (i + 1, i))]
+    elif connectivity == "full":
+        pairs = [(i, j) for i in range(num_nodes) for j in range(num_nodes) if i != j]
+    else:
+        raise ValueError(f"unknown connectivity {connectivity!r}: expected 'neighbour' or 'full'")
+    return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).t().contiguous()
+
+
+class ManipulatorGraphs(InMemoryDataset):
+    r"""GraphMatic graphs of one split of a generated dataset (Pandey et al., "The Road to Learning
+    Explainable Inverse Kinematic Models").
+
+    Args:
+        root (str): the dataset folder written by ``python -m graphmatic_pl generate`` (its Parquet files
+            are the raw files; processed tensors go to ``root/processed``).
+        split (str): ``"train"``, ``"extrapolation"`` or ``"validation"`` (default: ``"train"``).
+        transform (callable, optional): applied to every ``Data`` returned by indexing (default: ``None``).
+        pre_transform, pre_filter: not supported (graphs are built on the fly from compact tensors);
+            must be ``None``.
+        force_reload (bool): re-process even if the processed file exists (default: ``False``).
+        mode (str): ``"de"`` (direct estimation) or ``"rg"`` (reference guided) (default: ``"rg"``).
+        connectivity (str): ``"neighbour"`` or ``"full"`` (default: ``"neighbour"``).
+        ref_range_deg (float): RG references are ``theta + U(-ref_range_deg, ref_range_deg)`` degrees,
+            not wrapped, as in the paper (default: ``10.0``).
+        ref_seed (int): seed of the references (default: ``0``).
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str = "train",
+        transform: Callable | None = None,
+        pre_transform: Callable | None = None,
+        pre_filter: Callable | None = None,
+        force_reload: bool = False,
+        *,
+        mode: Mode = "rg",
+        connectivity: Connectivity = "neighbour",
+        ref_range_deg: float = 10.0,
+        ref_seed: int = 0,
+    ) -> None:
+        if split not in SPLIT_ROLES:
+            raise UserInputError(f"split '{split}': expected one of {', '.join(SPLIT_ROLES)}")
+        if mode not in ("de", "rg"):
+            raise UserInputError(f"mode '{mode}': expected 'de' or 'rg'")
+        if connectivity not in ("neighbour", "full"):
+            raise UserInputError(f"connectivity '{connectivity}': expected 'neighbour' or 'full'")
+        if pre_transform is not None or pre_filter is not None:
+            raise ValueError("ManipulatorGraphs builds graphs on the fly: pre_transform and pre_filter must be None")
+        self.split, self.mode, self.connectivity = split, mode, connectivity
+        self.ref_range_deg, self.ref_seed = float(ref_range_deg), int(ref_seed)
+        self.manifest = read_manifest(Path(root))
+        self.configurations = [c for c in self.manifest["configurations"] if c["role"] == SPLIT_ROLES[split]]
+        if not self.configurations:
+            raise UserInputError(f"dataset '{root}' has no {split} configurations")
+        super().__init__(str(root), transform, None, None, log=False, force_reload=force_reload)
+        self.load(self.processed_paths[0])
+
+    # --- PyG dataset protocol -----------------------------------------------------------------------
+
+    @property
+    def raw_dir(self) -> str:
+        return self.root
+
+    @property
+    def raw_file_names(self) -> list[str]:
+        return [MANIFEST, *sorted({c["file"] for c in self.configurations})]
+
+    @property
+    def processed_dir(self) -> str:
+        return str(Path(self.root) / "processed")
+
+    @property
+    def processed_file_names(self) -> list[str]:
+        # Every setting that changes the tensors is in the name; the manifest digest ties it to the raw data.
+        ref = f"_ref{self.ref_range_deg:g}_seed{self.ref_seed}" if self.mode == "rg" else ""
+        key = json.dumps([self.manifest.get("digest"), self.manifest["files"], _PROCESSING_VERSION], sort_keys=True)
+        tag = hashlib.sha256(key.encode()).hexdigest()[:8]
+        return [f"{self.split}_{self.mode}_{self.connectivity}{ref}_{tag}.pt"]
+
+    def download(self) -> None:
+        raise UserInputError(f"dataset '{self.root}' is missing files; generate it with "
+                             "'python -m graphmatic_pl generate'")
+
+    def process(self) -> None:
+        joints = self.manifest["family"]["joints"]
+        n = len(joints)
+        rows, thetas, poses, conf_ids = [], [], [], []
+        names = [f"theta_{i}" for i in range(1, n + 1)]
+        for row, conf in enumerate(sorted(self.configurations, key=lambda c: c["config_id"])):
+            table = read_samples(Path(self.root) / conf["file"], ["config_id", *names, *POSE_COLUMNS])
+            ids = table.column("config_id").to_numpy()
+            keep = ids == conf["config_id"]
+            thetas.append(np.stack([table.column(c).to_numpy()[keep] for c in names], axis=1))
+            poses.append(np.stack([table.column(c).to_numpy()[keep] for c in POSE_COLUMNS], axis=1))
+            rows.append(np.full(int(keep.sum()), row))
+            conf_ids.append(ids[keep])
+        theta = torch.from_numpy(np.concatenate(thetas)).float()
+        store = {
+            "pose": torch.from_numpy(np.concatenate(poses)).float(),
+            "theta": theta,
+            "config_row": torch.from_numpy(np.concatenate(rows)).long(),
+            "config_id": torch.from_numpy(np.concatenate(conf_ids)).long(),
+        }
+        if self.mode == "rg":
+            # Seeded per split so that the splits' references are independent draws.
+            gen = torch.Generator().manual_seed(self.ref_seed * 1000 + list(SPLIT_ROLES).index(self.split))
+            offset = (torch.rand(theta.shape, generator=gen, dtype=torch.float64) * 2 - 1) * self.ref_range_deg
+            store["theta_ref"] = (theta.double() + torch.deg2rad(offset)).float()
+        confs = sorted(self.configurations, key=lambda c: c["config_id"])
+        tables = {
+            "config_ids": torch.tensor([c["config_id"] for c in confs]),
+            "a": torch.tensor([c["dh"]["a"] for c in confs], dtype=torch.float64),
+            "d": torch.tensor([c["dh"]["d"] for c in confs], dtype=torch.float64),
+            "alpha": torch.tensor([c["dh"]["alpha"] for c in confs], dtype=torch.float64),
+            "theta_off": torch.tensor([c["dh"]["theta_off"] for c in confs], dtype=torch.float64),
+            "length": torch.tensor([c["link_lengths"] for c in confs], dtype=torch.float64),
+        }
+        size = len(theta)
+        slices = {key: torch.arange(size + 1) for key in store}
+        # What InMemoryDataset.save writes, built from whole tensors instead of millions of Data objects.
+        fs.torch_save((store, slices, dict, tables), self.processed_paths[0])
+
+    def load(self, path: str, data_cls: type = Data) -> None:
+        out = fs.torch_load(path)
+        store, self.slices, _, tables = out
+        self.store = store
+        self.tables = tables
+        self.data = Data(**store)
+        n = store["theta"].shape[1]
+        self.num_joints = n
+        self.template = edge_template(n, self.connectivity)
+        off = tables["theta_off"].float()  # (C, n)
+        sender = self.template[0]
+        self._edge_table = torch.stack([tables["alpha"].float()[:, sender], tables["length"].float()[:, sender]],
+                                       dim=-1)  # (C, E, 2)
+        self._theta_off = off
+
+    def len(self) -> int:
+        return self.store["theta"].shape[0]
+
+    @property
+    def num_node_features(self) -> int:
+        return 8 if self.mode == "rg" else 7
+
+    @property
+    def num_edge_features(self) -> int:
+        return 2
+
+    def get(self, idx: int) -> Data:
+        batch = self.batch(torch.tensor([idx]))
+        data = Data(x=batch.x, edge_index=self.template.clone(), edge_attr=batch.edge_attr, y=batch.y,
+                    config_id=batch.config_id, pose=batch.pose, sample=batch.sample)
+        return data
+
+    # --- fast batches --------------------------------------------------------------------------------
+
+    def batch(self, index: Tensor | Sequence[int]) -> Batch:
+        """The ``Batch`` of graphs ``index``, cut from the stored tensors.
+
+        Equal to ``Batch.from_data_list([self[i] for i in index])`` (the tests check it) at a small
+        fraction of the cost.
+
+        Args:
+            index: (B,) sample indices.
+
+        Returns:
+            A ``Batch`` with ``x`` (B n, F), ``edge_index`` (2, B E), ``edge_attr`` (B E, 2), ``y`` (B n,)
+            joint angles, ``batch`` (B n,), ``ptr`` (B + 1,), and per graph ``config_id`` (B,),
+            ``pose`` (B, 10) and ``sample`` (B,) (the index in this dataset).
+        """
+        index = torch.as_tensor(index, dtype=torch.long)
+        size, n = len(index), self.num_joints
+        store = self.store
+        pose = store["pose"][index]
+        rows = store["config_row"][index]
+        features = [pose[:, None, :6].expand(size, n, 6), self._theta_off[rows][..., None]]
+        if self.mode == "rg":
+            features.append(store["theta_ref"][index][..., None])
+        x = torch.cat(features, dim=-1).reshape(size * n, -1)
+        edges = self.template.shape[1]
+        offsets = torch.arange(size) * n
+        edge_index = (self.template[:, None, :] + offsets[None, :, None]).reshape(2, size * edges)
+        batch = Batch(
+            x=x,
+            edge_index=edge_index,
+            edge_attr=self._edge_table[rows].reshape(size * edges, 2),
+            y=store["theta"][index].reshape(-1),
+            config_id=store["config_id"][index],
+            pose=pose,
+            sample=index,
+            batch=torch.arange(size).repeat_interleave(n),
+            ptr=torch.arange(size + 1) * n,
+        )
+        batch._num_graphs = size
+        return batch
+
+    def chain_tables(self) -> dict[str, Tensor]:
+        """Per-configuration D-H rows (float64): ``config_ids`` (C,), ``a``, ``d``, ``alpha``, ``theta_off``
+        and ``length`` (C, n)."""
+        return self.tables
+
+    def __repr__(self) -> str:
+        return (f"{self.__class__.__name__}({len(self)}, split={self.split!r}, mode={self.mode!r}, "
+                f"connectivity={self.connectivity!r}, joints={self.num_joints})")
+
+
+class IndexLoaderDataset(torch.utils.data.Dataset):
+    """Positions into ``indices``: a map-style dataset whose sampler Lightning may replace (DDP).
+
+    ``__getitems__`` lets the ``DataLoader`` fetch a whole batch of indices in one call.
+    """
+
+    def __init__(self, indices: Tensor) -> None:
+        self.indices = torch.as_tensor(indices, dtype=torch.long)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, k: int) -> int:
+        return int(self.indices[k])
+
+    def __getitems__(self, ks: list[int]) -> Tensor:
+        return self.indices[torch.as_tensor(ks, dtype=torch.long)]
+
+
+class _FastCollate:
+    def __init__(self, dataset: ManipulatorGraphs) -> None:
+        self.dataset = dataset
+
+    def __call__(self, index: Tensor | list[int]) -> Batch:
+        return self.dataset.batch(torch.as_tensor(index, dtype=torch.long))
+
+
+def fast_loader(
+    dataset: ManipulatorGraphs,
+    indices: Tensor | None = None,
+    batch_size: int = 5000,
+    shuffle: bool = False,
+    seed: int = 0,
+    drop_last: bool = False,
+) -> torch.utils.data.DataLoader:
+    """A ``DataLoader`` of fast batches of ``dataset[indices]`` (all samples by default).
+
+    It is a plain ``torch.utils.data.DataLoader``, so Lightning can swap in its distributed sampler; with
+    ``shuffle`` it reshuffles every epoch from a generator seeded with ``seed``.
+    """
+    indices = torch.arange(len(dataset)) if indices is None else torch.as_tensor(indices, dtype=torch.long)
+    generator = torch.Generator().manual_seed(seed) if shuffle else None
+    return torch.utils.data.DataLoader(
+        IndexLoaderDataset(indices),
+        batch_size=batch_size,
+        shuffle=shuffle,
+        drop_last=drop_last,
+        generator=generator,
+        collate_fn=_FastCollate(dataset),
+        num_workers=0,  # a batch is a handful of tensor gathers: worker processes would only add IPC
+    )
+
