@@ -76,6 +76,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     except UserInputError as err:
         print(f"error: {err}", file=sys.stderr)
         code = 2
+    except Exception as err:
+        if type(err).__name__ != "ArgumentError":  # jsonargparse's and argparse's parse errors
+            raise
+        print(f"error: {' '.join(str(err).split())}", file=sys.stderr)
+        code = 2
     except KeyboardInterrupt:
         print("interrupted: rerun the same command to resume", file=sys.stderr)
         code = 130

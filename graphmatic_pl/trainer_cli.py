@@ -87,11 +87,12 @@ class GraphMaticCLI(LightningCLI):
         if configs and logger is not None and not isinstance(logger, bool):
             init_args = logger.get("init_args")
             if init_args is not None and init_args.get("name") == "graphmatic":
-                stem = Path(str(configs[-1])).stem
+                stem = Path(str(configs[-1])).resolve().stem  # a short name links to its Table I row
                 init_args["name"] = stem
 
-    def _check_checkpoint(self) -> None:
-        ckpt = self.config_init[self.subcommand].get("ckpt_path")
+    def _check_checkpoint(self, config) -> None:
+        """Refuse, before anything is built, a checkpoint that is missing or of another family or model."""
+        ckpt = config.get("ckpt_path")
         if not ckpt or ckpt in ("best", "last"):
             return
         path = Path(ckpt)
@@ -99,28 +100,24 @@ class GraphMaticCLI(LightningCLI):
             raise UserInputError(f"--ckpt_path '{ckpt}' does not exist")
         try:
             checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-        except Exception as err:  # a truncated or foreign file; torch raises many kinds
+            saved_data = (checkpoint.get("datamodule_hyper_parameters") or {}) if isinstance(checkpoint, dict) else {}
+        except Exception as err:  # a truncated or foreign file: torch raises many kinds
             raise UserInputError(f"--ckpt_path '{ckpt}' is not a readable checkpoint ({type(err).__name__})") from None
-        saved = checkpoint.get("datamodule_hyper_parameters") or {}
-        current = self.datamodule.hparams
+        if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
+            raise UserInputError(f"--ckpt_path '{ckpt}' is not a Lightning checkpoint")
+        # The model's sizes need no check: LightningCLI takes them from the checkpoint. The data's do.
         for key in ("family", "mode", "connectivity"):
-            if key in saved and saved[key] != current[key]:
-                raise UserInputError(f"--ckpt_path '{ckpt}' was trained with data.{key}={saved[key]}, "
-                                     f"but this run has data.{key}={current[key]}")
-        model = checkpoint.get("hyper_parameters") or {}
-        for key in ("hidden_layers", "hidden_units", "message_size"):
-            if key in model and model[key] != self.model.hparams[key]:
-                raise UserInputError(f"--ckpt_path '{ckpt}' has model.{key}={model[key]}, "
-                                     f"but this run has model.{key}={self.model.hparams[key]}")
+            if key in saved_data and saved_data[key] != config.data[key]:
+                raise UserInputError(f"--ckpt_path '{ckpt}' was trained with data.{key}={saved_data[key]}, "
+                                     f"but this run has data.{key}={config.data[key]}")
 
-    def before_validate(self) -> None:
-        self._check_checkpoint()
-
-    def before_test(self) -> None:
-        self._check_checkpoint()
-
-    def before_predict(self) -> None:
-        self._check_checkpoint()
+    def _parse_ckpt_path(self) -> None:
+        # LightningCLI reads the checkpoint here to take the model's hyperparameters from it; a missing,
+        # corrupted or incompatible file is refused first, as one line.
+        subcommand = self.config.get("subcommand")
+        if subcommand in ("validate", "test", "predict"):
+            self._check_checkpoint(self.config[subcommand])
+        super()._parse_ckpt_path()
 
     def after_fit(self) -> None:
         if self.config[self.subcommand].get("test_after_fit"):
@@ -139,7 +136,10 @@ def cli_main(args: ArgsType = None) -> GraphMaticCLI:
     else:
         args = _rewrite(args)
     defaults = [str(_config_folder() / _DEFAULTS)]
-    parser_kwargs: dict[str, Any] = {cmd: {"default_config_files": defaults} for cmd in SUBCOMMANDS}
+    # exit_on_error=False: parse errors are raised, and printed by graphmatic_pl.cli as one line.
+    parser_kwargs: dict[str, Any] = {cmd: {"default_config_files": defaults, "exit_on_error": False}
+                                     for cmd in SUBCOMMANDS}
+    parser_kwargs["exit_on_error"] = False
     return GraphMaticCLI(
         GraphMaticModule,
         GraphMaticDataModule,

@@ -8,7 +8,6 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.utilities import rank_zero_only
 from torch import Tensor
 from torchmetrics.functional import r2_score
 
@@ -153,14 +152,16 @@ class PoseMetrics(L.Callback):
 
     # --- reporting --------------------------------------------------------------------------------------
 
-    @rank_zero_only
     def on_test_end(self, trainer, pl_module) -> None:
         split = trainer.datamodule.hparams.test_split
         metrics = self.results.get(split)
-        if metrics is None:
-            return
+        # trainer.log_dir broadcasts from rank 0 under DDP: every rank must ask for it.
+        log_dir = trainer.log_dir
+        if metrics is not None and trainer.is_global_zero:
+            self._report(trainer, pl_module, split, metrics, Path(log_dir) if log_dir else Path.cwd())
+
+    def _report(self, trainer, pl_module, split: str, metrics: dict[str, float], folder: Path) -> None:
         print(format_table(split, metrics))
-        folder = Path(trainer.log_dir) if trainer.log_dir else Path.cwd()
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / "metrics.json"
         existing = json.loads(path.read_text()) if path.is_file() else {}

@@ -1,0 +1,127 @@
+"""Helpers shared by ``benchmarks/loader.py`` and ``benchmarks/train.py``.
+
+* :func:`data_root`: a temporary data root (removed afterwards) or the user's ``--root`` (kept).
+* :func:`generate`: a generated dataset (no validation set: neither benchmark reads it).
+* :class:`TrainStep`: one optimizer step of :class:`GraphMaticModule` outside Lightning: forward, MSE
+  loss, backward, AdamW step and one-cycle scheduler step, the optimizer built as
+  ``GraphMaticModule.configure_optimizers`` builds it. Lightning's own per-step work (logging, the R2
+  metric update, callbacks, hooks) is left out.
+* :func:`context`: machine and library facts recorded with every result.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch_geometric.data import Batch
+
+from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
+from graphmatic_pl.kinematics.family import load_family
+from graphmatic_pl.models.module import GraphMaticModule
+
+__all__ = ["PAPER_BATCH", "paper_model_size", "data_root", "generate", "TrainStep", "context", "write_json",
+           "cpu_model", "set_threads"]
+
+#: Graphs per training batch in the paper.
+PAPER_BATCH = 5000
+
+
+def paper_model_size(num_joints: int) -> tuple[int, int]:
+    """The paper's (hidden_layers, hidden_units): 2 x 32 for 3 DOF, 4 x 35 for 5 and 6 DOF."""
+    return (2, 32) if num_joints <= 3 else (4, 35)
+
+
+def cpu_model() -> str:
+    """The CPU model name from /proc/cpuinfo (Linux), else ``platform.processor()``."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def set_threads(threads: int) -> int:
+    """``torch.set_num_threads(threads)``; returns what torch reports afterwards."""
+    torch.set_num_threads(threads)
+    return torch.get_num_threads()
+
+
+def context() -> dict[str, Any]:
+    """Facts about the machine and the libraries that a timing depends on."""
+    import torch_geometric
+
+    return {
+        "torch_threads": torch.get_num_threads(),
+        "cpu_count": os.cpu_count(),
+        "cpu_model": cpu_model(),
+        "python": platform.python_version(),
+        "torch_version": torch.__version__,
+        "torch_geometric_version": torch_geometric.__version__,
+    }
+
+
+@contextmanager
+def data_root(root: Path | None) -> Iterator[Path]:
+    """``root`` itself (created if needed, kept), or a temporary folder that is removed afterwards."""
+    if root is not None:
+        root.mkdir(parents=True, exist_ok=True)
+        yield root
+        return
+    tmp = Path(tempfile.mkdtemp(prefix="graphmatic-bench-"))
+    try:
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def generate(family: str, samples_per_config: int, configs: int, seed: int, root: Path,
+             workers: int = 1) -> Path:
+    """Generate (or find, under a kept ``--root``) a dataset without validation samples; its folder."""
+    spec = GenerationSpec(load_family(family), samples_per_config=samples_per_config, configs=configs,
+                          validation_samples=0, seed=seed)
+    return generate_dataset(spec, root, workers=workers, progress=False)
+
+
+class TrainStep:
+    """One training step of a :class:`GraphMaticModule`: forward, MSE loss, backward, AdamW step.
+
+    The optimizer is AdamW at the module's ``max_lr`` and ``weight_decay`` with a ``OneCycleLR`` schedule
+    stepped every step, as in ``configure_optimizers``; its ``total_steps`` is set far beyond any
+    benchmark so that the schedule never runs out (the learning rate does not change the cost of a step).
+    """
+
+    def __init__(self, module: GraphMaticModule) -> None:
+        self.module = module.train()
+        h = module.hparams
+        self.optimizer = torch.optim.AdamW(module.parameters(), lr=h.max_lr, weight_decay=h.weight_decay)
+        self.scheduler = torch.optim.lr_scheduler.OneCycleLR(self.optimizer, max_lr=h.max_lr,
+                                                             total_steps=10_000_000, pct_start=h.pct_start)
+
+    def __call__(self, batch: Batch) -> float:
+        """Run one step on ``batch``; the loss before the step."""
+        self.optimizer.zero_grad(set_to_none=True)
+        loss = F.mse_loss(self.module(batch), batch.y)
+        loss.backward()
+        self.optimizer.step()
+        self.scheduler.step()
+        return float(loss.detach())
+
+
+def write_json(path: Path | None, result: dict[str, Any]) -> None:
+    """Write ``result`` to ``path`` (if given) as indented JSON."""
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2) + "\n")
