@@ -63,7 +63,7 @@ def test_tensorboard_has_curves(trained):
 def test_test_takes_model_sizes_from_the_checkpoint(trained):
     tmp, run = trained
     cli = cli_main(["test", *tiny(tmp, f"--ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "--model.hidden_units=8",
-                                  "--trainer.logger=false")])
+                                  "--trainer.logger=false", f"--trainer.default_root_dir={tmp}")])
     assert cli.model.hparams.hidden_units == 32
 
 
