@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from graphmatic_pl.kinematics.dh import dh_frames
+from graphmatic_pl.kinematics.dh import dh_frame_components
 from graphmatic_pl.kinematics.family import DHTable
 
 __all__ = ["FREE", "GROUND", "SELF", "LinkGeometry", "CollisionChecker", "make_checker", "BACKENDS"]
@@ -77,6 +77,27 @@ class LinkGeometry:
             ground=np.array(ground, dtype=np.int64),
         )
 
+    def endpoint_components(self, theta: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """Segment start and end points as per-coordinate (S, B) tensors: ``([sx, sy, sz], [ex, ey, ez])``."""
+        frames = dh_frame_components(theta, self.table)
+        size = theta.shape[0]
+
+        def full(value):
+            return value if torch.is_tensor(value) else torch.full((size,), float(value), dtype=theta.dtype)
+
+        starts, ends = [], []
+        for link, kind in self.segments:
+            rot, origin = frames[link - 1]  # frame link-1: origin O_(i-1), z axis z_(i-1) = column 2
+            d = float(self.table.d[link - 1])
+            middle = [origin[r] + d * rot[3 * r + 2] for r in range(3)]
+            if kind == "d":
+                starts.append(origin), ends.append(middle)
+            else:
+                starts.append(middle), ends.append(frames[link][1])
+        start = [torch.stack([full(p[r]) for p in starts]) for r in range(3)]
+        end = [torch.stack([full(p[r]) for p in ends]) for r in range(3)]
+        return start, end
+
     def endpoints(self, theta: torch.Tensor) -> torch.Tensor:
         """Segment end points of every sample.
 
@@ -86,41 +107,42 @@ class LinkGeometry:
         Returns:
             (B, S, 2, 3) tensor: start and end point of every segment in world coordinates (m).
         """
-        frames = dh_frames(theta, self.table)  # (B, n + 1, 4, 4): T_0^0 ... T_0^n
-        origin, z_axis = frames[..., :3, 3], frames[..., :3, 2]
-        d = torch.as_tensor(self.table.d, dtype=theta.dtype, device=theta.device)
-        middle = origin[:, :-1] + d[:, None] * z_axis[:, :-1]  # M_i, i = 1..n
-        ends = []
-        for link, kind in self.segments:
-            if kind == "d":
-                ends.append(torch.stack([origin[:, link - 1], middle[:, link - 1]], dim=1))
-            else:
-                ends.append(torch.stack([middle[:, link - 1], origin[:, link]], dim=1))
-        return torch.stack(ends, dim=1)
+        start, end = self.endpoint_components(theta)
+        return torch.stack([torch.stack(start, -1), torch.stack(end, -1)], dim=-2).transpose(0, 1)
 
 
 def segment_distance_sq(p1: torch.Tensor, q1: torch.Tensor, p2: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
-    """Squared distance between segments [p1, q1] and [p2, q2], all of shape (..., 3), non-degenerate.
+    """Squared distance between segments [p1, q1] and [p2, q2], all of shape (..., 3), non-degenerate."""
+    return segment_distance_sq_components(p1.unbind(-1), q1.unbind(-1), p2.unbind(-1), q2.unbind(-1))
+
+
+def segment_distance_sq_components(p1, q1, p2, q2) -> torch.Tensor:
+    """:func:`segment_distance_sq` on points given as (x, y, z) triples of equally shaped tensors.
 
     Ericson's closest-point algorithm: the unconstrained minimiser on the first segment is clamped,
-    the second parameter recomputed from it and clamped, and the first recomputed once more.
+    the second parameter recomputed from it and clamped, and the first recomputed once more. Written on
+    separate coordinates so that every operation runs on contiguous tensors.
     """
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a = (d1 * d1).sum(-1)
-    e = (d2 * d2).sum(-1)
-    b = (d1 * d2).sum(-1)
-    c = (d1 * r).sum(-1)
-    f = (d2 * r).sum(-1)
+    d1 = [q - p for p, q in zip(p1, q1)]
+    d2 = [q - p for p, q in zip(p2, q2)]
+    r = [a - b for a, b in zip(p1, p2)]
+
+    def dot(u, v):
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+    a, e, b, c, f = dot(d1, d1), dot(d2, d2), dot(d1, d2), dot(d1, r), dot(d2, r)
     denom = a * e - b * b
     # Parallel segments (denom ~ 0): any s works; pick s = 0 as Ericson does.
     parallel = denom <= 1e-14 * a * e
-    s = torch.where(parallel, torch.zeros_like(a), ((b * f - c * e) / torch.where(parallel, 1.0, denom)))
-    s = s.clamp(0.0, 1.0)
+    s = torch.where(parallel, 0.0, (b * f - c * e) / torch.where(parallel, 1.0, denom)).clamp_(0.0, 1.0)
     t = (b * s + f) / e
     s = torch.where(t < 0.0, (-c / a).clamp(0.0, 1.0), torch.where(t > 1.0, ((b - c) / a).clamp(0.0, 1.0), s))
     t = t.clamp(0.0, 1.0)
-    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
-    return (diff * diff).sum(-1)
+    dist = 0.0
+    for k in range(3):
+        gap = (p1[k] + d1[k] * s) - (p2[k] + d2[k] * t)
+        dist = dist + gap * gap
+    return dist
 
 
 class CollisionChecker:
@@ -147,15 +169,18 @@ class VectorizedChecker(CollisionChecker):
     def check(self, theta: np.ndarray | torch.Tensor) -> np.ndarray:
         geo = self.geometry
         theta = torch.as_tensor(theta, dtype=torch.float64)
-        ends = geo.endpoints(theta)
+        start, end = geo.endpoint_components(theta)  # per coordinate (S, B)
         ground = torch.zeros(theta.shape[0], dtype=torch.bool)
         if len(geo.ground):
-            ground = (ends[:, geo.ground, :, 2] < geo.radius).flatten(1).any(1)
+            index = torch.as_tensor(geo.ground)
+            lowest = torch.minimum(start[2][index], end[2][index])
+            ground = (lowest < geo.radius).any(0)
         self_hit = torch.zeros_like(ground)
         if len(geo.pairs):
-            one, two = ends[:, geo.pairs[:, 0]], ends[:, geo.pairs[:, 1]]
-            dist_sq = segment_distance_sq(one[:, :, 0], one[:, :, 1], two[:, :, 0], two[:, :, 1])
-            self_hit = (dist_sq < (2.0 * geo.radius) ** 2).any(1)
+            one, two = torch.as_tensor(geo.pairs[:, 0]), torch.as_tensor(geo.pairs[:, 1])
+            dist_sq = segment_distance_sq_components([c[one] for c in start], [c[one] for c in end],
+                                                     [c[two] for c in start], [c[two] for c in end])
+            self_hit = (dist_sq < (2.0 * geo.radius) ** 2).any(0)
         out = torch.where(ground, GROUND, torch.where(self_hit, SELF, FREE))
         return out.to(torch.uint8).numpy()
 

@@ -38,7 +38,7 @@ from graphmatic_pl.data.distinct import DistinctFilter, joint_space_capacity
 from graphmatic_pl.data.storage import (
     MANIFEST,
     read_manifest,
-    samples_table,
+    samples_batch,
     sha256_file,
     write_json,
     write_parquet,
@@ -262,21 +262,15 @@ def sample_configuration(spec: GenerationSpec, plan: ConfigPlan, report: ReportF
     return ConfigSamples(plan=plan, theta=np.concatenate(kept)[: plan.samples], counts=counts)
 
 
-def _table(family: Family, parts: list[ConfigSamples]):
-    """The Arrow table of the samples of one or more configurations."""
-    ids, thetas, dh, poses = [], [], {k: [] for k in ("a", "d", "alpha", "theta_off")}, []
+def _record_batches(family: Family, parts: list[ConfigSamples], rows: int = 1 << 18):
+    """The samples of one or more configurations as Arrow record batches of at most ``rows`` rows."""
     for part in parts:
         table = family.dh_table(np.array(part.plan.lengths))
-        n = len(part.theta)
-        ids.append(np.full(n, part.plan.config_id))
-        thetas.append(part.theta)
-        for key in dh:
-            dh[key].append(np.broadcast_to(getattr(table, key), part.theta.shape))
-        for start in range(0, n, 1 << 18):  # bounded memory for 4x4 frames of every joint
-            theta = torch.from_numpy(part.theta[start:start + (1 << 18)])
-            poses.append(pose_from_matrix(dh_frames(theta, table)[:, -1]).numpy())
-    return samples_table(np.concatenate(ids), np.concatenate(thetas), {k: np.concatenate(v) for k, v in dh.items()},
-                         np.concatenate(poses) if poses else np.zeros((0, 10)))
+        for start in range(0, len(part.theta), rows):
+            theta = part.theta[start:start + rows]
+            pose = pose_from_matrix(dh_frames(torch.from_numpy(theta), table)[:, -1]).numpy()
+            dh = {key: np.broadcast_to(getattr(table, key), theta.shape) for key in ("a", "d", "alpha", "theta_off")}
+            yield samples_batch(np.full(len(theta), part.plan.config_id), theta, dh, pose)
 
 
 # --- running the tasks ------------------------------------------------------------------------------
@@ -303,7 +297,7 @@ def _run_config(spec: GenerationSpec, plan: ConfigPlan, folder: Path, report: Re
     """Sample one training / extrapolation configuration and write its file and sidecar."""
     samples = sample_configuration(spec, plan, report or _queue_report)
     path = folder / _config_file(plan.config_id)
-    write_parquet(_table(spec.family, [samples]), path)
+    write_parquet(_record_batches(spec.family, [samples]), path)
     sidecar = {"config_id": plan.config_id, "digest": spec.digest(), "counts": samples.counts,
                "file": path.name, "sha256": sha256_file(path)}
     write_json(sidecar, folder / f".{path.stem}.json")
@@ -434,7 +428,7 @@ def _generate(spec: GenerationSpec, plans: list[ConfigPlan], folder: Path, worke
     if val_todo:
         parts = [val_samples[p.config_id] for p in val_plans]
         path = folder / "validation.parquet"
-        write_parquet(_table(spec.family, parts), path)
+        write_parquet(_record_batches(spec.family, parts), path)
         counts = {k: sum(part.counts[k] for part in parts) for k in parts[0].counts}
         per_config = {str(part.plan.config_id): part.counts for part in parts}
         val_done = {"digest": digest, "file": path.name, "sha256": sha256_file(path), "counts": counts,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +23,7 @@ __all__ = [
     "POSE_COLUMNS",
     "JOINT_COLUMNS",
     "columns",
-    "samples_table",
+    "samples_batch",
     "write_atomic",
     "write_parquet",
     "write_json",
@@ -45,8 +45,9 @@ def columns(dof: int) -> list[str]:
     return ["config_id", *joint, *POSE_COLUMNS]
 
 
-def samples_table(config_id: np.ndarray, theta: np.ndarray, dh: dict[str, np.ndarray], pose: np.ndarray) -> pa.Table:
-    """Build the Arrow table of samples.
+def samples_batch(config_id: np.ndarray, theta: np.ndarray, dh: dict[str, np.ndarray],
+                  pose: np.ndarray) -> pa.RecordBatch:
+    """Build an Arrow record batch of samples.
 
     Args:
         config_id: (N,) configuration of every sample.
@@ -62,7 +63,7 @@ def samples_table(config_id: np.ndarray, theta: np.ndarray, dh: dict[str, np.nda
             data[f"{name}_{i + 1}"] = pa.array(np.ascontiguousarray(per_joint[name][:, i], dtype=np.float64))
     for k, name in enumerate(POSE_COLUMNS):
         data[name] = pa.array(np.ascontiguousarray(pose[:, k], dtype=np.float64))
-    return pa.table(data)
+    return pa.record_batch(data)
 
 
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
@@ -77,9 +78,34 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def write_parquet(table: pa.Table, path: Path) -> None:
-    """Write ``table`` to ``path`` atomically; same table, same bytes (no timestamps are stored)."""
-    write_atomic(path, lambda tmp: pq.write_table(table, tmp, compression="zstd", use_dictionary=False))
+def _constant_columns(names: list[str]) -> list[str]:
+    """Columns constant within a configuration: dictionary-encoded, they cost almost nothing."""
+    constant = ("a_", "d_", "alpha_", "theta_off_")
+    return [n for n in names if n == "config_id" or n.startswith(constant)]
+
+
+def write_parquet(batches: pa.Table | Iterable[pa.RecordBatch], path: Path) -> None:
+    """Write a table, or record batches streamed one row group each, to ``path`` atomically.
+
+    Same data, same bytes: no timestamps are stored. Streaming keeps the memory of a 2-million-row
+    configuration to one row group at a time.
+    """
+    if isinstance(batches, pa.Table):
+        batches = batches.to_batches()
+
+    def write(tmp: Path) -> None:
+        writer = None
+        try:
+            for batch in batches:
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, batch.schema, compression="zstd",
+                                              use_dictionary=_constant_columns(batch.schema.names))
+                writer.write_batch(batch)
+        finally:
+            if writer is not None:
+                writer.close()
+
+    write_atomic(path, write)
 
 
 def write_json(obj: Any, path: Path) -> None:

@@ -11,12 +11,13 @@ and the end-effector pose is :math:`T_0^n = A_1 A_2 \\cdots A_n`.
 
 from __future__ import annotations
 
+import numpy as np
 import pytorch_kinematics as pk
 import torch
 
 from graphmatic_pl.kinematics.family import DHTable
 
-__all__ = ["dh_matrices", "dh_frames", "dh_chain", "chain_frames"]
+__all__ = ["dh_matrices", "dh_frames", "dh_frame_components", "dh_chain", "chain_frames"]
 
 
 def dh_matrices(
@@ -51,12 +52,52 @@ def dh_matrices(
     return torch.stack(rows, dim=-1).reshape(*angle.shape, 4, 4)
 
 
+def dh_frame_components(theta: torch.Tensor, table: DHTable) -> list[tuple[list[torch.Tensor], list[torch.Tensor]]]:
+    """World poses T_0^i of the D-H frames i = 0..n as separate entries (structure of arrays).
+
+    The serial product is written out entry by entry on contiguous (B,) tensors: for millions of
+    samples this is several times faster than batched 4x4 matmuls of strided views.
+
+    Args:
+        theta: joint angles, shape (B, n), radians.
+        table: D-H rows of the configuration.
+
+    Returns:
+        For every frame i = 0..n a pair ``(R, p)``: ``R`` the 9 rotation entries row by row
+        (r00, r01, r02, r10, ...), ``p`` the 3 translation entries, each a (B,) tensor (frame 0 holds
+        Python floats 0 and 1, which broadcast).
+    """
+    one, zero = 1.0, 0.0
+    rot: list = [one, zero, zero, zero, one, zero, zero, zero, one]
+    pos: list = [zero, zero, zero]
+    frames = [(rot, pos)]
+    angle = theta + torch.as_tensor(table.theta_off, dtype=theta.dtype, device=theta.device)
+    cos, sin = torch.cos(angle), torch.sin(angle)
+    for i in range(table.dof):
+        ct, st = cos[:, i].contiguous(), sin[:, i].contiguous()
+        ca, sa = float(np.cos(table.alpha[i])), float(np.sin(table.alpha[i]))
+        a, d = float(table.a[i]), float(table.d[i])
+        # A_i = [[ct, -st ca, st sa, a ct], [st, ct ca, -ct sa, a st], [0, sa, ca, d]]
+        cols = ((ct, st, zero), (-st * ca, ct * ca, sa), (st * sa, -ct * sa, ca))
+        new_rot = []
+        for r in range(3):
+            r0, r1, r2 = rot[3 * r], rot[3 * r + 1], rot[3 * r + 2]
+            for c0, c1, c2 in cols:
+                new_rot.append(r0 * c0 + r1 * c1 + r2 * c2)
+        # p_i = p_(i-1) + R_(i-1) [a ct, a st, d]
+        lx, ly = a * ct, a * st
+        pos = [pos[r] + rot[3 * r] * lx + rot[3 * r + 1] * ly + rot[3 * r + 2] * d for r in range(3)]
+        rot = new_rot
+        frames.append((rot, pos))
+    return frames
+
+
 def dh_frames(theta: torch.Tensor, table: DHTable) -> torch.Tensor:
-    """World poses T_0^i of all D-H frames i = 0..n, by the serial product of :func:`dh_matrices`.
+    """World poses T_0^i of all D-H frames i = 0..n, by the serial product of the A_i.
 
     This is the same transform as ``dh_chain(table).forward_kinematics`` (the tests check it), but the
-    chain product of 4x4 matrices is about ten times faster than pytorch_kinematics' general tree
-    traversal, which matters when generating millions of samples.
+    serial product is about ten times faster than pytorch_kinematics' general tree traversal, which
+    matters when generating millions of samples.
 
     Args:
         theta: joint angles, shape (B, n), radians.
@@ -65,12 +106,15 @@ def dh_frames(theta: torch.Tensor, table: DHTable) -> torch.Tensor:
     Returns:
         (B, n + 1, 4, 4) tensor; entry 0 is the identity (base frame), entry n the end effector.
     """
-    as_t = lambda x: torch.as_tensor(x, dtype=theta.dtype, device=theta.device)  # noqa: E731
-    mats = dh_matrices(theta, as_t(table.a), as_t(table.d), as_t(table.alpha), as_t(table.theta_off))
-    frames = [torch.eye(4, dtype=theta.dtype, device=theta.device).expand(theta.shape[0], 4, 4)]
-    for i in range(table.dof):
-        frames.append(mats[:, 0] if i == 0 else frames[-1] @ mats[:, i])
-    return torch.stack(frames, dim=1)
+    size = theta.shape[0]
+    out = torch.zeros(size, table.dof + 1, 4, 4, dtype=theta.dtype, device=theta.device)
+    out[:, :, 3, 3] = 1.0
+    for i, (rot, pos) in enumerate(dh_frame_components(theta, table)):
+        for r in range(3):
+            for c in range(3):
+                out[:, i, r, c] = rot[3 * r + c]
+            out[:, i, r, 3] = pos[r]
+    return out
 
 
 def _tail_matrix(theta_off: float, d: float, a: float, alpha: float, dtype: torch.dtype) -> torch.Tensor:

@@ -46,7 +46,7 @@ def test_graph_of_a_sample_from_its_parquet_row(folder, connectivity):
         assert abs(data.x[i, 7].item() - row[f"theta_{i + 1}"]) <= math.radians(10) + 1e-6
         assert data.y[i].item() == pytest.approx(row[f"theta_{i + 1}"], abs=1e-6)
     # Edge i -> j carries the sender's twist alpha_i and link length U_i.
-    for (sender, receiver), attr in zip(data.edge_index.t().tolist(), data.edge_attr.tolist()):
+    for (sender, _receiver), attr in zip(data.edge_index.t().tolist(), data.edge_attr.tolist()):
         assert attr[0] == pytest.approx(row[f"alpha_{sender + 1}"], abs=1e-6)
         assert attr[1] == pytest.approx(conf["link_lengths"][sender], abs=1e-6)
     assert data.edge_index.shape[1] == (4 if connectivity == "neighbour" else 6)

@@ -115,7 +115,8 @@ def test_dtype_reaches_every_transform():
     chain = dh_chain(table, dtype=torch.float32)
     out = chain.forward_kinematics(torch.zeros(2, 3)).get_matrix()
     assert out.dtype == torch.float32
-    assert dh_chain(table).forward_kinematics(torch.zeros(2, 3, dtype=torch.float64)).get_matrix().dtype == torch.float64
+    out64 = dh_chain(table).forward_kinematics(torch.zeros(2, 3, dtype=torch.float64)).get_matrix()
+    assert out64.dtype == torch.float64
 
 
 def test_dh_matrices_per_joint():
