@@ -77,7 +77,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(f"error: {err}", file=sys.stderr)
         code = 2
     except Exception as err:
-        if type(err).__name__ != "ArgumentError":  # jsonargparse's and argparse's parse errors
+        # Parse errors (jsonargparse's ArgumentError) and Lightning's verdicts on a config that cannot run
+        # (MisconfigurationException) are the user's to fix: one line. Anything else is a bug: traceback.
+        if type(err).__name__ not in ("ArgumentError", "MisconfigurationException"):
             raise
         print(f"error: {' '.join(str(err).split())}", file=sys.stderr)
         code = 2

@@ -417,10 +417,17 @@ def _generate(spec: GenerationSpec, plans: list[ConfigPlan], folder: Path, worke
     val_samples: dict[int, ConfigSamples] = {}
     try:
         if workers == 1:
-            for plan in todo:
-                done[plan.config_id] = _run_config(spec, plan, folder, bar)
-            for plan in val_todo:
-                val_samples[plan.config_id] = _run_validation(spec, plan, bar)
+            # One torch thread, as in the pool's workers: the vectors are short and a second thread
+            # gains little on an idle machine but loses a lot when the other core is busy.
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                for plan in todo:
+                    done[plan.config_id] = _run_config(spec, plan, folder, bar)
+                for plan in val_todo:
+                    val_samples[plan.config_id] = _run_validation(spec, plan, bar)
+            finally:
+                torch.set_num_threads(threads)
         else:
             _run_pool(spec, todo, val_todo, folder, workers, bar, done, val_samples)
     finally:
@@ -443,28 +450,28 @@ def _generate(spec: GenerationSpec, plans: list[ConfigPlan], folder: Path, worke
 
 def _run_pool(spec, todo, val_todo, folder, workers, bar, done, val_samples) -> None:
     context = mp.get_context("spawn")  # fork after torch has started threads can deadlock
-    progress_queue = context.Manager().Queue()
-    with context.Pool(workers, initializer=_init_worker, initargs=(progress_queue,)) as pool:
-        # Largest tasks first, so the pool is not left waiting on one long configuration.
-        jobs = [(plan, pool.apply_async(_run_config, (spec, plan, folder))) for plan in todo]
-        jobs += [(plan, pool.apply_async(_run_validation, (spec, plan))) for plan in val_todo]
-        pending = list(jobs)
-        while pending:
-            try:
-                while True:
-                    bar(*progress_queue.get(timeout=0.1))
-            except queue_module.Empty:
-                pass
-            for plan, job in list(pending):
-                if job.ready():
+    # Largest tasks first, so the pool is not left waiting on one long configuration at the end.
+    tasks = sorted([(p, _run_config, (spec, p, folder)) for p in todo] +
+                   [(p, _run_validation, (spec, p)) for p in val_todo], key=lambda task: -task[0].samples)
+    with context.Manager() as manager:
+        progress_queue = manager.Queue()
+        with context.Pool(workers, initializer=_init_worker, initargs=(progress_queue,)) as pool:
+            pending = [(plan, pool.apply_async(fn, args)) for plan, fn, args in tasks]
+            while pending:
+                try:
+                    while True:
+                        bar(*progress_queue.get(timeout=0.1))
+                except queue_module.Empty:
+                    pass
+                for plan, job in [item for item in pending if item[1].ready()]:
                     result = job.get()  # re-raises a worker's error here
                     if plan.role == "validation":
                         val_samples[plan.config_id] = result
                     else:
                         done[plan.config_id] = result
                     pending.remove((plan, job))
-        while not progress_queue.empty():
-            bar(*progress_queue.get())
+            while not progress_queue.empty():
+                bar(*progress_queue.get())
 
 
 def _manifest(spec: GenerationSpec, plans: list[ConfigPlan], done: dict, val_done: dict | None) -> dict:

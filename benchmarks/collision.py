@@ -1,0 +1,136 @@
+"""Throughput of the two collision backends (python-fcl vs. batched torch) on the same candidates.
+
+The candidates are the generator's own: blocks of the candidate stream (``generate._candidates``) of
+the first configuration that ``plan_configurations`` draws for the family, checked block by block as
+the generator does. fcl checks every candidate once; the vectorized backend checks the same candidate
+set ``--repeats`` times (it is ~100x faster, so one pass is too short to time reliably) and its
+throughput is the candidates of one pass divided by the median time of a pass.
+
+Both run on one thread by default (``--threads 1``): fcl is single-threaded and the generator's pool
+workers set one torch thread each. With two torch threads on a two-core machine that is busy with
+anything else, torch's OpenMP barriers make the vectorized backend one to two orders of magnitude
+slower; ``--threads 2`` shows it.
+
+    python benchmarks/collision.py --family dof6 --samples 20000 --json collision.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from graphmatic_pl.data.collision import LinkGeometry, make_checker
+from graphmatic_pl.data.generate import BLOCK, GenerationSpec, _candidates, plan_configurations
+from graphmatic_pl.kinematics.family import load_family
+
+
+def cpu_model() -> str:
+    """The CPU model name from /proc/cpuinfo (Linux), else ``platform.processor()``."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def _blocks(spec: GenerationSpec, config_id: int, samples: int) -> list[np.ndarray]:
+    """The first ``samples`` candidates of a configuration's stream, as the generator's blocks."""
+    blocks = [_candidates(spec, config_id, b) for b in range(math.ceil(samples / BLOCK))]
+    theta = np.concatenate(blocks)[:samples]
+    return [theta[i:i + BLOCK] for i in range(0, samples, BLOCK)]
+
+
+def _time_pass(checker, blocks: list[np.ndarray]) -> tuple[float, np.ndarray]:
+    start = time.perf_counter()
+    out = [checker.check(block) for block in blocks]
+    return time.perf_counter() - start, np.concatenate(out)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--family", default="dof6", help="bundled family name or family YAML path")
+    parser.add_argument("--samples", type=int, default=20_000, help="candidates checked by both backends")
+    parser.add_argument("--repeats", type=int, default=20, help="passes of the vectorized backend")
+    parser.add_argument("--seed", type=int, default=0, help="generator seed the candidates come from")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads; 1 is how the generator's workers run (0: torch's default)")
+    parser.add_argument("--json", type=Path, default=None, help="write the figures to this JSON file")
+    args = parser.parse_args(argv)
+    if args.samples < 1 or args.repeats < 1:
+        parser.error("--samples and --repeats must be >= 1")
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+
+    family = load_family(args.family)
+    spec = GenerationSpec(family=family, samples_per_config=1, validation_samples=0, seed=args.seed)
+    plan = plan_configurations(spec)[0]
+    geometry = LinkGeometry.from_table(family.dh_table(np.array(plan.lengths)), family.link_radius)
+    blocks = _blocks(spec, plan.config_id, args.samples)
+
+    vectorized = make_checker(geometry, "vectorized")
+    fcl = make_checker(geometry, "fcl")
+    _time_pass(vectorized, blocks[:1])  # warm-up: first torch calls allocate and pick kernels
+    fcl.check(blocks[0][:100])
+
+    fcl_seconds, fcl_out = _time_pass(fcl, blocks)
+    vec_times, vec_out = [], None
+    for _ in range(args.repeats):
+        seconds, out = _time_pass(vectorized, blocks)
+        vec_times.append(seconds)
+        if vec_out is None:
+            vec_out = out
+        elif not np.array_equal(out, vec_out):
+            raise RuntimeError("the vectorized backend is not deterministic")
+    vec_seconds = statistics.median(vec_times)
+
+    fcl_per_s = args.samples / fcl_seconds
+    vectorized_per_s = args.samples / vec_seconds
+    counts = np.bincount(fcl_out, minlength=3)
+    result = {
+        "fcl_per_s": fcl_per_s,
+        "vectorized_per_s": vectorized_per_s,
+        "ratio": vectorized_per_s / fcl_per_s,
+        "agreement": float(np.mean(fcl_out == vec_out)),
+        "family": family.name,
+        "samples": args.samples,
+        "config_id": plan.config_id,
+        "link_lengths_m": list(plan.lengths),
+        "seed": args.seed,
+        "block": BLOCK,
+        "fcl_seconds": fcl_seconds,
+        "vectorized_repeats": args.repeats,
+        "vectorized_seconds_median": vec_seconds,
+        "vectorized_seconds_min": min(vec_times),
+        "vectorized_seconds_max": max(vec_times),
+        "fcl_outcomes": {"free": int(counts[0]), "ground": int(counts[1]), "self": int(counts[2])},
+        "torch_threads": torch.get_num_threads(),
+        "torch_version": torch.__version__,
+        "cpu_count": os.cpu_count(),
+        "processor": platform.processor(),
+        "cpu_model": cpu_model(),
+        "python": platform.python_version(),
+    }
+    print(f"{family.name}: fcl {fcl_per_s:,.0f}/s, vectorized {vectorized_per_s:,.0f}/s "
+          f"(x{result['ratio']:.0f}), agreement {result['agreement']:.6f} on {args.samples:,} candidates, "
+          f"{result['torch_threads']} torch threads")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
