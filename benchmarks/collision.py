@@ -33,16 +33,10 @@ from graphmatic_pl.data.collision import LinkGeometry, make_checker
 from graphmatic_pl.data.generate import BLOCK, GenerationSpec, _candidates, plan_configurations
 from graphmatic_pl.kinematics.family import load_family
 
-
-def cpu_model() -> str:
-    """The CPU model name from /proc/cpuinfo (Linux), else ``platform.processor()``."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
+try:
+    from benchmarks import _common
+except ImportError:  # run as a script: python benchmarks/<name>.py
+    import _common
 
 
 def _blocks(spec: GenerationSpec, config_id: int, samples: int) -> list[np.ndarray]:
@@ -120,7 +114,7 @@ def main(argv: list[str] | None = None) -> dict:
         "torch_version": torch.__version__,
         "cpu_count": os.cpu_count(),
         "processor": platform.processor(),
-        "cpu_model": cpu_model(),
+        "cpu_model": _common.cpu_model(),
         "python": platform.python_version(),
     }
     print(f"{family.name}: fcl {fcl_per_s:,.0f}/s, vectorized {vectorized_per_s:,.0f}/s "

@@ -38,6 +38,11 @@ import subprocess
 import sys
 import tempfile
 import time
+
+try:
+    from benchmarks import _common
+except ImportError:  # run as a script: python benchmarks/<name>.py
+    import _common
 from pathlib import Path
 
 try:
@@ -127,16 +132,6 @@ def run_generator(args: list[str], poll: float, log_dir: Path) -> dict:
     }
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -174,7 +169,7 @@ def main(argv: list[str] | None = None) -> dict:
         "rss_method": "psutil tree sum" if psutil is not None else "wait4 ru_maxrss (largest single process)",
         "rss_unit": "MiB (2^20 bytes)",
         "cpu_count": os.cpu_count(),
-        "cpu_model": _cpu_model(),
+        "cpu_model": _common.cpu_model(),
         "processor": platform.processor(),
         "python": platform.python_version(),
     }

@@ -27,3 +27,5 @@ trainer:
       init_args:
         logging_interval: epoch
     - class_path: graphmatic_pl.metrics.PoseMetrics
+      init_args:
+        every_n_epochs: 5   # pose errors of the early-stop split; loss and R² are logged every epoch

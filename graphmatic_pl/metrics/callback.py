@@ -82,13 +82,18 @@ class PoseMetrics(L.Callback):
     ``metrics.json`` to the run folder and logs the hyperparameters with the final metrics.
 
     Args:
-        on_early_stop: also compute the pose errors on the early-stop split after every validation
-            epoch (default: ``True``; R² and loss are logged by the module either way).
+        on_early_stop: also compute the pose errors on the early-stop split during ``fit``
+            (default: ``True``; R² and loss are logged by the module every epoch either way).
+        every_n_epochs: compute them on the early-stop split every this many epochs (default: ``1``);
+            forward kinematics of millions of samples costs seconds, comparable to a training epoch.
     """
 
-    def __init__(self, on_early_stop: bool = True) -> None:
+    def __init__(self, on_early_stop: bool = True, every_n_epochs: int = 1) -> None:
         super().__init__()
+        if every_n_epochs < 1:
+            raise ValueError(f"every_n_epochs must be >= 1, got {every_n_epochs}")
         self.on_early_stop = on_early_stop
+        self.every_n_epochs = every_n_epochs
         self._parts: list[dict[str, Tensor]] = []
         self.results: dict[str, dict[str, float]] = {}
 
@@ -110,8 +115,14 @@ class PoseMetrics(L.Callback):
     def on_test_epoch_start(self, trainer, pl_module) -> None:
         self._parts = []
 
+    def _early_stop_due(self, trainer) -> bool:
+        if not self.on_early_stop or trainer.sanity_checking:
+            return False
+        last = trainer.current_epoch + 1 >= (trainer.max_epochs or 0) > 0
+        return last or trainer.current_epoch % self.every_n_epochs == 0
+
     def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
-        if self.on_early_stop and not trainer.sanity_checking:
+        if self._early_stop_due(trainer):
             self._collect(outputs, batch)
 
     def on_test_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
@@ -144,7 +155,7 @@ class PoseMetrics(L.Callback):
                 pl_module.log(f"{split}/{key}", value, sync_dist=False, rank_zero_only=False)
 
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
-        if self.on_early_stop and not trainer.sanity_checking:
+        if self._early_stop_due(trainer):
             self._compute(trainer, pl_module, "early_stop")
 
     def on_test_epoch_end(self, trainer, pl_module) -> None:
