@@ -32,7 +32,7 @@ from torch_geometric.io import fs
 from graphmatic_pl.data.storage import MANIFEST, POSE_COLUMNS, read_manifest, read_samples
 from graphmatic_pl.errors import UserInputError
 
-__all__ = ["ManipulatorGraphs", "edge_template", "SPLIT_ROLES", "IndexLoaderDataset", "fast_loader"]
+__all__ = ["ManipulatorGraphs", "edge_template", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader"]
 
 Mode = Literal["de", "rg"]
 Connectivity = Literal["neighbour", "full"]
@@ -179,11 +179,30 @@ class ManipulatorGraphs(InMemoryDataset):
         n = store["theta"].shape[1]
         self.num_joints = n
         self.template = edge_template(n, self.connectivity)
-        off = tables["theta_off"].float()  # (C, n)
         sender = self.template[0]
         self._edge_table = torch.stack([tables["alpha"].float()[:, sender], tables["length"].float()[:, sender]],
                                        dim=-1)  # (C, E, 2)
-        self._theta_off = off
+        # Node features of every sample, built once: a batch is then one index_select, which is what keeps
+        # loading a small fraction of a training step (n x F x 4 bytes a sample, 192 B for 6 DOF RG).
+        size = store["theta"].shape[0]
+        x = torch.empty(size, n, self.num_node_features)
+        x[:, :, :6] = store["pose"][:, None, :6]
+        x[:, :, 6] = tables["theta_off"].float()[store["config_row"]]
+        if self.mode == "rg":
+            x[:, :, 7] = store["theta_ref"]
+        self._x = x
+        self._topology: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
+
+    def _batch_topology(self, size: int) -> tuple[Tensor, Tensor, Tensor]:
+        """``edge_index``, ``batch`` and ``ptr`` of a batch of ``size`` graphs, cached (shared, do not modify)."""
+        if size not in self._topology:
+            n = self.num_joints
+            offsets = torch.arange(size) * n
+            edge_index = (self.template[:, None, :] + offsets[None, :, None]).reshape(2, -1)
+            if len(self._topology) > 4:  # full batches and a few last-batch sizes
+                self._topology.clear()
+            self._topology[size] = (edge_index, torch.arange(size).repeat_interleave(n), torch.arange(size + 1) * n)
+        return self._topology[size]
 
     def len(self) -> int:
         return self.store["theta"].shape[0]
@@ -221,25 +240,18 @@ class ManipulatorGraphs(InMemoryDataset):
         index = torch.as_tensor(index, dtype=torch.long)
         size, n = len(index), self.num_joints
         store = self.store
-        pose = store["pose"][index]
-        rows = store["config_row"][index]
-        features = [pose[:, None, :6].expand(size, n, 6), self._theta_off[rows][..., None]]
-        if self.mode == "rg":
-            features.append(store["theta_ref"][index][..., None])
-        x = torch.cat(features, dim=-1).reshape(size * n, -1)
-        edges = self.template.shape[1]
-        offsets = torch.arange(size) * n
-        edge_index = (self.template[:, None, :] + offsets[None, :, None]).reshape(2, size * edges)
+        rows = store["config_row"].index_select(0, index)
+        edge_index, batch_vector, ptr = self._batch_topology(size)
         batch = Batch(
-            x=x,
+            x=self._x.index_select(0, index).reshape(size * n, -1),
             edge_index=edge_index,
-            edge_attr=self._edge_table[rows].reshape(size * edges, 2),
-            y=store["theta"][index].reshape(-1),
-            config_id=store["config_id"][index],
-            pose=pose,
+            edge_attr=self._edge_table.index_select(0, rows).reshape(-1, 2),
+            y=store["theta"].index_select(0, index).reshape(-1),
+            config_id=store["config_id"].index_select(0, index),
+            pose=store["pose"].index_select(0, index),
             sample=index,
-            batch=torch.arange(size).repeat_interleave(n),
-            ptr=torch.arange(size + 1) * n,
+            batch=batch_vector,
+            ptr=ptr,
         )
         batch._num_graphs = size
         return batch
@@ -255,22 +267,49 @@ class ManipulatorGraphs(InMemoryDataset):
 
 
 class IndexLoaderDataset(torch.utils.data.Dataset):
-    """Positions into ``indices``: a map-style dataset whose sampler Lightning may replace (DDP).
-
-    ``__getitems__`` lets the ``DataLoader`` fetch a whole batch of indices in one call.
-    """
+    """Positions into ``indices``: ``dataset[k]`` is ``indices[k]``, and a tensor of positions gives a tensor."""
 
     def __init__(self, indices: Tensor) -> None:
         self.indices = torch.as_tensor(indices, dtype=torch.long)
+        # The whole dataset in order (training on all samples, testing a split): positions are indices.
+        self._identity = bool(torch.equal(self.indices, torch.arange(len(self.indices))))
 
     def __len__(self) -> int:
         return len(self.indices)
 
-    def __getitem__(self, k: int) -> int:
+    def __getitem__(self, k: int | Tensor) -> int | Tensor:
+        if torch.is_tensor(k):
+            return k if self._identity else self.indices.index_select(0, k)
         return int(self.indices[k])
 
-    def __getitems__(self, ks: list[int]) -> Tensor:
-        return self.indices[torch.as_tensor(ks, dtype=torch.long)]
+
+class BatchIndexSampler(torch.utils.data.Sampler):
+    """Yields whole batches of positions as tensors: slices of one permutation per epoch.
+
+    No per-sample Python objects are made, so a batch of 5000 costs microseconds, not milliseconds.
+    Under DDP Lightning wraps a custom sampler in its ``DistributedSamplerWrapper``, which hands every rank
+    whole batches of this sampler; every rank draws the same permutation from the same seed.
+
+    Args:
+        size: number of positions.
+        batch_size: positions per batch.
+        shuffle: a new random permutation every epoch (else positions in order).
+        seed: seed of the permutations.
+        drop_last: drop the last, smaller batch.
+    """
+
+    def __init__(self, size: int, batch_size: int, shuffle: bool = False, seed: int = 0, drop_last: bool = False):
+        self.size, self.batch_size, self.shuffle, self.drop_last = size, batch_size, shuffle, drop_last
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def __len__(self) -> int:
+        full, rest = divmod(self.size, self.batch_size)
+        return full + (1 if rest and not self.drop_last else 0)
+
+    def __iter__(self):
+        order = torch.randperm(self.size, generator=self.generator) if self.shuffle else torch.arange(self.size)
+        for k in range(len(self)):
+            yield order[k * self.batch_size:(k + 1) * self.batch_size]
 
 
 class _FastCollate:
@@ -291,18 +330,15 @@ def fast_loader(
 ) -> torch.utils.data.DataLoader:
     """A ``DataLoader`` of fast batches of ``dataset[indices]`` (all samples by default).
 
-    It is a plain ``torch.utils.data.DataLoader``, so Lightning can swap in its distributed sampler; with
-    ``shuffle`` it reshuffles every epoch from a generator seeded with ``seed``.
+    It is a plain ``torch.utils.data.DataLoader`` whose sampler yields whole batches
+    (:class:`BatchIndexSampler`), so Lightning can distribute it over ranks; with ``shuffle`` it
+    reshuffles every epoch from a generator seeded with ``seed``.
     """
     indices = torch.arange(len(dataset)) if indices is None else torch.as_tensor(indices, dtype=torch.long)
-    generator = torch.Generator().manual_seed(seed) if shuffle else None
     return torch.utils.data.DataLoader(
         IndexLoaderDataset(indices),
-        batch_size=batch_size,
-        shuffle=shuffle,
-        drop_last=drop_last,
-        generator=generator,
+        batch_size=None,  # the sampler yields whole batches
+        sampler=BatchIndexSampler(len(indices), batch_size, shuffle=shuffle, seed=seed, drop_last=drop_last),
         collate_fn=_FastCollate(dataset),
         num_workers=0,  # a batch is a handful of tensor gathers: worker processes would only add IPC
     )
-

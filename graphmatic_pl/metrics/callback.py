@@ -132,9 +132,7 @@ class PoseMetrics(L.Callback):
         local = {k: torch.cat([p[k] for p in self._parts]) for k in self._parts[0]}
         self._parts = []
         if pl_module.trainer.world_size > 1:
-            # The distributed sampler gives every rank the same number of samples (padding with repeats),
-            # so all_gather sees equal shapes; repeats are dropped by sample index below.
-            local = {k: pl_module.all_gather(v).flatten(0, 1) for k, v in local.items()}
+            local = _gather_uneven(pl_module, local)
         order = torch.argsort(local["sample"], stable=True)
         local = {k: v[order] for k, v in local.items()}
         first = torch.ones(len(order), dtype=torch.bool, device=order.device)
@@ -184,6 +182,24 @@ class PoseMetrics(L.Callback):
             hparams = {**dict(pl_module.hparams), **{f"data.{k}": v for k, v in trainer.datamodule.hparams.items()}}
             logger.log_hyperparams(hparams, {f"hparam/{split}/{k}": v for k, v in metrics.items()})
         _log_figures(trainer, split, metrics)
+
+
+def _gather_uneven(pl_module, local: dict[str, Tensor]) -> dict[str, Tensor]:
+    """All ranks' rows, also when ranks hold different numbers of them (all_gather needs equal shapes).
+
+    Rows are padded to the largest count, gathered, and the padding dropped; samples that the distributed
+    sampler repeated on several ranks are dropped later, by sample index.
+    """
+    count = torch.tensor([len(local["sample"])], device=local["sample"].device)
+    counts = pl_module.all_gather(count).flatten().tolist()
+    most = max(counts)
+    out = {}
+    for key, value in local.items():
+        padded = value.new_zeros((most, *value.shape[1:]))
+        padded[: len(value)] = value
+        out[key] = pl_module.all_gather(padded)  # (world, most, ...)
+    keep = torch.cat([torch.arange(most) < c for c in counts]).to(local["sample"].device)
+    return {key: value.flatten(0, 1)[keep] for key, value in out.items()}
 
 
 def format_table(split: str, metrics: dict[str, float]) -> str:

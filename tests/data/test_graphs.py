@@ -6,7 +6,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from torch.utils.data import DistributedSampler
 from torch_geometric.data import Batch
 
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
@@ -108,17 +107,23 @@ def test_loader_covers_the_split_and_reshuffles(folder):
     assert torch.equal(again[0], epochs[0])
 
 
-def test_loader_under_a_distributed_sampler(folder):
+@pytest.mark.parametrize("shuffle", [False, True])
+def test_loader_under_lightnings_distributed_sampler(folder, shuffle):
+    from lightning.fabric.utilities.distributed import DistributedSamplerWrapper
+
     graphs = ManipulatorGraphs(folder, "train")
-    loader = fast_loader(graphs, torch.arange(301), batch_size=50)
+    loader = fast_loader(graphs, torch.arange(301), batch_size=50, shuffle=shuffle, seed=2)
     seen = []
-    for rank in range(2):
-        sampler = DistributedSampler(loader.dataset, num_replicas=2, rank=rank, shuffle=True, seed=0)
-        rank_loader = torch.utils.data.DataLoader(loader.dataset, batch_size=50, sampler=sampler,
-                                                  collate_fn=loader.collate_fn)
-        seen.append(torch.cat([b.sample for b in rank_loader]))
-    assert len(seen[0]) == len(seen[1]) == 151  # padded to equal shares
-    assert set(torch.cat(seen).tolist()) == set(range(301))
+    for rank in range(2):  # what Lightning does to a custom sampler under DDP, one rank at a time
+        twin = fast_loader(graphs, torch.arange(301), batch_size=50, shuffle=shuffle, seed=2)
+        sampler = DistributedSamplerWrapper(twin.sampler, num_replicas=2, rank=rank, shuffle=False)
+        rank_loader = torch.utils.data.DataLoader(twin.dataset, batch_size=None, sampler=sampler,
+                                                  collate_fn=twin.collate_fn)
+        seen.append([b.sample for b in rank_loader])
+    assert len(seen[0]) == len(seen[1]) == 4  # 7 batches, padded to 4 per rank with one repeated batch
+    everything = torch.cat([torch.cat(s) for s in seen])
+    assert set(everything.tolist()) == set(range(301))
+    assert len(loader) == 7
 
 
 def test_bad_split_and_missing_dataset(tmp_path, folder):
