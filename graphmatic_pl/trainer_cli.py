@@ -70,6 +70,18 @@ def _rewrite(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def _same(key: str, saved, current) -> bool:
+    """Whether a checkpoint's data setting matches; families compare by D-H table, not by how they are named."""
+    if key != "family" or saved == current:
+        return saved == current
+    from graphmatic_pl.kinematics.family import load_family
+
+    try:
+        return load_family(saved).digest() == load_family(current).digest()
+    except UserInputError:
+        return False
+
+
 class GraphMaticCLI(LightningCLI):
     """LightningCLI with GraphMatic's links, config lookup, checkpoint checks and ``--test_after_fit``."""
 
@@ -93,8 +105,13 @@ class GraphMaticCLI(LightningCLI):
     def _check_checkpoint(self, config) -> None:
         """Refuse, before anything is built, a checkpoint that is missing or of another family or model."""
         ckpt = config.get("ckpt_path")
-        if not ckpt or ckpt in ("best", "last"):
+        if not ckpt:
             return
+        if ckpt in ("best", "last", "hpc", "registry"):
+            if self.config.get("subcommand") == "fit":
+                return
+            raise UserInputError(f"--ckpt_path {ckpt}: names a checkpoint of the current fit only; "
+                                 "pass the path of a checkpoint file")
         path = Path(ckpt)
         if not path.is_file():
             raise UserInputError(f"--ckpt_path '{ckpt}' does not exist")
@@ -107,7 +124,7 @@ class GraphMaticCLI(LightningCLI):
             raise UserInputError(f"--ckpt_path '{ckpt}' is not a Lightning checkpoint")
         # The model's sizes need no check: LightningCLI takes them from the checkpoint. The data's do.
         for key in ("family", "mode", "connectivity"):
-            if key in saved_data and saved_data[key] != config.data[key]:
+            if key in saved_data and not _same(key, saved_data[key], config.data[key]):
                 raise UserInputError(f"--ckpt_path '{ckpt}' was trained with data.{key}={saved_data[key]}, "
                                      f"but this run has data.{key}={config.data[key]}")
 
@@ -115,7 +132,7 @@ class GraphMaticCLI(LightningCLI):
         # LightningCLI reads the checkpoint here to take the model's hyperparameters from it; a missing,
         # corrupted or incompatible file is refused first, as one line.
         subcommand = self.config.get("subcommand")
-        if subcommand in ("validate", "test", "predict"):
+        if subcommand in SUBCOMMANDS:
             self._check_checkpoint(self.config[subcommand])
         super()._parse_ckpt_path()
 

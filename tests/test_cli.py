@@ -30,7 +30,9 @@ def tiny(tmp: Path, *extra: str) -> list[str]:
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("cli")
-    cli_main(["fit", *tiny(tmp)])
+    with pytest.MonkeyPatch.context() as patch:  # module scope: the autouse fixture is not active yet
+        patch.setattr(sys, "argv", ["graphmatic_pl"])
+        cli_main(["fit", *tiny(tmp)])
     run = tmp / "runs" / "quickstart" / "version_0"
     return tmp, run
 
@@ -121,6 +123,10 @@ def test_bad_inputs(trained, capsys, tmp_path):
         (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.mode=de")], "trained with data.mode=rg"),
         (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.family=dof5")], "trained with data.family=dof3"),
         (["test", *tiny(tmp, "--ckpt_path=missing.ckpt")], "--ckpt_path 'missing.ckpt' does not exist"),
+        (["fit", *tiny(tmp, "--ckpt_path=missing.ckpt")], "--ckpt_path 'missing.ckpt' does not exist"),
+        (["fit", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.mode=de")], "trained with data.mode=rg"),
+        (["test", *tiny(tmp, "--ckpt_path=best")], "--ckpt_path best: names a checkpoint of the current fit"),
+        (["fit", *tiny(tmp, "--trainer.max_epochs=-1")], "the one-cycle schedule needs a finite number"),
         (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.validation_samples=0", "--split=validation")],
          "split 'validation': this dataset has none"),
     ]
@@ -146,19 +152,20 @@ def test_ddp_runs_the_same_config_and_reports_whole_split_metrics(trained):
                          capture_output=True, text=True, timeout=600)
     assert fit.returncode == 0, fit.stderr[-3000:]
     assert (tmp / "runs" / "ddp_fit" / "version_0" / "checkpoints" / "last.ckpt").is_file()
-    single = subprocess.run([*base, "test", *tiny(tmp, f"--ckpt_path={ckpt}", "--split=validation",
+    uneven = ["--data.validation_samples=61", "--data.eval_batch_size=16"]
+    single = subprocess.run([*base, "test", *tiny(tmp, f"--ckpt_path={ckpt}", "--split=validation", *uneven,
                                                   "--trainer.logger.init_args.name=single")],
                             capture_output=True, text=True, timeout=600)
     assert single.returncode == 0, single.stderr[-3000:]
-    # 60 validation samples over 2 ranks in batches of 128 * 4: the sampler pads nothing here, so use 61 to
-    # force padding of one repeated sample.
-    multi = subprocess.run([*base, "test", *tiny(tmp, f"--ckpt_path={ckpt}", "--split=validation",
+    # 61 samples in batches of 16 (16, 16, 16, 13) over 2 ranks: uneven shares, and the distributed sampler
+    # repeats a batch to even out the count; the metrics must still be those of the 61 samples.
+    multi = subprocess.run([*base, "test", *tiny(tmp, f"--ckpt_path={ckpt}", "--split=validation", *uneven,
                                                  "--trainer.logger.init_args.name=multi", *ddp)],
                            capture_output=True, text=True, timeout=600)
     assert multi.returncode == 0, multi.stderr[-3000:]
     one = json.loads((tmp / "runs" / "single" / "version_0" / "metrics.json").read_text())["validation"]
     two = json.loads((tmp / "runs" / "multi" / "version_0" / "metrics.json").read_text())["validation"]
-    assert one["samples"] == two["samples"] == 60
+    assert one["samples"] == two["samples"] == 61
     assert one.keys() == two.keys()
     for key in one:
         assert two[key] == pytest.approx(one[key], rel=1e-5, abs=1e-6), key

@@ -16,6 +16,9 @@ from scipy.spatial import cKDTree
 
 __all__ = ["DistinctFilter", "joint_space_capacity", "circular_linf"]
 
+#: Candidates per run when a batch is crowded (see :meth:`DistinctFilter.add`).
+_RUN = 1024
+
 
 def circular_linf(x: np.ndarray, y: np.ndarray, period: np.ndarray) -> np.ndarray:
     """L-inf distance of (..., n) angle arrays with per-dimension ``period`` (``inf``: no wrap-around)."""
@@ -24,23 +27,18 @@ def circular_linf(x: np.ndarray, y: np.ndarray, period: np.ndarray) -> np.ndarra
     return wrapped.max(axis=-1)
 
 
-def joint_space_capacity(widths_deg: np.ndarray, periodic: np.ndarray, threshold_deg: float = 1.0) -> float:
-    """Upper bound on the number of samples that are pairwise more than ``threshold_deg`` apart (L-inf).
+def joint_space_capacity(widths_deg: np.ndarray, periodic: np.ndarray, threshold_deg: float = 1.0) -> int:
+    """An upper bound on the number of samples pairwise more than ``threshold_deg`` apart (L-inf).
 
-    Per joint, a circle of ``w`` degrees holds at most ceil(w / t) - 1 points more than t apart when
-    ``w / t`` is a whole number, else floor(w / t); an interval of ``w`` degrees holds ceil(w / t)
-    points (one when the joint is fixed). The L-inf packing of the box is the product.
+    Open cubes of side t = ``threshold_deg`` around such samples are disjoint. On a full-turn joint of
+    w degrees they fit in a circle of w, on an interval joint in w + t (half a cube may stick out at
+    each end), so N t^n < prod(L_i): N <= ceil(prod(L_i) / t^n) - 1. A necessary condition only: random
+    sequential sampling jams well below it, which the generator detects while sampling.
     """
-    total = 1.0
+    volume = 1.0
     for width, wraps in zip(np.asarray(widths_deg, dtype=float), np.asarray(periodic, dtype=bool)):
-        ratio = width / threshold_deg
-        if wraps:
-            whole = abs(ratio - round(ratio)) < 1e-9
-            per_joint = round(ratio) - 1 if whole else math.floor(ratio)
-        else:
-            per_joint = max(math.ceil(ratio - 1e-9), 1)
-        total *= max(per_joint, 1)
-    return total
+        volume *= (width if wraps else width + threshold_deg) / threshold_deg
+    return max(math.ceil(volume) - 1, 1)
 
 
 class DistinctFilter:
@@ -96,6 +94,7 @@ class DistinctFilter:
         Returns:
             (B,) bool mask of the accepted candidates.
         """
+        theta_deg = np.asarray(theta_deg, dtype=np.float64)
         x = self._to_box(theta_deg)
         keep = np.ones(len(x), dtype=bool)
         if len(x) == 0:
@@ -105,16 +104,27 @@ class DistinctFilter:
         for tree in self._trees:
             dist, _ = tree.query(x, k=1, p=np.inf, distance_upper_bound=bound, workers=self.workers)
             keep &= ~(dist <= self.threshold)
-        batch_tree = self._tree(x)
-        if len(x) > 1:
-            dist, _ = batch_tree.query(x, k=2, p=np.inf, distance_upper_bound=bound, workers=self.workers)
+        alive = np.flatnonzero(keep)  # only these can still clash with each other
+        if len(alive) > 1:
+            sub = x[alive]
+            tree = self._tree(sub)
+            dist, _ = tree.query(sub, k=2, p=np.inf, distance_upper_bound=bound, workers=self.workers)
             close = np.flatnonzero(dist[:, 1] <= self.threshold)
+            if len(alive) > _RUN and len(close) > 0.25 * len(alive):
+                # A crowded joint space: nearly every candidate neighbours many others, and resolving the
+                # pairs is quadratic. Shorter runs, each checked against the samples the runs before it
+                # accepted, give the same answer for the cost of a few more tree queries.
+                return np.concatenate([self.add(theta_deg[i : i + _RUN]) for i in range(0, len(x), _RUN)])
             if len(close):
-                self._resolve_within(x, batch_tree, close, keep)
-        if keep.all():
-            self._push(batch_tree, len(x))
-        elif keep.any():
-            self._push(self._tree(x[keep]), int(keep.sum()))
+                sub_keep = np.ones(len(alive), dtype=bool)
+                self._resolve_within(sub, tree, close, sub_keep)
+                keep[alive] = sub_keep
+            if keep[alive].all():
+                self._push(tree, len(alive))
+            else:
+                self._push(self._tree(x[keep]), int(keep.sum()))
+        elif len(alive) == 1:
+            self._push(self._tree(x[alive]), 1)
         return keep
 
     def _resolve_within(self, x: np.ndarray, tree: cKDTree, close: np.ndarray, keep: np.ndarray) -> None:

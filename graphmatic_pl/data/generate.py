@@ -23,6 +23,7 @@ import multiprocessing as mp
 import os
 import queue as queue_module
 import shutil
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -56,7 +57,8 @@ BLOCK = 16_384
 FORMAT_VERSION = 1
 DUPLICATE = 3  # status code of a collision-free candidate rejected by the distinctness rule
 _MAX_CHUNK_BLOCKS = 128
-_STALL_CANDIDATES = 2_000_000
+_STALL_CANDIDATES = 2_000_000  # window of the stall rule
+_STALL_RATE = 1e-4  # fewer accepted per candidate than this over a window: the space is full
 _LINK_TRIES = 100_000
 ReportFn = Callable[[str, int], None]
 
@@ -76,25 +78,25 @@ class GenerationSpec:
     def validate(self) -> None:
         """Raise :class:`UserInputError` for a request that cannot be generated."""
         if self.samples_per_config < 1:
-            raise UserInputError(f"--samples-per-config {self.samples_per_config}: expected a count >= 1")
+            raise UserInputError(f"samples per configuration {self.samples_per_config}: expected a count >= 1")
         if self.configs < 2:
-            raise UserInputError(f"--configs {self.configs}: expected >= 2 (one extrapolation configuration "
+            raise UserInputError(f"configurations {self.configs}: expected >= 2 (one extrapolation configuration "
                                  "and at least one training configuration)")
         if self.validation_samples < 0:
-            raise UserInputError(f"--validation-samples {self.validation_samples}: expected a count >= 0")
+            raise UserInputError(f"validation samples {self.validation_samples}: expected a count >= 0")
         if self.validation_samples and self.validation_configs < 1:
-            raise UserInputError(f"--validation-configs {self.validation_configs}: expected >= 1")
+            raise UserInputError(f"validation configurations {self.validation_configs}: expected >= 1")
         if self.seed < 0:
-            raise UserInputError(f"--seed {self.seed}: expected an integer >= 0")
+            raise UserInputError(f"seed {self.seed}: expected an integer >= 0")
         if self.collision not in BACKENDS:
-            raise UserInputError(f"--collision {self.collision}: expected one of {', '.join(BACKENDS)}")
+            raise UserInputError(f"collision backend {self.collision!r}: expected one of {', '.join(BACKENDS)}")
         widths = np.degrees([j.theta_range[1] - j.theta_range[0] for j in self.family.joints])
         capacity = joint_space_capacity(widths, [j.is_periodic for j in self.family.joints])
         largest = max(self.samples_per_config, math.ceil(self.validation_samples / max(self.validation_configs, 1)))
         if largest > capacity:
             raise UserInputError(
-                f"{largest} samples per configuration: the joint space of family '{self.family.name}' holds "
-                f"at most {int(capacity)} samples more than 1 degree apart"
+                f"{largest} samples per configuration: the joint space of family '{self.family.name}' cannot "
+                f"hold more than {int(capacity)} samples more than 1 degree apart"
             )
 
     def content(self) -> dict[str, Any]:
@@ -211,9 +213,10 @@ def sample_configuration(spec: GenerationSpec, plan: ConfigPlan, report: ReportF
     width_deg = np.degrees([j.theta_range[1] - j.theta_range[0] for j in joints])
     distinct = DistinctFilter(low_deg, width_deg, periodic)
 
-    statuses: list[np.ndarray] = []
+    tally = np.zeros(4, dtype=np.int64)  # candidates by status, up to the last accepted sample
     kept: list[np.ndarray] = []
     accepted, block = 0, 0
+    window_candidates = window_accepted = 0
     while accepted < plan.samples:
         if block == 0:
             n_blocks = 1
@@ -235,31 +238,36 @@ def sample_configuration(spec: GenerationSpec, plan: ConfigPlan, report: ReportF
         keep = distinct.add(np.degrees(free))
         status[np.flatnonzero(status == FREE)[~keep]] = DUPLICATE
         report("duplicate", -int((~keep).sum()))
-        statuses.append(status)
+        new = int(keep.sum())
+        if accepted + new >= plan.samples:
+            # The stream ends at the last sample needed: count and keep nothing after it.
+            need = plan.samples - accepted
+            cutoff = int(np.flatnonzero(status == FREE)[need - 1]) + 1
+            tally += np.bincount(status[:cutoff], minlength=4)
+            kept.append(free[keep][:need])
+            report("unused", -(new - need))
+            break
+        tally += np.bincount(status, minlength=4)
         kept.append(free[keep])
-        accepted += int(keep.sum())
-        if not keep.any() and len(status) >= _STALL_CANDIDATES:
-            raise UserInputError(
-                f"configuration {plan.config_id}: no new sample accepted among {len(status)} candidates after "
-                f"{accepted} accepted; the joint space cannot hold {plan.samples} collision-free samples "
-                "more than 1 degree apart"
-            )
-        if block * BLOCK > 1000 * plan.samples + 10 * _STALL_CANDIDATES:
-            raise UserInputError(
-                f"configuration {plan.config_id}: only {accepted} of {plan.samples} samples accepted after "
-                f"{block * BLOCK} candidates; ask for fewer --samples-per-config"
-            )
-    stream = np.concatenate(statuses)
-    cutoff = int(np.flatnonzero(stream == FREE)[plan.samples - 1]) + 1
-    report("unused", -int(accepted - plan.samples))
-    tally = np.bincount(stream[:cutoff], minlength=4)
+        accepted += new
+        window_candidates += len(status)
+        window_accepted += new
+        if window_candidates >= _STALL_CANDIDATES:
+            # Random sequential sampling jams well below the packing bound: stop when it has.
+            if window_accepted < _STALL_RATE * window_candidates:
+                raise UserInputError(
+                    f"configuration {plan.config_id}: only {window_accepted} samples accepted among the last "
+                    f"{window_candidates} candidates after {accepted} accepted; the joint space cannot hold "
+                    f"{plan.samples} collision-free samples more than 1 degree apart: ask for fewer samples"
+                )
+            window_candidates = window_accepted = 0
     counts = {
         "accepted": int(tally[FREE]),
         "rejected_ground": int(tally[GROUND]),
         "rejected_self_collision": int(tally[SELF]),
         "rejected_duplicate": int(tally[DUPLICATE]),
     }
-    return ConfigSamples(plan=plan, theta=np.concatenate(kept)[: plan.samples], counts=counts)
+    return ConfigSamples(plan=plan, theta=np.concatenate(kept), counts=counts)
 
 
 def _record_batches(family: Family, parts: list[ConfigSamples], rows: int = 1 << 18):
@@ -282,6 +290,8 @@ def _init_worker(progress_queue: Any) -> None:
     global _worker_queue
     _worker_queue = progress_queue
     torch.set_num_threads(1)
+    # Ctrl-C is the parent's to handle (it stops the pool); workers would each print a traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _queue_report(kind: str, count: int) -> None:
@@ -387,7 +397,10 @@ def generate_dataset(spec: GenerationSpec, root: str | Path, workers: int = 1, p
                 print(f"dataset complete: {folder}")
             return folder
         except UserInputError:
-            (folder / MANIFEST).unlink()  # a damaged dataset is rebuilt, keeping the intact files
+            try:
+                (folder / MANIFEST).unlink()  # a damaged dataset is rebuilt, keeping the intact files
+            except OSError as err:
+                raise UserInputError(f"dataset '{folder}' is damaged and cannot be repaired ({err})") from None
     plans = plan_configurations(spec)
     created = not folder.exists()
     _check_writable(root)

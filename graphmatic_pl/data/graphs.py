@@ -32,7 +32,9 @@ from torch_geometric.io import fs
 from graphmatic_pl.data.storage import MANIFEST, POSE_COLUMNS, read_manifest, read_samples
 from graphmatic_pl.errors import UserInputError
 
-__all__ = ["ManipulatorGraphs", "edge_template", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader"]
+__all__ = [
+    "ManipulatorGraphs", "edge_template", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader",
+]
 
 Mode = Literal["de", "rg"]
 Connectivity = Literal["neighbour", "full"]

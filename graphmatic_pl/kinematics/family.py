@@ -67,7 +67,8 @@ class JointSpec:
     def is_periodic(self) -> bool:
         """Whether the joint turns a full circle, so that its angle wraps around."""
         lo, hi = self.theta_range
-        return abs((hi - lo) - _TWO_PI) < 1e-9
+        # 1e-6 rad: a file in radians with 6.283185 means a full turn.
+        return abs((hi - lo) - _TWO_PI) < 1e-6
 
 
 @dataclass(frozen=True)
@@ -184,7 +185,10 @@ def load_family(name_or_path: str | Path) -> Family:
             )
         if not path.is_file():
             raise UserInputError(f"family file '{text_name}' does not exist")
-        source, text = text_name, path.read_text()
+        try:
+            source, text = text_name, path.read_text()
+        except (OSError, UnicodeDecodeError) as err:
+            raise UserInputError(f"family file '{text_name}' is not a readable text file ({err})") from None
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as err:
@@ -246,7 +250,7 @@ def _parse_family(raw: Any, source: str) -> Family:
             raise fail(where, f"exactly the keys {sorted(_JOINT_KEYS)}", sorted(row))
         theta = value_range(row["theta"], f"{where}.theta")
         width = (theta[1] - theta[0]) * to_rad
-        if not 0 < width <= _TWO_PI + 1e-9:
+        if not 0 < width <= _TWO_PI + 1e-6:
             raise fail(f"{where}.theta", "[min, max] with 0 < max - min <= one full turn", row["theta"])
         length = row["length"]
         if length not in ("a", "d"):

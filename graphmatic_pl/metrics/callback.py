@@ -11,6 +11,7 @@ import torch
 from torch import Tensor
 from torchmetrics.functional import r2_score
 
+from graphmatic_pl.data.storage import write_json
 from graphmatic_pl.kinematics.dh import dh_chain
 from graphmatic_pl.kinematics.family import DHTable
 from graphmatic_pl.kinematics.pose import pose_from_matrix
@@ -173,9 +174,13 @@ class PoseMetrics(L.Callback):
         print(format_table(split, metrics))
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / "metrics.json"
-        existing = json.loads(path.read_text()) if path.is_file() else {}
+        try:
+            existing = json.loads(path.read_text()) if path.is_file() else {}
+        except (OSError, json.JSONDecodeError):
+            existing = {}  # a damaged file from an earlier run is replaced
+        existing = existing if isinstance(existing, dict) else {}
         existing[split] = metrics
-        path.write_text(json.dumps(existing, indent=2, sort_keys=True) + "\n")
+        write_json(existing, path)
         print(f"metrics written to {path}")
         logger = trainer.logger
         if logger is not None and hasattr(logger, "log_hyperparams"):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import lightning as L
 import torch
 import torch.nn.functional as F
@@ -9,6 +11,7 @@ from torch import Tensor
 from torch_geometric.data import Batch
 from torchmetrics.regression import R2Score
 
+from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GraphMaticConv
 
 __all__ = ["GraphMaticModule"]
@@ -77,9 +80,13 @@ class GraphMaticModule(L.LightningModule):
                 "theta": pred.reshape(batch.num_graphs, -1)}
 
     def configure_optimizers(self):
+        steps = self.trainer.estimated_stepping_batches
+        if not math.isfinite(steps):
+            raise UserInputError("trainer.max_epochs / trainer.max_steps: the one-cycle schedule needs a finite "
+                                 "number of steps; set max_epochs or max_steps")
         optimizer = torch.optim.AdamW(self.parameters(), lr=self.hparams.max_lr,
                                       weight_decay=self.hparams.weight_decay)
         scheduler = torch.optim.lr_scheduler.OneCycleLR(
-            optimizer, max_lr=self.hparams.max_lr, total_steps=max(int(self.trainer.estimated_stepping_batches), 1),
+            optimizer, max_lr=self.hparams.max_lr, total_steps=max(int(steps), 1),
             pct_start=self.hparams.pct_start)
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}

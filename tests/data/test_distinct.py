@@ -70,9 +70,16 @@ def test_mixed_joints_match_reference():
     np.testing.assert_array_equal(got, reference(theta, np.array([360.0, np.inf])))
 
 
-def test_capacity():
-    assert joint_space_capacity([360.0], [True]) == 359  # 360 points 1 degree apart are not > 1 apart
-    assert joint_space_capacity([360.0] * 3, [True] * 3) == 359**3
-    assert joint_space_capacity([10.0], [False]) == 10
+def test_capacity_is_an_upper_bound():
+    # Volume bound: cubes of side 1 around the samples are disjoint.
+    assert joint_space_capacity([360.0], [True]) == 359
+    assert joint_space_capacity([360.0] * 3, [True] * 3) == 360**3 - 1
+    assert joint_space_capacity([10.0], [False]) == 10  # 11 unit cubes fit in [-0.5, 10.5], strictly fewer
     assert joint_space_capacity([10.5], [False]) == 11
-    assert joint_space_capacity([0.0, 360.0], [False, True]) == 359
+    # A lattice on the 2-torus beats 359 x 359 = 128,881: the bound must allow it.
+    n = 129_239
+    k = np.arange(n)
+    points = np.stack([k * 360.0 / n, np.mod(359 * k * 360.0 / n, 360.0)], axis=1)
+    f = full_circle(2)
+    assert f.add(points).all()
+    assert joint_space_capacity([360.0, 360.0], [True, True]) >= n

@@ -198,10 +198,13 @@ def test_bad_inputs(tmp_path, capsys):
     bad.write_text("joints:\n  - {theta: [0, 6.28], theta_off: 0, a: 0, d: 0, alpha: 0, length: d}\n")
     expect_error(capsys, ["--family", str(bad), *base], "link length > 0")
     expect_error(capsys, ["--family", "dof3", "--root", str(root), "--samples-per-config", "50000000"],
-                 "holds at most 46268279 samples")
+                 "cannot hold more than 46655999 samples")
     expect_error(capsys, ["--family", "dof3", "--root", str(root), "--samples-per-config", "0"],
-                 "--samples-per-config 0")
-    expect_error(capsys, ["--family", "dof3", *base, "--configs", "1"], "--configs 1")
+                 "samples per configuration 0")
+    expect_error(capsys, ["--family", "dof3", *base, "--configs", "1"], "configurations 1: expected >= 2")
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(b"\xff\xfe\x00joints")
+    expect_error(capsys, ["--family", str(binary), *base], "is not a readable text file")
     expect_error(capsys, ["--family", "dof3", *base, "--collision", "bullet"], "invalid choice: 'bullet'")
     expect_error(capsys, ["--family", "dof3", *base, "--samples-per-config", "many"], "invalid int value")
     blocker = tmp_path / "a_file"
@@ -211,15 +214,18 @@ def test_bad_inputs(tmp_path, capsys):
     assert not root.exists()
 
 
-def test_impossible_count_for_a_small_joint_space(tmp_path, capsys):
-    # Two joints of 3 degrees: at most 3 x 3 = 9 samples more than 1 degree apart.
+def test_impossible_counts_for_a_small_joint_space(tmp_path, capsys):
+    # Two joints of 3 degrees: the volume bound allows 15 samples more than 1 degree apart; in fact only
+    # 3 x 3 = 9 fit, which the generator finds out while sampling (the stall rule).
     fam = tmp_path / "tiny.yaml"
     fam.write_text("units: {length: m, angle: deg}\njoints:\n"
                    "  - {theta: [0, 3], theta_off: 0, a: 0, d: 0.5, alpha: 90, length: d}\n"
                    "  - {theta: [0, 3], theta_off: 0, a: 0.3, d: 0, alpha: 0, length: a}\n")
-    expect_error(capsys, ["--family", str(fam), "--root", str(tmp_path / "r"), "--samples-per-config", "10",
-                          "--validation-samples", "0"], "holds at most 9 samples")
+    common = ["--family", str(fam), "--root", str(tmp_path / "r"), "--validation-samples", "0", "--quiet"]
+    expect_error(capsys, [*common, "--samples-per-config", "16"], "cannot hold more than 15 samples")
     assert not (tmp_path / "r").exists()
+    expect_error(capsys, [*common, "--samples-per-config", "10"], "cannot hold 10 collision-free samples")
+    assert not list((tmp_path / "r").iterdir())
 
 
 def test_cli_prints_summary(tmp_path):
