@@ -167,10 +167,9 @@ class ManipulatorGraphs(InMemoryDataset):
             "theta_off": torch.tensor([c["dh"]["theta_off"] for c in confs], dtype=torch.float64),
             "length": torch.tensor([c["link_lengths"] for c in confs], dtype=torch.float64),
         }
-        size = len(theta)
-        slices = {key: torch.arange(size + 1) for key in store}
-        # What InMemoryDataset.save writes, built from whole tensors instead of millions of Data objects.
-        fs.torch_save((store, slices, dict, tables), self.processed_paths[0])
+        # InMemoryDataset.save's layout (data, slices, class) plus the configuration tables, built from whole
+        # tensors instead of millions of Data objects. No slices: every graph is one row of each tensor.
+        fs.torch_save((store, {}, dict, tables), self.processed_paths[0])
 
     def load(self, path: str, data_cls: type = Data) -> None:
         out = fs.torch_load(path)

@@ -168,7 +168,7 @@ def test_resume_after_kill_9(tmp_path):
     finished = [p.name for p in folder.glob("config_*.parquet")]
     for name in finished:  # a file with its final name is always complete
         pd.read_parquet(folder / name)
-    resumed = run_cli(*args, "--root", str(root))
+    resumed = run_cli(*args, "--root", str(root), "--workers", "2")  # another worker count, same files
     assert resumed.returncode == 0, resumed.stderr
     assert digests(folder) == digests(ref_folder)
     assert not list(folder.glob(".*.tmp-*"))
