@@ -17,7 +17,6 @@ slower; ``--threads 2`` shows it.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -120,9 +119,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{family.name}: fcl {fcl_per_s:,.0f}/s, vectorized {vectorized_per_s:,.0f}/s "
           f"(x{result['ratio']:.0f}), agreement {result['agreement']:.6f} on {args.samples:,} candidates, "
           f"{result['torch_threads']} torch threads")
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    _common.write_json(args.json, result)
     return result
 
 

@@ -225,9 +225,7 @@ def main(argv: list[str] | None = None) -> dict:
             print(f"data kept in {data_root}")
         else:
             shutil.rmtree(data_root, ignore_errors=True)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    _common.write_json(args.json, result)
     return result
 
 
