@@ -103,7 +103,8 @@ class GraphMaticCLI(LightningCLI):
                 init_args["name"] = stem
 
     def _check_checkpoint(self, config) -> None:
-        """Refuse, before anything is built, a checkpoint that is missing or of another family or model."""
+        """Refuse, before anything is built, a checkpoint that is missing, unreadable, or trained on another
+        family, mode or connectivity."""
         ckpt = config.get("ckpt_path")
         if not ckpt:
             return
@@ -116,7 +117,8 @@ class GraphMaticCLI(LightningCLI):
         if not path.is_file():
             raise UserInputError(f"--ckpt_path '{ckpt}' does not exist")
         try:
-            checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+            # weights_only, as LightningCLI reads it next: no arbitrary code runs from a foreign pickle.
+            checkpoint = torch.load(path, map_location="cpu", weights_only=True)
             saved_data = (checkpoint.get("datamodule_hyper_parameters") or {}) if isinstance(checkpoint, dict) else {}
         except Exception as err:  # a truncated or foreign file: torch raises many kinds
             raise UserInputError(f"--ckpt_path '{ckpt}' is not a readable checkpoint ({type(err).__name__})") from None
