@@ -41,6 +41,9 @@ Connectivity = Literal["neighbour", "full"]
 #: Which configuration roles of the manifest make up each split of stored graphs.
 SPLIT_ROLES = {"train": "train", "extrapolation": "extrapolation", "validation": "validation"}
 _PROCESSING_VERSION = 1
+#: The class PyG's ``Batch`` metaclass builds for batches of ``Data``. Constructing it directly skips the
+#: metaclass's per-call class lookup and ``inspect.signature`` (about 0.15 ms, a third of a fast batch).
+_DataBatch = type(Batch())
 
 
 def edge_template(num_nodes: int, connectivity: Connectivity) -> Tensor:
@@ -243,7 +246,8 @@ class ManipulatorGraphs(InMemoryDataset):
         store = self.store
         rows = store["config_row"].index_select(0, index)
         edge_index, batch_vector, ptr = self._batch_topology(size)
-        batch = Batch(
+        batch = type.__call__(  # = Batch(...), see _DataBatch
+            _DataBatch,
             x=self._x.index_select(0, index).reshape(size * n, -1),
             edge_index=edge_index,
             edge_attr=self._edge_table.index_select(0, rows).reshape(-1, 2),
