@@ -195,7 +195,8 @@ class FclChecker(CollisionChecker):
         self._fcl = fcl
         self._request = fcl.CollisionRequest()
         zero = torch.zeros(1, self.geometry.table.dof, dtype=torch.float64)
-        lengths = (geometry.endpoints(zero)[0, :, 1] - geometry.endpoints(zero)[0, :, 0]).norm(dim=-1)
+        ends = geometry.endpoints(zero)[0]  # segment lengths are fixed within a configuration
+        lengths = (ends[:, 1] - ends[:, 0]).norm(dim=-1)
         self._capsules = [
             fcl.CollisionObject(fcl.Capsule(geometry.radius, float(length))) for length in lengths
         ]

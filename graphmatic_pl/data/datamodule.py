@@ -69,6 +69,7 @@ class GraphMaticDataModule(L.LightningDataModule):
             raise UserInputError(f"data.batch_size {batch_size}: expected >= 1")
         if not 0.0 < early_stop_fraction < 1.0:
             raise UserInputError(f"data.early_stop_fraction {early_stop_fraction}: expected a fraction in (0, 1)")
+        self._spec: GenerationSpec | None = None
         self._graphs: dict[str, ManipulatorGraphs] = {}
         self._indices: dict[str, torch.Tensor] = {}
 
@@ -82,6 +83,12 @@ class GraphMaticDataModule(L.LightningDataModule):
         return 2
 
     def spec(self) -> GenerationSpec:
+        """The generation request of these data (the family file is read once)."""
+        if self._spec is None:
+            self._spec = self._make_spec()
+        return self._spec
+
+    def _make_spec(self) -> GenerationSpec:
         h = self.hparams
         return GenerationSpec(load_family(h.family), samples_per_config=h.samples_per_config, configs=h.configs,
                               validation_samples=h.validation_samples, validation_configs=h.validation_configs,

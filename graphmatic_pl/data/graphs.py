@@ -186,16 +186,26 @@ class ManipulatorGraphs(InMemoryDataset):
         sender = self.template[0]
         self._edge_table = torch.stack([tables["alpha"].float()[:, sender], tables["length"].float()[:, sender]],
                                        dim=-1)  # (C, E, 2)
-        # Node features of every sample, built once: a batch is then one index_select, which is what keeps
-        # loading a small fraction of a training step (n x F x 4 bytes a sample, 192 B for 6 DOF RG).
-        size = store["theta"].shape[0]
-        x = torch.empty(size, n, self.num_node_features)
-        x[:, :, :6] = store["pose"][:, None, :6]
-        x[:, :, 6] = tables["theta_off"].float()[store["config_row"]]
-        if self.mode == "rg":
-            x[:, :, 7] = store["theta_ref"]
-        self._x = x
+        self._node_features: Tensor | None = None
         self._topology: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
+
+    @property
+    def _x(self) -> Tensor:
+        """Node features of every sample, (S, n, F), built on first use.
+
+        Once built, a batch is one index_select, which keeps loading a small fraction of a training step
+        (n x F x 4 bytes a sample, 192 B for 6 DOF RG). Built lazily so that an instance made only to
+        process the raw files (``prepare_data``) does not pay for it.
+        """
+        if self._node_features is None:
+            store, n = self.store, self.num_joints
+            x = torch.empty(len(store["theta"]), n, self.num_node_features)
+            x[:, :, :6] = store["pose"][:, None, :6]
+            x[:, :, 6] = self.tables["theta_off"].float()[store["config_row"]]
+            if self.mode == "rg":
+                x[:, :, 7] = store["theta_ref"]
+            self._node_features = x
+        return self._node_features
 
     def _batch_topology(self, size: int) -> tuple[Tensor, Tensor, Tensor]:
         """``edge_index``, ``batch`` and ``ptr`` of a batch of ``size`` graphs, cached (shared, do not modify)."""
@@ -322,7 +332,7 @@ class _FastCollate:
         self.dataset = dataset
 
     def __call__(self, index: Tensor | list[int]) -> Batch:
-        return self.dataset.batch(torch.as_tensor(index, dtype=torch.long))
+        return self.dataset.batch(index)
 
 
 def fast_loader(
