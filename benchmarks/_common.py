@@ -100,19 +100,28 @@ class TrainStep:
     The optimizer is AdamW at the module's ``max_lr`` and ``weight_decay`` with a ``OneCycleLR`` schedule
     stepped every step, as in ``configure_optimizers``; its ``total_steps`` is set far beyond any
     benchmark so that the schedule never runs out (the learning rate does not change the cost of a step).
+
+    Args:
+        module: the model.
+        fused: AdamW's ``fused`` (the package's setting: ``True``).
+        autocast: run forward and loss under ``torch.autocast(dtype=bfloat16)``, as Lightning's
+            ``precision="bf16-mixed"`` does.
     """
 
-    def __init__(self, module: GraphMaticModule) -> None:
+    def __init__(self, module: GraphMaticModule, fused: bool = True, autocast: bool = False) -> None:
         self.module = module.train()
+        self.autocast = autocast
         h = module.hparams
-        self.optimizer = torch.optim.AdamW(module.parameters(), lr=h.max_lr, weight_decay=h.weight_decay)
+        self.optimizer = torch.optim.AdamW(module.parameters(), lr=h.max_lr, weight_decay=h.weight_decay,
+                                           fused=fused)
         self.scheduler = torch.optim.lr_scheduler.OneCycleLR(self.optimizer, max_lr=h.max_lr,
                                                              total_steps=10_000_000, pct_start=h.pct_start)
 
     def __call__(self, batch: Batch) -> float:
         """Run one step on ``batch``; the loss before the step."""
         self.optimizer.zero_grad(set_to_none=True)
-        loss = F.mse_loss(self.module(batch), batch.y)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.autocast):
+            loss = F.mse_loss(self.module(batch).float(), batch.y)
         loss.backward()
         self.optimizer.step()
         self.scheduler.step()

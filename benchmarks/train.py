@@ -1,206 +1,274 @@
-"""Training throughput (graphs/s) of GraphMatic: DE / RG x neighbour / full on 3 and 6 DOF.
+"""Training throughput of GraphMatic: graphs/s, GFLOP/s and share of the GEMM peak, per model and setting.
 
-For each family (``dof3``, ``dof6``) one dataset is generated (``generate_dataset``, ``--samples-per-config``
-per configuration, no validation samples) into a temporary folder, removed afterwards, or into ``--root``
-(kept and reused). Its ``train`` split is loaded as ``ManipulatorGraphs`` in each mode (``de``, ``rg``) and
-connectivity (``neighbour``, ``full``) and batched by ``fast_loader(..., shuffle=True, drop_last=True)``,
-so every step sees a full batch of ``--batch-size`` graphs (paper: 5000). The per-step cost does not
-depend on the dataset size, so a small dataset suffices; the loader is restarted (reshuffled) whenever
-an epoch runs out.
+Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's sizes, e.g. ``rg_n_3_2_32``,
+``de_f_6_4_35``. Settings (``--variants``):
 
-The model is the real ``GraphMaticModule`` at the paper's sizes: 2 hidden layers x 32 units for 3 DOF,
-4 x 35 for 6 DOF, message size 6. A step is: fetch the next fast batch, forward, MSE loss, backward,
-AdamW step and one-cycle scheduler step (``_common.TrainStep``; Lightning's logging, R2 metric update
-and callbacks are not included). After ``--warmup`` untimed steps, ``--steps`` steps are timed end to
-end; ``<name>_graphs_per_s`` is the graphs of the timed steps over their wall time, ``<name>_step_ms``
-the mean time of a step and ``<name>_load_ms`` the part of it spent fetching the batch. Names are
-``<mode>_<n|f>_<dof>_<layers>_<units>``, e.g. ``rg_n_3_2_32``, ``de_f_6_4_35``.
+* ``eager``: the implementation before the fast path: PyG's ``propagate`` on the batch's edge list,
+  float32 products by ``F.linear`` (MKL), the for-loop AdamW, glibc's default ``malloc``;
+* ``uniform``: :meth:`GraphMaticConv.forward_uniform` (node-major, split first layer) with ``F.linear``,
+  fused AdamW and :func:`keep_freed_memory`;
+* ``onednn``: the same with the products by oneDNN (:func:`onednn_linear`);
+* ``onednn_bf16``: the same with phi_e's hidden layers in bfloat16 (``model.message_precision=bf16``);
+* ``compiled``: ``onednn`` with the fast path under ``torch.compile`` (``model.compile=true``);
+* ``autocast_bf16``: ``onednn`` with the whole step under ``torch.autocast(bfloat16)``, which is what
+  Lightning's ``trainer.precision=bf16-mixed`` does;
+* ``default``: whatever ``GraphMaticModule``'s defaults are (the setting every config trains with).
 
-Paper-scale epoch of RG-N-3-2-32: 9 training configurations x 500,000 samples x 0.8 (the rest is the
-early-stop split) = 3,600,000 graphs = 720 steps of 5000. ``rg_n_3_2_32_epoch_s_paper_scale`` is
-720 x the measured ``rg_n_3_2_32_step_ms`` (``epoch_extrapolated: true``). With ``--epoch-scale`` the
-script instead times that many consecutive steps of RG-N-3-2-32 (cycling the small dataset; or
-``--epoch-steps`` of them, scaled up to 720 if fewer) and reports the measured time; the K-step
-extrapolation is kept as ``rg_n_3_2_32_epoch_s_extrapolated``. Neither includes the early-stop
-validation pass that ends a Lightning epoch.
+Every (model, setting) runs in its own subprocess (so that ``malloc`` settings and compile caches do
+not leak between settings), on one dataset per family generated first (``--samples-per-config`` per
+configuration, no validation set), in full batches of ``--batch-size`` graphs reshuffled every epoch:
+``--warmup`` untimed steps, then ``--steps`` timed ones; a step is fetch + forward + MSE + backward +
+AdamW + one-cycle step (``_common.TrainStep``; Lightning's logging is not included). Settings are run
+``--repeats`` times, interleaved, and the median is reported.
 
-Torch runs with ``torch.set_num_threads(--threads)`` (default 2); seeds are fixed (``--seed``).
+FLOPs are counted by ``torch.utils.flop_counter.FlopCounterMode`` on one step of the setting (for
+``compiled``, of the same step uncompiled): every product and convolution of forward and backward as
+executed. ``<name>_<setting>_gflops`` is that count times steps per second; ``_peak_share`` divides it
+by the GEMM peak of the setting's dtype (float32, or bfloat16 for ``onednn_bf16`` and
+``autocast_bf16``), measured in the same run: ``gemm_fp32_gflops`` / ``gemm_bf16_gflops`` are the best
+of square products of 1024-4096 (``torch.matmul``), ``gemm_fp32_onednn_gflops`` the same float32 products
+by oneDNN, ``gemm_*_narrow_gflops`` the 150,000 x 35 x 35 product of a 6-DOF F hidden layer.
+
+Keys: ``<name>_<setting>_graphs_per_s``, ``_gflops``, ``_peak_share``, ``_step_ms``; ``<name>_graphs_per_s``
+(the default setting) and ``<name>_speedup`` (default over eager).
 
     python benchmarks/train.py --json train.json
-    python benchmarks/train.py --epoch-scale --json train_epoch.json
+    python benchmarks/train.py --models rg_f_6_4_35 rg_n_3_2_32 --variants eager default --json t.json
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import json
+import statistics
+import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import torch
-from torch_geometric.data import Batch
-
-from graphmatic_pl.data.graphs import ManipulatorGraphs, fast_loader
-from graphmatic_pl.models.module import GraphMaticModule
 
 try:
     from benchmarks import _common
 except ImportError:  # run as a script: python benchmarks/train.py
     import _common
 
-FAMILIES = ("dof3", "dof6")
-MODES = ("de", "rg")
-CONNECTIVITIES = ("neighbour", "full")
-#: The paper's dof3 training set per epoch: 9 training configurations x 500,000 samples x 0.8.
-PAPER_EPOCH_GRAPHS = 9 * 500_000 * 8 // 10
+MODELS = [f"{m}_{c}_{d}" for d in ("3_2_32", "6_4_35") for m in ("de", "rg") for c in ("n", "f")]
+VARIANTS = {
+    "eager": {"path": "propagate", "gemm": "aten", "message_precision": "32", "compile": False, "fused": False,
+              "keep_memory": False, "autocast": False},
+    "uniform": {"path": "uniform", "gemm": "aten", "message_precision": "32", "compile": False, "fused": True,
+                "keep_memory": True, "autocast": False},
+    "onednn": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": False, "fused": True,
+               "keep_memory": True, "autocast": False},
+    "onednn_bf16": {"path": "uniform", "gemm": "onednn", "message_precision": "bf16", "compile": False,
+                    "fused": True, "keep_memory": True, "autocast": False},
+    "compiled": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": True, "fused": True,
+                 "keep_memory": True, "autocast": False},
+    "autocast_bf16": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": False,
+                      "fused": True, "keep_memory": True, "autocast": True},
+    "default": None,  # GraphMaticModule's defaults, filled in by the child
+}
+BF16 = ("onednn_bf16", "autocast_bf16")
 
 
-def batches(dataset: ManipulatorGraphs, batch_size: int, seed: int) -> Iterator[Batch]:
-    """Full fast batches of ``dataset`` for ever, reshuffled every epoch (iterator creation included)."""
-    loader = fast_loader(dataset, batch_size=batch_size, shuffle=True, seed=seed, drop_last=True)
-    while True:
-        yield from loader
+def _parse(name: str) -> dict[str, Any]:
+    mode, conn, dof, layers, units = name.split("_")
+    return {"mode": mode, "connectivity": {"n": "neighbour", "f": "full"}[conn], "family": f"dof{dof}",
+            "layers": int(layers), "units": int(units)}
 
 
-def run_steps(step: _common.TrainStep, source: Iterator[Batch], count: int) -> dict[str, float]:
-    """Time ``count`` consecutive steps (batch fetch + training step); totals in seconds."""
-    graphs = 0
-    load = 0.0
-    loss = math.nan
+# --- the child: one model, one setting ----------------------------------------------------------------
+
+def child(spec: dict[str, Any]) -> dict[str, Any]:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from graphmatic_pl.data.graphs import ManipulatorGraphs, fast_loader
+    from graphmatic_pl.models.kernels import keep_freed_memory
+    from graphmatic_pl.models.module import GraphMaticModule
+
+    torch.set_num_threads(spec["threads"])
+    model = _parse(spec["model"])
+    settings = spec["settings"]
+    if settings is None:  # the package's defaults
+        defaults = GraphMaticModule().hparams
+        settings = {"path": "uniform", "gemm": defaults.gemm, "message_precision": defaults.message_precision,
+                    "compile": defaults.compile, "fused": True, "keep_memory": True, "autocast": False}
+    if settings["keep_memory"]:
+        keep_freed_memory()
+    dataset = ManipulatorGraphs(spec["folder"], "train", mode=model["mode"], connectivity=model["connectivity"])
+    torch.manual_seed(spec["seed"])
+
+    def make_module(compile: bool) -> GraphMaticModule:
+        torch.manual_seed(spec["seed"])
+        return GraphMaticModule(node_channels=dataset.num_node_features, edge_channels=dataset.num_edge_features,
+                                hidden_layers=model["layers"], hidden_units=model["units"],
+                                gemm=settings["gemm"], message_precision=settings["message_precision"],
+                                compile=compile)
+
+    loader = fast_loader(dataset, batch_size=spec["batch_size"], shuffle=True, seed=spec["seed"], drop_last=True)
+
+    def batches():
+        epoch = 0
+        while True:
+            loader.sampler.set_epoch(epoch)
+            for batch in loader:
+                if settings["path"] == "propagate":
+                    del batch.edge_template  # PyG's propagate on the edge list, as before the fast path
+                yield batch
+            epoch += 1
+
+    source = batches()
+    flops_step = _common.TrainStep(make_module(False), fused=settings["fused"], autocast=settings["autocast"])
+    with FlopCounterMode(display=False) as counter:
+        flops_step(next(source))
+    flops = counter.get_total_flops()
+    step = _common.TrainStep(make_module(settings["compile"]), fused=settings["fused"],
+                             autocast=settings["autocast"])
     start = time.perf_counter()
-    for _ in range(count):
-        before = time.perf_counter()
+    for _ in range(spec["warmup"]):
+        step(next(source))
+    warmup = time.perf_counter() - start
+    graphs = 0
+    start = time.perf_counter()
+    for _ in range(spec["steps"]):
         batch = next(source)
-        load += time.perf_counter() - before
-        loss = step(batch)
+        step(batch)
         graphs += batch.num_graphs
     seconds = time.perf_counter() - start
-    return {"seconds": seconds, "load_seconds": load, "graphs": graphs, "loss": loss}
+    return {"graphs_per_s": graphs / seconds, "step_ms": 1000 * seconds / spec["steps"],
+            "flops_per_step": flops, "gflops": flops * spec["steps"] / seconds / 1e9, "warmup_s": warmup,
+            "settings": settings}
 
 
-def benchmark(dataset: ManipulatorGraphs, batch_size: int, layers: int, units: int, warmup: int, steps: int,
-              seed: int, epoch_steps: int = 0) -> dict[str, Any]:
-    """Throughput of ``steps`` timed steps after ``warmup``; then ``epoch_steps`` more timed as one run."""
-    torch.manual_seed(seed)
-    module = GraphMaticModule(node_channels=dataset.num_node_features,
-                              edge_channels=dataset.num_edge_features, hidden_layers=layers,
-                              hidden_units=units)
-    step = _common.TrainStep(module)
-    source = batches(dataset, batch_size, seed)
-    first = next(source)
-    run_steps(step, source, warmup)
-    timed = run_steps(step, source, steps)
-    out: dict[str, Any] = {
-        "graphs_per_s": timed["graphs"] / timed["seconds"],
-        "step_ms": 1000 * timed["seconds"] / steps,
-        "load_ms": 1000 * timed["load_seconds"] / steps,
-        "loss": timed["loss"],
-        "nodes_per_batch": first.num_nodes,
-        "edges_per_batch": first.num_edges,
-        "parameters": sum(p.numel() for p in module.parameters()),
-    }
-    if epoch_steps:
-        epoch = run_steps(step, source, epoch_steps)
-        out.update(epoch_seconds=epoch["seconds"], epoch_steps=epoch_steps)
+def gemm_peaks(threads: int) -> dict[str, float]:
+    """GFLOP/s of large square products (float32, bfloat16, float32 by oneDNN) and of the narrow one."""
+    from graphmatic_pl.models.kernels import onednn_linear
+
+    torch.set_num_threads(threads)
+
+    def rate(fn, flops: float, reps: int = 10) -> float:
+        for _ in range(2):
+            fn()
+        start = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        return flops * reps / (time.perf_counter() - start) / 1e9
+
+    out: dict[str, float] = {}
+    for dtype, key in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
+        best = 0.0
+        for size in (1024, 2048, 4096):
+            a, b = torch.randn(size, size).to(dtype), torch.randn(size, size).to(dtype)
+            best = max(best, rate(lambda a=a, b=b: a @ b, 2 * size ** 3, reps=3 if size == 4096 else 10))
+        out[f"gemm_{key}_gflops"] = best
+        x, w = torch.randn(150_000, 35).to(dtype), torch.randn(35, 35).to(dtype)
+        out[f"gemm_{key}_narrow_gflops"] = rate(lambda x=x, w=w: x @ w.t(), 2 * 150_000 * 35 * 35, reps=30)
+    best = 0.0
+    for size in (1024, 2048, 4096):
+        a, b = torch.randn(size, size), torch.randn(size, size)
+        best = max(best, rate(lambda a=a, b=b: onednn_linear(a, b), 2 * size ** 3, reps=3 if size == 4096 else 10))
+    out["gemm_fp32_onednn_gflops"] = best
+    x, w = torch.randn(150_000, 35), torch.randn(35, 35)
+    out["gemm_fp32_onednn_narrow_gflops"] = rate(lambda: onednn_linear(x, w), 2 * 150_000 * 35 * 35, reps=30)
     return out
+
+
+def _run_child(payload: dict[str, Any]) -> dict[str, Any]:
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", json.dumps(payload)],
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"benchmark child failed: {payload.get('model')} {payload.get('variant')}\n"
+                         f"{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--models", nargs="+", default=MODELS, help="models to time")
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS),
+                        help="settings to time")
     parser.add_argument("--samples-per-config", type=int, default=20_000, help="accepted samples per config")
     parser.add_argument("--configs", type=int, default=10, help="configurations (one is extrapolation)")
-    parser.add_argument("--steps", type=int, default=20, help="timed optimizer steps per model")
-    parser.add_argument("--warmup", type=int, default=3, help="untimed optimizer steps before the timing")
+    parser.add_argument("--steps", type=int, default=30, help="timed optimizer steps per model and setting")
+    parser.add_argument("--warmup", type=int, default=5, help="untimed steps first (compilation happens here)")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved repetitions; the median is reported")
     parser.add_argument("--batch-size", type=int, default=_common.PAPER_BATCH, help="graphs per step")
-    parser.add_argument("--epoch-scale", action="store_true",
-                        help="time a paper-scale epoch's worth of RG-N-3-2-32 steps instead of extrapolating")
-    parser.add_argument("--epoch-steps", type=int, default=None,
-                        help="with --epoch-scale: steps to time (default: a whole paper-scale epoch)")
     parser.add_argument("--root", type=Path, default=None,
                         help="data root to generate into and keep (default: a temporary folder, removed)")
-    parser.add_argument("--workers", type=int, default=1, help="generator processes")
     parser.add_argument("--seed", type=int, default=0, help="generation, shuffling and model seed")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
     parser.add_argument("--json", type=Path, default=None, help="write the figures to this JSON file")
+    parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    if args.steps < 1 or args.warmup < 0 or args.batch_size < 1:
-        parser.error("--steps and --batch-size must be >= 1, --warmup >= 0")
-    paper_steps = math.ceil(PAPER_EPOCH_GRAPHS / args.batch_size)
-    epoch_steps = 0
-    if args.epoch_scale:
-        epoch_steps = paper_steps if args.epoch_steps is None else args.epoch_steps
-        if not 1 <= epoch_steps <= paper_steps:
-            parser.error(f"--epoch-steps {epoch_steps}: expected 1 to {paper_steps}")
+    if args.child is not None:
+        payload = json.loads(args.child)
+        result = gemm_peaks(payload["threads"]) if payload.get("peaks") else child(payload)
+        print(json.dumps(result))
+        return result
+    for name in args.models:
+        try:
+            _parse(name)
+        except (ValueError, KeyError):
+            parser.error(f"--models {name}: expected <de|rg>_<n|f>_<dof>_<layers>_<units>, e.g. rg_n_3_2_32")
 
-    threads = _common.set_threads(args.threads)
     result: dict[str, Any] = {}
     details: dict[str, Any] = {}
+    runs: dict[tuple[str, str], list[dict[str, Any]]] = {}
     with _common.data_root(args.root) as root:
-        for family in FAMILIES:
-            start = time.perf_counter()
-            folder = _common.generate(family, args.samples_per_config, args.configs, args.seed, root,
-                                      args.workers)
-            details[f"{family}_generate_seconds"] = time.perf_counter() - start
-            for mode in MODES:
-                for connectivity in CONNECTIVITIES:
-                    dataset = ManipulatorGraphs(folder, "train", mode=mode, connectivity=connectivity)
-                    if len(dataset) < args.batch_size:
-                        raise SystemExit(f"{family}: {len(dataset)} training graphs, fewer than one batch of "
-                                         f"{args.batch_size}; raise --samples-per-config")
-                    layers, units = _common.paper_model_size(dataset.num_joints)
-                    name = f"{mode}_{connectivity[0]}_{dataset.num_joints}_{layers}_{units}"
-                    extra = epoch_steps if name == "rg_n_3_2_32" else 0
-                    run = benchmark(dataset, args.batch_size, layers, units, args.warmup, args.steps,
-                                    args.seed, extra)
-                    result[f"{name}_graphs_per_s"] = run.pop("graphs_per_s")
-                    details.update({f"{name}_{key}": value for key, value in run.items()})
-                    details[f"{name}_train_graphs"] = len(dataset)
-                    print(f"  {name}: {result[f'{name}_graphs_per_s']:,.0f} graphs/s, "
-                          f"{run['step_ms']:.1f} ms/step (load {run['load_ms']:.2f} ms)", file=sys.stderr,
-                          flush=True)
-
-    step_ms = details["rg_n_3_2_32_step_ms"]
-    extrapolated = paper_steps * step_ms / 1000
-    result["rg_n_3_2_32_step_ms"] = step_ms
-    if args.epoch_scale:
-        measured = details.pop("rg_n_3_2_32_epoch_seconds")
-        result["rg_n_3_2_32_epoch_s_paper_scale"] = measured * paper_steps / epoch_steps
-        result["rg_n_3_2_32_epoch_s_extrapolated"] = extrapolated
-        result["rg_n_3_2_32_epoch_s_measured"] = measured
-        result["epoch_extrapolated"] = epoch_steps < paper_steps
-        result["epoch_method"] = (f"timed {epoch_steps} consecutive steps of {args.batch_size} graphs"
-                                  + (f", scaled to {paper_steps}" if epoch_steps < paper_steps else ""))
-    else:
-        result["rg_n_3_2_32_epoch_s_paper_scale"] = extrapolated
-        result["epoch_extrapolated"] = True
-        result["epoch_method"] = (f"{paper_steps} steps x rg_n_3_2_32_step_ms "
-                                  f"(mean of {args.steps} timed steps)")
-    result.update({
-        "epoch_paper_graphs": PAPER_EPOCH_GRAPHS,
-        "epoch_paper_steps": paper_steps,
-        "epoch_includes": "training steps only (batch fetch, forward, loss, backward, AdamW); "
-                          "no early-stop validation pass, no Lightning overhead",
-        "batch_size": args.batch_size,
-        "steps": args.steps,
-        "warmup": args.warmup,
-        "samples_per_config": args.samples_per_config,
-        "configs": args.configs,
-        "seed": args.seed,
-        "torch_threads_requested": args.threads,
-        **details,
-        **_common.context(),
-    })
-    result["torch_threads"] = threads
+        folders = {}
+        for family in sorted({_parse(m)["family"] for m in args.models}):
+            folders[family] = str(_common.generate(family, args.samples_per_config, args.configs, args.seed, root))
+        peaks = [_run_child({"peaks": True, "threads": args.threads})]
+        for repeat in range(args.repeats):
+            for name in args.models:
+                for variant in args.variants:
+                    payload = {"model": name, "variant": variant, "settings": VARIANTS[variant],
+                               "folder": folders[_parse(name)["family"]], "batch_size": args.batch_size,
+                               "steps": args.steps, "warmup": args.warmup, "seed": args.seed,
+                               "threads": args.threads}
+                    run = _run_child(payload)
+                    runs.setdefault((name, variant), []).append(run)
+                    print(f"  [{repeat + 1}/{args.repeats}] {name} {variant}: {run['graphs_per_s']:,.0f} graphs/s, "
+                          f"{run['gflops']:.1f} GFLOP/s", file=sys.stderr, flush=True)
+            peaks.append(_run_child({"peaks": True, "threads": args.threads}))
+    for key in peaks[0]:
+        result[key] = statistics.median(p[key] for p in peaks)
+    for (name, variant), values in runs.items():
+        rate = statistics.median(v["graphs_per_s"] for v in values)
+        gflops = statistics.median(v["gflops"] for v in values)
+        settings = values[0]["settings"]
+        bf16 = variant in BF16 or (variant == "default" and settings["message_precision"] == "bf16")
+        peak = result["gemm_bf16_gflops" if bf16 else "gemm_fp32_gflops"]
+        result[f"{name}_{variant}_graphs_per_s"] = rate
+        result[f"{name}_{variant}_gflops"] = gflops
+        result[f"{name}_{variant}_peak_share"] = gflops / peak
+        result[f"{name}_{variant}_step_ms"] = statistics.median(v["step_ms"] for v in values)
+        details[f"{name}_{variant}_flops_per_step"] = values[0]["flops_per_step"]
+        details[f"{name}_{variant}_warmup_s"] = statistics.median(v["warmup_s"] for v in values)
+        details[f"{name}_{variant}_all_graphs_per_s"] = [v["graphs_per_s"] for v in values]
+        if variant == "default":
+            result[f"{name}_graphs_per_s"] = rate
+            details[f"{name}_default_settings"] = settings
+    for name in args.models:
+        if (name, "default") in runs and (name, "eager") in runs:
+            result[f"{name}_speedup"] = result[f"{name}_default_graphs_per_s"] / result[f"{name}_eager_graphs_per_s"]
+    result.update({"batch_size": args.batch_size, "steps": args.steps, "warmup": args.warmup,
+                   "repeats": args.repeats, "samples_per_config": args.samples_per_config, "seed": args.seed,
+                   "torch_threads_requested": args.threads, **details, **_common.context()})
     _common.write_json(args.json, result)
-    rates = [v for k, v in result.items() if k.endswith("_graphs_per_s")]
-    how = "extrapolated" if result["epoch_extrapolated"] else "measured"
-    print(f"train: {len(rates)} models, {min(rates):,.0f} to {max(rates):,.0f} graphs/s at batch "
-          f"{args.batch_size}; RG-N-3-2-32 {step_ms:.1f} ms/step, paper-scale epoch "
-          f"{result['rg_n_3_2_32_epoch_s_paper_scale']:.1f} s ({how}), {threads} threads", flush=True)
+    print(f"GEMM peak: float32 {result['gemm_fp32_gflops']:.0f} GFLOP/s (oneDNN "
+          f"{result['gemm_fp32_onednn_gflops']:.0f}), bfloat16 {result['gemm_bf16_gflops']:.0f} GFLOP/s")
+    print(f"{'model':<14}{'setting':<15}{'graphs/s':>12}{'GFLOP/s':>10}{'of peak':>9}{'ms/step':>9}")
+    for name in args.models:
+        for variant in args.variants:
+            key = f"{name}_{variant}"
+            print(f"{name:<14}{variant:<15}{result[key + '_graphs_per_s']:>12,.0f}{result[key + '_gflops']:>10.1f}"
+                  f"{100 * result[key + '_peak_share']:>8.1f}%{result[key + '_step_ms']:>9.1f}")
+        if f"{name}_speedup" in result:
+            print(f"{name:<14}{'speedup':<15}{result[name + '_speedup']:>11.2f}x")
     return result
 
 

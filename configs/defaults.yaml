@@ -1,5 +1,10 @@
 # Read first by every subcommand (fit, validate, test, predict); a config or the command line overrides it.
 seed_everything: 0
+model:
+  # One-cycle over 200 epochs, then training ends: the best of the schedules compared in docs/training.md.
+  # The paper's literal reading (one-cycle over all 1000 epochs): add --config paper-schedule.yaml.
+  lr_schedule: one_cycle
+  schedule_epochs: 200
 trainer:
   max_epochs: 1000
   accelerator: auto

@@ -1,18 +1,9 @@
-# RG-N-3-2-32 on a small 3-DOF dataset: generates its data, trains to early stopping in a few minutes on a
-# 2-core CPU, then tests the best checkpoint on the extrapolation configuration and prints the metrics.
+# RG-N-3-2-32 on a small 3-DOF dataset: generates its data, trains in a few minutes on a 2-core CPU (one-cycle
+# over 100 epochs of 144 batches: the 14,400 steps of the schedule study's best horizon), then tests the best
+# checkpoint on the extrapolation configuration and prints the metrics beside the baseline (theta = theta_ref).
 test_after_fit: true
 trainer:
-  max_epochs: 300
-  callbacks:
-    # As in defaults.yaml, but an epoch only counts as an improvement if the early-stop loss drops by
-    # more than 1e-5 rad^2: the one-cycle schedule's long tail then ends the run by early stopping.
-    - class_path: lightning.pytorch.callbacks.EarlyStopping
-      init_args: {monitor: early_stop/loss, mode: min, patience: 10, min_delta: 1.0e-5}
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {monitor: early_stop/loss, mode: min, filename: "best-{epoch}", save_last: true}
-    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
-      init_args: {logging_interval: epoch}
-    - class_path: graphmatic_pl.metrics.PoseMetrics
+  max_epochs: 100
 data:
   family: dof3
   samples_per_config: 20000
@@ -27,3 +18,4 @@ model:
   hidden_units: 32
   message_size: 6
   max_lr: 0.002
+  schedule_epochs: 100

@@ -1,7 +1,8 @@
-"""Command line: ``python -m graphmatic_pl {generate,fit,validate,test,predict} ...``.
+"""Command line: ``python -m graphmatic_pl {generate,fit,validate,test,predict,reproduce,analyze} ...``.
 
-``generate`` writes a dataset (see :mod:`graphmatic_pl.data.generate`); the other subcommands are
-LightningCLI's. Errors a user can cause print one line and exit with code 2.
+``generate`` writes a dataset (see :mod:`graphmatic_pl.data.generate`); ``reproduce`` runs the paper's grid
+(:mod:`graphmatic_pl.reproduce`); ``analyze`` plots a run's worst samples (:mod:`graphmatic_pl.analyze`);
+the other subcommands are LightningCLI's. Errors a user can cause print one line and exit with code 2.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.kinematics.family import LENGTH_SAMPLINGS
 
 __all__ = ["main", "generate_main"]
 
@@ -34,6 +36,8 @@ def _generate_parser() -> argparse.ArgumentParser:
     parser.add_argument("--validation-configs", type=int, default=10,
                         help="configurations the validation samples are spread over")
     parser.add_argument("--seed", type=int, default=0, help="random seed")
+    parser.add_argument("--length-sampling", choices=LENGTH_SAMPLINGS, default=None,
+                        help="reading of the link-length rule (default: the family file's; docs/data.md)")
     parser.add_argument("--collision", choices=("vectorized", "fcl"), default="vectorized",
                         help="collision backend: batched torch (fast) or python-fcl (reference)")
     parser.add_argument("--workers", type=int, default=1, help="processes; the files do not depend on it")
@@ -48,7 +52,7 @@ def generate_main(argv: Sequence[str]) -> int:
     from graphmatic_pl.kinematics.family import load_family
 
     spec = GenerationSpec(
-        family=load_family(args.family),
+        family=load_family(args.family).with_length_sampling(args.length_sampling),
         samples_per_config=args.samples_per_config,
         configs=args.configs,
         validation_samples=args.validation_samples,
@@ -68,9 +72,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         if args and args[0] == "generate":
             code = generate_main(args[1:])
+        elif args and args[0] == "reproduce":
+            from graphmatic_pl.models.kernels import keep_freed_memory
+            from graphmatic_pl.reproduce import reproduce_main
+
+            keep_freed_memory()
+            code = reproduce_main(args[1:])
+        elif args and args[0] == "analyze":
+            from graphmatic_pl.analyze import analyze_main
+
+            code = analyze_main(args[1:])
         else:
+            from graphmatic_pl.models.kernels import keep_freed_memory
             from graphmatic_pl.trainer_cli import cli_main
 
+            keep_freed_memory()  # training allocates the same large activations every step
             cli_main(None if argv is None else args)
             code = 0
     except UserInputError as err:

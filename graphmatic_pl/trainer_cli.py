@@ -4,6 +4,11 @@
 * ``--split S`` is short for ``--data.test_split S`` (``early_stop``, ``validation`` or ``extrapolation``).
 * ``configs/defaults.yaml`` (trainer, logger, callbacks) is read first by every subcommand.
 * ``--test_after_fit true`` runs ``test`` on the best checkpoint when ``fit`` ends (the quickstart does).
+* ``test``, ``validate`` and ``predict`` without ``--ckpt_path`` use the best checkpoint of the most recent run:
+  of the given config, or, without ``--config``, the most recent run under ``runs/``, whose saved
+  ``config.yaml`` then supplies every setting. They print which checkpoint they use.
+* ``fit --ckpt_path .../version_k/checkpoints/last.ckpt`` resumes that run in its own folder
+  (``version_k``); ``fit --ckpt_path last`` is short for the ``last.ckpt`` of the config's most recent run.
 """
 
 from __future__ import annotations
@@ -23,7 +28,11 @@ from graphmatic_pl.models.module import GraphMaticModule
 __all__ = ["GraphMaticCLI", "cli_main", "bundled_config", "bundled_configs"]
 
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
+_EVALUATE = ("validate", "test", "predict")
 _DEFAULTS = "defaults.yaml"
+#: Where runs go unless the command line says otherwise (``trainer.logger.init_args.save_dir`` of defaults.yaml).
+RUNS = "runs"
+_SAVE_DIR = "--trainer.logger.init_args.save_dir"
 
 
 def _config_folder() -> Path:
@@ -50,8 +59,75 @@ def bundled_config(name: str) -> Path:
     raise UserInputError(f"config file '{name}' does not exist")
 
 
+def _version_number(folder: Path) -> int:
+    try:
+        return int(folder.name.rsplit("_", 1)[1])
+    except (IndexError, ValueError):
+        return -1
+
+
+def _run_checkpoints(folder: Path) -> list[Path]:
+    return sorted((folder / "checkpoints").glob("*.ckpt"))
+
+
+def _most_recent_run(folders: Sequence[Path]) -> Path | None:
+    """The run folder whose newest checkpoint was written last (ties: the higher version)."""
+    runs = [(max(c.stat().st_mtime for c in ckpts), _version_number(f), f)
+            for f in folders if (ckpts := _run_checkpoints(f))]
+    return max(runs)[2] if runs else None
+
+
+def best_checkpoint(folder: Path) -> Path:
+    """The best checkpoint of a run folder: its ``best-*.ckpt`` (the one ``last.ckpt`` names, if several),
+    else its ``last.ckpt``."""
+    checkpoints = _run_checkpoints(folder)
+    best = [c for c in checkpoints if c.name.startswith("best")]
+    if len(best) > 1 and (folder / "checkpoints" / "last.ckpt").is_file():
+        state = torch.load(folder / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+        named = {Path(str(v.get("best_model_path", ""))).name for k, v in state.get("callbacks", {}).items()
+                 if k.startswith("ModelCheckpoint")}
+        best = [c for c in best if c.name in named] or best
+    if best:
+        return max(best, key=lambda c: c.stat().st_mtime)
+    last = folder / "checkpoints" / "last.ckpt"
+    return last if last.is_file() else checkpoints[-1]
+
+
+def _option(args: Sequence[str], name: str) -> str | None:
+    """The value of ``--name VALUE`` or ``--name=VALUE`` in ``args`` (the last one wins)."""
+    value = None
+    for i, arg in enumerate(args):
+        if arg == name and i + 1 < len(args):
+            value = args[i + 1]
+        elif arg.startswith(f"{name}="):
+            value = arg.split("=", 1)[1]
+    return value
+
+
+def _latest_run_arguments(args: list[str]) -> list[str]:
+    """``--config`` and ``--ckpt_path`` of the most recent run, for ``test`` / ``validate`` / ``predict``
+    given neither."""
+    root = Path(_option(args, _SAVE_DIR) or RUNS)
+    folders = [c.parent for c in root.rglob("checkpoints") if c.is_dir()] if root.is_dir() else []
+    run = _most_recent_run([f for f in folders if (f / "config.yaml").is_file()])
+    if run is None:
+        raise UserInputError(f"{args[0]}: no checkpoint to use: no run with a checkpoint and a config.yaml under "
+                             f"'{root}' (looked for {root}/**/checkpoints/*.ckpt); run 'fit' first or pass "
+                             "--config and --ckpt_path")
+    ckpt = best_checkpoint(run)
+    print(f"{args[0]}: using checkpoint {ckpt} (best of the most recent run, {run}; settings from its "
+          "config.yaml)", flush=True)
+    return [args[0], "--config", str(run / "config.yaml"), f"--ckpt_path={ckpt}", *args[1:]]
+
+
 def _rewrite(argv: Sequence[str]) -> list[str]:
     out, args = [], list(argv)
+    if args and args[0] == "test" and _option(args, "--verbose") is None:
+        args.insert(1, "--verbose=false")  # PoseMetrics prints the split's table; Lightning's repeats its keys
+    if (args and args[0] in _EVALUATE and _option(args, "--ckpt_path") is None
+            and not any(a in ("--config", "-c") or a.startswith("--config=") for a in args)
+            and not any(a in ("-h", "--help", "--print_config") or a.startswith("--print_config") for a in args)):
+        args = _latest_run_arguments(args)
     i = 0
     while i < len(args):
         arg = args[i]
@@ -82,8 +158,28 @@ def _same(key: str, saved, current) -> bool:
         return False
 
 
+def _logger_init_args(config):
+    logger = config.trainer.get("logger")
+    if logger is None or isinstance(logger, bool):
+        return None
+    return logger.get("init_args")
+
+
+def run_name(config) -> str | None:
+    """The logger name of a run: the config file's name unless the config names it."""
+    init_args = _logger_init_args(config)
+    if init_args is None:
+        return None
+    name = init_args.get("name")
+    configs = config.get("config") or []
+    if name == "graphmatic" and configs:
+        return Path(str(configs[-1])).resolve().stem  # a short name links to its Table I row
+    return name
+
+
 class GraphMaticCLI(LightningCLI):
-    """LightningCLI with GraphMatic's links, config lookup, checkpoint checks and ``--test_after_fit``."""
+    """LightningCLI with GraphMatic's links, config lookup, checkpoint lookup and checks, resuming in the
+    run's own folder, and ``--test_after_fit``."""
 
     def add_arguments_to_parser(self, parser) -> None:
         parser.link_arguments("data.num_node_features", "model.node_channels", apply_on="instantiate")
@@ -93,14 +189,51 @@ class GraphMaticCLI(LightningCLI):
 
     def before_instantiate_classes(self) -> None:
         config = self.config[self.subcommand]
-        logger = config.trainer.get("logger")
-        configs = config.get("config") or []
-        # Runs are named after their config file unless the config names them.
-        if configs and logger is not None and not isinstance(logger, bool):
-            init_args = logger.get("init_args")
-            if init_args is not None and init_args.get("name") == "graphmatic":
-                stem = Path(str(configs[-1])).resolve().stem  # a short name links to its Table I row
-                init_args["name"] = stem
+        init_args = _logger_init_args(config)
+        if init_args is not None:
+            init_args["name"] = run_name(config)
+
+    def _run_folders(self, config) -> tuple[Path, list[Path]]:
+        """The folder of this config's runs and its ``version_*`` folders."""
+        init_args = _logger_init_args(config)
+        if init_args is None:
+            raise UserInputError(f"{self.config.subcommand}: no --ckpt_path and no logger to find this config's "
+                                 "runs by; pass --ckpt_path")
+        base = Path(str(init_args.get("save_dir") or RUNS)) / str(run_name(config))
+        return base, sorted(base.glob("version_*")) if base.is_dir() else []
+
+    def _resolve_checkpoint(self, config) -> None:
+        """Fill in ``ckpt_path`` where it was left out (evaluation) or given as ``last`` (fit), and resume a
+        run in its own version folder."""
+        subcommand = self.config.get("subcommand")
+        ckpt = config.get("ckpt_path")
+        if subcommand in _EVALUATE and not ckpt:
+            base, folders = self._run_folders(config)
+            run = _most_recent_run(folders)
+            if run is None:
+                raise UserInputError(f"{subcommand}: no --ckpt_path, and no checkpoint of this config's runs "
+                                     f"(looked for {base}/version_*/checkpoints/*.ckpt); run 'fit' first or pass "
+                                     "--ckpt_path")
+            config.ckpt_path = str(best_checkpoint(run))
+            print(f"{subcommand}: using checkpoint {config.ckpt_path} (best of the most recent run, {run})",
+                  flush=True)
+        elif subcommand == "fit" and ckpt == "last":
+            base, folders = self._run_folders(config)
+            lasts = [f for f in folders if (f / "checkpoints" / "last.ckpt").is_file()]
+            run = _most_recent_run(lasts)
+            if run is None:
+                raise UserInputError(f"--ckpt_path last: no run of this config to resume (looked for "
+                                     f"{base}/version_*/checkpoints/last.ckpt)")
+            config.ckpt_path = str(run / "checkpoints" / "last.ckpt")
+        if subcommand == "fit" and config.get("ckpt_path") not in (None, "best", "last", "hpc", "registry"):
+            # Resuming a run of this config continues in its own folder (logs, checkpoints, metrics).
+            path = Path(config.ckpt_path)
+            init_args = _logger_init_args(config)
+            base = self._run_folders(config)[0] if init_args is not None else None
+            if (init_args is not None and init_args.get("version") is None and path.parent.name == "checkpoints"
+                    and path.parent.parent.parent.resolve() == base.resolve()):
+                init_args["version"] = path.parent.parent.name
+                print(f"fit: resuming {path} in {path.parent.parent}", flush=True)
 
     def _check_checkpoint(self, config) -> None:
         """Refuse, before anything is built, a checkpoint that is missing, unreadable, or trained on another
@@ -125,7 +258,9 @@ class GraphMaticCLI(LightningCLI):
         if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
             raise UserInputError(f"--ckpt_path '{ckpt}' is not a Lightning checkpoint")
         # The model's sizes need no check: LightningCLI takes them from the checkpoint. The data's do.
-        for key in ("family", "mode", "connectivity"):
+        # Checkpoints from before data.edge_features existed were trained with the sender's link.
+        saved_data = {"edge_features": "sender", "orientation": "rpy", **saved_data} if saved_data else saved_data
+        for key in ("family", "mode", "connectivity", "edge_features", "orientation"):
             if key in saved_data and not _same(key, saved_data[key], config.data[key]):
                 raise UserInputError(f"--ckpt_path '{ckpt}' was trained with data.{key}={saved_data[key]}, "
                                      f"but this run has data.{key}={config.data[key]}")
@@ -135,6 +270,7 @@ class GraphMaticCLI(LightningCLI):
         # corrupted or incompatible file is refused first, as one line.
         subcommand = self.config.get("subcommand")
         if subcommand in SUBCOMMANDS:
+            self._resolve_checkpoint(self.config[subcommand])
             self._check_checkpoint(self.config[subcommand])
         super()._parse_ckpt_path()
 

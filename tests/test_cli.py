@@ -1,17 +1,20 @@
-"""The command line end to end on tiny data: fit, test, every bundled config, DDP and bad input."""
+"""The command line end to end on tiny data: fit, test, predict, checkpoint lookup, resume, DDP and bad input."""
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pytest
+import torch
 
 from graphmatic_pl.cli import main
-from graphmatic_pl.trainer_cli import bundled_configs, cli_main
-
-TABLE_ONE = [f"{m}-{c}-3-2-{u}" for m in ("de", "rg") for c in ("n", "f") for u in (22, 32, 42)] + [
-    f"{m}-{c}-{d}-4-35" for m in ("de", "rg") for c in ("n", "f") for d in (5, 6)]
+from graphmatic_pl.trainer_cli import cli_main
+from tests.closed_form import dof3_pose, rotation_angle_deg, rpy_matrix
 
 
 @pytest.fixture(autouse=True)
@@ -72,36 +75,23 @@ def test_test_takes_model_sizes_from_the_checkpoint(trained):
 def test_test_on_each_split(trained, capsys):
     tmp, run = trained
     ckpt = run / "checkpoints" / "last.ckpt"
-    for split in ("validation", "early_stop"):
-        cli_main(["test", *tiny(tmp, f"--ckpt_path={ckpt}", f"--split={split}")])
+    expected = {"validation": 60, "early_stop": round(0.2 * 600), "extrapolation": 300}
+    for split, samples in expected.items():
+        name = f"each_split_{split}"
+        cli_main(["test", *tiny(tmp, f"--ckpt_path={ckpt}", f"--split={split}",
+                                f"--trainer.logger.init_args.name={name}")])
         out = capsys.readouterr().out
-        assert f"{split}:" in out and "pos_err_cm" in out
-    results = json.loads((tmp / "runs" / "quickstart" / "version_2" / "metrics.json").read_text())
-    assert results["early_stop"]["samples"] == round(0.2 * 600)
-    results = json.loads((tmp / "runs" / "quickstart" / "version_1" / "metrics.json").read_text())
-    assert results["validation"]["samples"] == 60
+        assert f"{split}: {samples} samples" in out and "pos_err_cm" in out and "baseline" in out
+        results = json.loads((tmp / "runs" / name / "version_0" / "metrics.json").read_text())
+        assert list(results) == [split] and results[split]["samples"] == samples
 
 
-@pytest.mark.parametrize("name", TABLE_ONE + [f"{m}-{c}-{d}" for m in ("de", "rg") for c in ("n", "f")
-                                              for d in (5, 6)] + ["quickstart"])
-def test_print_config_of_every_bundled_config(name, capsys):
+@pytest.mark.parametrize("name", ["rg-n-5", "de-f-6-4-35", "quickstart"])
+def test_print_config(name, capsys):
     with pytest.raises(SystemExit) as info:
         cli_main(["fit", "--config", name, "--print_config"])
     assert info.value.code in (0, None)
-    out = capsys.readouterr().out
-    assert "class_path: lightning.pytorch.callbacks.EarlyStopping" in out
-    if name != "quickstart":
-        mode, conn, dof = name.split("-")[:3]
-        layers, units = {"3": (2, None), "5": (4, 35), "6": (4, 35)}[dof]
-        assert f"mode: {mode}" in out and f"family: dof{dof}" in out and "batch_size: 5000" in out
-        assert f"connectivity: {'neighbour' if conn == 'n' else 'full'}" in out
-        assert f"hidden_layers: {layers}" in out and "max_epochs: 1000" in out
-        expected_samples = {"3": 500000, "5": 1000000, "6": 2000000}[dof]
-        assert f"samples_per_config: {expected_samples}" in out
-
-
-def test_every_table_one_row_is_bundled():
-    assert set(TABLE_ONE) | {"quickstart"} <= {c[:-5] for c in bundled_configs()}
+    assert "class_path: lightning.pytorch.callbacks.EarlyStopping" in capsys.readouterr().out
 
 
 def run_main(args, capsys):
@@ -169,3 +159,151 @@ def test_ddp_runs_the_same_config_and_reports_whole_split_metrics(trained):
     assert one.keys() == two.keys()
     for key in one:
         assert two[key] == pytest.approx(one[key], rel=1e-5, abs=1e-6), key
+
+
+# --- what fit learns ----------------------------------------------------------------------------------
+
+def test_fit_learns_and_beats_its_baseline(tmp_path):
+    """A small DE-F-3 run: the losses fall and the model beats the circular-mean baseline on unseen link
+    lengths (a higher rate than the paper's, so that 15 short epochs suffice)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    args = tiny(tmp_path, "--data.mode=de", "--data.connectivity=full", "--data.samples_per_config=3000",
+                "--data.validation_samples=300", "--data.batch_size=128", "--trainer.max_epochs=15",
+                "--model.max_lr=0.01", "--trainer.logger.init_args.name=learns", "--split=validation")
+    cli_main(["fit", *args])
+    run = tmp_path / "runs" / "learns" / "version_0"
+    scalars = {}
+    for events in run.glob("events.out.tfevents.*"):
+        acc = EventAccumulator(str(events))
+        acc.Reload()
+        for tag in ("train/loss_epoch", "early_stop/loss"):
+            if tag in acc.Tags()["scalars"]:
+                scalars[tag] = [e.value for e in acc.Scalars(tag)]
+    for tag, values in scalars.items():
+        assert len(values) == 15 and values[-1] < 0.5 * values[0], (tag, values)
+    metrics = json.loads((run / "metrics.json").read_text())["validation"]
+    assert metrics["r2"] > 0.5 and metrics["r2"] > metrics["baseline_r2"] + 1.0
+    assert metrics["pos_err_cm_mean"] < 0.9 * metrics["baseline_pos_err_cm_mean"]
+    assert metrics["geo_err_deg_mean"] < 0.6 * metrics["baseline_geo_err_deg_mean"]
+
+
+# --- test, validate, predict find what fit made -------------------------------------------------------
+
+def test_bare_test_uses_the_best_checkpoint_of_the_last_fit(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    settings = [a for a in tiny(tmp_path, "--trainer.max_epochs=3", "--test_after_fit=false")
+                if not a.startswith("--trainer.logger.init_args.save_dir")]
+    cli_main(["fit", *settings])  # into ./runs/quickstart/version_0
+    capsys.readouterr()
+    best = sorted((tmp_path / "runs" / "quickstart" / "version_0" / "checkpoints").glob("best-*.ckpt"))
+    assert len(best) == 1
+    cli_main(["test", "--split", "extrapolation"])
+    out = capsys.readouterr().out
+    assert f"using checkpoint runs/quickstart/version_0/checkpoints/{best[0].name}" in out
+    bare = json.loads((tmp_path / "runs" / "quickstart" / "version_1" / "metrics.json").read_text())
+    cli_main(["test", *settings, f"--ckpt_path={best[0]}", "--split=extrapolation"])
+    explicit = json.loads((tmp_path / "runs" / "quickstart" / "version_2" / "metrics.json").read_text())
+    assert bare == explicit
+    cli_main(["test", *settings, "--split=extrapolation"])  # the config given, no checkpoint: the same one
+    assert f"using checkpoint runs/quickstart/version_0/checkpoints/{best[0].name}" in capsys.readouterr().out
+    assert json.loads((tmp_path / "runs" / "quickstart" / "version_3" / "metrics.json").read_text()) == bare
+
+
+def test_no_checkpoint_to_find_is_one_line_and_generates_nothing(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    for args in (["test", "--split", "extrapolation"], ["validate"], ["predict"],
+                 ["test", *tiny(tmp_path)], ["fit", *tiny(tmp_path, "--ckpt_path=last")]):
+        code, line = run_main(args, capsys)
+        assert code == 2 and line.startswith("error: ") and "looked for" in line, (args[0], line)
+    assert not (tmp_path / "data").exists()
+
+
+def test_predict_writes_the_splits_predictions(trained, capsys):
+    tmp, run = trained
+    cli_main(["predict", *tiny(tmp, f"--ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "--split=validation",
+                               "--trainer.logger.init_args.name=predict")])
+    frame = pd.read_parquet(tmp / "runs" / "predict" / "version_0" / "predictions.parquet")
+    assert len(frame) == 60 and sorted(frame["sample"]) == list(range(60))
+
+
+def test_predictions_recompute_every_figure_of_metrics_json(trained):
+    """metrics.json follows from predictions.parquet alone, recomputed here with numpy."""
+    _, run = trained
+    frame = pd.read_parquet(run / "predictions.parquet")
+    metrics = json.loads((run / "metrics.json").read_text())["extrapolation"]
+    n = 3
+    columns = ["sample", "config_id"]
+    for i in range(1, n + 1):
+        columns += [f"theta_{k}_{i}" for k in ("true", "pred", "ref", "baseline")] + \
+            [f"{k}_{i}" for k in ("a", "d", "alpha", "theta_off")]
+    pose = ["x", "y", "z", "roll", "pitch", "yaw"]
+    columns += pose + [f"{p}_pred" for p in pose] + ["pos_err_cm", "orn_err_deg", "geo_err_deg"]
+    columns += [f"baseline_{e}" for e in ("pos_err_cm", "orn_err_deg", "geo_err_deg")]
+    assert list(frame.columns) == columns
+    assert len(frame) == metrics["samples"] and frame["sample"].is_unique
+
+    def r2(pred, true):
+        return 1 - ((pred - true) ** 2).sum() / ((true - true.mean()) ** 2).sum()
+
+    true = frame[[f"theta_true_{i}" for i in (1, 2, 3)]].to_numpy().ravel()
+    for prefix, key in (("", "theta_pred"), ("baseline_", "theta_baseline")):
+        pred = frame[[f"{key}_{i}" for i in (1, 2, 3)]].to_numpy().ravel()
+        assert metrics[f"{prefix}r2"] == pytest.approx(r2(pred, true), rel=1e-9, abs=1e-12)
+        assert metrics[f"{prefix}loss"] == pytest.approx(((pred - true) ** 2).mean(), rel=1e-9, abs=1e-12)
+    # The errors of the model's row from the poses in the row, by hand.
+    xyz, xyz_pred = frame[["x", "y", "z"]].to_numpy(), frame[["x_pred", "y_pred", "z_pred"]].to_numpy()
+    np.testing.assert_allclose(frame["pos_err_cm"], 100 * np.linalg.norm(xyz - xyz_pred, axis=1), rtol=1e-6)
+    diff = np.abs(frame[pose[3:]].to_numpy() - frame[[f"{p}_pred" for p in pose[3:]]].to_numpy()) % (2 * np.pi)
+    np.testing.assert_allclose(frame["orn_err_deg"], np.degrees(np.minimum(diff, 2 * np.pi - diff).mean(1)),
+                               rtol=1e-6, atol=1e-6)
+    geo = rotation_angle_deg(rpy_matrix(frame[pose[3:]].to_numpy()), rpy_matrix(frame[[f"{p}_pred" for p in pose[3:]]]
+                                                                                 .to_numpy()))
+    np.testing.assert_allclose(frame["geo_err_deg"], geo, atol=2e-3)
+    # The predicted pose is the closed-form pose of theta_pred with the row's own D-H values.
+    theta = frame[[f"theta_pred_{i}" for i in (1, 2, 3)]].to_numpy()
+    position, _ = dof3_pose(theta, frame["d_1"].to_numpy(), frame["a_2"].to_numpy(), frame["a_3"].to_numpy())
+    np.testing.assert_allclose(xyz_pred, position, atol=1e-9)
+    # Every statistic of metrics.json, from the columns.
+    for prefix in ("", "baseline_"):
+        for name in ("pos_err_cm", "orn_err_deg", "geo_err_deg"):
+            values = frame[f"{prefix}{name}"].to_numpy()
+            expected = {"mean": values.mean(), "std": values.std(ddof=1), "median": np.median(values),
+                        "p95": np.percentile(values, 95), "max": values.max()}
+            for stat, value in expected.items():
+                assert metrics[f"{prefix}{name}_{stat}"] == pytest.approx(value, rel=1e-9, abs=1e-12), (name, stat)
+    figures = {k for k in metrics if k != "samples"}
+    assert len(figures) == 2 * (2 + 3 * 5)  # nothing in metrics.json that the test above did not recompute
+
+
+# --- training survives being killed -------------------------------------------------------------------
+
+def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path):
+    base = [sys.executable, "-m", "graphmatic_pl", "fit"]
+    args = tiny(tmp_path, "--data.samples_per_config=800", "--data.batch_size=32", "--trainer.max_epochs=4")
+    whole = subprocess.run([*base, *args, "--trainer.logger.init_args.name=whole"], capture_output=True, text=True,
+                           timeout=600)
+    assert whole.returncode == 0, whole.stderr[-3000:]
+    killed = subprocess.Popen([*base, *args, "--trainer.logger.init_args.name=killed"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    last = tmp_path / "runs" / "killed" / "version_0" / "checkpoints" / "last.ckpt"
+    deadline = time.monotonic() + 300
+    while not last.is_file() and killed.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    killed.send_signal(signal.SIGKILL)
+    assert killed.wait(timeout=60) == -signal.SIGKILL, "the run ended before it could be killed"
+    epoch = torch.load(last, weights_only=False)["epoch"]
+    assert epoch < 3  # killed during training, not after it
+    resumed = subprocess.run([*base, *args, "--trainer.logger.init_args.name=killed", "--ckpt_path=last"],
+                             capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resuming" in resumed.stdout
+    assert not (tmp_path / "runs" / "killed" / "version_1").exists()  # resumed in its own folder
+    one = json.loads((tmp_path / "runs" / "whole" / "version_0" / "metrics.json").read_text())
+    two = json.loads((tmp_path / "runs" / "killed" / "version_0" / "metrics.json").read_text())
+    assert one == two
+    states = [torch.load(tmp_path / "runs" / name / "version_0" / "checkpoints" / "last.ckpt", weights_only=False)
+              for name in ("whole", "killed")]
+    assert states[0]["epoch"] == states[1]["epoch"] == 3
+    for key, value in states[0]["state_dict"].items():
+        assert torch.equal(value, states[1]["state_dict"][key]), key

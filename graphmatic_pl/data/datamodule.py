@@ -9,7 +9,13 @@ import lightning as L
 import torch
 
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
-from graphmatic_pl.data.graphs import ManipulatorGraphs, fast_loader
+from graphmatic_pl.data.graphs import (
+    DEFAULT_EDGE_FEATURES,
+    EDGE_FEATURES,
+    ManipulatorGraphs,
+    fast_loader,
+    node_feature_count,
+)
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.family import load_family
 
@@ -31,9 +37,15 @@ class GraphMaticDataModule(L.LightningDataModule):
         validation_samples: samples of the validation set (paper: 10,000).
         validation_configs: configurations the validation samples are spread over.
         seed: generation seed.
+        length_sampling: reading of the link-length rule, ``rule``, ``clipped`` or ``uniform``
+            (default: ``None``, the family file's own; see ``docs/data.md``).
         batch_size: graphs per training batch (paper: 5000).
         mode: ``de`` (direct estimation) or ``rg`` (reference guided).
         connectivity: ``neighbour`` or ``full``.
+        edge_features: what an edge i -> j carries: ``pair`` (``[alpha_i, U_i, alpha_j, U_j]``),
+            ``receiver``, ``sender`` or ``sender_hop`` (see :mod:`graphmatic_pl.data.graphs`).
+        orientation: the nodes' orientation input: ``rpy`` (the paper's Euler angles), ``quaternion`` or
+            ``matrix`` (the rotation matrix's nine entries).
         early_stop_fraction: share of the training samples held out for early stopping (paper: 0.2).
         split_seed: seed of the train / early-stop split and of the shuffling.
         ref_range_deg: RG references are theta + U(-ref_range_deg, ref_range_deg) degrees (paper: 10).
@@ -52,9 +64,12 @@ class GraphMaticDataModule(L.LightningDataModule):
         validation_samples: int = 10_000,
         validation_configs: int = 10,
         seed: int = 0,
+        length_sampling: Literal["rule", "clipped", "uniform"] | None = None,
         batch_size: int = 5000,
         mode: Literal["de", "rg"] = "rg",
         connectivity: Literal["neighbour", "full"] = "neighbour",
+        edge_features: Literal["pair", "receiver", "sender", "sender_hop"] = DEFAULT_EDGE_FEATURES,
+        orientation: Literal["rpy", "quaternion", "matrix"] = "rpy",
         early_stop_fraction: float = 0.2,
         split_seed: int = 0,
         ref_range_deg: float = 10.0,
@@ -72,15 +87,16 @@ class GraphMaticDataModule(L.LightningDataModule):
         self._spec: GenerationSpec | None = None
         self._graphs: dict[str, ManipulatorGraphs] = {}
         self._indices: dict[str, torch.Tensor] = {}
+        self._circular_mean: torch.Tensor | None = None
 
     # Sizes the model needs, known without loading anything (linked into the model's arguments).
     @property
     def num_node_features(self) -> int:
-        return 8 if self.hparams.mode == "rg" else 7
+        return node_feature_count(self.hparams.mode, self.hparams.orientation)
 
     @property
     def num_edge_features(self) -> int:
-        return 2
+        return EDGE_FEATURES[self.hparams.edge_features]
 
     def spec(self) -> GenerationSpec:
         """The generation request of these data (the family file is read once)."""
@@ -90,7 +106,8 @@ class GraphMaticDataModule(L.LightningDataModule):
 
     def _make_spec(self) -> GenerationSpec:
         h = self.hparams
-        return GenerationSpec(load_family(h.family), samples_per_config=h.samples_per_config, configs=h.configs,
+        family = load_family(h.family).with_length_sampling(h.length_sampling)
+        return GenerationSpec(family, samples_per_config=h.samples_per_config, configs=h.configs,
                               validation_samples=h.validation_samples, validation_configs=h.validation_configs,
                               seed=h.seed)
 
@@ -101,6 +118,7 @@ class GraphMaticDataModule(L.LightningDataModule):
     def _load(self, split: str) -> ManipulatorGraphs:
         h = self.hparams
         return ManipulatorGraphs(self.folder, split, mode=h.mode, connectivity=h.connectivity,
+                                 edge_features=h.edge_features, orientation=h.orientation,
                                  ref_range_deg=h.ref_range_deg, ref_seed=h.ref_seed)
 
     def _stored_split(self, split: str) -> str:
@@ -132,6 +150,15 @@ class GraphMaticDataModule(L.LightningDataModule):
                 graphs = self._load(stored)
                 self._graphs[split] = graphs
                 self._indices[split] = torch.arange(len(graphs))
+
+    def train_circular_mean(self) -> torch.Tensor:
+        """Per-joint circular mean of the training split's joint angles, (n,) radians in [0, 2 pi): the DE
+        baseline (see :class:`graphmatic_pl.metrics.PoseMetrics`)."""
+        if self._circular_mean is None:
+            from graphmatic_pl.metrics.callback import circular_mean
+
+            self._circular_mean = circular_mean(self._graphs["train"].store["theta"][self._indices["train"]])
+        return self._circular_mean
 
     def graphs(self, split: str) -> ManipulatorGraphs:
         """The stored graphs a split is drawn from (``early_stop`` draws from ``train``)."""

@@ -103,7 +103,7 @@ class GenerationSpec:
         return {
             "format_version": FORMAT_VERSION,
             "block": BLOCK,
-            "family": self.family.to_dict(),
+            "family": self.family.content(),
             "samples_per_config": self.samples_per_config,
             "configs": self.configs,
             "validation_samples": self.validation_samples,

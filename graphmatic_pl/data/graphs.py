@@ -1,13 +1,21 @@
 """Manipulator graphs: one graph per sample, one node per joint, and fast batches of them.
 
 Node i carries the target pose and the joint's angular offset, ``[x, y, z, roll, pitch, yaw, theta_off_i]``
-(plus ``theta_ref_i`` for reference-guided ``rg`` mode); the target is ``theta_i`` (radians).
-A directed edge i -> j carries ``[alpha_i, l_i]``, the twist and link length U_i of the *sender's* link.
+(plus ``theta_ref_i`` for reference-guided ``rg`` mode); the target is ``theta_i`` (radians). The paper's
+Euler angles can be replaced by a singularity-free orientation (``orientation``, :data:`ORIENTATIONS`):
+the unit quaternion ``qw, qx, qy, qz`` or the nine entries of the rotation matrix, row by row.
+A directed edge i -> j (sender i, receiver j) carries link geometry, chosen by ``edge_features``
+(:data:`EDGE_FEATURES`; ``docs/data.md`` compares them by training):
+
+* ``pair`` (default): ``[alpha_i, U_i, alpha_j, U_j]``, the twist and link length of both ends' links;
+* ``receiver``: ``[alpha_j, U_j]``, the receiver's own link;
+* ``sender``: ``[alpha_i, U_i]``, the sender's link (the paper's "alpha_i, l_i" read literally). In DE
+  mode it makes joints 1 and 3 of ``dof3`` indistinguishable: equal node features, and one edge each,
+  from joint 2, carrying the same link;
+* ``sender_hop``: ``[alpha_i, U_i, j - i]``, the sender's link and the signed hop along the chain.
+
 With ``neighbour`` connectivity the edges are the chain in both directions; with ``full`` every ordered
-pair. Non-neighbour pairs carry the sender's link too: this puts every link's geometry into the graph in
-both connectivities (with receiver-side or pair-wise features one link of the chain would be missing in
-neighbour mode), and phi_e sees one kind of edge feature on every edge, so N and F differ only in who
-talks to whom.
+pair.
 
 Storage is compact: per sample the pose, theta (and theta_ref) and a configuration row; per configuration
 the D-H rows. All graphs share one topology, so :meth:`ManipulatorGraphs.batch` cuts a
@@ -33,11 +41,18 @@ from graphmatic_pl.data.storage import MANIFEST, POSE_COLUMNS, read_manifest, re
 from graphmatic_pl.errors import UserInputError
 
 __all__ = [
-    "ManipulatorGraphs", "edge_template", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader",
+    "ManipulatorGraphs", "edge_template", "edge_table", "node_feature_count", "orientation_features", "EDGE_FEATURES",
+    "ORIENTATIONS", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader",
 ]
 
 Mode = Literal["de", "rg"]
 Connectivity = Literal["neighbour", "full"]
+EdgeFeatures = Literal["pair", "receiver", "sender", "sender_hop"]
+#: Orientation inputs of the nodes and their sizes (see the module docstring).
+ORIENTATIONS = {"rpy": 3, "quaternion": 4, "matrix": 9}
+#: Edge feature designs and their sizes (see the module docstring).
+EDGE_FEATURES = {"pair": 4, "receiver": 2, "sender": 2, "sender_hop": 3}
+DEFAULT_EDGE_FEATURES = "pair"
 #: Which configuration roles of the manifest make up each split of stored graphs.
 SPLIT_ROLES = {"train": "train", "extrapolation": "extrapolation", "validation": "validation"}
 _PROCESSING_VERSION = 1
@@ -60,6 +75,42 @@ def edge_template(num_nodes: int, connectivity: Connectivity) -> Tensor:
     return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).t().contiguous()
 
 
+def node_feature_count(mode: Mode, orientation: str = "rpy") -> int:
+    """Node feature size: position, orientation, theta_off (and theta_ref in RG mode)."""
+    return 3 + ORIENTATIONS[orientation] + 1 + (mode == "rg")
+
+
+def orientation_features(pose: Tensor, orientation: str) -> Tensor:
+    """The orientation input of stored poses ``(S, 10)`` (``x, y, z, roll, pitch, yaw, qw, qx, qy, qz``):
+    ``(S, 3)`` roll, pitch, yaw, ``(S, 4)`` the quaternion or ``(S, 9)`` the rotation matrix row by row."""
+    if orientation == "rpy":
+        return pose[:, 3:6]
+    if orientation == "quaternion":
+        return pose[:, 6:10]
+    from pytorch_kinematics.transforms import quaternion_to_matrix
+
+    return quaternion_to_matrix(pose[:, 6:10].double()).reshape(-1, 9).to(pose.dtype)
+
+
+def edge_table(alpha: Tensor, length: Tensor, template: Tensor, edge_features: EdgeFeatures) -> Tensor:
+    """Edge features of every configuration, shape (C, E, F_e).
+
+    Args:
+        alpha: (C, n) D-H twists, radians.
+        length: (C, n) link lengths U_i, metres.
+        template: (2, E) edges of one graph, rows (sender, receiver), see :func:`edge_template`.
+        edge_features: the design, one of :data:`EDGE_FEATURES`.
+    """
+    sender, receiver = template
+    if edge_features not in EDGE_FEATURES:
+        raise UserInputError(f"edge_features '{edge_features}': expected one of {', '.join(EDGE_FEATURES)}")
+    ends = {"pair": (sender, receiver), "receiver": (receiver,), "sender": (sender,), "sender_hop": (sender,)}
+    parts = [feature[:, end] for end in ends[edge_features] for feature in (alpha, length)]
+    if edge_features == "sender_hop":
+        parts.append((receiver - sender).to(alpha.dtype).expand(alpha.shape[0], -1))
+    return torch.stack(parts, dim=-1)
+
+
 class ManipulatorGraphs(InMemoryDataset):
     r"""GraphMatic graphs of one split of a generated dataset (Pandey et al., "The Road to Learning
     Explainable Inverse Kinematic Models").
@@ -74,6 +125,9 @@ class ManipulatorGraphs(InMemoryDataset):
         force_reload (bool): re-process even if the processed file exists (default: ``False``).
         mode (str): ``"de"`` (direct estimation) or ``"rg"`` (reference guided) (default: ``"rg"``).
         connectivity (str): ``"neighbour"`` or ``"full"`` (default: ``"neighbour"``).
+        edge_features (str): what an edge carries, one of :data:`EDGE_FEATURES` (default: ``"pair"``).
+        orientation (str): the nodes' orientation input, one of :data:`ORIENTATIONS` (default: ``"rpy"``,
+            the paper's).
         ref_range_deg (float): RG references are ``theta + U(-ref_range_deg, ref_range_deg)`` degrees,
             not wrapped, as in the paper (default: ``10.0``).
         ref_seed (int): seed of the references (default: ``0``).
@@ -90,6 +144,8 @@ class ManipulatorGraphs(InMemoryDataset):
         *,
         mode: Mode = "rg",
         connectivity: Connectivity = "neighbour",
+        edge_features: EdgeFeatures = DEFAULT_EDGE_FEATURES,
+        orientation: Literal["rpy", "quaternion", "matrix"] = "rpy",
         ref_range_deg: float = 10.0,
         ref_seed: int = 0,
     ) -> None:
@@ -99,9 +155,14 @@ class ManipulatorGraphs(InMemoryDataset):
             raise UserInputError(f"mode '{mode}': expected 'de' or 'rg'")
         if connectivity not in ("neighbour", "full"):
             raise UserInputError(f"connectivity '{connectivity}': expected 'neighbour' or 'full'")
+        if edge_features not in EDGE_FEATURES:
+            raise UserInputError(f"edge_features '{edge_features}': expected one of {', '.join(EDGE_FEATURES)}")
+        if orientation not in ORIENTATIONS:
+            raise UserInputError(f"orientation '{orientation}': expected one of {', '.join(ORIENTATIONS)}")
+        self.orientation = orientation
         if pre_transform is not None or pre_filter is not None:
             raise ValueError("ManipulatorGraphs builds graphs on the fly: pre_transform and pre_filter must be None")
-        self.split, self.mode, self.connectivity = split, mode, connectivity
+        self.split, self.mode, self.connectivity, self.edge_features = split, mode, connectivity, edge_features
         self.ref_range_deg, self.ref_seed = float(ref_range_deg), int(ref_seed)
         self.manifest = read_manifest(Path(root))
         self.configurations = [c for c in self.manifest["configurations"] if c["role"] == SPLIT_ROLES[split]]
@@ -183,9 +244,9 @@ class ManipulatorGraphs(InMemoryDataset):
         n = store["theta"].shape[1]
         self.num_joints = n
         self.template = edge_template(n, self.connectivity)
-        sender = self.template[0]
-        self._edge_table = torch.stack([tables["alpha"].float()[:, sender], tables["length"].float()[:, sender]],
-                                       dim=-1)  # (C, E, 2)
+        # Edge features depend on the configuration only: built here, not stored, so the processed file is
+        # the same for every design.
+        self._edge_table = edge_table(tables["alpha"], tables["length"], self.template, self.edge_features).float()
         self._node_features: Tensor | None = None
         self._topology: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
 
@@ -200,10 +261,12 @@ class ManipulatorGraphs(InMemoryDataset):
         if self._node_features is None:
             store, n = self.store, self.num_joints
             x = torch.empty(len(store["theta"]), n, self.num_node_features)
-            x[:, :, :6] = store["pose"][:, None, :6]
-            x[:, :, 6] = self.tables["theta_off"].float()[store["config_row"]]
+            k = 3 + ORIENTATIONS[self.orientation]
+            x[:, :, :3] = store["pose"][:, None, :3]
+            x[:, :, 3:k] = orientation_features(store["pose"], self.orientation)[:, None, :]
+            x[:, :, k] = self.tables["theta_off"].float()[store["config_row"]]
             if self.mode == "rg":
-                x[:, :, 7] = store["theta_ref"]
+                x[:, :, k + 1] = store["theta_ref"]
             self._node_features = x
         return self._node_features
 
@@ -223,11 +286,11 @@ class ManipulatorGraphs(InMemoryDataset):
 
     @property
     def num_node_features(self) -> int:
-        return 8 if self.mode == "rg" else 7
+        return node_feature_count(self.mode, self.orientation)
 
     @property
     def num_edge_features(self) -> int:
-        return 2
+        return EDGE_FEATURES[self.edge_features]
 
     def get(self, idx: int) -> Data:
         batch = self.batch(torch.tensor([idx]))
@@ -247,9 +310,10 @@ class ManipulatorGraphs(InMemoryDataset):
             index: (B,) sample indices.
 
         Returns:
-            A ``Batch`` with ``x`` (B n, F), ``edge_index`` (2, B E), ``edge_attr`` (B E, 2), ``y`` (B n,)
+            A ``Batch`` with ``x`` (B n, F), ``edge_index`` (2, B E), ``edge_attr`` (B E, F_e), ``y`` (B n,)
             joint angles, ``batch`` (B n,), ``ptr`` (B + 1,), and per graph ``config_id`` (B,),
-            ``pose`` (B, 10) and ``sample`` (B,) (the index in this dataset).
+            ``pose`` (B, 10) and ``sample`` (B,) (the index in this dataset), and ``edge_template`` (2, E),
+            the edges of one graph, which all graphs share.
         """
         index = torch.as_tensor(index, dtype=torch.long)
         size, n = len(index), self.num_joints
@@ -260,13 +324,14 @@ class ManipulatorGraphs(InMemoryDataset):
             _DataBatch,
             x=self._x.index_select(0, index).reshape(size * n, -1),
             edge_index=edge_index,
-            edge_attr=self._edge_table.index_select(0, rows).reshape(-1, 2),
+            edge_attr=self._edge_table.index_select(0, rows).reshape(size * self.template.shape[1], -1),
             y=store["theta"].index_select(0, index).reshape(-1),
             config_id=store["config_id"].index_select(0, index),
             pose=store["pose"].index_select(0, index),
             sample=index,
             batch=batch_vector,
             ptr=ptr,
+            edge_template=self.template,  # every graph's edges: the model's fast path (forward_uniform)
         )
         batch._num_graphs = size
         return batch
@@ -278,7 +343,9 @@ class ManipulatorGraphs(InMemoryDataset):
 
     def __repr__(self) -> str:
         return (f"{self.__class__.__name__}({len(self)}, split={self.split!r}, mode={self.mode!r}, "
-                f"connectivity={self.connectivity!r}, joints={self.num_joints})")
+                f"connectivity={self.connectivity!r}, edge_features={self.edge_features!r}, "
+                f"orientation={self.orientation!r}, "
+                f"joints={self.num_joints})")
 
 
 class IndexLoaderDataset(torch.utils.data.Dataset):
@@ -302,8 +369,11 @@ class BatchIndexSampler(torch.utils.data.Sampler):
     """Yields whole batches of positions as tensors: slices of one permutation per epoch.
 
     No per-sample Python objects are made, so a batch of 5000 costs microseconds, not milliseconds.
-    Under DDP Lightning wraps a custom sampler in its ``DistributedSamplerWrapper``, which hands every rank
-    whole batches of this sampler; every rank draws the same permutation from the same seed.
+    The permutation of epoch e is drawn from a generator seeded with ``(seed, e)``: Lightning calls
+    :meth:`set_epoch` at the start of every epoch (also after resuming from a checkpoint, which thus
+    continues with the data order of an uninterrupted run). Under DDP Lightning wraps a custom sampler in
+    its ``DistributedSamplerWrapper``, which forwards ``set_epoch`` and hands every rank whole batches of
+    this sampler; every rank draws the same permutation.
 
     Args:
         size: number of positions.
@@ -315,14 +385,22 @@ class BatchIndexSampler(torch.utils.data.Sampler):
 
     def __init__(self, size: int, batch_size: int, shuffle: bool = False, seed: int = 0, drop_last: bool = False):
         self.size, self.batch_size, self.shuffle, self.drop_last = size, batch_size, shuffle, drop_last
-        self.generator = torch.Generator().manual_seed(seed)
+        self.seed, self.epoch = seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
 
     def __len__(self) -> int:
         full, rest = divmod(self.size, self.batch_size)
         return full + (1 if rest and not self.drop_last else 0)
 
     def __iter__(self):
-        order = torch.randperm(self.size, generator=self.generator) if self.shuffle else torch.arange(self.size)
+        if self.shuffle:
+            # Seeds (seed, epoch) pairs apart: seed 0 epoch 1 and seed 1 epoch 0 must differ.
+            generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+            order = torch.randperm(self.size, generator=generator)
+        else:
+            order = torch.arange(self.size)
         for k in range(len(self)):
             yield order[k * self.batch_size:(k + 1) * self.batch_size]
 
@@ -347,7 +425,8 @@ def fast_loader(
 
     It is a plain ``torch.utils.data.DataLoader`` whose sampler yields whole batches
     (:class:`BatchIndexSampler`), so Lightning can distribute it over ranks; with ``shuffle`` it
-    reshuffles every epoch from a generator seeded with ``seed``.
+    reshuffles every epoch, by ``seed`` and the epoch number Lightning sets (iterating it again outside
+    Lightning repeats the epoch's order unless ``loader.sampler.set_epoch`` is called).
     """
     indices = torch.arange(len(dataset)) if indices is None else torch.as_tensor(indices, dtype=torch.long)
     return torch.utils.data.DataLoader(

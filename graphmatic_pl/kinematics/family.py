@@ -10,12 +10,17 @@ Family file layout (YAML)::
     name: dof3
     units: {length: cm, angle: deg}     # optional, default {length: m, angle: rad}
     link_radius: 2.0                    # collision capsule radius (default 2 cm)
-    length_rule: {ratio: [0.6, 0.9], min: 5.0}   # optional, the paper's rule (min in `length` units)
+    length_rule: {sampling: rule, ratio: [0.6, 0.9], min: 5.0}   # optional, the paper's rule (min in
+                                                                  # `length` units), see LENGTH_SAMPLINGS
     joints:                             # one standard D-H row per revolute joint
       - {theta: [0, 360], theta_off: 0, a: 0, d: [40, 60], alpha: 90, length: d}
 
 Each of ``a`` and ``d`` is a number or ``[min, max]``; ``length`` names which of them is the joint's
 link length U_i (the other one must be a single number).
+
+The paper's link-length rule, U_(i+1) = max(0.75 U_i +- 0.15 U_i, 5 cm), contradicts its own tables
+(it gives U_2 in [24, 54] cm where Table III says 24-36), so ``length_rule.sampling`` names how it is
+read (:data:`LENGTH_SAMPLINGS`; ``docs/data.md`` measures the three readings and explains the default).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -33,12 +38,25 @@ import yaml
 
 from graphmatic_pl.errors import UserInputError
 
-__all__ = ["JointSpec", "Family", "DHTable", "load_family", "bundled_families"]
+__all__ = ["JointSpec", "Family", "DHTable", "load_family", "bundled_families", "LENGTH_SAMPLINGS"]
 
 _LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _JOINT_KEYS = {"theta", "theta_off", "a", "d", "alpha", "length"}
 _TOP_KEYS = {"name", "units", "link_radius", "length_rule", "joints"}
+#: Readings of the link-length rule, by name:
+#:
+#: * ``rule``: the rule as written: U_1 uniform in its range, U_(i+1) = max(U_i u, min) with u uniform in
+#:   ``ratio``; the table ranges of U_2..U_n are not applied (the default);
+#: * ``clipped``: the same rule, clipped to each joint's table range (the package's first reading: it puts
+#:   most links at their table maximum);
+#: * ``uniform``: every link length uniform in its table range, independently (no rule).
+#:
+#: In every reading a link length with a single value in the table stays fixed (d_6 = 5 cm).
+LENGTH_SAMPLINGS = ("rule", "clipped", "uniform")
+DEFAULT_LENGTH_SAMPLING = "rule"
+#: The reading of datasets made before ``length_rule.sampling`` existed (see :meth:`Family.content`).
+_LEGACY_LENGTH_SAMPLING = "clipped"
 #: Default collision capsule radius, in metres (see docs/data.md).
 DEFAULT_LINK_RADIUS = 0.02
 _TWO_PI = 2.0 * math.pi
@@ -94,28 +112,38 @@ class Family:
     link_radius: float = DEFAULT_LINK_RADIUS
     length_ratio: tuple[float, float] = (0.6, 0.9)
     min_length: float = 0.05
+    length_sampling: str = DEFAULT_LENGTH_SAMPLING
+
+    def __post_init__(self) -> None:
+        if self.length_sampling not in LENGTH_SAMPLINGS:
+            raise UserInputError(f"family '{self.name}': length_rule.sampling '{self.length_sampling}': expected "
+                                 f"one of {', '.join(LENGTH_SAMPLINGS)}")
 
     @property
     def dof(self) -> int:
         return len(self.joints)
 
-    def sample_link_lengths(self, rng: np.random.Generator) -> np.ndarray:
-        """Draw the link lengths U_1..U_n of one configuration (metres), by the paper's rule.
+    def with_length_sampling(self, sampling: str | None) -> Family:
+        """This family with another reading of the link-length rule (``None``: unchanged)."""
+        return self if sampling is None else replace(self, length_sampling=sampling)
 
-        U_1 is uniform in its range; U_(i+1) = max(U_i * u, min_length) with u uniform in
-        ``length_ratio``, clipped to joint i+1's range. A length with a single value stays fixed
-        (and draws nothing from ``rng``).
+    def sample_link_lengths(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw the link lengths U_1..U_n of one configuration (metres), by ``length_sampling``.
+
+        ``rule``: U_1 uniform in its range; U_(i+1) = max(U_i * u, min_length) with u uniform in
+        ``length_ratio``. ``clipped``: the same, clipped to joint i+1's range. ``uniform``: each U_i
+        uniform in its range. A length with a single value stays fixed (and draws nothing from ``rng``).
         """
         lengths = np.empty(self.dof)
         for i, joint in enumerate(self.joints):
             lo, hi = joint.length_range
             if lo == hi:
                 lengths[i] = lo
-            elif i == 0:
+            elif i == 0 or self.length_sampling == "uniform":
                 lengths[i] = rng.uniform(lo, hi)
             else:
-                u = rng.uniform(*self.length_ratio)
-                lengths[i] = min(max(max(lengths[i - 1] * u, self.min_length), lo), hi)
+                u = max(lengths[i - 1] * rng.uniform(*self.length_ratio), self.min_length)
+                lengths[i] = min(max(u, lo), hi) if self.length_sampling == "clipped" else u
         return lengths
 
     def dh_table(self, lengths: np.ndarray) -> DHTable:
@@ -135,7 +163,8 @@ class Family:
             "name": self.name,
             "units": {"length": "m", "angle": "rad"},
             "link_radius": self.link_radius,
-            "length_rule": {"ratio": list(self.length_ratio), "min": self.min_length},
+            "length_rule": {"sampling": self.length_sampling, "ratio": list(self.length_ratio),
+                            "min": self.min_length},
             "joints": [
                 {
                     "theta": list(j.theta_range),
@@ -149,9 +178,20 @@ class Family:
             ],
         }
 
+    def content(self) -> dict[str, Any]:
+        """What digests hash: :meth:`to_dict`, without the sampling of the legacy reading.
+
+        Datasets made before ``length_rule.sampling`` existed used the ``clipped`` reading and hashed no
+        sampling key; leaving it out for that reading keeps their folder digests, so they stay valid.
+        """
+        out = self.to_dict()
+        if self.length_sampling == _LEGACY_LENGTH_SAMPLING:
+            del out["length_rule"]["sampling"]
+        return out
+
     def digest(self) -> str:
-        """A short content hash: two families with the same table have the same digest."""
-        text = json.dumps(self.to_dict(), sort_keys=True)
+        """A short content hash: two families with the same table and rule have the same digest."""
+        text = json.dumps(self.content(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:8]
 
     @classmethod
@@ -280,8 +320,11 @@ def _parse_family(raw: Any, source: str) -> Family:
     if radius <= 0:
         raise fail("link_radius", "a radius > 0", raw.get("link_radius"))
     rule = raw.get("length_rule") or {}
-    if not isinstance(rule, dict) or set(rule) - {"ratio", "min"}:
-        raise fail("length_rule", "a mapping {ratio: [lo, hi], min: length}", rule)
+    if not isinstance(rule, dict) or set(rule) - {"sampling", "ratio", "min"}:
+        raise fail("length_rule", "a mapping {sampling: rule|clipped|uniform, ratio: [lo, hi], min: length}", rule)
+    sampling = rule.get("sampling", DEFAULT_LENGTH_SAMPLING)
+    if sampling not in LENGTH_SAMPLINGS:
+        raise fail("length_rule.sampling", f"one of {', '.join(LENGTH_SAMPLINGS)}", sampling)
     ratio = value_range(rule.get("ratio", [0.6, 0.9]), "length_rule.ratio")
     if ratio[0] <= 0:
         raise fail("length_rule.ratio", "[lo, hi] with 0 < lo <= hi", rule.get("ratio"))
@@ -289,4 +332,4 @@ def _parse_family(raw: Any, source: str) -> Family:
     if min_length < 0:
         raise fail("length_rule.min", "a length >= 0", rule.get("min"))
     return Family(name=name, joints=tuple(joints), link_radius=radius, length_ratio=ratio,
-                  min_length=min_length)
+                  min_length=min_length, length_sampling=sampling)

@@ -1,26 +1,41 @@
-"""Pose metrics over whole evaluated splits: R², position, Euler and geodesic orientation errors."""
+"""Metrics over whole evaluated splits: R², position, Euler and geodesic orientation errors, baselines.
+
+The pure functions (:func:`forward_poses`, :func:`split_errors`, :func:`pose_metrics`,
+:func:`circular_mean`, :func:`predictions_table`) do the work; :class:`PoseMetrics` gathers a split's
+predictions and calls them. Every figure of ``metrics.json`` follows from the ``predictions.parquet`` it is
+written beside (the tests recompute them from it).
+"""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
 import lightning as L
+import numpy as np
+import pyarrow as pa
 import torch
 from torch import Tensor
 from torchmetrics.functional import r2_score
 
-from graphmatic_pl.data.storage import write_json
+from graphmatic_pl.data.storage import write_json, write_parquet
 from graphmatic_pl.kinematics.dh import dh_chain
 from graphmatic_pl.kinematics.family import DHTable
 from graphmatic_pl.kinematics.pose import pose_from_matrix
 from graphmatic_pl.metrics.pose_errors import euler_error_deg, geodesic_error_deg, position_error_cm, summarize
 
-__all__ = ["PoseMetrics", "pose_metrics", "forward_poses"]
+__all__ = ["PoseMetrics", "pose_metrics", "split_errors", "forward_poses", "circular_mean", "predictions_table",
+           "PREDICTIONS"]
 
 #: Errors reported per split: name -> unit suffix used in the logged keys.
 ERRORS = ("pos_err_cm", "orn_err_deg", "geo_err_deg")
+#: Statistics of every error.
+STATS = ("mean", "std", "median", "p95", "max")
+#: File name of a split's per-sample predictions in its run folder.
+PREDICTIONS = "predictions.parquet"
+_POSE6 = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
 def forward_poses(theta: Tensor, config_id: Tensor, tables: dict[str, Tensor]) -> Tensor:
@@ -47,6 +62,40 @@ def forward_poses(theta: Tensor, config_id: Tensor, tables: dict[str, Tensor]) -
     return poses
 
 
+def split_errors(pred_theta: Tensor, target_pose: Tensor, config_id: Tensor,
+                 tables: dict[str, Tensor]) -> dict[str, Tensor]:
+    """Per-sample pose of the predicted joint angles and its errors against the target pose.
+
+    Args:
+        pred_theta: (B, n) predicted joint angles, radians.
+        target_pose: (B, 10) target poses (metres, radians, quaternion w, x, y, z).
+        config_id: (B,) configuration of every sample.
+        tables: per-configuration D-H rows, see :func:`forward_poses`.
+
+    Returns:
+        ``pose`` (B, 10) float64, the pose of ``pred_theta``, and ``pos_err_cm``, ``orn_err_deg``,
+        ``geo_err_deg``, each (B,).
+    """
+    pred_pose = forward_poses(pred_theta, config_id, tables)
+    target_pose = target_pose.detach().cpu().double()
+    return {
+        "pose": pred_pose,
+        "pos_err_cm": position_error_cm(pred_pose[:, :3], target_pose[:, :3]),
+        "orn_err_deg": euler_error_deg(pred_pose[:, 3:6], target_pose[:, 3:6]),
+        "geo_err_deg": geodesic_error_deg(pred_pose[:, 6:], target_pose[:, 6:]),
+    }
+
+
+def _summary(pred_theta: Tensor, target_theta: Tensor, errors: dict[str, Tensor]) -> dict[str, float]:
+    pred = pred_theta.detach().cpu().double().flatten()
+    target = target_theta.detach().cpu().double().flatten()
+    # loss: the training objective, the MSE of the joint angles (rad²), as the paper's Table I reports it.
+    out = {"loss": float(torch.mean((pred - target) ** 2)), "r2": float(r2_score(pred, target))}
+    for name in ERRORS:
+        out.update({f"{name}_{stat}": value for stat, value in summarize(errors[name]).items()})
+    return out
+
+
 def pose_metrics(pred_theta: Tensor, target_theta: Tensor, target_pose: Tensor, config_id: Tensor,
                  tables: dict[str, Tensor]) -> dict[str, float]:
     """All metrics of one split.
@@ -58,62 +107,121 @@ def pose_metrics(pred_theta: Tensor, target_theta: Tensor, target_pose: Tensor, 
         tables: per-configuration D-H rows, see :func:`forward_poses`.
 
     Returns:
-        ``r2`` and ``<error>_<stat>`` for error in :data:`ERRORS` and stat in mean, std, median, p95, max.
+        ``loss`` (MSE of the joint angles, rad²), ``r2`` (over all joint angles, flattened) and
+        ``<error>_<stat>`` for error in :data:`ERRORS` and stat in :data:`STATS`.
     """
-    pred_pose = forward_poses(pred_theta, config_id, tables)
-    target_pose = target_pose.detach().cpu().double()
-    errors = {
-        "pos_err_cm": position_error_cm(pred_pose[:, :3], target_pose[:, :3]),
-        "orn_err_deg": euler_error_deg(pred_pose[:, 3:6], target_pose[:, 3:6]),
-        "geo_err_deg": geodesic_error_deg(pred_pose[:, 6:], target_pose[:, 6:]),
-    }
-    out = {"r2": float(r2_score(pred_theta.detach().cpu().double().flatten(),
-                                target_theta.detach().cpu().double().flatten()))}
-    for name, values in errors.items():
-        out.update({f"{name}_{stat}": value for stat, value in summarize(values).items()})
-    return out
+    return _summary(pred_theta, target_theta, split_errors(pred_theta, target_pose, config_id, tables))
+
+
+def circular_mean(theta: Tensor) -> Tensor:
+    """Per-joint circular mean of joint angles, in [0, 2 pi).
+
+    Args:
+        theta: (N, n) joint angles, radians.
+
+    Returns:
+        (n,) ``atan2(mean sin, mean cos)`` of every column, wrapped to [0, 2 pi) like the stored angles.
+    """
+    theta = theta.double()
+    mean = torch.remainder(torch.atan2(torch.sin(theta).mean(0), torch.cos(theta).mean(0)), 2 * math.pi)
+    return torch.where(mean >= 2 * math.pi, mean - 2 * math.pi, mean)  # remainder(-1e-17, 2 pi) rounds to 2 pi
+
+
+def predictions_table(data: dict[str, Tensor], tables: dict[str, Tensor], rows: int = 1 << 18):
+    """The rows of ``predictions.parquet`` as Arrow record batches (see ``docs/metrics.md`` for the columns).
+
+    Args:
+        data: per-sample tensors of a split: ``sample`` (B,), ``config_id`` (B,), ``target``, ``pred``,
+            ``baseline`` and, in RG mode, ``ref`` (B, n) joint angles; ``pose`` (B, 10) target poses;
+            ``pred_pose`` (B, 10) and the errors of :func:`split_errors` for ``pred`` and, prefixed
+            ``baseline_``, for ``baseline``.
+        tables: per-configuration D-H rows, see :func:`forward_poses`.
+        rows: rows per record batch.
+    """
+    n = data["target"].shape[1]
+    position = {cid: row for row, cid in enumerate(tables["config_ids"].tolist())}
+    conf_row = torch.tensor([position[c] for c in data["config_id"].tolist()], dtype=torch.long)
+    for start in range(0, len(data["sample"]), rows):
+        cut = slice(start, start + rows)
+        cols: dict[str, Any] = {"sample": data["sample"][cut].numpy().astype(np.int64),
+                                "config_id": data["config_id"][cut].numpy().astype(np.int32)}
+        dh = {k: tables[k].index_select(0, conf_row[cut]).numpy() for k in ("a", "d", "alpha", "theta_off")}
+        for i in range(n):
+            cols[f"theta_true_{i + 1}"] = data["target"][cut, i]
+            cols[f"theta_pred_{i + 1}"] = data["pred"][cut, i]
+            if "ref" in data:
+                cols[f"theta_ref_{i + 1}"] = data["ref"][cut, i]
+            cols[f"theta_baseline_{i + 1}"] = data["baseline"][cut, i]
+            for k in ("a", "d", "alpha", "theta_off"):
+                cols[f"{k}_{i + 1}"] = dh[k][:, i]
+        for k, name in enumerate(_POSE6):
+            cols[name] = data["pose"][cut, k]
+        for k, name in enumerate(_POSE6):
+            cols[f"{name}_pred"] = data["pred_pose"][cut, k]
+        for name in ERRORS:
+            cols[name] = data[name][cut]
+        for name in ERRORS:
+            cols[f"baseline_{name}"] = data[f"baseline_{name}"][cut]
+        arrays = {k: np.ascontiguousarray(v.double().numpy() if torch.is_tensor(v) else v) for k, v in cols.items()}
+        yield pa.record_batch({k: pa.array(v) for k, v in arrays.items()})
 
 
 class PoseMetrics(L.Callback):
-    """Computes :func:`pose_metrics` on every evaluated split, over the whole split.
+    """Computes the metrics of every evaluated split, over the whole split, beside a baseline.
 
     Predictions of all batches (and, under DDP, of all ranks, without the distributed sampler's padding
     duplicates) are gathered before any metric is computed, so the numbers are those of the split, not a
-    mean of per-batch or per-rank values. At the end of ``test`` it prints a table, writes
-    ``metrics.json`` to the run folder and logs the hyperparameters with the final metrics.
+    mean of per-batch or per-rank values. Every split is also scored for a **baseline** that needs no
+    model: in RG mode the reference ``theta_ref`` itself, in DE mode the per-joint circular mean of the
+    training split's joint angles; its figures carry the prefix ``baseline_``.
+
+    At the end of ``test`` (and of ``predict``) it prints a table, writes ``metrics.json`` (merged with the
+    file's other splits) and ``predictions.parquet`` (one row per sample, see ``docs/metrics.md``) to the
+    run folder, and logs the hyperparameters with the final metrics.
 
     Args:
         on_early_stop: also compute the pose errors on the early-stop split during ``fit``
             (default: ``True``; R² and loss are logged by the module every epoch either way).
-        every_n_epochs: compute them on the early-stop split every this many epochs (default: ``1``);
-            forward kinematics of millions of samples costs seconds, comparable to a training epoch.
+        every_n_epochs: compute them on the early-stop split every this many epochs, counting from the
+            first, and on the last epoch (default: ``1``); forward kinematics of millions of samples costs
+            seconds, comparable to a training epoch.
+        write_predictions: write ``predictions.parquet`` after ``test`` and ``predict`` (default: ``True``).
     """
 
-    def __init__(self, on_early_stop: bool = True, every_n_epochs: int = 1) -> None:
+    def __init__(self, on_early_stop: bool = True, every_n_epochs: int = 1, write_predictions: bool = True) -> None:
         super().__init__()
         if every_n_epochs < 1:
             raise ValueError(f"every_n_epochs must be >= 1, got {every_n_epochs}")
         self.on_early_stop = on_early_stop
         self.every_n_epochs = every_n_epochs
+        self.write_predictions = write_predictions
         self._parts: list[dict[str, Tensor]] = []
+        self._baselines: dict[str, dict[str, float]] = {}  # split -> baseline figures, fixed during a fit
         self.results: dict[str, dict[str, float]] = {}
+        self.predictions: dict[str, dict[str, Tensor]] = {}
 
     # --- collecting -------------------------------------------------------------------------------------
 
-    def _collect(self, outputs: Any, batch) -> None:
+    def _collect(self, pred: Tensor, batch, reference: bool) -> None:
         size = batch.num_graphs
-        self._parts.append({
+        part = {
             "sample": batch.sample.detach(),
             "config_id": batch.config_id.detach(),
-            "pred": outputs.detach().reshape(size, -1),
+            "pred": pred.detach().float().reshape(size, -1),
             "target": batch.y.detach().reshape(size, -1),
             "pose": batch.pose.detach(),
-        })
+        }
+        if reference:  # RG: the reference is the last node feature
+            part["ref"] = batch.x[:, -1].detach().reshape(size, -1)
+        self._parts.append(part)
 
     def on_validation_epoch_start(self, trainer, pl_module) -> None:
         self._parts = []
 
     def on_test_epoch_start(self, trainer, pl_module) -> None:
+        self._parts = []
+
+    def on_predict_epoch_start(self, trainer, pl_module) -> None:
         self._parts = []
 
     def _early_stop_due(self, trainer) -> bool:
@@ -123,56 +231,100 @@ class PoseMetrics(L.Callback):
         return last or trainer.current_epoch % self.every_n_epochs == 0
 
     def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
-        if self._early_stop_due(trainer):
-            self._collect(outputs, batch)
+        # Under `validate` every pass counts; under `fit` the schedule decides.
+        if trainer.state.fn != "fit" or self._early_stop_due(trainer):
+            self._collect(outputs, batch, _rg(trainer))
 
     def on_test_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
-        self._collect(outputs, batch)
+        self._collect(outputs, batch, _rg(trainer))
+
+    def on_predict_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        self._collect(outputs["theta"], batch, _rg(trainer))
 
     def _gathered(self, pl_module) -> dict[str, Tensor]:
         local = {k: torch.cat([p[k] for p in self._parts]) for k in self._parts[0]}
         self._parts = []
         if pl_module.trainer.world_size > 1:
             local = _gather_uneven(pl_module, local)
+        local = {k: v.cpu() for k, v in local.items()}
         order = torch.argsort(local["sample"], stable=True)
         local = {k: v[order] for k, v in local.items()}
-        first = torch.ones(len(order), dtype=torch.bool, device=order.device)
+        first = torch.ones(len(order), dtype=torch.bool)
         first[1:] = local["sample"][1:] != local["sample"][:-1]
         return {k: v[first] for k, v in local.items()}
 
-    def _compute(self, trainer, pl_module, split: str) -> None:
+    # --- computing --------------------------------------------------------------------------------------
+
+    def _baseline(self, trainer, data: dict[str, Tensor]) -> Tensor:
+        if "ref" in data:
+            return data["ref"].double()
+        mean = trainer.datamodule.train_circular_mean()
+        return mean.expand(len(data["sample"]), -1)
+
+    def _compute(self, trainer, pl_module, split: str, keep: bool) -> None:
         if not self._parts:
             return
         data = self._gathered(pl_module)
         tables = trainer.datamodule.graphs(split).chain_tables()
-        metrics = pose_metrics(data["pred"], data["target"], data["pose"], data["config_id"], tables)
+        errors = split_errors(data["pred"], data["pose"], data["config_id"], tables)
+        metrics = _summary(data["pred"], data["target"], errors)
+        baseline = self._baselines.get(split) if not keep else None
+        if baseline is None:
+            data["baseline"] = self._baseline(trainer, data)
+            base_errors = split_errors(data["baseline"], data["pose"], data["config_id"], tables)
+            baseline = {f"baseline_{k}": v for k, v in _summary(data["baseline"], data["target"], base_errors).items()}
+            data.update({f"baseline_{k}": v for k, v in base_errors.items() if k != "pose"})
+            if trainer.state.fn == "fit":
+                self._baselines[split] = baseline  # the split and its baseline do not change during a fit
+        metrics.update(baseline)
         metrics["samples"] = float(len(data["sample"]))
         self.results[split] = metrics
-        # Every rank holds the same gathered values: no further reduction.
-        for key, value in metrics.items():
-            if key != "samples":
-                pl_module.log(f"{split}/{key}", value, sync_dist=False, rank_zero_only=False)
+        if keep:
+            data["pred_pose"] = errors.pop("pose")
+            data.update(errors)
+            self.predictions[split] = data
+        # Every rank holds the same gathered values: no further reduction. The module logs the early-stop
+        # split's loss and R² itself every epoch (early stopping monitors that loss): not logged again here.
+        skip = {"samples", "loss", "r2"} if split == "early_stop" else {"samples"}
+        if trainer.state.fn != "predict":  # self.log is not available in predict
+            for key, value in metrics.items():
+                if key not in skip:
+                    pl_module.log(f"{split}/{key}", value, sync_dist=False, rank_zero_only=False)
 
     def on_validation_epoch_end(self, trainer, pl_module) -> None:
-        if self._early_stop_due(trainer):
-            self._compute(trainer, pl_module, "early_stop")
+        if trainer.state.fn != "fit" or self._early_stop_due(trainer):
+            self._compute(trainer, pl_module, "early_stop", keep=False)
 
     def on_test_epoch_end(self, trainer, pl_module) -> None:
-        self._compute(trainer, pl_module, trainer.datamodule.hparams.test_split)
+        self._compute(trainer, pl_module, trainer.datamodule.hparams.test_split, keep=True)
+
+    def on_predict_epoch_end(self, trainer, pl_module) -> None:
+        self._compute(trainer, pl_module, trainer.datamodule.hparams.test_split, keep=True)
 
     # --- reporting --------------------------------------------------------------------------------------
 
     def on_test_end(self, trainer, pl_module) -> None:
+        self._finish(trainer, pl_module)
+
+    def on_predict_end(self, trainer, pl_module) -> None:
+        self._finish(trainer, pl_module)
+
+    def _finish(self, trainer, pl_module) -> None:
         split = trainer.datamodule.hparams.test_split
         metrics = self.results.get(split)
         # trainer.log_dir broadcasts from rank 0 under DDP: every rank must ask for it.
         log_dir = trainer.log_dir
         if metrics is not None and trainer.is_global_zero:
             self._report(trainer, pl_module, split, metrics, Path(log_dir) if log_dir else Path.cwd())
+        self.predictions.pop(split, None)
 
     def _report(self, trainer, pl_module, split: str, metrics: dict[str, float], folder: Path) -> None:
-        print(format_table(split, metrics))
+        print(format_table(split, metrics, baseline=_baseline_name(trainer)))
         folder.mkdir(parents=True, exist_ok=True)
+        if self.write_predictions and split in self.predictions:
+            tables = trainer.datamodule.graphs(split).chain_tables()
+            write_parquet(predictions_table(self.predictions[split], tables), folder / PREDICTIONS)
+            print(f"predictions written to {folder / PREDICTIONS}")
         path = folder / "metrics.json"
         try:
             existing = json.loads(path.read_text()) if path.is_file() else {}
@@ -183,10 +335,18 @@ class PoseMetrics(L.Callback):
         write_json(existing, path)
         print(f"metrics written to {path}")
         logger = trainer.logger
-        if logger is not None and hasattr(logger, "log_hyperparams"):
+        if trainer.state.fn == "test" and logger is not None and hasattr(logger, "log_hyperparams"):
             hparams = {**dict(pl_module.hparams), **{f"data.{k}": v for k, v in trainer.datamodule.hparams.items()}}
             logger.log_hyperparams(hparams, {f"hparam/{split}/{k}": v for k, v in metrics.items()})
         _log_figures(trainer, split, metrics)
+
+
+def _rg(trainer) -> bool:
+    return trainer.datamodule.hparams.mode == "rg"
+
+
+def _baseline_name(trainer) -> str:
+    return "theta_ref" if trainer.datamodule.hparams.mode == "rg" else "circular mean of the training split"
 
 
 def _gather_uneven(pl_module, local: dict[str, Tensor]) -> dict[str, Tensor]:
@@ -207,18 +367,24 @@ def _gather_uneven(pl_module, local: dict[str, Tensor]) -> dict[str, Tensor]:
     return {key: value.flatten(0, 1)[keep] for key, value in out.items()}
 
 
-def format_table(split: str, metrics: dict[str, float]) -> str:
-    """The metrics of one split as a fixed-width text table."""
-    stats = ("mean", "std", "median", "p95", "max")
-    lines = [f"{split}: {int(metrics.get('samples', 0)):,} samples, R² = {metrics['r2']:.5f}",
-             f"{'error':<14}" + "".join(f"{s:>10}" for s in stats)]
+def format_table(split: str, metrics: dict[str, float], baseline: str | None = None) -> str:
+    """The metrics of one split as a fixed-width text table, each error with its baseline's row below."""
+    head = f"{split}: {int(metrics.get('samples', 0)):,} samples, R² = {metrics['r2']:.5f}"
+    if "loss" in metrics:
+        head += f", loss = {metrics['loss']:.5f} rad²"
+    if "baseline_r2" in metrics:
+        head += (f" (baseline{f' {baseline}' if baseline else ''}: R² = {metrics['baseline_r2']:.5f}, "
+                 f"loss = {metrics['baseline_loss']:.5f})")
+    lines = [head, f"{'error':<14}" + "".join(f"{s:>10}" for s in STATS)]
     for name in ERRORS:
-        lines.append(f"{name:<14}" + "".join(f"{metrics[f'{name}_{s}']:>10.3f}" for s in stats))
+        lines.append(f"{name:<14}" + "".join(f"{metrics[f'{name}_{s}']:>10.3f}" for s in STATS))
+        if f"baseline_{name}_mean" in metrics:
+            lines.append(f"{'  baseline':<14}" + "".join(f"{metrics[f'baseline_{name}_{s}']:>10.3f}" for s in STATS))
     return "\n".join(lines)
 
 
 def _log_figures(trainer, split: str, metrics: dict[str, float]) -> None:
-    """A bar chart of the error statistics in TensorBoard's Images tab."""
+    """A bar chart of the error statistics, model beside baseline, in TensorBoard's Images tab."""
     experiment = getattr(trainer.logger, "experiment", None)
     if experiment is None or not hasattr(experiment, "add_figure"):
         return
@@ -228,10 +394,16 @@ def _log_figures(trainer, split: str, metrics: dict[str, float]) -> None:
     import matplotlib.pyplot as plt
 
     stats = ("mean", "median", "p95", "max")
+    x = np.arange(len(stats))
     fig, axes = plt.subplots(1, len(ERRORS), figsize=(12, 3.2))
     for ax, name in zip(axes, ERRORS):
-        ax.bar(stats, [metrics[f"{name}_{s}"] for s in stats], color="#4c72b0")
+        ax.bar(x - 0.2, [metrics[f"{name}_{s}"] for s in stats], 0.4, color="#4c72b0", label="model")
+        if f"baseline_{name}_mean" in metrics:
+            ax.bar(x + 0.2, [metrics[f"baseline_{name}_{s}"] for s in stats], 0.4, color="#bbbbbb",
+                   label="baseline")
+        ax.set_xticks(x, stats)
         ax.set_title(name)
+    axes[0].legend()
     fig.suptitle(f"{split}: pose errors")
     fig.tight_layout()
     experiment.add_figure(f"{split}/pose_errors", fig, global_step=trainer.global_step)

@@ -1,10 +1,15 @@
 """The GraphMatic message-passing layer (edge model ``phi_e``, sum aggregation, node model ``phi_v``)."""
 
+from collections.abc import Callable
+
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 from torch_geometric.nn import MLP
 from torch_geometric.nn.conv import MessagePassing
 from torch_geometric.typing import Adj
+
+from graphmatic_pl.models.kernels import onednn_linear
 
 __all__ = ["GraphMaticConv"]
 
@@ -18,6 +23,23 @@ def _mlp(in_channels: int, out_channels: int, hidden_layers: int, hidden_units: 
         dropout=0.0,
         plain_last=True,
     )
+
+
+def _mlp_after_first(mlp: MLP, h: Tensor, linear: Callable = F.linear) -> Tensor:
+    """The rest of ``mlp`` from the first layer's pre-activation ``h``: ReLU, then every later layer.
+
+    For the plain MLPs of :func:`_mlp` (no norm, no dropout, ReLU after every layer but the last) this is
+    exactly ``MLP.forward`` after its first ``Linear``, each layer computed by ``linear(h, weight, bias)``;
+    it skips MLP's identity norms and ``dropout(p=0)`` calls. ``h`` is overwritten.
+    """
+    for lin in mlp.lins[1:]:
+        # In place: no layer's backward needs its output, and a fresh (rows, hidden) buffer is a memory pass.
+        h = linear(torch.relu_(h), lin.weight, lin.bias)
+    return h
+
+
+#: Products of the fast path: ``F.linear`` (ATen: MKL's sgemm for float32 on CPU) or oneDNN.
+GEMMS = {"aten": F.linear, "onednn": onednn_linear}
 
 
 class GraphMaticConv(MessagePassing):
@@ -88,6 +110,10 @@ class GraphMaticConv(MessagePassing):
         self.hidden_layers = hidden_layers
         self.hidden_units = hidden_units
 
+        #: dtype phi_e's hidden layers run in on the fast path (``None``: the input's); see forward_uniform.
+        self.message_dtype: torch.dtype | None = None
+        #: products of the fast path, a key of :data:`GEMMS`; see forward_uniform.
+        self.gemm = "aten"
         self.phi_e = _mlp(2 * node_channels + edge_channels, message_channels, hidden_layers, hidden_units)
         self.phi_v = _mlp(node_channels + message_channels, out_channels, hidden_layers, hidden_units)
 
@@ -109,6 +135,55 @@ class GraphMaticConv(MessagePassing):
 
     def update(self, aggr_out: Tensor, x: Tensor) -> Tensor:
         return self.phi_v(torch.cat([x, aggr_out], dim=-1))
+
+    def forward_uniform(self, x: Tensor, edge_attr: Tensor, template: Tensor) -> Tensor:
+        r"""The same function as :meth:`forward` for a batch of graphs that all have one topology.
+
+        The batch is dense: ``B`` graphs of ``n`` nodes whose edges are ``template`` (one graph's
+        ``(sender, receiver)`` rows, shape ``(2, E)``). It is processed node-major, ``(n, B, F)``, so that
+        gathering a node's rows for its edges and summing an edge's messages into its receiver move
+        contiguous ``B x F`` blocks. phi_e's first layer is split into its sender, receiver and edge
+        blocks, :math:`W [v_i \Vert v_j \Vert e_{ij}] = W_s v_i + W_r v_j + W_e e_{ij}`, so the node
+        blocks are computed once per node, not once per edge. The tests check it against
+        :meth:`forward` (PyG's ``propagate``).
+
+        :attr:`gemm` picks the products (:data:`GEMMS`); with :attr:`message_dtype` set
+        (``torch.bfloat16``), phi_e runs under autocast in that dtype and its messages are cast back
+        before they are summed; phi_v always runs in the input's dtype, so the predicted angle (and, in
+        RG mode, the reference it refines) keeps full precision.
+
+        Args:
+            x: node features, shape ``(B, n, F_v)``.
+            edge_attr: edge features, shape ``(B, E, F_e)``, in ``template``'s edge order.
+            template: ``(2, E)`` sender and receiver of every edge of one graph (node indices in ``0..n-1``).
+
+        Returns:
+            ``(B, n, out_channels)``.
+        """
+        sender, receiver = (template[0], template[1]) if self.flow == "source_to_target" else (template[1],
+                                                                                                template[0])
+        linear = GEMMS[self.gemm]
+        nodes = x.transpose(0, 1).contiguous()  # (n, B, F_v)
+        edges = edge_attr.transpose(0, 1).contiguous()  # (E, B, F_e)
+        with torch.autocast(x.device.type, dtype=self.message_dtype or torch.float32,
+                            enabled=self.message_dtype is not None):
+            messages = self._messages_uniform(nodes, edges, sender, receiver, linear).to(nodes.dtype)
+        aggregated = messages.new_zeros(nodes.shape[0], nodes.shape[1], self.message_channels)
+        aggregated = aggregated.index_add_(0, receiver, messages)
+        v = self.phi_v.lins[0]
+        out = _mlp_after_first(self.phi_v, linear(torch.cat([nodes, aggregated], dim=-1), v.weight, v.bias), linear)
+        return out.transpose(0, 1)
+
+    def _messages_uniform(self, nodes: Tensor, edges: Tensor, sender: Tensor, receiver: Tensor,
+                          linear: Callable) -> Tensor:
+        """phi_e of every edge, node-major: ``(E, B, message_channels)`` from nodes ``(n, B, F_v)`` and edges
+        ``(E, B, F_e)``, with the first layer split into its sender, receiver and edge blocks."""
+        first = self.phi_e.lins[0]
+        w_sender, w_receiver, w_edge = first.weight.split([self.node_channels, self.node_channels,
+                                                           self.edge_channels], dim=1)
+        h = (linear(nodes, w_sender).index_select(0, sender) + linear(nodes, w_receiver, first.bias)
+             .index_select(0, receiver) + linear(edges, w_edge))
+        return _mlp_after_first(self.phi_e, h, linear)
 
     def edge_messages(self, x: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
         """Returns the per-edge messages :math:`\\mathbf{m}_{ij}` of shape ``(E, message_channels)``.

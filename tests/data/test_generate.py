@@ -119,6 +119,34 @@ def test_different_arguments_never_share_a_folder():
               {"validation_configs": 3}, {"collision": "fcl"}]}
     assert len(names) == 7
     assert GenerationSpec(load_family("dof5"), **SMALL).folder_name() not in names
+    for sampling in ("clipped", "uniform"):
+        assert GenerationSpec(fam.with_length_sampling(sampling), **SMALL).folder_name() not in names
+
+
+def test_datasets_of_the_first_release_keep_their_folders():
+    # Folder names computed by the release before length_rule.sampling existed (its only reading was
+    # `clipped`): datasets generated then are found, not regenerated.
+    old = {("dof3", 20_000): "dof3_n20000_c10_val10000_s0_88c627fd53"}
+    for (name, samples), folder in old.items():
+        spec = GenerationSpec(load_family(name).with_length_sampling("clipped"), samples_per_config=samples)
+        assert spec.folder_name() == folder
+    assert load_family("dof6").with_length_sampling("clipped").digest() == "9cf0573f"
+
+
+def test_generate_takes_a_reading_of_the_length_rule(tmp_path, capsys):
+    args = ["generate", "--family", "dof3", "--root", str(tmp_path), "--samples-per-config", "20", "--configs", "3",
+            "--validation-samples", "0", "--quiet"]
+    with pytest.raises(SystemExit) as info:
+        main([*args, "--length-sampling", "uniform"])
+    assert info.value.code == 0
+    manifest = read_manifest(Path(capsys.readouterr().out.strip()))
+    assert manifest["family"]["length_rule"]["sampling"] == "uniform"
+    for conf in manifest["configurations"]:
+        u = conf["link_lengths"]
+        assert 0.24 <= u[1] <= 0.36 and 0.15 <= u[2] <= 0.20
+    with pytest.raises(SystemExit) as info:
+        main([*args, "--length-sampling", "table"])
+    assert info.value.code == 2
 
 
 def test_plan_is_seeded():

@@ -1,12 +1,11 @@
 """Manipulator graphs: features and edges worked out from the stored samples, fast batch == PyG collate."""
 
-import math
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
-from torch_geometric.data import Batch
+from torch_geometric.data import Batch, Data
 
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
 from graphmatic_pl.data.graphs import ManipulatorGraphs, edge_template, fast_loader
@@ -29,26 +28,55 @@ def test_edge_templates_by_hand():
         edge_template(3, "ring")
 
 
+def expected_edges(row: pd.Series, design: str, connectivity: str) -> tuple[list[list[int]], list[list[float]]]:
+    """Edges and edge features of a dof3 graph, written out from a Parquet row (U = d_1, a_2, a_3)."""
+    pairs = [(0, 1), (1, 0), (1, 2), (2, 1)] if connectivity == "neighbour" else \
+        [(0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)]
+    alpha = [row["alpha_1"], row["alpha_2"], row["alpha_3"]]
+    length = [row["d_1"], row["a_2"], row["a_3"]]
+    features = []
+    for s, r in pairs:
+        features.append({"sender": [alpha[s], length[s]], "receiver": [alpha[r], length[r]],
+                         "pair": [alpha[s], length[s], alpha[r], length[r]],
+                         "sender_hop": [alpha[s], length[s], r - s]}[design])
+    return [list(p) for p in zip(*pairs)], features
+
+
+def data_from_row(row: pd.Series, design: str, connectivity: str, theta_ref: torch.Tensor | None, sample: int) -> Data:
+    """A graph built by hand from a Parquet row, without the package's graph code."""
+    pose = [row[c] for c in ("x", "y", "z", "roll", "pitch", "yaw")]
+    x = [pose + [row[f"theta_off_{i}"]] for i in (1, 2, 3)]
+    if theta_ref is not None:
+        x = [node + [float(theta_ref[i])] for i, node in enumerate(x)]
+    edge_index, edge_attr = expected_edges(row, design, connectivity)
+    pose10 = [row[c] for c in ("x", "y", "z", "roll", "pitch", "yaw", "qw", "qx", "qy", "qz")]
+    return Data(x=torch.tensor(x, dtype=torch.float32), edge_index=torch.tensor(edge_index),
+                edge_attr=torch.tensor(edge_attr, dtype=torch.float32),
+                y=torch.tensor([row[f"theta_{i}"] for i in (1, 2, 3)], dtype=torch.float32),
+                config_id=torch.tensor([int(row["config_id"])]), pose=torch.tensor([pose10], dtype=torch.float32),
+                sample=torch.tensor([sample]))
+
+
+@pytest.mark.parametrize("mode", ["de", "rg"])
 @pytest.mark.parametrize("connectivity", ["neighbour", "full"])
-def test_graph_of_a_sample_from_its_parquet_row(folder, connectivity):
-    graphs = ManipulatorGraphs(folder, "train", mode="rg", connectivity=connectivity)
+@pytest.mark.parametrize("design", ["pair", "receiver", "sender", "sender_hop"])
+def test_fast_batch_equals_graphs_built_from_parquet_rows(folder, mode, connectivity, design):
+    graphs = ManipulatorGraphs(folder, "train", mode=mode, connectivity=connectivity, edge_features=design)
     manifest = read_manifest(folder)
     train = sorted((c for c in manifest["configurations"] if c["role"] == "train"), key=lambda c: c["config_id"])
-    conf = train[1]
-    row = pd.read_parquet(folder / conf["file"]).iloc[7]
-    data = graphs[200 + 7]  # second training configuration, eighth sample
-    assert int(data.config_id) == conf["config_id"]
-    pose = [row[c] for c in ("x", "y", "z", "roll", "pitch", "yaw")]
-    for i in range(3):
-        expected = pose + [row[f"theta_off_{i + 1}"]]
-        np.testing.assert_allclose(data.x[i, :7].numpy(), expected, rtol=1e-6, atol=1e-6)
-        assert abs(data.x[i, 7].item() - row[f"theta_{i + 1}"]) <= math.radians(10) + 1e-6
-        assert data.y[i].item() == pytest.approx(row[f"theta_{i + 1}"], abs=1e-6)
-    # Edge i -> j carries the sender's twist alpha_i and link length U_i.
-    for (sender, _receiver), attr in zip(data.edge_index.t().tolist(), data.edge_attr.tolist()):
-        assert attr[0] == pytest.approx(row[f"alpha_{sender + 1}"], abs=1e-6)
-        assert attr[1] == pytest.approx(conf["link_lengths"][sender], abs=1e-6)
-    assert data.edge_index.shape[1] == (4 if connectivity == "neighbour" else 6)
+    rows = pd.concat([pd.read_parquet(folder / c["file"]) for c in train], ignore_index=True)
+    index = torch.tensor([17, 3, 399, 250, 3, 207])
+    refs = graphs.store.get("theta_ref")
+    expected = Batch.from_data_list([data_from_row(rows.iloc[int(i)], design, connectivity,
+                                                   None if refs is None else refs[int(i)], int(i)) for i in index])
+    fast = graphs.batch(index)
+    assert fast.num_graphs == 6 and graphs.num_edge_features == len(expected.edge_attr[0])
+    for key in ("x", "edge_index", "edge_attr", "y", "batch", "ptr", "config_id", "sample"):
+        torch.testing.assert_close(fast[key], expected[key], rtol=0, atol=1e-6, msg=key)
+    torch.testing.assert_close(fast.pose, expected.pose, rtol=0, atol=1e-6)
+    if mode == "rg":  # the references are the model's input, drawn at processing: theta + U(-10, 10) degrees
+        delta = torch.rad2deg(fast.x[:, 7] - fast.y)
+        assert delta.abs().max() <= 10.0 + 1e-3
 
 
 def test_references_are_within_ten_degrees_and_seeded(folder):
@@ -95,16 +123,24 @@ def test_fast_batch_equals_pyg_collate(folder, mode, connectivity):
         assert torch.equal(fast[key], reference[key]), key
 
 
-def test_loader_covers_the_split_and_reshuffles(folder):
+def test_loader_covers_the_split_and_reshuffles_by_epoch(folder):
     graphs = ManipulatorGraphs(folder, "train")
     indices = torch.arange(100, 400)
     loader = fast_loader(graphs, indices, batch_size=64, shuffle=True, seed=3)
-    epochs = [torch.cat([b.sample for b in loader]) for _ in range(2)]
+    epochs = []
+    for epoch in range(3):
+        loader.sampler.set_epoch(epoch)  # as Lightning does at the start of every epoch
+        epochs.append(torch.cat([b.sample for b in loader]))
     for order in epochs:
         assert sorted(order.tolist()) == indices.tolist()
-    assert not torch.equal(epochs[0], epochs[1])
-    again = [torch.cat([b.sample for b in fast_loader(graphs, indices, batch_size=64, shuffle=True, seed=3)])]
-    assert torch.equal(again[0], epochs[0])
+    assert not torch.equal(epochs[0], epochs[1]) and not torch.equal(epochs[1], epochs[2])
+    # A fresh loader (a resumed run) set to epoch 2 draws epoch 2's order: the data order survives a restart.
+    again = fast_loader(graphs, indices, batch_size=64, shuffle=True, seed=3)
+    again.sampler.set_epoch(2)
+    assert torch.equal(torch.cat([b.sample for b in again]), epochs[2])
+    other = fast_loader(graphs, indices, batch_size=64, shuffle=True, seed=4)
+    other.sampler.set_epoch(2)
+    assert not torch.equal(torch.cat([b.sample for b in other]), epochs[2])
 
 
 @pytest.mark.parametrize("shuffle", [False, True])
@@ -133,3 +169,27 @@ def test_bad_split_and_missing_dataset(tmp_path, folder):
         ManipulatorGraphs(folder, "test")
     with pytest.raises(UserInputError, match="no manifest.json"):
         ManipulatorGraphs(tmp_path, "train")
+
+
+@pytest.mark.parametrize("orientation", ["quaternion", "matrix"])
+def test_singularity_free_orientation_inputs_from_parquet_rows(folder, orientation):
+    from tests.closed_form import rpy_matrix
+
+    graphs = ManipulatorGraphs(folder, "train", mode="rg", orientation=orientation)
+    manifest = read_manifest(folder)
+    train = sorted((c for c in manifest["configurations"] if c["role"] == "train"), key=lambda c: c["config_id"])
+    rows = pd.concat([pd.read_parquet(folder / c["file"]) for c in train], ignore_index=True)
+    index = torch.tensor([0, 5, 250, 399])
+    x = graphs.batch(index).x.reshape(4, 3, -1)
+    assert graphs.num_node_features == {"quaternion": 9, "matrix": 14}[orientation] == x.shape[-1]
+    expected_xyz = rows.iloc[index.numpy()][["x", "y", "z"]].to_numpy()
+    for node in range(3):
+        np.testing.assert_allclose(x[:, node, :3].numpy(), expected_xyz, atol=1e-6)
+    if orientation == "quaternion":
+        expected = rows.iloc[index.numpy()][["qw", "qx", "qy", "qz"]].to_numpy()
+    else:  # the rotation matrix of the stored roll, pitch, yaw, row by row
+        expected = rpy_matrix(rows.iloc[index.numpy()][["roll", "pitch", "yaw"]].to_numpy()).reshape(4, 9)
+    np.testing.assert_allclose(x[:, 0, 3:-2].numpy(), expected, atol=1e-5)
+    np.testing.assert_allclose(x[:, :, -2].numpy(), rows.iloc[index.numpy()][[f"theta_off_{i}" for i in (1, 2, 3)]]
+                               .to_numpy(), atol=1e-6)
+    np.testing.assert_allclose(x[:, :, -1].numpy(), graphs.store["theta_ref"][index].numpy())

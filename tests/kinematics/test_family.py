@@ -34,21 +34,80 @@ def test_bundled_families_are_the_papers_tables():
         pytest.approx((0.40, 0.60)), pytest.approx((0.24, 0.36)), pytest.approx((0.15, 0.20))]
 
 
+def _draws(name: str, sampling: str, count: int = 2000, seed: int = 0) -> np.ndarray:
+    fam = load_family(name).with_length_sampling(sampling)
+    rng = np.random.default_rng(seed)
+    return np.stack([fam.sample_link_lengths(rng) for _ in range(count)])
+
+
+# Table ranges of U_1..U_n in metres, written from the paper's Tables III-V (not read from the package).
+TABLE_RANGES = {
+    "dof3": [(0.40, 0.60), (0.24, 0.36), (0.15, 0.20)],
+    "dof5": [(0.40, 0.60), (0.24, 0.36), (0.15, 0.20), (0.09, 0.13), (0.05, 0.08)],
+    "dof6": [(0.40, 0.60), (0.24, 0.36), (0.15, 0.20), (0.09, 0.13), (0.05, 0.08), (0.05, 0.05)],
+}
+
+
+def test_bundled_families_read_the_rule_as_written():
+    for name in bundled_families():
+        assert load_family(name).length_sampling == "rule"
+
+
 @pytest.mark.parametrize("name", ["dof3", "dof5", "dof6"])
-def test_link_length_rule_on_bundled_families(name):
-    fam = load_family(name)
-    rng = np.random.default_rng(0)
-    for _ in range(500):
-        u = fam.sample_link_lengths(rng)
-        assert 0.40 <= u[0] <= 0.60
-        for i in range(1, fam.dof):
-            lo, hi = fam.joints[i].length_range
-            if lo == hi:
-                assert u[i] == lo  # d_6 = 5 cm stays fixed
-                continue
-            low = min(max(max(0.6 * u[i - 1], 0.05), lo), hi)
-            high = min(max(max(0.9 * u[i - 1], 0.05), lo), hi)
-            assert low - 1e-12 <= u[i] <= high + 1e-12
+def test_rule_as_written_only_floors(name):
+    u = _draws(name, "rule")
+    ranges = TABLE_RANGES[name]
+    assert ((u[:, 0] >= 0.40) & (u[:, 0] <= 0.60)).all()
+    fixed = [i for i, (lo, hi) in enumerate(ranges) if lo == hi]
+    for i in fixed:
+        assert (u[:, i] == ranges[i][0]).all()  # d_6 = 5 cm stays fixed
+    for i in range(1, len(ranges)):
+        if i in fixed:
+            continue
+        ratio = u[:, i] / u[:, i - 1]
+        floored = np.isclose(u[:, i], 0.05, rtol=0, atol=1e-15)
+        # 0.75 U_i +- 0.15 U_i: the ratio lies in [0.6, 0.9] unless the 5 cm floor lifted it.
+        assert ((ratio >= 0.6 - 1e-12) & (ratio <= 0.9 + 1e-12) | floored).all()
+        assert (u[:, i] >= 0.05 - 1e-15).all()
+        assert ratio[~floored].max() > 0.89 and ratio[~floored].min() < 0.61
+    # Not clipped: U_3 of every bundled family leaves its 15-20 cm table range in most draws.
+    assert (u[:, 2] > 0.20).mean() > 0.5
+
+
+@pytest.mark.parametrize("name", ["dof3", "dof6"])
+def test_clipped_reading_stays_in_the_tables_and_piles_up_at_the_maximum(name):
+    u = _draws(name, "clipped")
+    for i, (lo, hi) in enumerate(TABLE_RANGES[name]):
+        assert ((u[:, i] >= lo - 1e-15) & (u[:, i] <= hi + 1e-15)).all()
+    # U_2 = min(max(U_1 u, 0.24), 0.36) is at its maximum when U_1 u >= 0.36 (u ~ U(0.6, 0.9)). By hand:
+    # P = E[(0.9 - 0.36 / U_1) / 0.3] over U_1 ~ U(0.4, 0.6) = 3 - 1.2 / 0.2 ln(1.5) = 0.5672.
+    assert np.isclose(u[:, 1], 0.36).mean() == pytest.approx(0.562, abs=0.03)
+    # U_3 >= 0.6 x 0.24 = 0.144 and reaches its 0.20 maximum unless U_2 u < 0.2: nearly always.
+    assert np.isclose(u[:, 2], 0.20).mean() > 0.9
+
+
+def test_uniform_reading_is_independent_and_uniform_in_the_tables():
+    u = _draws("dof5", "uniform", count=4000)
+    for i, (lo, hi) in enumerate(TABLE_RANGES["dof5"]):
+        assert ((u[:, i] >= lo) & (u[:, i] <= hi)).all()
+        assert u[:, i].mean() == pytest.approx((lo + hi) / 2, abs=0.02 * (hi - lo) + 1e-4)
+    correlation = np.corrcoef(u.T)
+    assert np.abs(correlation[np.triu_indices(5, 1)]).max() < 0.06  # the rule makes neighbours correlate
+    rule = np.corrcoef(_draws("dof5", "rule", count=4000).T)
+    assert rule[0, 1] > 0.5
+
+
+def test_length_sampling_in_a_family_file(tmp_path):
+    path = tmp_path / "arm.yaml"
+    row = "  - {theta: [0, 360], theta_off: 0, a: [10, 20], d: 0, alpha: 0, length: a}\n"
+    path.write_text("units: {length: cm, angle: deg}\nlength_rule: {sampling: uniform}\njoints:\n" + row * 2)
+    fam = load_family(str(path))
+    assert fam.length_sampling == "uniform"
+    assert fam.with_length_sampling("clipped").length_sampling == "clipped"
+    assert fam.with_length_sampling(None) is fam
+    assert fam.digest() != fam.with_length_sampling("rule").digest()
+    path.write_text("units: {length: cm, angle: deg}\njoints:\n" + row * 2)
+    assert load_family(str(path)).length_sampling == "rule"  # the default reading
 
 
 def _wide_family(u1_range):
@@ -118,6 +177,8 @@ BAD_FAMILIES = {
                  "full turn"),
     "text number": ("joints:\n  - {theta: [0, 360], theta_off: zero, a: 1, d: 0, alpha: 0, length: a}\n", "theta_off"),
     "bad unit": ("units: {length: inch}\njoints: []\n", "units.length"),
+    "bad sampling": ("units: {angle: deg}\nlength_rule: {sampling: table}\njoints:\n  - {theta: [0, 360], "
+                     "theta_off: 0, a: 1, d: 0, alpha: 0, length: a}\n", "length_rule.sampling"),
 }
 
 

@@ -1,12 +1,21 @@
-"""Split metrics of predicted joint angles, worked out by hand on a planar arm."""
+"""Split metrics of predicted joint angles, worked out by hand on a planar arm and on the paper's families."""
 
+import json
 import math
+from pathlib import Path
+from types import SimpleNamespace
 
+import lightning as L
+import numpy as np
+import pandas as pd
 import pytest
 import torch
 
-from graphmatic_pl.kinematics import DHTable, dh_chain, pose_from_matrix
-from graphmatic_pl.metrics.callback import format_table, forward_poses, pose_metrics
+from graphmatic_pl.data.datamodule import GraphMaticDataModule
+from graphmatic_pl.kinematics import DHTable, dh_chain, load_family, pose_from_matrix
+from graphmatic_pl.metrics.callback import PoseMetrics, circular_mean, format_table, forward_poses, pose_metrics
+from graphmatic_pl.models.module import GraphMaticModule
+from tests.closed_form import dof3_pose, elementary_product, rotation_angle_deg, rpy_matrix
 
 PLANAR = {  # two configurations of a planar 2-link arm (lengths in m)
     "config_ids": torch.tensor([4, 9]),
@@ -57,3 +66,161 @@ def test_perfect_prediction():
     assert m["pos_err_cm_max"] < 1e-4 and m["geo_err_deg_max"] < 1e-3
     table = format_table("validation", {**m, "samples": 50})
     assert "validation: 50 samples" in table and "pos_err_cm" in table and "geo_err_deg" in table
+
+
+# --- the real families, against poses worked out by hand ------------------------------------------------
+
+def family_tables(name: str, lengths: list[list[float]]) -> dict[str, torch.Tensor]:
+    fam = load_family(name)
+    rows = [fam.dh_table(np.array(u)) for u in lengths]
+    return {"config_ids": torch.arange(len(rows)) + 3,
+            **{k: torch.tensor(np.stack([getattr(r, k) for r in rows])) for k in ("a", "d", "alpha", "theta_off")}}
+
+
+def test_forward_poses_of_the_3_dof_family_are_the_closed_form():
+    tables = family_tables("dof3", [[0.5, 0.3, 0.18], [0.42, 0.35, 0.2]])
+    rng = np.random.default_rng(0)
+    theta = rng.uniform(0, 2 * math.pi, (200, 3))
+    ids = torch.tensor(rng.integers(3, 5, 200))
+    out = forward_poses(torch.tensor(theta), ids, tables).numpy()
+    for cid, (d1, a2, a3) in ((3, (0.5, 0.3, 0.18)), (4, (0.42, 0.35, 0.2))):
+        mask = ids.numpy() == cid
+        position, rotation = dof3_pose(theta[mask], d1, a2, a3)
+        np.testing.assert_allclose(out[mask, :3], position, atol=1e-12)
+        np.testing.assert_allclose(rpy_matrix(out[mask, 3:6]), rotation, atol=1e-9)
+        np.testing.assert_allclose(rotation_angle_deg(quat_matrix(out[mask, 6:]), rotation), 0, atol=1e-5)
+
+
+def quat_matrix(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], axis=-2)
+
+
+@pytest.mark.parametrize("name", ["dof5", "dof6"])
+def test_forward_poses_of_the_5_and_6_dof_families_are_the_elementary_product(name):
+    lengths = {"dof5": [0.55, 0.33, 0.27, 0.2, 0.16], "dof6": [0.45, 0.3, 0.25, 0.2, 0.15, 0.05]}[name]
+    tables = family_tables(name, [lengths])
+    theta = np.random.default_rng(1).uniform(0, 2 * math.pi, (50, len(lengths)))
+    out = forward_poses(torch.tensor(theta), torch.full((50,), 3), tables).numpy()
+    row = {k: tables[k][0].numpy() for k in ("a", "d", "alpha", "theta_off")}
+    expected = np.stack([elementary_product(t, row["a"], row["d"], row["alpha"], row["theta_off"]) for t in theta])
+    np.testing.assert_allclose(out[:, :3], expected[:, :3, 3], atol=1e-12)
+    np.testing.assert_allclose(rpy_matrix(out[:, 3:6]), expected[:, :3, :3], atol=1e-9)
+
+
+def test_pose_metrics_of_single_joint_errors_on_the_3_dof_family():
+    """Turning only joint 1 by delta moves the end effector on a circle about the base axis (chord
+    2 r sin(delta / 2), r its distance from the axis) and turns it by delta; only joint 3: a circle of radius
+    a_3 about joint 3's axis, again a rotation by delta."""
+    d1, a2, a3 = 0.47, 0.31, 0.19
+    tables = family_tables("dof3", [[d1, a2, a3]])
+    rng = np.random.default_rng(2)
+    theta = rng.uniform(0, 2 * math.pi, (400, 3))
+    ids = torch.full((400,), 3)
+    target_pose = forward_poses(torch.tensor(theta), ids, tables)
+    delta = math.radians(7.0)
+    position, _ = dof3_pose(theta, d1, a2, a3)
+    radius = np.hypot(position[:, 0], position[:, 1])
+    for joint, chord in ((0, 2 * radius * math.sin(delta / 2)), (2, np.full(400, 2 * a3 * math.sin(delta / 2)))):
+        pred = theta.copy()
+        pred[:, joint] += delta
+        m = pose_metrics(torch.tensor(pred), torch.tensor(theta), target_pose, ids, tables)
+        assert m["pos_err_cm_mean"] == pytest.approx(100 * chord.mean(), rel=1e-9)
+        assert m["pos_err_cm_max"] == pytest.approx(100 * chord.max(), rel=1e-9)
+        assert m["geo_err_deg_mean"] == pytest.approx(7.0, abs=1e-6)
+        assert m["geo_err_deg_max"] == pytest.approx(7.0, abs=1e-6)
+
+
+# --- the PoseMetrics callback -------------------------------------------------------------------------
+
+class RecordingMetrics(PoseMetrics):
+    """PoseMetrics that records the epochs at which it computed the early-stop split."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.epochs = []
+
+    def _compute(self, trainer, pl_module, split, keep):
+        if split == "early_stop":
+            self.epochs.append(trainer.current_epoch)
+        super()._compute(trainer, pl_module, split, keep)
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    return tmp_path_factory.mktemp("callback")
+
+
+def tiny_trainer(root, callback, max_epochs, mode="rg"):
+    data = GraphMaticDataModule(family="dof3", root=str(root), samples_per_config=120, configs=3,
+                                validation_samples=30, validation_configs=2, batch_size=64, mode=mode)
+    model = GraphMaticModule(node_channels=data.num_node_features, edge_channels=data.num_edge_features,
+                             hidden_units=8)
+    trainer = L.Trainer(max_epochs=max_epochs, callbacks=[callback], logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=2,
+                        default_root_dir=str(root))
+    return trainer, model, data
+
+
+def test_early_stop_metrics_follow_the_schedule(tiny_data):
+    callback = RecordingMetrics(every_n_epochs=3)
+    trainer, model, data = tiny_trainer(tiny_data, callback, max_epochs=5)
+    trainer.fit(model, datamodule=data)
+    assert callback.epochs == [0, 3, 4]  # every 3rd epoch from the first, and the last; not the sanity check
+    assert "early_stop/pos_err_cm_mean" in trainer.callback_metrics
+    assert "early_stop/baseline_pos_err_cm_mean" in trainer.callback_metrics
+    off = RecordingMetrics(on_early_stop=False)
+    trainer, model, data = tiny_trainer(tiny_data, off, max_epochs=2)
+    trainer.fit(model, datamodule=data)
+    assert off.epochs == []
+
+
+def test_test_writes_predictions_and_merges_metrics(tiny_data, tmp_path):
+    callback = PoseMetrics()
+    trainer, model, data = tiny_trainer(tiny_data, callback, max_epochs=1, mode="de")
+    trainer.fit(model, datamodule=data)
+    folder = Path(trainer.log_dir)
+    (folder / "metrics.json").write_text(json.dumps({"validation": {"r2": 0.5}}))
+    data.hparams.test_split = "extrapolation"
+    trainer.test(model, datamodule=data, verbose=False)
+    merged = json.loads((folder / "metrics.json").read_text())
+    assert merged["validation"] == {"r2": 0.5} and merged["extrapolation"]["samples"] == 120
+    frame = pd.read_parquet(folder / "predictions.parquet")
+    assert len(frame) == 120 and "theta_ref_1" not in frame  # DE: no reference
+    # DE baseline: the circular mean of the training split's angles, the same for every sample.
+    train = data.graphs("train").store["theta"][data._indices["train"]].double()
+    mean = torch.atan2(torch.sin(train).mean(0), torch.cos(train).mean(0)) % (2 * math.pi)
+    np.testing.assert_allclose(frame[[f"theta_baseline_{i}" for i in (1, 2, 3)]].to_numpy(),
+                               mean.expand(120, -1).numpy(), atol=1e-12)
+    (folder / "metrics.json").write_text("{not json")
+    trainer.test(model, datamodule=data, verbose=False)
+    assert list(json.loads((folder / "metrics.json").read_text())) == ["extrapolation"]  # damaged: replaced
+
+
+def test_gathered_predictions_drop_repeated_samples():
+    callback = PoseMetrics()
+
+    def batch(samples):
+        n = len(samples)
+        ids = torch.tensor(samples)
+        return SimpleNamespace(num_graphs=n, sample=ids, config_id=torch.zeros(n, dtype=torch.long),
+                               y=ids.repeat_interleave(3).float(), pose=torch.zeros(n, 10),
+                               x=torch.zeros(3 * n, 8))
+
+    for samples in ([5, 1, 3], [3, 9], [1]):  # a distributed sampler repeats samples to even out ranks
+        b = batch(samples)
+        callback._collect(b.y, b, reference=True)
+    module = SimpleNamespace(trainer=SimpleNamespace(world_size=1))
+    data = callback._gathered(module)
+    assert data["sample"].tolist() == [1, 3, 5, 9]
+    assert data["pred"][:, 0].tolist() == [1.0, 3.0, 5.0, 9.0] and data["ref"].shape == (4, 3)
+
+
+def test_circular_mean_by_hand():
+    theta = torch.deg2rad(torch.tensor([[350.0, 90.0], [10.0, 180.0], [0.0, 270.0]], dtype=torch.float64))
+    mean = circular_mean(theta[:, :1]).item()  # 0 deg, up to round-off on either side of the cut
+    assert min(mean, 2 * math.pi - mean) < 1e-12 and 0 <= mean < 2 * math.pi
+    assert math.degrees(circular_mean(theta[:2, 1:]).item()) == pytest.approx(135.0)
+    assert math.degrees(circular_mean(theta[:, 1:]).item()) == pytest.approx(180.0)

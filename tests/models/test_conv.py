@@ -278,3 +278,64 @@ def test_edge_messages_rejects_bad_edge_index() -> None:
     layer = GraphMaticConv(node_channels=2, edge_channels=1)
     with pytest.raises(ValueError, match="edge_index"):
         layer.edge_messages(torch.randn(3, 2), torch.tensor([0, 1, 2]), torch.randn(3, 1))
+
+
+# --- the fast path for batches of one topology -------------------------------------------------------
+
+@pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["neighbour", "full"])
+@pytest.mark.parametrize(("node_channels", "edge_channels", "layers"), [(7, 4, 2), (8, 2, 4), (8, 3, 1)])
+def test_forward_uniform_is_the_loop_reference(edges, node_channels, edge_channels, layers):
+    layer = GraphMaticConv(node_channels, edge_channels, hidden_layers=layers, hidden_units=16).double()
+    template = _edge_index(edges)
+    graphs = [_random_graph(edges, 4, node_channels, edge_channels, torch.float64) for _ in range(5)]
+    fast = layer.forward_uniform(torch.stack([g[0] for g in graphs]), torch.stack([g[2] for g in graphs]), template)
+    assert fast.shape == (5, 4, 1)
+    for k, (x, edge_index, edge_attr) in enumerate(graphs):
+        expected, _ = _loop_reference(layer, x, edge_index, edge_attr)
+        torch.testing.assert_close(fast[k], expected, rtol=1e-12, atol=1e-12)
+
+
+def test_forward_uniform_with_bf16_messages_is_close_and_keeps_phi_v_in_float32():
+    layer = GraphMaticConv(8, 4, hidden_layers=4, hidden_units=35)
+    template = _edge_index(FULL_EDGES)
+    x, edge_attr = torch.randn(64, 4, 8), torch.randn(64, 12, 4)
+    exact = layer.forward_uniform(x, edge_attr, template)
+    layer.message_dtype = torch.bfloat16
+    approx = layer.forward_uniform(x, edge_attr, template)
+    assert approx.dtype == torch.float32
+    assert 0 < (approx - exact).abs().max() < 0.02 * exact.abs().max()
+
+
+def test_module_takes_the_fast_path_for_fast_batches_only():
+    from graphmatic_pl.models.module import GraphMaticModule
+
+    module = GraphMaticModule(node_channels=8, edge_channels=4, hidden_layers=2, hidden_units=16).double()
+    template = _edge_index(CHAIN_EDGES)
+    graphs = [_random_graph(CHAIN_EDGES, 4, 8, 4, torch.float64) for _ in range(3)]
+    plain = Batch.from_data_list([Data(x=x, edge_index=e, edge_attr=a) for x, e, a in graphs])
+    fast = plain.clone()
+    fast.edge_template = template
+    calls = []
+    module.conv.forward_uniform = lambda *args, f=module.conv.forward_uniform: calls.append(1) or f(*args)
+    torch.testing.assert_close(module(fast), module(plain), rtol=1e-12, atol=1e-12)
+    assert calls == [1]
+
+
+@pytest.mark.parametrize("gemm", ["aten", "onednn"])
+@pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["neighbour", "full"])
+def test_forward_uniform_has_the_gradients_of_propagate(edges, gemm):
+    """Same loss, same weight gradients as PyG's propagate (float32: the oneDNN path only runs float32)."""
+    layer = GraphMaticConv(8, 4, hidden_layers=3, hidden_units=16)
+    layer.gemm = gemm
+    template = _edge_index(edges)
+    graphs = [_random_graph(edges, 4, 8, 4) for _ in range(32)]
+    x, edge_attr = torch.stack([g[0] for g in graphs]), torch.stack([g[2] for g in graphs])
+    batch = Batch.from_data_list([Data(x=g[0], edge_index=g[1], edge_attr=g[2]) for g in graphs])
+    grads = []
+    for out in (lambda: layer.forward_uniform(x, edge_attr, template).reshape(-1),
+                lambda: layer(batch.x, batch.edge_index, batch.edge_attr).reshape(-1)):
+        layer.zero_grad()
+        (out() ** 2).sum().backward()
+        grads.append({k: p.grad.clone() for k, p in layer.named_parameters()})
+    for key in grads[0]:
+        torch.testing.assert_close(grads[0][key], grads[1][key], rtol=1e-4, atol=1e-5, msg=key)

@@ -1,0 +1,68 @@
+"""Poses of the paper's arms worked out by hand, independent of the package's kinematics code."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def dof3_pose(theta: np.ndarray, d1: float, a2: float, a3: float) -> tuple[np.ndarray, np.ndarray]:
+    """Position (N, 3) and rotation (N, 3, 3) of the paper's 3-DOF arm (Table III).
+
+    Joint 1 turns about the vertical base axis, then a link of height d1 with alpha_1 = 90 deg puts joints 2
+    and 3 in the vertical plane through the base axis at azimuth theta_1; with theta_off_2 = 90 deg the
+    in-plane angles are phi_2 = theta_2 + 90 deg and phi_23 = phi_2 + theta_3. Frame 1 has x_1 = (c1, s1, 0)
+    (radial), y_1 = (0, 0, 1) (up), z_1 = (s1, -c1, 0); the end-effector frame has x_3 = c23 x_1 + s23 y_1,
+    y_3 = -s23 x_1 + c23 y_1, z_3 = z_1.
+    """
+    t1 = theta[:, 0]
+    phi2 = theta[:, 1] + math.pi / 2
+    phi23 = phi2 + theta[:, 2]
+    c1, s1, c23, s23 = np.cos(t1), np.sin(t1), np.cos(phi23), np.sin(phi23)
+    reach = a2 * np.cos(phi2) + a3 * c23
+    position = np.stack([c1 * reach, s1 * reach, d1 + a2 * np.sin(phi2) + a3 * s23], axis=-1)
+    rotation = np.stack([np.stack([c1 * c23, -c1 * s23, s1], -1),
+                         np.stack([s1 * c23, -s1 * s23, -c1], -1),
+                         np.stack([s23, c23, np.zeros_like(t1)], -1)], axis=-2)
+    return position, rotation
+
+
+def _rot_z(t: float) -> np.ndarray:
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+def _rot_x(t: float) -> np.ndarray:
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
+
+
+def _trans(x: float, y: float, z: float) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = (x, y, z)
+    return m
+
+
+def elementary_product(theta, a, d, alpha, theta_off) -> np.ndarray:
+    """T_0^n of one sample as the product of Rz(theta_i + off_i) Tz(d_i) Tx(a_i) Rx(alpha_i), (4, 4)."""
+    t = np.eye(4)
+    for i, th in enumerate(theta):
+        t = t @ _rot_z(th + theta_off[i]) @ _trans(0, 0, d[i]) @ _trans(a[i], 0, 0) @ _rot_x(alpha[i])
+    return t
+
+
+def rotation_angle_deg(r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
+    """Angle of r1^T r2 in degrees, from the trace (N,)."""
+    rel = np.einsum("...ji,...jk->...ik", r1, r2)
+    cos = np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1)
+    return np.degrees(np.arccos(cos))
+
+
+def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    """Rz(yaw) Ry(pitch) Rx(roll) of (N, 3) [roll, pitch, yaw], written out: (N, 3, 3)."""
+    r, p, y = rpy[:, 0], rpy[:, 1], rpy[:, 2]
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.stack([np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+                     np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+                     np.stack([-sp, cp * sr, cp * cr], -1)], axis=-2)
