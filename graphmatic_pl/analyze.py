@@ -64,6 +64,10 @@ def _read(folder: Path):
     if not needed <= set(frame.columns) or len(frame) == 0:
         raise UserInputError(f"analyze: '{path}' is not a predictions file of graphmatic_pl (expected the columns "
                              f"{', '.join(sorted(needed))} and at least one row)")
+    bad = int((~np.isfinite(frame[["pos_err_cm", "orn_err_deg", "geo_err_deg"]].to_numpy())).any(axis=1).sum())
+    if bad:
+        raise UserInputError(f"analyze: '{path}' has {bad} samples with non-finite errors (a diverged model?); "
+                             "expected finite predictions")
     return frame
 
 

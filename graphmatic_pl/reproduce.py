@@ -114,7 +114,15 @@ def run_row(row: str, scale: str, runs: Path, extra: Sequence[str] = ()) -> dict
         resume = [f"--ckpt_path={last}"] if last.is_file() else []
         if resume:
             print(f"{row}: resuming the fit from {last}", flush=True)
+            # The killed attempt's time up to its last checkpoint counts; what came after is done again.
+            started = record.pop("fit_attempt_started", None)
+            if started is not None:
+                record["fit_seconds_before_resume"] = (record.get("fit_seconds_before_resume", 0.0)
+                                                       + max(0.0, last.stat().st_mtime - started))
+        record["fit_attempt_started"] = time.time()
+        write_json(record, record_path)
         seconds = _run([*fit, *resume], log)
+        del record["fit_attempt_started"]
         record["fit_seconds"] = record.get("fit_seconds_before_resume", 0.0) + seconds
         record["resumed"] = bool(resume) or record.get("resumed", False)
         record.update(_fit_summary(folder / "version_0"))
@@ -144,7 +152,8 @@ def export_figures(row: str, scale: str, runs: Path, results: Path) -> list[Path
     from graphmatic_pl.analyze import analyze
 
     source = runs / scale / row.lower() / "test_extrapolation"
-    analyze(source)
+    if not (source / "analysis.json").is_file():
+        analyze(source)
     target = results.parent / "figures" / scale / row.lower()
     target.mkdir(parents=True, exist_ok=True)
     copies = []

@@ -166,15 +166,31 @@ def _logger_init_args(config):
 
 
 def run_name(config) -> str | None:
-    """The logger name of a run: the config file's name unless the config names it."""
+    """The logger name of a run: the first config file's name unless the configs name it.
+
+    The first one, because later ``--config`` files are overlays of it (``--config rg-n-3-2-32 --config
+    paper-schedule.yaml`` is a run of RG-N-3-2-32).
+    """
     init_args = _logger_init_args(config)
     if init_args is None:
         return None
     name = init_args.get("name")
     configs = config.get("config") or []
     if name == "graphmatic" and configs:
-        return Path(str(configs[-1])).resolve().stem  # a short name links to its Table I row
+        return Path(str(configs[0])).resolve().stem  # a short name links to its Table I row
     return name
+
+
+def _effective_sampling(data) -> str | None:
+    """The reading of the link-length rule a data config uses: its own, or its family file's."""
+    if data.get("length_sampling"):
+        return data["length_sampling"]
+    from graphmatic_pl.kinematics.family import load_family
+
+    try:
+        return load_family(data["family"]).length_sampling
+    except UserInputError:
+        return None
 
 
 class GraphMaticCLI(LightningCLI):
@@ -225,19 +241,26 @@ class GraphMaticCLI(LightningCLI):
                 raise UserInputError(f"--ckpt_path last: no run of this config to resume (looked for "
                                      f"{base}/version_*/checkpoints/last.ckpt)")
             config.ckpt_path = str(run / "checkpoints" / "last.ckpt")
+        init_args = _logger_init_args(config)
         if subcommand == "fit" and config.get("ckpt_path") not in (None, "best", "last", "hpc", "registry"):
-            # Resuming a run of this config continues in its own folder (logs, checkpoints, metrics).
+            # Resuming a run of this config from its last.ckpt continues in its own folder (logs, checkpoints,
+            # metrics); any other checkpoint starts a new run from those weights.
             path = Path(config.ckpt_path)
-            init_args = _logger_init_args(config)
             base = self._run_folders(config)[0] if init_args is not None else None
-            if (init_args is not None and init_args.get("version") is None and path.parent.name == "checkpoints"
-                    and path.parent.parent.parent.resolve() == base.resolve()):
+            if (init_args is not None and init_args.get("version") is None and path.name == "last.ckpt"
+                    and path.parent.name == "checkpoints" and path.parent.parent.parent.resolve() == base.resolve()):
                 init_args["version"] = path.parent.parent.name
                 print(f"fit: resuming {path} in {path.parent.parent}", flush=True)
+        elif subcommand in _EVALUATE and init_args is not None and init_args.get("version") is not None:
+            # An evaluation never writes into a fit's folder (a resumed fit saves its version in its config.yaml,
+            # which a bare `test` then reads): a folder with checkpoints gets a new version beside it.
+            folder = self._run_folders(config)[0] / str(init_args["version"])
+            if _run_checkpoints(folder):
+                init_args["version"] = None
 
     def _check_checkpoint(self, config) -> None:
-        """Refuse, before anything is built, a checkpoint that is missing, unreadable, or trained on another
-        family, mode or connectivity."""
+        """Refuse, before anything is built, a checkpoint that is missing, unreadable, or trained on other data
+        (family, reading of the link-length rule, mode, connectivity, edge features, orientation input)."""
         ckpt = config.get("ckpt_path")
         if not ckpt:
             return
@@ -258,12 +281,18 @@ class GraphMaticCLI(LightningCLI):
         if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
             raise UserInputError(f"--ckpt_path '{ckpt}' is not a Lightning checkpoint")
         # The model's sizes need no check: LightningCLI takes them from the checkpoint. The data's do.
-        # Checkpoints from before data.edge_features existed were trained with the sender's link.
-        saved_data = {"edge_features": "sender", "orientation": "rpy", **saved_data} if saved_data else saved_data
-        for key in ("family", "mode", "connectivity", "edge_features", "orientation"):
-            if key in saved_data and not _same(key, saved_data[key], config.data[key]):
+        # Checkpoints from before data.edge_features (length_sampling, orientation) existed were trained with the
+        # sender's link (the clipped link lengths, roll-pitch-yaw).
+        if saved_data:
+            legacy = {"edge_features": "sender", "orientation": "rpy", "length_sampling": "clipped"}
+            saved_data = {**legacy, **saved_data}
+            saved_data["length_sampling"] = _effective_sampling(saved_data)
+        keys = ("family", "mode", "connectivity", "edge_features", "orientation", "length_sampling")
+        current = {k: _effective_sampling(config.data) if k == "length_sampling" else config.data[k] for k in keys}
+        for key in keys:
+            if key in saved_data and not _same(key, saved_data[key], current[key]):
                 raise UserInputError(f"--ckpt_path '{ckpt}' was trained with data.{key}={saved_data[key]}, "
-                                     f"but this run has data.{key}={config.data[key]}")
+                                     f"but this run has data.{key}={current[key]}")
 
     def _parse_ckpt_path(self) -> None:
         # LightningCLI reads the checkpoint here to take the model's hyperparameters from it; a missing,

@@ -32,7 +32,8 @@ def main(argv: list[str] | None = None) -> None:
     for variant in args.variants:
         for design in args.designs:
             overrides = [f"--data.edge_features={design}", f"--data.samples_per_config={args.samples}",
-                         "--data.batch_size=1000", f"--trainer.max_epochs={args.epochs}"]
+                         "--data.batch_size=1000", f"--trainer.max_epochs={args.epochs}",
+                         f"--model.schedule_epochs={args.epochs}"]
             result = fit_and_test("edge_features", f"{variant}-{design}", variant, overrides,
                                   ("validation", "extrapolation"))
             rows.append((variant, design, result))

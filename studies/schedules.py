@@ -27,7 +27,7 @@ except ImportError:  # run as a script
     from _runs import fit_and_test
 
 SCHEDULES = {
-    "one_cycle_1000": ["--model.lr_schedule=one_cycle"],
+    "one_cycle_1000": ["--model.lr_schedule=one_cycle", "--model.schedule_epochs=null"],
     "one_cycle_200": ["--model.lr_schedule=one_cycle", "--model.schedule_epochs=200"],
     "one_cycle_50": ["--model.lr_schedule=one_cycle", "--model.schedule_epochs=50"],
     "constant": ["--model.lr_schedule=constant"],

@@ -86,6 +86,20 @@ def test_test_on_each_split(trained, capsys):
         assert list(results) == [split] and results[split]["samples"] == samples
 
 
+def test_runs_are_named_after_the_first_config():
+    from jsonargparse import Namespace
+
+    from graphmatic_pl.trainer_cli import run_name
+
+    def config(*files, name="graphmatic"):
+        logger = Namespace(class_path="lightning.pytorch.loggers.TensorBoardLogger", init_args=Namespace(name=name))
+        return Namespace(config=[Path(f) for f in files], trainer=Namespace(logger=logger))
+
+    assert run_name(config("configs/rg-n-3-2-32.yaml", "configs/paper-schedule.yaml")) == "rg-n-3-2-32"
+    assert run_name(config("configs/rg-n-5.yaml")) == "rg-n-5-4-35"  # a short name is its row
+    assert run_name(config("configs/quickstart.yaml", name="mine")) == "mine"
+
+
 @pytest.mark.parametrize("name", ["rg-n-5", "de-f-6-4-35", "quickstart"])
 def test_print_config(name, capsys):
     with pytest.raises(SystemExit) as info:
@@ -112,11 +126,17 @@ def test_bad_inputs(trained, capsys, tmp_path):
         (["fit", *tiny(tmp, "--model.hidden_units=2.5")], 'Parser key "model.hidden_units"'),
         (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.mode=de")], "trained with data.mode=rg"),
         (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.family=dof5")], "trained with data.family=dof3"),
+        (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.length_sampling=clipped")],
+         "trained with data.length_sampling=rule"),
+        (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.edge_features=receiver")],
+         "trained with data.edge_features=pair"),
+        (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.orientation=matrix")], "trained with data.orientation=rpy"),
         (["test", *tiny(tmp, "--ckpt_path=missing.ckpt")], "--ckpt_path 'missing.ckpt' does not exist"),
         (["fit", *tiny(tmp, "--ckpt_path=missing.ckpt")], "--ckpt_path 'missing.ckpt' does not exist"),
         (["fit", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.mode=de")], "trained with data.mode=rg"),
         (["test", *tiny(tmp, "--ckpt_path=best")], "--ckpt_path best: names a checkpoint of the current fit"),
-        (["fit", *tiny(tmp, "--trainer.max_epochs=-1")], "the one-cycle schedule needs a finite number"),
+        (["fit", *tiny(tmp, "--trainer.max_epochs=-1", "--model.schedule_epochs=null")],
+         "the one-cycle schedule needs a finite number"),
         (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.validation_samples=0", "--split=validation")],
          "split 'validation': this dataset has none"),
     ]
@@ -278,7 +298,7 @@ def test_predictions_recompute_every_figure_of_metrics_json(trained):
 
 # --- training survives being killed -------------------------------------------------------------------
 
-def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path):
+def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path, monkeypatch):
     base = [sys.executable, "-m", "graphmatic_pl", "fit"]
     args = tiny(tmp_path, "--data.samples_per_config=800", "--data.batch_size=32", "--trainer.max_epochs=4")
     whole = subprocess.run([*base, *args, "--trainer.logger.init_args.name=whole"], capture_output=True, text=True,
@@ -307,3 +327,11 @@ def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path):
     assert states[0]["epoch"] == states[1]["epoch"] == 3
     for key, value in states[0]["state_dict"].items():
         assert torch.equal(value, states[1]["state_dict"][key]), key
+    # The resumed run saved its folder's version in its config.yaml; a bare test still writes beside it.
+    monkeypatch.chdir(tmp_path)
+    saved = (tmp_path / "runs" / "killed" / "version_0" / "config.yaml").read_text()
+    assert "version: version_0" in saved
+    (tmp_path / "runs" / "killed" / "version_0" / "checkpoints" / "last.ckpt").touch()  # the most recent run
+    cli_main(["test", "--split", "validation", f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"])
+    assert (tmp_path / "runs" / "killed" / "version_1" / "metrics.json").is_file()
+    assert (tmp_path / "runs" / "killed" / "version_0" / "config.yaml").read_text() == saved

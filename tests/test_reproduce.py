@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
+import torch
 
 from graphmatic_pl import reproduce
 from graphmatic_pl.cli import main
@@ -50,22 +55,48 @@ def test_a_row_is_fitted_tested_reported_and_not_run_again(tiny_scale, capsys):
     assert code == 0 and (folder / "log.txt").read_text() == log
 
 
-def test_a_rerun_resumes_a_killed_fit_and_runs_missing_tests(tiny_scale, capsys):
+def test_a_rerun_resumes_a_killed_fit_and_runs_missing_tests(tiny_scale, capsys, monkeypatch):
     tmp = tiny_scale
+    slow = [a for a in reproduce.SCALES["tiny"]["dof3"] if "samples_per_config" not in a and "batch_size" not in a
+            and "max_epochs" not in a] + ["--data.samples_per_config=1500", "--data.batch_size=32",
+                                          "--trainer.max_epochs=3"]
+    monkeypatch.setitem(reproduce.SCALES, "tiny", {"about": "a test scale", "dof3": slow})
     args = ["--scale", "tiny", "--only", "DE-F-3-2-22", "--runs", str(tmp / "runs"), "--results", str(tmp / "r.md")]
-    assert run(args, capsys)[0] == 0
     folder = tmp / "runs" / "tiny" / "de-f-3-2-22"
-    record = json.loads((folder / "row.json").read_text())
-    # What a kill during the fit leaves: a last.ckpt but no finished fit; and a test not yet run.
-    del record["fit_seconds"]
-    del record["splits"]["validation"]
-    (folder / "row.json").write_text(json.dumps(record))
+    last = folder / "version_0" / "checkpoints" / "last.ckpt"
+    original = reproduce._run
+
+    def killed_during_the_fit(run_args, log):  # kill -9 the fit, then the whole command, at its first checkpoint
+        if run_args[0] != "fit":
+            return original(run_args, log)
+        child = subprocess.Popen([sys.executable, "-m", "graphmatic_pl", *run_args], stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 300
+        while not last.is_file() and child.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        child.send_signal(signal.SIGKILL)
+        child.wait()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(reproduce, "_run", killed_during_the_fit)
+    with pytest.raises(KeyboardInterrupt):
+        reproduce.reproduce_main(args)
+    assert torch.load(last, weights_only=False)["epoch"] < 2  # killed during training
+    monkeypatch.setattr(reproduce, "_run", original)
     code, out = run(args, capsys)
     assert code == 0, out.err
     assert "resuming the fit" in out.out
     record = json.loads((folder / "row.json").read_text())
-    assert record["resumed"] and "validation" in record["splits"]
+    assert record["resumed"] and record["epochs"] == 3 and set(record["splits"]) == set(reproduce.SPLITS)
+    assert record["fit_seconds"] > record["fit_seconds_before_resume"] > 0
     assert not (folder / "version_1").exists()
+    # A test that is missing (removed here) is run again, and only it.
+    del record["splits"]["validation"]
+    (folder / "row.json").write_text(json.dumps(record))
+    code, out = run(args, capsys)
+    assert code == 0 and "validation" in json.loads((folder / "row.json").read_text())["splits"]
+    log = (folder / "log.txt").read_text()
+    assert log.count("$ python -m graphmatic_pl fit") == 1 and log.count("$ python -m graphmatic_pl test") == 4
 
 
 def test_bad_requests(capsys):

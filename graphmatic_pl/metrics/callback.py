@@ -183,7 +183,8 @@ class PoseMetrics(L.Callback):
         on_early_stop: also compute the pose errors on the early-stop split during ``fit``
             (default: ``True``; R² and loss are logged by the module every epoch either way).
         every_n_epochs: compute them on the early-stop split every this many epochs, counting from the
-            first, and on the last epoch (default: ``1``); forward kinematics of millions of samples costs
+            first, and on the last epoch (``trainer.max_epochs`` or the one-cycle horizon
+            ``model.schedule_epochs``) (default: ``1``); forward kinematics of millions of samples costs
             seconds, comparable to a training epoch.
         write_predictions: write ``predictions.parquet`` after ``test`` and ``predict`` (default: ``True``).
     """
@@ -227,7 +228,10 @@ class PoseMetrics(L.Callback):
     def _early_stop_due(self, trainer) -> bool:
         if not self.on_early_stop or trainer.sanity_checking:
             return False
-        last = trainer.current_epoch + 1 >= (trainer.max_epochs or 0) > 0
+        epochs = trainer.current_epoch + 1
+        hparams = getattr(trainer.lightning_module, "hparams", {})
+        horizon = hparams.get("schedule_epochs") if hparams.get("lr_schedule") == "one_cycle" else None
+        last = epochs >= (trainer.max_epochs or 0) > 0 or (horizon is not None and epochs >= horizon)
         return last or trainer.current_epoch % self.every_n_epochs == 0
 
     def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
@@ -268,7 +272,7 @@ class PoseMetrics(L.Callback):
         tables = trainer.datamodule.graphs(split).chain_tables()
         errors = split_errors(data["pred"], data["pose"], data["config_id"], tables)
         metrics = _summary(data["pred"], data["target"], errors)
-        baseline = self._baselines.get(split) if not keep else None
+        baseline = self._baselines.get(split) if trainer.state.fn == "fit" else None
         if baseline is None:
             data["baseline"] = self._baseline(trainer, data)
             base_errors = split_errors(data["baseline"], data["pose"], data["config_id"], tables)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -39,6 +42,25 @@ def test_onednn_linear_takes_non_contiguous_and_other_dtypes():
     torch.testing.assert_close(out.float(), F.linear(x, w), rtol=0.02, atol=0.05)
 
 
-def test_keep_freed_memory_is_idempotent():
-    first = keep_freed_memory()
-    assert keep_freed_memory() == first
+_RSS_AFTER_FREE = """
+import sys, torch
+from graphmatic_pl.models.kernels import keep_freed_memory
+if sys.argv[1] == "keep":
+    assert keep_freed_memory() and keep_freed_memory()
+def rss_mib():
+    return int(next(l for l in open("/proc/self/status") if l.startswith("VmRSS")).split()[1]) / 1024
+before = rss_mib()
+x = torch.ones(64 << 18)  # 64 MiB, touched
+del x
+print(rss_mib() - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_keep_freed_memory_keeps_a_freed_block_in_the_heap():
+    """glibc gives a freed 64 MiB block back to the system (it was mmapped); kept, it stays resident."""
+    grown = {}
+    for mode in ("default", "keep"):
+        out = subprocess.run([sys.executable, "-c", _RSS_AFTER_FREE, mode], capture_output=True, text=True, check=True)
+        grown[mode] = float(out.stdout.strip().splitlines()[-1])
+    assert grown["default"] < 16 and grown["keep"] > 48, grown

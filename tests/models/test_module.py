@@ -54,8 +54,10 @@ def test_one_cycle_over_a_shorter_horizon_ends_training_there(data_root):
 
 def test_constant_and_plateau(data_root):
     assert rates(data_root, lr_schedule="constant") == [0.002] * 20
-    r = rates(data_root, max_epochs=6, lr_schedule="plateau", plateau_patience=0, plateau_factor=0.5)
-    assert r[0] == 0.002 and set(r) <= {0.002 * 0.5 ** k for k in range(7)}
+    # A rate of 1 makes the early-stop loss jump about, so with patience 0 it is halved at least once.
+    r = rates(data_root, max_epochs=6, lr_schedule="plateau", plateau_patience=0, plateau_factor=0.5, max_lr=1.0)
+    assert r[0] == 1.0 and r[:5] == [1.0] * 5 and min(r) < 1.0
+    assert set(r) <= {0.5 ** k for k in range(7)} and r == sorted(r, reverse=True)
 
 
 def test_held_one_cycle_never_raises():
