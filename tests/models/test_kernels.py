@@ -9,7 +9,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from graphmatic_pl.models.kernels import keep_freed_memory, onednn_linear
+from graphmatic_pl.models.kernels import onednn_linear
 
 
 @pytest.mark.parametrize("shape", [(7, 5), (3, 4, 5), (2, 3, 4, 5)])
