@@ -8,6 +8,7 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
 * ``uniform``: :meth:`GraphMaticConv.forward_uniform` (node-major, split first layer) with ``F.linear``,
   fused AdamW and :func:`keep_freed_memory`;
 * ``onednn``: the same with the products by oneDNN (:func:`onednn_linear`);
+* ``onednn_glibc``: ``onednn`` with glibc's default ``malloc`` (no :func:`keep_freed_memory`);
 * ``onednn_bf16``: the same with phi_e's hidden layers in bfloat16 (``model.message_precision=bf16``);
 * ``compiled``: ``onednn`` with the fast path under ``torch.compile`` (``model.compile=true``);
 * ``autocast_bf16``: ``onednn`` with the whole step under ``torch.autocast(bfloat16)``, which is what
@@ -62,6 +63,8 @@ VARIANTS = {
                 "keep_memory": True, "autocast": False},
     "onednn": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": False, "fused": True,
                "keep_memory": True, "autocast": False},
+    "onednn_glibc": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": False,
+                     "fused": True, "keep_memory": False, "autocast": False},
     "onednn_bf16": {"path": "uniform", "gemm": "onednn", "message_precision": "bf16", "compile": False,
                     "fused": True, "keep_memory": True, "autocast": False},
     "compiled": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": True, "fused": True,

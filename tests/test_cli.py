@@ -185,11 +185,12 @@ def test_ddp_runs_the_same_config_and_reports_whole_split_metrics(trained):
 
 def test_fit_learns_and_beats_its_baseline(tmp_path):
     """A small DE-F-3 run: the losses fall and the model beats the circular-mean baseline on unseen link
-    lengths (a higher rate than the paper's, so that 15 short epochs suffice)."""
+    lengths (a higher rate than the paper's, so that 30 short epochs suffice; at 15 the position error
+    still equals the baseline's: 36.9 against 36.4 cm)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     args = tiny(tmp_path, "--data.mode=de", "--data.connectivity=full", "--data.samples_per_config=3000",
-                "--data.validation_samples=300", "--data.batch_size=128", "--trainer.max_epochs=15",
+                "--data.validation_samples=300", "--data.batch_size=128", "--trainer.max_epochs=30",
                 "--model.max_lr=0.01", "--trainer.logger.init_args.name=learns", "--split=validation")
     cli_main(["fit", *args])
     run = tmp_path / "runs" / "learns" / "version_0"
@@ -201,7 +202,7 @@ def test_fit_learns_and_beats_its_baseline(tmp_path):
             if tag in acc.Tags()["scalars"]:
                 scalars[tag] = [e.value for e in acc.Scalars(tag)]
     for tag, values in scalars.items():
-        assert len(values) == 15 and values[-1] < 0.5 * values[0], (tag, values)
+        assert len(values) == 30 and values[-1] < 0.5 * values[0], (tag, values)
     metrics = json.loads((run / "metrics.json").read_text())["validation"]
     assert metrics["r2"] > 0.5 and metrics["r2"] > metrics["baseline_r2"] + 1.0
     assert metrics["pos_err_cm_mean"] < 0.9 * metrics["baseline_pos_err_cm_mean"]
