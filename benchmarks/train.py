@@ -30,8 +30,8 @@ by the GEMM peak of the setting's dtype (float32, or bfloat16 for ``onednn_bf16`
 of square products of 1024-4096 (``torch.matmul``), ``gemm_fp32_onednn_gflops`` the same float32 products
 by oneDNN, ``gemm_*_narrow_gflops`` the 150,000 x 35 x 35 product of a 6-DOF F hidden layer.
 
-Keys: ``<name>_<setting>_graphs_per_s``, ``_gflops``, ``_peak_share``, ``_step_ms``; ``<name>_graphs_per_s``
-(the default setting) and ``<name>_speedup`` (default over eager).
+Keys: ``<name>_<setting>_graphs_per_s``, ``_gflops``, ``_peak_share``, ``_step_ms``; ``<name>_graphs_per_s``,
+``<name>_gflops`` and ``<name>_peak_share`` (the default setting) and ``<name>_speedup`` (default over eager).
 
     python benchmarks/train.py --json train.json
     python benchmarks/train.py --models rg_f_6_4_35 rg_n_3_2_32 --variants eager default --json t.json
@@ -145,8 +145,9 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
             "settings": settings}
 
 
-def gemm_peaks(threads: int) -> dict[str, float]:
-    """GFLOP/s of large square products (float32, bfloat16, float32 by oneDNN) and of the narrow one."""
+def gemm_peaks(threads: int, sizes: tuple[int, ...] = (1024, 2048, 4096)) -> dict[str, float]:
+    """GFLOP/s of square products of ``sizes`` (float32, bfloat16, float32 by oneDNN; the best size) and of the
+    narrow one."""
     from graphmatic_pl.models.kernels import onednn_linear
 
     torch.set_num_threads(threads)
@@ -162,16 +163,16 @@ def gemm_peaks(threads: int) -> dict[str, float]:
     out: dict[str, float] = {}
     for dtype, key in ((torch.float32, "fp32"), (torch.bfloat16, "bf16")):
         best = 0.0
-        for size in (1024, 2048, 4096):
+        for size in sizes:
             a, b = torch.randn(size, size).to(dtype), torch.randn(size, size).to(dtype)
-            best = max(best, rate(lambda a=a, b=b: a @ b, 2 * size ** 3, reps=3 if size == 4096 else 10))
+            best = max(best, rate(lambda a=a, b=b: a @ b, 2 * size ** 3, reps=3 if size >= 4096 else 10))
         out[f"gemm_{key}_gflops"] = best
         x, w = torch.randn(150_000, 35).to(dtype), torch.randn(35, 35).to(dtype)
         out[f"gemm_{key}_narrow_gflops"] = rate(lambda x=x, w=w: x @ w.t(), 2 * 150_000 * 35 * 35, reps=30)
     best = 0.0
-    for size in (1024, 2048, 4096):
+    for size in sizes:
         a, b = torch.randn(size, size), torch.randn(size, size)
-        best = max(best, rate(lambda a=a, b=b: onednn_linear(a, b), 2 * size ** 3, reps=3 if size == 4096 else 10))
+        best = max(best, rate(lambda a=a, b=b: onednn_linear(a, b), 2 * size ** 3, reps=3 if size >= 4096 else 10))
     out["gemm_fp32_onednn_gflops"] = best
     x, w = torch.randn(150_000, 35), torch.randn(35, 35)
     out["gemm_fp32_onednn_narrow_gflops"] = rate(lambda: onednn_linear(x, w), 2 * 150_000 * 35 * 35, reps=30)
@@ -203,12 +204,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                         help="data root to generate into and keep (default: a temporary folder, removed)")
     parser.add_argument("--seed", type=int, default=0, help="generation, shuffling and model seed")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
+    parser.add_argument("--gemm-sizes", type=int, nargs="+", default=[1024, 2048, 4096],
+                        help="square product sizes of the GEMM peak (the best is reported)")
     parser.add_argument("--json", type=Path, default=None, help="write the figures to this JSON file")
     parser.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child is not None:
         payload = json.loads(args.child)
-        result = gemm_peaks(payload["threads"]) if payload.get("peaks") else child(payload)
+        result = gemm_peaks(payload["threads"], tuple(payload["sizes"])) if payload.get("peaks") else child(payload)
         print(json.dumps(result))
         return result
     for name in args.models:
@@ -224,7 +227,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         folders = {}
         for family in sorted({_parse(m)["family"] for m in args.models}):
             folders[family] = str(_common.generate(family, args.samples_per_config, args.configs, args.seed, root))
-        peaks = [_run_child({"peaks": True, "threads": args.threads})]
+        peaks = [_run_child({"peaks": True, "threads": args.threads, "sizes": args.gemm_sizes})]
         for repeat in range(args.repeats):
             for name in args.models:
                 for variant in args.variants:
@@ -236,7 +239,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     runs.setdefault((name, variant), []).append(run)
                     print(f"  [{repeat + 1}/{args.repeats}] {name} {variant}: {run['graphs_per_s']:,.0f} graphs/s, "
                           f"{run['gflops']:.1f} GFLOP/s", file=sys.stderr, flush=True)
-            peaks.append(_run_child({"peaks": True, "threads": args.threads}))
+            peaks.append(_run_child({"peaks": True, "threads": args.threads, "sizes": args.gemm_sizes}))
     for key in peaks[0]:
         result[key] = statistics.median(p[key] for p in peaks)
     for (name, variant), values in runs.items():
@@ -254,6 +257,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         details[f"{name}_{variant}_all_graphs_per_s"] = [v["graphs_per_s"] for v in values]
         if variant == "default":
             result[f"{name}_graphs_per_s"] = rate
+            result[f"{name}_gflops"] = gflops
+            result[f"{name}_peak_share"] = gflops / peak
             details[f"{name}_default_settings"] = settings
     for name in args.models:
         if (name, "default") in runs and (name, "eager") in runs:

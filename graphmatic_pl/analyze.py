@@ -137,7 +137,8 @@ def analyze(folder: Path, every: int = 100, share: float = 0.05, tensorboard: bo
         ax.set_ylim(0, 360)
         ax.set_xlabel("theta_2 (deg)")
         ax.set_ylabel("theta_3 (deg)")
-        ax.set_title("largest orientation errors; lines: theta_2 + theta_3 = n 180")
+        ax.set_title(f"{100 * share:g} % largest orientation errors\n(grey: theta_2 + theta_3 = n 180 deg)",
+                     fontsize=10)
         figures["worst_orientation_theta23"] = fig
         near = _distance_to_n_pi_deg(theta[:, 1] + theta[:, 2])
         summary["theta23"] = {"median_distance_to_n_pi_deg_worst": float(np.median(near[worst_orn])),

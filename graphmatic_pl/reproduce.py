@@ -183,6 +183,39 @@ def _fmt(value: float | None, digits: int = 4) -> str:
     return "–" if value is None else f"{value:.{digits}f}"
 
 
+def _span(values: list[float], digits: int) -> str:
+    values = [v for v in values if v is not None]
+    if not values:
+        return "–"
+    low, high = min(values), max(values)
+    if round(low, digits) == round(high, digits):
+        return f"{low:.{digits}f}"
+    return f"{low:.{digits}f} to {high:.{digits}f}"
+
+
+def _reading(mine: list[dict], one: dict, two: dict) -> list[str]:
+    """The tables summarised per group of rows (mode x 3 or 5-6 DOF), every figure computed from them."""
+    lines = ["### Reading the tables", "",
+             "Per group of rows, ranges over the group (test = extrapolation configuration):", "",
+             "| group | rows | test R² | paper | test position (cm) | paper | baseline test position (cm) "
+             "| rows beating the baseline's test position |", "|---|---|---|---|---|---|---|---|"]
+    groups: dict[str, list[dict]] = {}
+    for r in mine:
+        mode, _, dof = r["row"].split("-")[:3]
+        groups.setdefault(f"{mode}, {'3 DOF' if dof == '3' else '5-6 DOF'}", []).append(r)
+    for name, group in groups.items():
+        test = [r["splits"]["extrapolation"] for r in group]
+        paper2 = [two.get(r["row"]) or {} for r in group]
+        beats = sum(t["pos_err_cm_mean"] < t["baseline_pos_err_cm_mean"] for t in test)
+        lines.append(f"| {name} | {len(group)} | {_span([t['r2'] for t in test], 4)} "
+                     f"| {_span([one[r['row']]['test_r2'] for r in group], 4)} "
+                     f"| {_span([t['pos_err_cm_mean'] for t in test], 1)} "
+                     f"| {_span([p.get('test_pos_cm_mean') for p in paper2], 1)} "
+                     f"| {_span([t['baseline_pos_err_cm_mean'] for t in test], 1)} | {beats} of {len(group)} |")
+    lines.append("")
+    return lines
+
+
 def write_results(runs: Path, path: Path) -> None:
     """Collect every finished row of every scale under ``runs`` into the markdown report at ``path``."""
     one, two = table1(), table2()
@@ -228,7 +261,8 @@ def write_results(runs: Path, path: Path) -> None:
                          f"| {_pm(p, 'test_pos_cm')} | {_pm(t, 'orn_err_deg')} | {_pm(p, 'test_orn_deg')} "
                          f"| {_pm(t, 'geo_err_deg')} | {_pm(t, 'baseline_pos_err_cm')} "
                          f"| {_pm(t, 'baseline_orn_err_deg')} |")
-        lines += ["", "### Runs", "", "| row | command | overrides of the bundled config | epochs | early stopped "
+        lines += ["", *_reading(mine, one, two)]
+        lines += ["### Runs", "", "| row | command | overrides of the bundled config | epochs | early stopped "
                   "| fit wall time | tests wall time |", "|---|---|---|---|---|---|---|"]
         for r in mine:
             tests = sum(s.get("test_seconds", 0.0) for s in r["splits"].values())
@@ -252,6 +286,12 @@ def write_results(runs: Path, path: Path) -> None:
                if not any(r["scale"] == scale and r["row"] == row for r in records)]
     if missing:
         lines += ["## Not yet run", "", ", ".join(missing), ""]
+    if not any(r["scale"] == "paper" for r in records):
+        lines += ["## Scale `paper`", "",
+                  "No row has run at the paper's scale yet: `python -m graphmatic_pl reproduce --scale paper` "
+                  "trains every row at the paper's settings (5, 10 or 20 M samples a row, up to 1000 epochs: "
+                  "work for a GPU) "
+                  "and adds them here, marked as such.", ""]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text("\n".join(lines))
