@@ -197,8 +197,9 @@ def _reading(mine: list[dict], one: dict, two: dict) -> list[str]:
     """The tables summarised per group of rows (mode x 3 or 5-6 DOF), every figure computed from them."""
     lines = ["### Reading the tables", "",
              "Per group of rows, ranges over the group (test = extrapolation configuration):", "",
-             "| group | rows | test R² | paper | test position (cm) | paper | baseline test position (cm) "
-             "| rows beating the baseline's test position |", "|---|---|---|---|---|---|---|---|"]
+             "| group | rows | test R² | paper | test loss / baseline's | paper's / our baseline's "
+             "| test position (cm) | paper | baseline test position (cm) | rows beating the baseline's test position |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     groups: dict[str, list[dict]] = {}
     for r in mine:
         mode, _, dof = r["row"].split("-")[:3]
@@ -207,12 +208,18 @@ def _reading(mine: list[dict], one: dict, two: dict) -> list[str]:
         test = [r["splits"]["extrapolation"] for r in group]
         paper2 = [two.get(r["row"]) or {} for r in group]
         beats = sum(t["pos_err_cm_mean"] < t["baseline_pos_err_cm_mean"] for t in test)
+        ratio = [t["loss"] / t["baseline_loss"] for t in test]
+        paper_ratio = [one[r["row"]]["test_loss"] / t["baseline_loss"] for r, t in zip(group, test)]
         lines.append(f"| {name} | {len(group)} | {_span([t['r2'] for t in test], 4)} "
                      f"| {_span([one[r['row']]['test_r2'] for r in group], 4)} "
+                     f"| {_span(ratio, 3)} | {_span(paper_ratio, 3)} "
                      f"| {_span([t['pos_err_cm_mean'] for t in test], 1)} "
                      f"| {_span([p.get('test_pos_cm_mean') for p in paper2], 1)} "
                      f"| {_span([t['baseline_pos_err_cm_mean'] for t in test], 1)} | {beats} of {len(group)} |")
-    lines.append("")
+    lines += ["", "\"test loss / baseline's\": 1 means the model adds nothing to its baseline. For RG the baseline's "
+              "loss is the variance of the reference noise, (10 deg)² / 3 = 0.0102 rad², the same in the paper's "
+              "setup, so the paper's test loss divided by it compares directly; for DE the baseline (the circular "
+              "mean of the training split) depends on the data only.", ""]
     return lines
 
 
@@ -240,12 +247,13 @@ def write_results(runs: Path, path: Path) -> None:
                   "\"test\" the extrapolation configuration, both for the best checkpoint. The baseline is "
                   "theta_ref itself (RG) or the per-joint circular mean of the training split (DE).", "",
                   "| row | train loss | paper | train R² | paper | test loss | paper | test R² | paper "
-                  "| baseline test R² |", "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| baseline test loss | baseline test R² |", "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in mine:
             p, s = one[r["row"]], r["splits"]
             lines.append(f"| {r['row']} | {_fmt(s['early_stop']['loss'])} | {p['train_loss']:.4f} "
                          f"| {_fmt(s['early_stop']['r2'])} | {p['train_r2']:.4f} | {_fmt(s['extrapolation']['loss'])} "
                          f"| {p['test_loss']:.4f} | {_fmt(s['extrapolation']['r2'])} | {p['test_r2']:.4f} "
+                         f"| {_fmt(s['extrapolation'].get('baseline_loss'))} "
                          f"| {_fmt(s['extrapolation']['baseline_r2'])} |")
         lines += ["", "### Table II: position (cm) and orientation (deg) errors, mean ± std", "",
                   "Orientation is the paper's Euler measure; the geodesic angle and the baseline's errors are "

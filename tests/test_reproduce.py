@@ -49,7 +49,8 @@ def test_a_row_is_fitted_tested_reported_and_not_run_again(tiny_scale, capsys):
     assert "reproduce --scale tiny --only RG-N-3-2-32" in report
     t = record["splits"]["extrapolation"]
     beats = int(t["pos_err_cm_mean"] < t["baseline_pos_err_cm_mean"])
-    assert (f"| RG, 3 DOF | 1 | {t['r2']:.4f} | 0.9997 | {t['pos_err_cm_mean']:.1f} | 0.9 "
+    assert (f"| RG, 3 DOF | 1 | {t['r2']:.4f} | 0.9997 | {t['loss'] / t['baseline_loss']:.3f} "
+            f"| {0.0008 / t['baseline_loss']:.3f} | {t['pos_err_cm_mean']:.1f} | 0.9 "
             f"| {t['baseline_pos_err_cm_mean']:.1f} | {beats} of 1 |") in report
     # RG-N-3-2-32 is one of the rows whose worst-sample figures the report shows.
     assert (tmp / "figures" / "tiny" / "rg-n-3-2-32" / "worst_orientation_theta23.png").is_file()

@@ -193,3 +193,24 @@ def test_singularity_free_orientation_inputs_from_parquet_rows(folder, orientati
     np.testing.assert_allclose(x[:, :, -2].numpy(), rows.iloc[index.numpy()][[f"theta_off_{i}" for i in (1, 2, 3)]]
                                .to_numpy(), atol=1e-6)
     np.testing.assert_allclose(x[:, :, -1].numpy(), graphs.store["theta_ref"][index].numpy())
+
+
+@pytest.mark.parametrize("family", ["dof3", "dof5", "dof6"])
+@pytest.mark.parametrize("connectivity", ["neighbour", "full"])
+def test_every_link_reaches_both_ends_of_an_edge(family, connectivity):
+    """With the default ``pair`` design, each link's length and twist sit on edges both as sender and as receiver
+    (N and F): a change of any one link of a family changes the graph."""
+    from graphmatic_pl.data.graphs import edge_table
+
+    n = len(load_family(family).joints)
+    template = edge_template(n, connectivity)
+    alpha, length = torch.rand(1, n, dtype=torch.float64), torch.rand(1, n, dtype=torch.float64) + 0.05
+    base = edge_table(alpha, length, template, "pair")[0]
+    for i in range(n):
+        longer = length.clone()
+        longer[0, i] += 0.01
+        changed = (edge_table(alpha, longer, template, "pair")[0] != base)
+        # columns [alpha_i, U_i, alpha_j, U_j]: U_i changes on the link's outgoing edges, U_j on its incoming ones
+        assert changed[:, 1].tolist() == (template[0] == i).tolist()
+        assert changed[:, 3].tolist() == (template[1] == i).tolist()
+        assert changed[:, 1].any() and changed[:, 3].any() and not changed[:, [0, 2]].any()
