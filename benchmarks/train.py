@@ -13,7 +13,8 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
 * ``compiled``: ``onednn`` with the fast path under ``torch.compile`` (``model.compile=true``);
 * ``autocast_bf16``: ``onednn`` with the whole step under ``torch.autocast(bfloat16)``, which is what
   Lightning's ``trainer.precision=bf16-mixed`` does;
-* ``default``: whatever ``GraphMaticModule``'s defaults are (the setting every config trains with).
+* ``default``: whatever ``GraphMaticModule``'s defaults are on this machine (the setting every config trains
+  with; ``message_precision="auto"`` resolved as training on this CPU resolves it).
 
 Every (model, setting) runs in its own subprocess (so that ``malloc`` settings and compile caches do
 not leak between settings), on one dataset per family generated first (``--samples-per-config`` per
@@ -95,8 +96,11 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
     model = _parse(spec["model"])
     settings = spec["settings"]
     if settings is None:  # the package's defaults
-        defaults = GraphMaticModule().hparams
-        settings = {"path": "uniform", "gemm": defaults.gemm, "message_precision": defaults.message_precision,
+        default = GraphMaticModule()
+        defaults = default.hparams
+        # "auto" precision resolved as training on this CPU resolves it
+        settings = {"path": "uniform", "gemm": defaults.gemm,
+                    "message_precision": default.set_message_precision(torch.device("cpu")),
                     "compile": defaults.compile, "fused": True, "keep_memory": True, "autocast": False}
     if settings["keep_memory"]:
         keep_freed_memory()

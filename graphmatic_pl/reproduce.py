@@ -46,11 +46,14 @@ SCALES: dict[str, dict[str, Any]] = {
         "about": "3-DOF rows at the paper's data size (500,000 samples per configuration) with the one-cycle "
                  "schedule over 20 epochs (14,400 steps, the step count of the schedule study's best horizon); "
                  "5- and 6-DOF rows at 100,000 samples per configuration (1/10 and 1/20 of the paper's) over 30 "
-                 "epochs; everything else as the bundled configs, so that the grid runs in under 3 hours on 2 "
-                 "CPU cores",
-        "dof3": ["--model.schedule_epochs=20", "--trainer.max_epochs=20"],
-        "dof5": ["--data.samples_per_config=100000", "--model.schedule_epochs=30", "--trainer.max_epochs=30"],
-        "dof6": ["--data.samples_per_config=100000", "--model.schedule_epochs=30", "--trainer.max_epochs=30"],
+                 "epochs; phi_e in float32 (the default when the committed grid ran; `auto` would pick bfloat16 "
+                 "on CPUs with native bfloat16); everything else as the bundled configs, so that the grid runs "
+                 "in under 3 hours on 2 CPU cores",
+        "dof3": ["--model.schedule_epochs=20", "--trainer.max_epochs=20", "--model.message_precision=32"],
+        "dof5": ["--data.samples_per_config=100000", "--model.schedule_epochs=30", "--trainer.max_epochs=30",
+                 "--model.message_precision=32"],
+        "dof6": ["--data.samples_per_config=100000", "--model.schedule_epochs=30", "--trainer.max_epochs=30",
+                 "--model.message_precision=32"],
     },
 }
 

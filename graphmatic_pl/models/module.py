@@ -15,11 +15,20 @@ from torchmetrics.regression import R2Score
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
 
-__all__ = ["GraphMaticModule"]
+__all__ = ["GraphMaticModule", "cpu_has_native_bf16"]
 
 
 #: Learning-rate schedules by name (``docs/training.md`` compares them).
 LR_SCHEDULES = ("one_cycle", "constant", "plateau")
+#: Values of ``model.message_precision``.
+MESSAGE_PRECISIONS = ("auto", "32", "bf16")
+
+
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU computes bfloat16 products natively: AVX-512 BF16 or AMX tiles (torch's cpuinfo probes).
+    Elsewhere bfloat16 is emulated, so ``message_precision="auto"`` uses bfloat16 only then."""
+    return bool(torch.backends.mkldnn.is_available()
+                and (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()))
 
 
 class _OneCycleThenHold(torch.optim.lr_scheduler.OneCycleLR):
@@ -56,8 +65,11 @@ class GraphMaticModule(L.LightningModule):
             (default: 0.5 and 3).
         compile: run the layer's fast path through ``torch.compile`` (the layer, not this module: compiling
             a LightningModule breaks ``self.log``) (default: ``False``; ``docs/performance.md`` measures it).
-        message_precision: ``"32"`` or ``"bf16"``: the dtype of phi_e's hidden layers on the fast path;
-            phi_v always runs in float32 (default: ``"32"``).
+        message_precision: ``"auto"``, ``"32"`` or ``"bf16"``: the dtype of phi_e's hidden layers on the fast
+            path; phi_v always runs in float32. ``"auto"`` is ``"bf16"`` when training on a CPU with native
+            bfloat16 products (AVX-512 BF16 or AMX, :func:`cpu_has_native_bf16`) and ``"32"`` elsewhere, GPUs
+            included, where it is not measured yet (default: ``"auto"``; ``docs/training.md`` compares the
+            learned models, ``docs/performance.md`` the speed).
         gemm: ``"onednn"`` or ``"aten"``: what computes the fast path's float32 products
             (:data:`graphmatic_pl.models.conv.GEMMS`; default: ``"onednn"``).
 
@@ -81,12 +93,13 @@ class GraphMaticModule(L.LightningModule):
         plateau_factor: float = 0.5,
         plateau_patience: int = 3,
         compile: bool = False,
-        message_precision: Literal["32", "bf16"] = "32",
+        message_precision: Literal["auto", "32", "bf16"] = "auto",
         gemm: Literal["onednn", "aten"] = "onednn",
     ) -> None:
         super().__init__()
-        if message_precision not in ("32", "bf16"):
-            raise UserInputError(f"model.message_precision '{message_precision}': expected '32' or 'bf16'")
+        if message_precision not in MESSAGE_PRECISIONS:
+            raise UserInputError(f"model.message_precision '{message_precision}': expected one of "
+                                 f"{', '.join(MESSAGE_PRECISIONS)}")
         if lr_schedule not in LR_SCHEDULES:
             raise UserInputError(f"model.lr_schedule '{lr_schedule}': expected one of {', '.join(LR_SCHEDULES)}")
         if schedule_epochs is not None and schedule_epochs < 1:
@@ -98,11 +111,23 @@ class GraphMaticModule(L.LightningModule):
                                    hidden_layers=hidden_layers, hidden_units=hidden_units)
         if gemm not in GEMMS:
             raise UserInputError(f"model.gemm '{gemm}': expected one of {', '.join(GEMMS)}")
-        self.conv.message_dtype = torch.bfloat16 if message_precision == "bf16" else None
+        self.set_message_precision(torch.device("cpu"))
         self.conv.gemm = gemm
         # ModuleDict keys may not shadow Module attributes such as `train`, hence the suffix.
         self.r2 = torch.nn.ModuleDict({f"{stage}_r2": R2Score() for stage in ("train", "early_stop", "test")})
         self._uniform = None
+
+    def set_message_precision(self, device: torch.device) -> str:
+        """Resolve ``message_precision`` for training on ``device`` and set phi_e's dtype; returns ``"32"`` or
+        ``"bf16"``."""
+        precision = self.hparams.message_precision
+        if precision == "auto":
+            precision = "bf16" if device.type == "cpu" and cpu_has_native_bf16() else "32"
+        self.conv.message_dtype = torch.bfloat16 if precision == "bf16" else None
+        return precision
+
+    def setup(self, stage: str) -> None:
+        self.set_message_precision(self.trainer.strategy.root_device)
 
     def forward(self, batch: Batch) -> Tensor:
         """Predicted joint angles, shape (total nodes,), radians."""

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import lightning as L
 import pytest
 import torch
 
 from graphmatic_pl.data.datamodule import GraphMaticDataModule
 from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.models import module as module_file
 from graphmatic_pl.models.module import GraphMaticModule, _OneCycleThenHold
 
 
@@ -75,7 +78,8 @@ def test_held_one_cycle_never_raises():
 
 @pytest.mark.parametrize(("args", "fragment"), [({"lr_schedule": "cosine"}, "model.lr_schedule"),
                                                 ({"schedule_epochs": 0}, "model.schedule_epochs"),
-                                                ({"max_lr": 0.0}, "model.max_lr")])
+                                                ({"max_lr": 0.0}, "model.max_lr"),
+                                                ({"message_precision": "16"}, "model.message_precision")])
 def test_bad_settings(args, fragment):
     with pytest.raises(UserInputError, match=fragment):
         GraphMaticModule(**args)
@@ -95,3 +99,26 @@ def test_compiled_fast_path_computes_the_same():
     compiled = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=8, compile=True)
     compiled.load_state_dict(eager.state_dict())
     torch.testing.assert_close(compiled(batch), eager(batch), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_auto_message_precision_is_bf16_only_on_cpus_with_native_bf16(monkeypatch, native):
+    monkeypatch.setattr(module_file, "cpu_has_native_bf16", lambda: native)
+    auto = GraphMaticModule()
+    assert auto.hparams.message_precision == "auto"
+    assert auto.conv.message_dtype == (torch.bfloat16 if native else None)
+    assert auto.set_message_precision(torch.device("cpu")) == ("bf16" if native else "32")
+    # On a GPU "auto" is float32 (not measured there); explicit settings hold on every device.
+    assert auto.set_message_precision(torch.device("cuda")) == "32" and auto.conv.message_dtype is None
+    for explicit, dtype in (("32", None), ("bf16", torch.bfloat16)):
+        module = GraphMaticModule(message_precision=explicit)
+        assert module.set_message_precision(torch.device("cuda")) == explicit
+        assert module.conv.message_dtype == dtype
+
+
+def test_native_bf16_is_what_the_cpu_reports():
+    cpuinfo = Path("/proc/cpuinfo")
+    if not cpuinfo.is_file():
+        pytest.skip("no /proc/cpuinfo")
+    flags = set(cpuinfo.read_text().split())
+    assert module_file.cpu_has_native_bf16() == bool({"avx512_bf16", "amx_tile"} & flags)
