@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from benchmarks import train
+from graphmatic_pl.models.module import cpu_has_native_bf16
 
 
 def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
@@ -25,7 +26,11 @@ def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
         assert abs(step_ms - 1000 / steps_per_s) <= 1e-6 * step_ms
     assert result[f"{name}_graphs_per_s"] == result[f"{name}_default_graphs_per_s"]
     assert result[f"{name}_gflops"] == result[f"{name}_default_gflops"]
-    assert result[f"{name}_peak_share"] == result[f"{name}_gflops"] / result["gemm_fp32_gflops"]
+    # the default's share is of the peak of its dtype: message_precision "auto" resolves per CPU
+    precision = result[f"{name}_default_settings"]["message_precision"]
+    assert precision == ("bf16" if cpu_has_native_bf16() else "32")
+    peak = result["gemm_bf16_gflops" if precision == "bf16" else "gemm_fp32_gflops"]
+    assert result[f"{name}_peak_share"] == result[f"{name}_gflops"] / peak
     assert result[f"{name}_speedup"] == result[f"{name}_graphs_per_s"] / result[f"{name}_eager_graphs_per_s"]
     # The eager setting counts the products of PyG's per-edge propagate; the fast path's split first layer
     # computes fewer of them for the same function.

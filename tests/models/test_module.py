@@ -95,8 +95,10 @@ def test_compiled_fast_path_computes_the_same():
     graphs = [Data(x=torch.randn(3, 8), edge_index=template, edge_attr=torch.randn(6, 4)) for _ in range(16)]
     batch = Batch.from_data_list(graphs)
     batch.edge_template = template
-    eager = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=8)
-    compiled = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=8, compile=True)
+    # float32 messages: the comparison is of compiled against eager, not of precisions
+    eager = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=8, message_precision="32")
+    compiled = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=8, compile=True,
+                                message_precision="32")
     compiled.load_state_dict(eager.state_dict())
     torch.testing.assert_close(compiled(batch), eager(batch), rtol=1e-5, atol=1e-6)
 
