@@ -208,13 +208,6 @@ class GraphMaticCLI(LightningCLI):
         init_args = _logger_init_args(config)
         if init_args is not None:
             init_args["name"] = run_name(config)
-        if self.subcommand in _EVALUATE:
-            # An evaluation saves no checkpoint. Without this, restoring the tested checkpoint's ModelCheckpoint
-            # state into one pointing at the evaluation's own folder warns that its dirpath changed.
-            config.trainer.enable_checkpointing = False
-            callbacks = config.trainer.get("callbacks") or []
-            config.trainer.callbacks = [c for c in callbacks
-                                        if not str(getattr(c, "class_path", "")).endswith("ModelCheckpoint")]
 
     def _run_folders(self, config) -> tuple[Path, list[Path]]:
         """The folder of this config's runs and its ``version_*`` folders."""

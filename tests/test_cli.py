@@ -211,8 +211,9 @@ def test_fit_learns_and_beats_its_baseline(tmp_path):
 
 # --- test, validate, predict find what fit made -------------------------------------------------------
 
-# An evaluation restores no ModelCheckpoint state: Lightning would warn that its folder changed.
+# An evaluation restores no callback state: Lightning would warn that the checkpoint's folder changed.
 @pytest.mark.filterwarnings("error:The dirpath has changed")
+@pytest.mark.filterwarnings("error:Be aware that when using `ckpt_path`")
 def test_bare_test_uses_the_best_checkpoint_of_the_last_fit(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     settings = [a for a in tiny(tmp_path, "--trainer.max_epochs=3", "--test_after_fit=false")

@@ -8,6 +8,7 @@ from typing import Literal
 import lightning as L
 import torch
 import torch.nn.functional as F
+from lightning.pytorch.trainer.states import TrainerFn
 from torch import Tensor
 from torch_geometric.data import Batch
 from torchmetrics.regression import R2Score
@@ -124,13 +125,24 @@ class GraphMaticModule(L.LightningModule):
         if precision == "auto":
             precision = "bf16" if device.type == "cpu" and cpu_has_native_bf16() else "32"
         self.conv.message_dtype = torch.bfloat16 if precision == "bf16" else None
+        self._precision_device = device.type
         return precision
 
-    def setup(self, stage: str) -> None:
-        self.set_message_precision(self.trainer.strategy.root_device)
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        # Validate, test and predict restore only the weights: the callbacks' states (early stopping, the
+        # checkpoint of the fit's own folder) belong to training, and Lightning warns when it restores a
+        # ModelCheckpoint into an evaluation's folder. This hook runs before Lightning restores callbacks.
+        if self._trainer is not None and self.trainer.state.fn != TrainerFn.FITTING:
+            checkpoint.pop("callbacks", None)
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        # "auto" is saved as given; what it resolved to on the training device is kept beside it.
+        checkpoint["message_precision_used"] = "bf16" if self.conv.message_dtype == torch.bfloat16 else "32"
 
     def forward(self, batch: Batch) -> Tensor:
         """Predicted joint angles, shape (total nodes,), radians."""
+        if self.hparams.message_precision == "auto" and batch.x.device.type != self._precision_device:
+            self.set_message_precision(batch.x.device)  # resolved for the device the model runs on
         template = getattr(batch, "edge_template", None)
         if template is None:
             return self.conv(batch.x, batch.edge_index, batch.edge_attr).squeeze(-1)

@@ -105,11 +105,23 @@ def test_compiled_fast_path_computes_the_same():
 
 @pytest.mark.parametrize("native", [True, False])
 def test_auto_message_precision_is_bf16_only_on_cpus_with_native_bf16(monkeypatch, native):
+    from torch_geometric.data import Batch, Data
+
+    from graphmatic_pl.data.graphs import edge_template
+
     monkeypatch.setattr(module_file, "cpu_has_native_bf16", lambda: native)
     auto = GraphMaticModule()
     assert auto.hparams.message_precision == "auto"
     assert auto.conv.message_dtype == (torch.bfloat16 if native else None)
     assert auto.set_message_precision(torch.device("cpu")) == ("bf16" if native else "32")
+    # A module moved to another device resolves "auto" again on its first batch there.
+    auto._precision_device = "meta"
+    auto.conv.message_dtype = None
+    template = edge_template(3, "neighbour")
+    batch = Batch.from_data_list([Data(x=torch.randn(3, 8), edge_index=template, edge_attr=torch.randn(4, 2))])
+    batch.edge_template = template
+    assert auto(batch).shape == (3,)
+    assert auto._precision_device == "cpu" and auto.conv.message_dtype == (torch.bfloat16 if native else None)
     # On a GPU "auto" is float32 (not measured there); explicit settings hold on every device.
     assert auto.set_message_precision(torch.device("cuda")) == "32" and auto.conv.message_dtype is None
     for explicit, dtype in (("32", None), ("bf16", torch.bfloat16)):
