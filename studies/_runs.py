@@ -15,7 +15,19 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["fit_and_test"]
+__all__ = ["fit_and_test", "add_scale_arguments", "scale_overrides"]
+
+
+def add_scale_arguments(parser, samples: int, epochs: int) -> None:
+    """The scale every training study takes: ``--samples`` per configuration and ``--epochs``."""
+    parser.add_argument("--samples", type=int, default=samples, help="samples per configuration")
+    parser.add_argument("--epochs", type=int, default=epochs, help="one-cycle horizon and maximum epochs")
+
+
+def scale_overrides(samples: int, epochs: int) -> list[str]:
+    """Command-line overrides of that scale: the samples, and one-cycle over ``epochs`` ending training there."""
+    return [f"--data.samples_per_config={samples}", f"--model.schedule_epochs={epochs}",
+            f"--trainer.max_epochs={epochs}"]
 
 
 def _run(args: list[str], log: Path) -> float:

@@ -14,26 +14,24 @@ import argparse
 import sys
 
 try:
-    from studies._runs import fit_and_test
+    from studies._runs import add_scale_arguments, fit_and_test, scale_overrides
 except ImportError:  # run as a script
-    from _runs import fit_and_test
+    from _runs import add_scale_arguments, fit_and_test, scale_overrides
 
 from graphmatic_pl.data.graphs import EDGE_FEATURES
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--samples", type=int, default=50_000, help="samples per configuration")
-    parser.add_argument("--epochs", type=int, default=60, help="epochs (the one-cycle horizon)")
+    add_scale_arguments(parser, samples=50_000, epochs=60)
     parser.add_argument("--designs", nargs="+", default=list(EDGE_FEATURES))
     parser.add_argument("--variants", nargs="+", default=["de-n-3-2-32", "rg-n-3-2-32"])
     args = parser.parse_args(argv)
     rows = []
     for variant in args.variants:
         for design in args.designs:
-            overrides = [f"--data.edge_features={design}", f"--data.samples_per_config={args.samples}",
-                         "--data.batch_size=1000", f"--trainer.max_epochs={args.epochs}",
-                         f"--model.schedule_epochs={args.epochs}"]
+            overrides = [f"--data.edge_features={design}", "--data.batch_size=1000",
+                         *scale_overrides(args.samples, args.epochs)]
             result = fit_and_test("edge_features", f"{variant}-{design}", variant, overrides,
                                   ("validation", "extrapolation"))
             rows.append((variant, design, result))

@@ -19,9 +19,9 @@ import numpy as np
 import pandas as pd
 
 try:
-    from studies._runs import fit_and_test
+    from studies._runs import add_scale_arguments, fit_and_test, scale_overrides
 except ImportError:  # run as a script
-    from _runs import fit_and_test
+    from _runs import add_scale_arguments, fit_and_test, scale_overrides
 
 from graphmatic_pl.analyze import analyze
 
@@ -34,15 +34,13 @@ def near_n_pi_deg(frame: pd.DataFrame) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--samples", type=int, default=100_000, help="samples per configuration")
-    parser.add_argument("--epochs", type=int, default=40, help="one-cycle horizon and maximum epochs")
+    add_scale_arguments(parser, samples=100_000, epochs=40)
     parser.add_argument("--inputs", nargs="+", default=["rpy", "quaternion", "matrix"])
     parser.add_argument("--band", type=float, default=5.0, help="'near n pi': within this many degrees")
     args = parser.parse_args(argv)
     rows = []
     for orientation in args.inputs:
-        overrides = [f"--data.orientation={orientation}", f"--data.samples_per_config={args.samples}",
-                     f"--model.schedule_epochs={args.epochs}", f"--trainer.max_epochs={args.epochs}"]
+        overrides = [f"--data.orientation={orientation}", *scale_overrides(args.samples, args.epochs)]
         result = fit_and_test("orientation", f"rg-n-3-2-32-{orientation}", "rg-n-3-2-32", overrides,
                               ("extrapolation",))
         folder = Path("runs/studies/orientation") / f"rg-n-3-2-32-{orientation}" / "test_extrapolation"

@@ -15,22 +15,20 @@ import argparse
 import sys
 
 try:
-    from studies._runs import fit_and_test
+    from studies._runs import add_scale_arguments, fit_and_test, scale_overrides
 except ImportError:  # run as a script
-    from _runs import fit_and_test
+    from _runs import add_scale_arguments, fit_and_test, scale_overrides
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--samples", type=int, default=50_000, help="samples per configuration")
-    parser.add_argument("--epochs", type=int, default=40, help="one-cycle horizon and maximum epochs")
+    add_scale_arguments(parser, samples=50_000, epochs=40)
     parser.add_argument("--variants", nargs="+", default=["rg-n-3-2-32", "de-f-3-2-32", "rg-f-6-4-35"])
     args = parser.parse_args(argv)
     rows = []
     for variant in args.variants:
         for precision in ("32", "bf16"):
-            overrides = [f"--data.samples_per_config={args.samples}", f"--model.message_precision={precision}",
-                         f"--model.schedule_epochs={args.epochs}", f"--trainer.max_epochs={args.epochs}"]
+            overrides = [f"--model.message_precision={precision}", *scale_overrides(args.samples, args.epochs)]
             result = fit_and_test("precision", f"{variant}-{precision}", variant, overrides, ("validation",))
             rows.append((variant, precision, result))
             print(f"{variant} {precision}: loss {result['best_early_stop_loss']:.5f}", file=sys.stderr, flush=True)
