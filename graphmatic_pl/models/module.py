@@ -107,11 +107,11 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.schedule_epochs {schedule_epochs}: expected >= 1 or null")
         if max_lr <= 0:
             raise UserInputError(f"model.max_lr {max_lr}: expected a learning rate > 0")
+        if gemm not in GEMMS:
+            raise UserInputError(f"model.gemm '{gemm}': expected one of {', '.join(GEMMS)}")
         self.save_hyperparameters()
         self.conv = GraphMaticConv(node_channels, edge_channels, out_channels=1, message_channels=message_size,
                                    hidden_layers=hidden_layers, hidden_units=hidden_units)
-        if gemm not in GEMMS:
-            raise UserInputError(f"model.gemm '{gemm}': expected one of {', '.join(GEMMS)}")
         self.set_message_precision(torch.device("cpu"))
         self.conv.gemm = gemm
         # ModuleDict keys may not shadow Module attributes such as `train`, hence the suffix.
