@@ -22,12 +22,21 @@ trainer:
         monitor: early_stop/loss
         mode: min
         patience: 10
+    # The best epoch by the early-stop loss: best-epoch=E.ckpt (what test, validate and predict use).
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args:
         monitor: early_stop/loss
         mode: min
         filename: best-{epoch}
-        save_last: true
+    # The last finished epoch, every epoch: last.ckpt (what a resume starts from). Not save_last=true on the
+    # callback above: Lightning 2.6 writes that copy only when a top-k checkpoint is written, i.e. when the
+    # early-stop loss improved, so a resume would replay every epoch since the last improvement.
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        monitor: null
+        filename: last
+        save_top_k: 1
+        enable_version_counter: false
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:
         logging_interval: epoch

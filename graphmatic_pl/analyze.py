@@ -1,4 +1,4 @@
-"""``python -m graphmatic_pl analyze RUN_FOLDER``: the paper's analysis of the 5 % worst samples of a run.
+"""The paper's analysis of the 5 % worst samples of a run (``python -m graphmatic_pl analyze RUN_FOLDER``).
 
 From the run's ``predictions.parquet`` (written by ``test`` or ``predict``) it draws, as the paper's
 Section V-C does:
@@ -19,10 +19,6 @@ and the figures' numbers into ``analysis.json``.
 
 from __future__ import annotations
 
-import argparse
-import json
-import math
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +26,7 @@ import numpy as np
 
 from graphmatic_pl.errors import UserInputError
 
-__all__ = ["analyze", "analyze_main", "worst"]
+__all__ = ["analyze", "worst"]
 
 PREDICTIONS = "predictions.parquet"
 
@@ -181,22 +177,3 @@ def analyze(folder: Path, every: int = 100, share: float = 0.05, tensorboard: bo
 
     write_json(summary, folder / "analysis.json")
     return summary
-
-
-def analyze_main(argv: Sequence[str]) -> int:
-    """Run ``analyze`` with command-line arguments ``argv``; returns the exit code."""
-    from graphmatic_pl.cli import _OneLineParser
-
-    parser = _OneLineParser(prog="python -m graphmatic_pl analyze",
-                            description="Figures of the 5 % worst samples of a run (from its predictions.parquet).",
-                            formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("run_folder", type=Path, help="a run folder with predictions.parquet (written by 'test')")
-    parser.add_argument("--every", type=int, default=100, help="plot every this many of the worst samples' positions")
-    parser.add_argument("--share", type=float, default=0.05, help="share of the worst samples")
-    args = parser.parse_args(list(argv))
-    if args.every < 1 or not 0 < args.share <= 1 or math.isnan(args.share):
-        parser.error("--every must be >= 1 and --share in (0, 1]")
-    summary = analyze(args.run_folder, every=args.every, share=args.share)
-    print(json.dumps(summary, indent=2))
-    print(f"figures written to {args.run_folder}: {', '.join(summary['figures'])}")
-    return 0

@@ -20,7 +20,7 @@ def resolved_config(name: str, capsys=None) -> dict:
         import contextlib
         import io
 
-        from graphmatic_pl.trainer_cli import cli_main
+        from graphmatic_pl.cli.trainer import cli_main
 
         out = io.StringIO()
         argv, sys.argv = sys.argv, ["graphmatic_pl"]

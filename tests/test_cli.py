@@ -1,10 +1,15 @@
 """The command line end to end on tiny data: fit, test, predict, checkpoint lookup, resume, DDP and bad input."""
 
+import contextlib
+import io
 import json
+import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +18,8 @@ import pytest
 import torch
 
 from graphmatic_pl.cli import main
-from graphmatic_pl.trainer_cli import cli_main
+from graphmatic_pl.cli.trainer import cli_main
+from graphmatic_pl.run_folder import best_checkpoint
 from tests.closed_form import dof3_pose, rotation_angle_deg, rpy_matrix
 
 
@@ -31,13 +37,23 @@ def tiny(tmp: Path, *extra: str) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def trained_fit(tmp_path_factory) -> dict:
+    """One tiny quickstart fit (it tests after fitting): its folders, what it printed and when it ran."""
     tmp = tmp_path_factory.mktemp("cli")
+    out = io.StringIO()
     with pytest.MonkeyPatch.context() as patch:  # module scope: the autouse fixture is not active yet
         patch.setattr(sys, "argv", ["graphmatic_pl"])
-        cli_main(["fit", *tiny(tmp)])
-    run = tmp / "runs" / "quickstart" / "version_0"
-    return tmp, run
+        before = datetime.now(UTC)
+        with contextlib.redirect_stdout(out):
+            cli_main(["fit", *tiny(tmp)])
+        after = datetime.now(UTC)
+    return {"tmp": tmp, "run": tmp / "runs" / "quickstart" / "version_0", "stdout": out.getvalue(),
+            "before": before, "after": after}
+
+
+@pytest.fixture(scope="module")
+def trained(trained_fit):
+    return trained_fit["tmp"], trained_fit["run"]
 
 
 def test_fit_writes_checkpoints_logs_and_tests_after_fit(trained):
@@ -50,6 +66,24 @@ def test_fit_writes_checkpoints_logs_and_tests_after_fit(trained):
     for name in ("pos_err_cm", "orn_err_deg", "geo_err_deg"):
         assert {f"{name}_{s}" for s in ("mean", "std", "median", "p95", "max")} <= set(metrics)
     assert metrics["pos_err_cm_mean"] > 0 and -10 < metrics["r2"] <= 1
+
+
+def test_fit_records_its_start_in_its_folder(trained_fit):
+    run = trained_fit["run"]
+    record = json.loads((run / "run.json").read_text())
+    started = datetime.fromisoformat(record["started"])
+    assert trained_fit["before"] <= started <= trained_fit["after"]
+    # Written when the fit starts: before its first checkpoint and its first event.
+    written = [p.stat().st_mtime for p in (*run.glob("checkpoints/*.ckpt"), *run.glob("events.out.tfevents.*"))]
+    assert written and started.timestamp() <= min(written)
+    assert record["command"].startswith("python -m graphmatic_pl fit --config quickstart ")
+    assert record["from_checkpoint"] is None and record["resumed"] == []
+
+
+def test_a_fit_that_tests_prints_the_packages_table_not_lightnings(trained_fit):
+    out = trained_fit["stdout"]
+    assert "extrapolation: 300 samples" in out and "baseline" in out  # PoseMetrics' table
+    assert "Test metric" not in out  # Lightning's banner, which repeats the same keys
 
 
 def test_tensorboard_has_curves(trained):
@@ -82,6 +116,7 @@ def test_test_on_each_split(trained, capsys):
                                 f"--trainer.logger.init_args.name={name}")])
         out = capsys.readouterr().out
         assert f"{split}: {samples} samples" in out and "pos_err_cm" in out and "baseline" in out
+        assert "Test metric" not in out
         results = json.loads((tmp / "runs" / name / "version_0" / "metrics.json").read_text())
         assert list(results) == [split] and results[split]["samples"] == samples
 
@@ -89,7 +124,7 @@ def test_test_on_each_split(trained, capsys):
 def test_runs_are_named_after_the_first_config():
     from jsonargparse import Namespace
 
-    from graphmatic_pl.trainer_cli import run_name
+    from graphmatic_pl.cli.trainer import run_name
 
     def config(*files, name="graphmatic"):
         logger = Namespace(class_path="lightning.pytorch.loggers.TensorBoardLogger", init_args=Namespace(name=name))
@@ -243,6 +278,92 @@ def test_no_checkpoint_to_find_is_one_line_and_generates_nothing(tmp_path, monke
     assert not (tmp_path / "data").exists()
 
 
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _saved_version(config: Path, version) -> None:
+    """Give a run's config.yaml a logger version, as a resumed fit saves it."""
+    import yaml
+
+    saved = yaml.safe_load(config.read_text())
+    saved["trainer"]["logger"]["init_args"]["version"] = version
+    config.write_text(yaml.safe_dump(saved))
+
+
+@pytest.fixture
+def fit_copy(trained, tmp_path) -> tuple[Path, Path]:
+    """A copy of the module's fit in a runs folder of its own: (runs folder, the fit's folder)."""
+    root = tmp_path / "runs"
+    shutil.copytree(trained[1], root / "quickstart" / "version_0")
+    return root, root / "quickstart" / "version_0"
+
+
+@pytest.mark.parametrize("subcommand, version", [("test", "0"), ("predict", "version_0"), ("validate", "0")])
+def test_an_evaluation_never_writes_into_a_fits_folder(trained, fit_copy, subcommand, version):
+    tmp, _ = trained
+    root, fit = fit_copy
+    before = _files(fit)
+    cli_main([subcommand, *tiny(tmp, f"--ckpt_path={fit / 'checkpoints' / 'last.ckpt'}", "--split=validation",
+                                f"--trainer.logger.init_args.save_dir={root}",
+                                f"--trainer.logger.init_args.version={version}")])
+    assert _files(fit) == before
+    assert (root / "quickstart" / "version_1" / "config.yaml").is_file()  # a new version beside it
+
+
+def test_a_bare_test_writes_beside_a_fit_whose_config_names_its_version(fit_copy):
+    root, fit = fit_copy
+    _saved_version(fit / "config.yaml", 0)  # an integer; the resumed fit of the kill test saves "version_0"
+    before = _files(fit)
+    cli_main(["test", "--split", "validation", f"--trainer.logger.init_args.save_dir={root}"])
+    assert _files(fit) == before
+    assert (root / "quickstart" / "version_1" / "metrics.json").is_file()
+
+
+@pytest.mark.parametrize("where", ["save_dir inside the fit", "no logger, root dir the fit"])
+def test_an_evaluation_that_would_write_inside_a_fits_folder_is_refused(trained, fit_copy, where, tmp_path,
+                                                                        monkeypatch, capsys):
+    tmp, _ = trained
+    root, fit = fit_copy
+    monkeypatch.chdir(tmp_path)
+    before = _files(fit)
+    into = ([f"--trainer.logger.init_args.save_dir={fit}"] if where.startswith("save_dir")
+            else ["--trainer.logger=false", f"--trainer.default_root_dir={fit}"])
+    code, line = run_main(["test", *tiny(tmp, f"--ckpt_path={fit / 'checkpoints' / 'last.ckpt'}",
+                                         "--split=validation", *into)], capsys)
+    assert code == 2 and line.startswith(f"error: test: it would write into {fit}, the folder of a fit"), line
+    assert _files(fit) == before
+
+
+def test_the_bare_lookup_takes_the_fit_that_started_last_not_the_newest_checkpoint(trained, tmp_path, capsys):
+    tmp, run = trained
+    root = tmp_path / "runs"
+    older = root / "quickstart" / "version_0"
+    shutil.copytree(run, older)  # with its run.json: started when the module's fit did
+    cli_main(["fit", *tiny(tmp, f"--trainer.logger.init_args.save_dir={root}", "--trainer.max_epochs=1",
+                           "--test_after_fit=false")])
+    newer = root / "quickstart" / "version_1"
+    later = time.time() + 3600
+    for ckpt in (older / "checkpoints").glob("*.ckpt"):
+        os.utime(ckpt, (later, later))  # as if the older fit's loss had improved last
+    capsys.readouterr()
+    cli_main(["test", "--split", "validation", f"--trainer.logger.init_args.save_dir={root}"])
+    out = capsys.readouterr().out
+    started = datetime.fromisoformat(json.loads((newer / "run.json").read_text())["started"])
+    best = best_checkpoint(newer)
+    assert best.name.startswith("best-epoch=")
+    assert f"test: using checkpoint {best} (the best epoch of {newer}; most recent fit: started " \
+           f"{started:%Y-%m-%d %H:%M:%S} UTC; settings from its config.yaml)" in out, out
+    # A run with only its last.ckpt says so instead of calling it the best.
+    best.unlink()
+    from graphmatic_pl.cli.trainer import _latest_run_arguments
+
+    _latest_run_arguments(["test", f"--trainer.logger.init_args.save_dir={root}"])
+    out = capsys.readouterr().out
+    assert f"using checkpoint {newer / 'checkpoints' / 'last.ckpt'} (last.ckpt of {newer}, which has no " \
+           "best-*.ckpt; most recent fit" in out, out
+
+
 def test_predict_writes_the_splits_predictions(trained, capsys):
     tmp, run = trained
     cli_main(["predict", *tiny(tmp, f"--ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "--split=validation",
@@ -302,7 +423,7 @@ def test_predictions_recompute_every_figure_of_metrics_json(trained):
 
 # --- training survives being killed -------------------------------------------------------------------
 
-def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path, monkeypatch):
+def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path, monkeypatch, capsys):
     base = [sys.executable, "-m", "graphmatic_pl", "fit"]
     args = tiny(tmp_path, "--data.samples_per_config=800", "--data.batch_size=32", "--trainer.max_epochs=4")
     whole = subprocess.run([*base, *args, "--trainer.logger.init_args.name=whole"], capture_output=True, text=True,
@@ -331,11 +452,19 @@ def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path, monkeypat
     assert states[0]["epoch"] == states[1]["epoch"] == 3
     for key, value in states[0]["state_dict"].items():
         assert torch.equal(value, states[1]["state_dict"][key]), key
-    # The resumed run saved its folder's version in its config.yaml; a bare test still writes beside it.
+    # The resume is recorded in the fit's run.json, after its start; the fit keeps its start.
+    record = json.loads((tmp_path / "runs" / "killed" / "version_0" / "run.json").read_text())
+    assert [r["from_checkpoint"] for r in record["resumed"]] == [str(last)]
+    assert record["resumed"][0]["command"].endswith("--ckpt_path=last")
+    resumed_at = datetime.fromisoformat(record["resumed"][0]["at"])
+    assert datetime.fromisoformat(record["started"]) < resumed_at
+    # The resumed run saved its folder's version in its config.yaml; a bare test still writes beside it. The
+    # most recent fit is the one resumed last.
     monkeypatch.chdir(tmp_path)
     saved = (tmp_path / "runs" / "killed" / "version_0" / "config.yaml").read_text()
     assert "version: version_0" in saved
-    (tmp_path / "runs" / "killed" / "version_0" / "checkpoints" / "last.ckpt").touch()  # the most recent run
+    capsys.readouterr()
     cli_main(["test", "--split", "validation", f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"])
+    assert f"most recent fit: resumed {resumed_at:%Y-%m-%d %H:%M:%S} UTC" in capsys.readouterr().out
     assert (tmp_path / "runs" / "killed" / "version_1" / "metrics.json").is_file()
     assert (tmp_path / "runs" / "killed" / "version_0" / "config.yaml").read_text() == saved

@@ -9,10 +9,10 @@ import pytest
 import torch
 import yaml
 
+from graphmatic_pl.cli.trainer import bundled_configs
 from graphmatic_pl.data.graphs import ManipulatorGraphs
 from graphmatic_pl.models.module import GraphMaticModule
 from graphmatic_pl.paper import table1, table2
-from graphmatic_pl.trainer_cli import bundled_configs
 from tests.conftest import resolved_config
 
 # The paper's Table VI ("Parameter settings used for GraphMatic") and Section IV-A, written out here.
@@ -75,7 +75,7 @@ def test_short_names_are_their_rows(short):
 def test_the_default_schedule_and_the_papers_literal_one_a_config_away(capsys, monkeypatch):
     import sys
 
-    from graphmatic_pl.trainer_cli import cli_main
+    from graphmatic_pl.cli.trainer import cli_main
 
     monkeypatch.setattr(sys, "argv", ["graphmatic_pl"])
     default = resolved_config("rg-n-3-2-32")

@@ -87,7 +87,6 @@ class GraphMaticDataModule(L.LightningDataModule):
         self._spec: GenerationSpec | None = None
         self._graphs: dict[str, ManipulatorGraphs] = {}
         self._indices: dict[str, torch.Tensor] = {}
-        self._circular_mean: torch.Tensor | None = None
 
     # Sizes the model needs, known without loading anything (linked into the model's arguments).
     @property
@@ -151,14 +150,10 @@ class GraphMaticDataModule(L.LightningDataModule):
                 self._graphs[split] = graphs
                 self._indices[split] = torch.arange(len(graphs))
 
-    def train_circular_mean(self) -> torch.Tensor:
-        """Per-joint circular mean of the training split's joint angles, (n,) radians in [0, 2 pi): the DE
-        baseline (see :class:`graphmatic_pl.metrics.PoseMetrics`)."""
-        if self._circular_mean is None:
-            from graphmatic_pl.metrics.callback import circular_mean
-
-            self._circular_mean = circular_mean(self._graphs["train"].store["theta"][self._indices["train"]])
-        return self._circular_mean
+    def train_targets(self) -> torch.Tensor:
+        """Joint angles of the training split (without the early-stop samples), (N, n) radians in [0, 2 pi): what
+        the DE baselines are fitted on (see :class:`graphmatic_pl.metrics.PoseMetrics`)."""
+        return self._graphs["train"].store["theta"][self._indices["train"]]
 
     def graphs(self, split: str) -> ManipulatorGraphs:
         """The stored graphs a split is drawn from (``early_stop`` draws from ``train``)."""

@@ -16,6 +16,7 @@ written atomically; a rerun skips the configurations whose files check out.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -59,7 +60,11 @@ DUPLICATE = 3  # status code of a collision-free candidate rejected by the disti
 _MAX_CHUNK_BLOCKS = 128
 _STALL_CANDIDATES = 2_000_000  # window of the stall rule
 _STALL_RATE = 1e-4  # fewer accepted per candidate than this over a window: the space is full
-_LINK_TRIES = 100_000
+_LINK_TRIES = 100_000  # link-length draws per validation configuration before giving up
+#: Marks the datasets whose validation configurations the chain condition of
+#: :func:`plan_configurations` changed (it came after FORMAT_VERSION 1). Hashed only where it changes
+#: them: a dataset of the first release stays valid exactly where its validation set is still right.
+_VALIDATION_RULE = "links_and_chain"
 ReportFn = Callable[[str, int], None]
 
 
@@ -100,6 +105,12 @@ class GenerationSpec:
             )
 
     def content(self) -> dict[str, Any]:
+        """What the folder digest hashes (and the manifest records).
+
+        ``validation_rule`` appears only where the chain condition of :func:`plan_configurations` gives
+        other validation configurations than the first release's rule did: those datasets get a new
+        folder, the others keep theirs.
+        """
         return {
             "format_version": FORMAT_VERSION,
             "block": BLOCK,
@@ -110,6 +121,7 @@ class GenerationSpec:
             "validation_configs": self.validation_configs,
             "seed": self.seed,
             "collision": self.collision,
+            **({"validation_rule": _VALIDATION_RULE} if _chain_limit_changes_validation(self) else {}),
         }
 
     def digest(self) -> str:
@@ -148,9 +160,19 @@ def plan_configurations(spec: GenerationSpec) -> list[ConfigPlan]:
 
     The ``configs`` configurations get ids 0..configs-1 in draw order; the one with the longest total
     chain is the extrapolation configuration, the others train. Validation configurations (ids from
-    ``configs`` on) are drawn by the same rule and kept only if every link length lies within the
-    min-max of the training configurations; ``validation_samples`` are split evenly over them.
+    ``configs`` on) are drawn by the same rule and kept only inside the reachable area of the training
+    configurations (the paper's words): every link length within their min-max and the total chain (sum
+    of U_i) no longer than the longest training chain. ``validation_samples`` are split evenly over them.
+
+    Raises:
+        UserInputError: no such validation configuration among :data:`_LINK_TRIES` draws.
     """
+    return _plan(spec, chain_limit=True)
+
+
+def _plan(spec: GenerationSpec, chain_limit: bool) -> list[ConfigPlan]:
+    """:func:`plan_configurations`; ``chain_limit=False`` is the first release's validation rule (links
+    only), kept to tell which datasets the chain condition changes (:func:`_chain_limit_changes_validation`)."""
     family = spec.family
     rng = _rng(spec.seed, 0)
     lengths = np.stack([family.sample_link_lengths(rng) for _ in range(spec.configs)])
@@ -164,21 +186,50 @@ def plan_configurations(spec: GenerationSpec) -> list[ConfigPlan]:
         return plans
     train = np.delete(lengths, longest, axis=0)
     low, high = train.min(axis=0), train.max(axis=0)
+    # Inside the min-max on every link, a chain can still be longer than every training chain (and than
+    # the extrapolation chain): its pose would lie outside the training data's reach.
+    reach = train.sum(axis=1).max() if chain_limit else math.inf
     base, extra = divmod(spec.validation_samples, spec.validation_configs)
     for k in range(spec.validation_configs):
         for _ in range(_LINK_TRIES):
             candidate = family.sample_link_lengths(rng)
-            if np.all(candidate >= low) and np.all(candidate <= high):
+            if np.all(candidate >= low) and np.all(candidate <= high) and candidate.sum() <= reach:
                 break
         else:
             raise UserInputError(
-                f"family '{family.name}': no validation configuration within the training link-length "
-                f"ranges after {_LINK_TRIES} draws; use more --configs"
+                f"family '{family.name}': no validation configuration with every link length within the "
+                f"training ranges and a chain no longer than the longest training chain after {_LINK_TRIES} "
+                "draws; use more --configs"
             )
         samples = base + (1 if k < extra else 0)
         if samples:
             plans.append(ConfigPlan(spec.configs + k, "validation", tuple(map(float, candidate)), samples))
     return plans
+
+
+@functools.lru_cache(maxsize=64)
+def _chain_limit_changes_validation(spec: GenerationSpec) -> bool:
+    """Whether ``spec``'s validation configurations differ from those of the first release's rule.
+
+    Both rules read the same random stream and the chain condition only rejects more, so they agree
+    exactly until the first validation draw that is inside the training min-max but longer than the
+    longest training chain. An invalid request counts as unchanged (it makes no dataset), and so does
+    one for which neither rule finds its validation configurations.
+    """
+    try:
+        spec.validate()
+    except UserInputError:
+        return False
+    if spec.validation_samples == 0:
+        return False
+
+    def validation(chain_limit: bool) -> list[ConfigPlan] | None:
+        try:
+            return [p for p in _plan(spec, chain_limit) if p.role == "validation"]
+        except UserInputError:
+            return None
+
+    return validation(True) != validation(False)
 
 
 def _candidates(spec: GenerationSpec, config_id: int, block: int) -> np.ndarray:
@@ -388,6 +439,8 @@ def generate_dataset(spec: GenerationSpec, root: str | Path, workers: int = 1, p
     spec.validate()
     if workers < 1:
         raise UserInputError(f"--workers {workers}: expected >= 1")
+    # Planned first: an impossible request fails once here, not after the folder name planned it twice.
+    plans = plan_configurations(spec)
     root = Path(root)
     folder = root / spec.folder_name()
     if (folder / MANIFEST).is_file():
@@ -401,7 +454,6 @@ def generate_dataset(spec: GenerationSpec, root: str | Path, workers: int = 1, p
                 (folder / MANIFEST).unlink()  # a damaged dataset is rebuilt, keeping the intact files
             except OSError as err:
                 raise UserInputError(f"dataset '{folder}' is damaged and cannot be repaired ({err})") from None
-    plans = plan_configurations(spec)
     created = not folder.exists()
     _check_writable(root)
     folder.mkdir(parents=True, exist_ok=True)

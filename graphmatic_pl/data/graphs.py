@@ -1,21 +1,8 @@
-"""Manipulator graphs: one graph per sample, one node per joint, and fast batches of them.
+"""Manipulator graphs of a generated dataset: one graph per sample, one node per joint, and fast batches.
 
-Node i carries the target pose and the joint's angular offset, ``[x, y, z, roll, pitch, yaw, theta_off_i]``
-(plus ``theta_ref_i`` for reference-guided ``rg`` mode); the target is ``theta_i`` (radians). The paper's
-Euler angles can be replaced by a singularity-free orientation (``orientation``, :data:`ORIENTATIONS`):
-the unit quaternion ``qw, qx, qy, qz`` or the nine entries of the rotation matrix, row by row.
-A directed edge i -> j (sender i, receiver j) carries link geometry, chosen by ``edge_features``
-(:data:`EDGE_FEATURES`; ``docs/data.md`` compares them by training):
-
-* ``pair`` (default): ``[alpha_i, U_i, alpha_j, U_j]``, the twist and link length of both ends' links;
-* ``receiver``: ``[alpha_j, U_j]``, the receiver's own link;
-* ``sender``: ``[alpha_i, U_i]``, the sender's link (the paper's "alpha_i, l_i" read literally). In DE
-  mode it makes joints 1 and 3 of ``dof3`` indistinguishable: equal node features, and one edge each,
-  from joint 2, carrying the same link;
-* ``sender_hop``: ``[alpha_i, U_i, j - i]``, the sender's link and the signed hop along the chain.
-
-With ``neighbour`` connectivity the edges are the chain in both directions; with ``full`` every ordered
-pair.
+What a graph carries (node and edge features, :data:`EDGE_FEATURES`, :data:`ORIENTATIONS`) is built by
+:mod:`graphmatic_pl.data.features`, which also builds graphs without a dataset (:func:`graph_batch`);
+its functions are re-exported here for the code written before it existed.
 
 Storage is compact: per sample the pose, theta (and theta_ref) and a configuration row; per configuration
 the D-H rows. All graphs share one topology, so :meth:`ManipulatorGraphs.batch` cuts a
@@ -29,7 +16,6 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import torch
@@ -37,78 +23,35 @@ from torch import Tensor
 from torch_geometric.data import Batch, Data, InMemoryDataset
 from torch_geometric.io import fs
 
+from graphmatic_pl.data.features import (
+    DEFAULT_EDGE_FEATURES,
+    EDGE_FEATURES,
+    ORIENTATIONS,
+    Connectivity,
+    EdgeFeatures,
+    Mode,
+    Orientation,
+    batch_topology,
+    check_settings,
+    edge_table,
+    edge_template,
+    graph_batch,
+    node_feature_count,
+    node_features,
+    orientation_features,
+    uniform_batch,
+)
 from graphmatic_pl.data.storage import MANIFEST, POSE_COLUMNS, read_manifest, read_samples
 from graphmatic_pl.errors import UserInputError
 
 __all__ = [
     "ManipulatorGraphs", "edge_template", "edge_table", "node_feature_count", "orientation_features", "EDGE_FEATURES",
-    "ORIENTATIONS", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader",
+    "ORIENTATIONS", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader", "graph_batch",
 ]
 
-Mode = Literal["de", "rg"]
-Connectivity = Literal["neighbour", "full"]
-EdgeFeatures = Literal["pair", "receiver", "sender", "sender_hop"]
-#: Orientation inputs of the nodes and their sizes (see the module docstring).
-ORIENTATIONS = {"rpy": 3, "quaternion": 4, "matrix": 9}
-#: Edge feature designs and their sizes (see the module docstring).
-EDGE_FEATURES = {"pair": 4, "receiver": 2, "sender": 2, "sender_hop": 3}
-DEFAULT_EDGE_FEATURES = "pair"
 #: Which configuration roles of the manifest make up each split of stored graphs.
 SPLIT_ROLES = {"train": "train", "extrapolation": "extrapolation", "validation": "validation"}
 _PROCESSING_VERSION = 1
-#: The class PyG's ``Batch`` metaclass builds for batches of ``Data``. Constructing it directly skips the
-#: metaclass's per-call class lookup and ``inspect.signature`` (about 0.15 ms, a third of a fast batch).
-_DataBatch = type(Batch())
-
-
-def edge_template(num_nodes: int, connectivity: Connectivity) -> Tensor:
-    """Edges of one graph, shape (2, E), rows (sender, receiver).
-
-    ``neighbour``: (0,1), (1,0), (1,2), (2,1), ...; ``full``: every ordered pair i != j, by sender.
-    """
-    if connectivity == "neighbour":
-        pairs = [(i, j) for i in range(num_nodes - 1) for (i, j) in ((i, i + 1), (i + 1, i))]
-    elif connectivity == "full":
-        pairs = [(i, j) for i in range(num_nodes) for j in range(num_nodes) if i != j]
-    else:
-        raise ValueError(f"unknown connectivity {connectivity!r}: expected 'neighbour' or 'full'")
-    return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).t().contiguous()
-
-
-def node_feature_count(mode: Mode, orientation: str = "rpy") -> int:
-    """Node feature size: position, orientation, theta_off (and theta_ref in RG mode)."""
-    return 3 + ORIENTATIONS[orientation] + 1 + (mode == "rg")
-
-
-def orientation_features(pose: Tensor, orientation: str) -> Tensor:
-    """The orientation input of stored poses ``(S, 10)`` (``x, y, z, roll, pitch, yaw, qw, qx, qy, qz``):
-    ``(S, 3)`` roll, pitch, yaw, ``(S, 4)`` the quaternion or ``(S, 9)`` the rotation matrix row by row."""
-    if orientation == "rpy":
-        return pose[:, 3:6]
-    if orientation == "quaternion":
-        return pose[:, 6:10]
-    from pytorch_kinematics.transforms import quaternion_to_matrix
-
-    return quaternion_to_matrix(pose[:, 6:10].double()).reshape(-1, 9).to(pose.dtype)
-
-
-def edge_table(alpha: Tensor, length: Tensor, template: Tensor, edge_features: EdgeFeatures) -> Tensor:
-    """Edge features of every configuration, shape (C, E, F_e).
-
-    Args:
-        alpha: (C, n) D-H twists, radians.
-        length: (C, n) link lengths U_i, metres.
-        template: (2, E) edges of one graph, rows (sender, receiver), see :func:`edge_template`.
-        edge_features: the design, one of :data:`EDGE_FEATURES`.
-    """
-    sender, receiver = template
-    if edge_features not in EDGE_FEATURES:
-        raise UserInputError(f"edge_features '{edge_features}': expected one of {', '.join(EDGE_FEATURES)}")
-    ends = {"pair": (sender, receiver), "receiver": (receiver,), "sender": (sender,), "sender_hop": (sender,)}
-    parts = [feature[:, end] for end in ends[edge_features] for feature in (alpha, length)]
-    if edge_features == "sender_hop":
-        parts.append((receiver - sender).to(alpha.dtype).expand(alpha.shape[0], -1))
-    return torch.stack(parts, dim=-1)
 
 
 class ManipulatorGraphs(InMemoryDataset):
@@ -145,20 +88,13 @@ class ManipulatorGraphs(InMemoryDataset):
         mode: Mode = "rg",
         connectivity: Connectivity = "neighbour",
         edge_features: EdgeFeatures = DEFAULT_EDGE_FEATURES,
-        orientation: Literal["rpy", "quaternion", "matrix"] = "rpy",
+        orientation: Orientation = "rpy",
         ref_range_deg: float = 10.0,
         ref_seed: int = 0,
     ) -> None:
         if split not in SPLIT_ROLES:
             raise UserInputError(f"split '{split}': expected one of {', '.join(SPLIT_ROLES)}")
-        if mode not in ("de", "rg"):
-            raise UserInputError(f"mode '{mode}': expected 'de' or 'rg'")
-        if connectivity not in ("neighbour", "full"):
-            raise UserInputError(f"connectivity '{connectivity}': expected 'neighbour' or 'full'")
-        if edge_features not in EDGE_FEATURES:
-            raise UserInputError(f"edge_features '{edge_features}': expected one of {', '.join(EDGE_FEATURES)}")
-        if orientation not in ORIENTATIONS:
-            raise UserInputError(f"orientation '{orientation}': expected one of {', '.join(ORIENTATIONS)}")
+        check_settings(mode, connectivity, edge_features, orientation)
         self.orientation = orientation
         if pre_transform is not None or pre_filter is not None:
             raise ValueError("ManipulatorGraphs builds graphs on the fly: pre_transform and pre_filter must be None")
@@ -259,26 +195,18 @@ class ManipulatorGraphs(InMemoryDataset):
         process the raw files (``prepare_data``) does not pay for it.
         """
         if self._node_features is None:
-            store, n = self.store, self.num_joints
-            x = torch.empty(len(store["theta"]), n, self.num_node_features)
-            k = 3 + ORIENTATIONS[self.orientation]
-            x[:, :, :3] = store["pose"][:, None, :3]
-            x[:, :, 3:k] = orientation_features(store["pose"], self.orientation)[:, None, :]
-            x[:, :, k] = self.tables["theta_off"].float()[store["config_row"]]
-            if self.mode == "rg":
-                x[:, :, k + 1] = store["theta_ref"]
-            self._node_features = x
+            store = self.store
+            theta_off = self.tables["theta_off"].float()[store["config_row"]]
+            self._node_features = node_features(store["pose"], theta_off, store.get("theta_ref"),
+                                                orientation=self.orientation)
         return self._node_features
 
     def _batch_topology(self, size: int) -> tuple[Tensor, Tensor, Tensor]:
         """``edge_index``, ``batch`` and ``ptr`` of a batch of ``size`` graphs, cached (shared, do not modify)."""
         if size not in self._topology:
-            n = self.num_joints
-            offsets = torch.arange(size) * n
-            edge_index = (self.template[:, None, :] + offsets[None, :, None]).reshape(2, -1)
             if len(self._topology) > 4:  # full batches and a few last-batch sizes
                 self._topology.clear()
-            self._topology[size] = (edge_index, torch.arange(size).repeat_interleave(n), torch.arange(size + 1) * n)
+            self._topology[size] = batch_topology(self.template, self.num_joints, size)
         return self._topology[size]
 
     def len(self) -> int:
@@ -294,9 +222,9 @@ class ManipulatorGraphs(InMemoryDataset):
 
     def get(self, idx: int) -> Data:
         batch = self.batch(torch.tensor([idx]))
-        data = Data(x=batch.x, edge_index=self.template.clone(), edge_attr=batch.edge_attr, y=batch.y,
-                    config_id=batch.config_id, pose=batch.pose, sample=batch.sample)
-        return data
+        return Data(x=batch.x, edge_index=self.template.clone(), edge_attr=batch.edge_attr, y=batch.y,
+                    theta_ref=batch.theta_ref if self.mode == "rg" else None, config_id=batch.config_id,
+                    pose=batch.pose, sample=batch.sample)
 
     # --- fast batches --------------------------------------------------------------------------------
 
@@ -304,37 +232,33 @@ class ManipulatorGraphs(InMemoryDataset):
         """The ``Batch`` of graphs ``index``, cut from the stored tensors.
 
         Equal to ``Batch.from_data_list([self[i] for i in index])`` (the tests check it) at a small
-        fraction of the cost.
+        fraction of the cost, and to :func:`graph_batch` of the samples' D-H rows, poses, references and
+        angles, bit for bit: both are assembled by :func:`graphmatic_pl.data.features.uniform_batch`.
 
         Args:
             index: (B,) sample indices.
 
         Returns:
             A ``Batch`` with ``x`` (B n, F), ``edge_index`` (2, B E), ``edge_attr`` (B E, F_e), ``y`` (B n,)
-            joint angles, ``batch`` (B n,), ``ptr`` (B + 1,), and per graph ``config_id`` (B,),
+            joint angles (radians), in RG mode ``theta_ref`` (B n,), the references (radians; a view of the
+            last column of ``x``), ``batch`` (B n,), ``ptr`` (B + 1,), and per graph ``config_id`` (B,),
             ``pose`` (B, 10) and ``sample`` (B,) (the index in this dataset), and ``edge_template`` (2, E),
-            the edges of one graph, which all graphs share.
+            the edges of one graph, which all graphs share (the model's fast path, ``forward_uniform``).
         """
         index = torch.as_tensor(index, dtype=torch.long)
-        size, n = len(index), self.num_joints
         store = self.store
         rows = store["config_row"].index_select(0, index)
-        edge_index, batch_vector, ptr = self._batch_topology(size)
-        batch = type.__call__(  # = Batch(...), see _DataBatch
-            _DataBatch,
-            x=self._x.index_select(0, index).reshape(size * n, -1),
-            edge_index=edge_index,
-            edge_attr=self._edge_table.index_select(0, rows).reshape(size * self.template.shape[1], -1),
-            y=store["theta"].index_select(0, index).reshape(-1),
-            config_id=store["config_id"].index_select(0, index),
+        return uniform_batch(
+            self._x.index_select(0, index),
+            self._edge_table.index_select(0, rows),
+            self.template,
+            mode=self.mode,
             pose=store["pose"].index_select(0, index),
             sample=index,
-            batch=batch_vector,
-            ptr=ptr,
-            edge_template=self.template,  # every graph's edges: the model's fast path (forward_uniform)
+            config_id=store["config_id"].index_select(0, index),
+            y=store["theta"].index_select(0, index),
+            topology=self._batch_topology(len(index)),
         )
-        batch._num_graphs = size
-        return batch
 
     def chain_tables(self) -> dict[str, Tensor]:
         """Per-configuration D-H rows (float64): ``config_ids`` (C,), ``a``, ``d``, ``alpha``, ``theta_off``

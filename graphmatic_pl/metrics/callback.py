@@ -1,8 +1,8 @@
 """Metrics over whole evaluated splits: R², position, Euler and geodesic orientation errors, baselines.
 
 The pure functions (:func:`forward_poses`, :func:`split_errors`, :func:`pose_metrics`,
-:func:`circular_mean`, :func:`predictions_table`) do the work; :class:`PoseMetrics` gathers a split's
-predictions and calls them. Every figure of ``metrics.json`` follows from the ``predictions.parquet`` it is
+:func:`predictions_table`, and the joint-angle measures of :mod:`graphmatic_pl.metrics.angles`) do the work;
+:class:`PoseMetrics` gathers a split's predictions and calls them. Every figure of ``metrics.json`` follows from the ``predictions.parquet`` it is
 written beside (the tests recompute them from it).
 """
 
@@ -24,13 +24,19 @@ from graphmatic_pl.data.storage import write_json, write_parquet
 from graphmatic_pl.kinematics.dh import dh_chain
 from graphmatic_pl.kinematics.family import DHTable
 from graphmatic_pl.kinematics.pose import pose_from_matrix
+from graphmatic_pl.metrics.angles import angle_mse, angle_r2, wrapped_mean
 from graphmatic_pl.metrics.pose_errors import euler_error_deg, geodesic_error_deg, position_error_cm, summarize
 
-__all__ = ["PoseMetrics", "pose_metrics", "split_errors", "forward_poses", "circular_mean", "predictions_table",
-           "PREDICTIONS"]
+__all__ = ["PoseMetrics", "pose_metrics", "split_errors", "forward_poses", "reach_m", "predictions_table",
+           "baseline_constants", "baseline_metrics",
+           "PREDICTIONS", "ERRORS", "ANGLE_METRICS"]
 
-#: Errors reported per split: name -> unit suffix used in the logged keys.
-ERRORS = ("pos_err_cm", "orn_err_deg", "geo_err_deg")
+#: Pose errors reported per split, named with their units: position (cm), position as a share of the
+#: configuration's reach (the sum of its link lengths U_i, percent), Euler and geodesic orientation (deg).
+ERRORS = ("pos_err_cm", "pos_err_reach_pct", "orn_err_deg", "geo_err_deg")
+#: Joint-angle figures of a split: the paper's measure (angles as numbers) and the wrapped one
+#: (:mod:`graphmatic_pl.metrics.angles`).
+ANGLE_METRICS = ("loss", "r2", "loss_wrapped", "r2_wrapped")
 #: Statistics of every error.
 STATS = ("mean", "std", "median", "p95", "max")
 #: File name of a split's per-sample predictions in its run folder.
@@ -62,6 +68,13 @@ def forward_poses(theta: Tensor, config_id: Tensor, tables: dict[str, Tensor]) -
     return poses
 
 
+def reach_m(config_id: Tensor, tables: dict[str, Tensor]) -> Tensor:
+    """The reach of every sample's configuration: the sum of its link lengths U_i, metres, (B,) float64."""
+    position = {cid: row for row, cid in enumerate(tables["config_ids"].tolist())}
+    rows = torch.tensor([position[c] for c in config_id.tolist()], dtype=torch.long)
+    return tables["length"].double().sum(1).index_select(0, rows)
+
+
 def split_errors(pred_theta: Tensor, target_pose: Tensor, config_id: Tensor,
                  tables: dict[str, Tensor]) -> dict[str, Tensor]:
     """Per-sample pose of the predicted joint angles and its errors against the target pose.
@@ -70,30 +83,83 @@ def split_errors(pred_theta: Tensor, target_pose: Tensor, config_id: Tensor,
         pred_theta: (B, n) predicted joint angles, radians.
         target_pose: (B, 10) target poses (metres, radians, quaternion w, x, y, z).
         config_id: (B,) configuration of every sample.
-        tables: per-configuration D-H rows, see :func:`forward_poses`.
+        tables: per-configuration D-H rows, see :func:`forward_poses`, with ``length`` (C, n), the link
+            lengths U_i (m).
 
     Returns:
-        ``pose`` (B, 10) float64, the pose of ``pred_theta``, and ``pos_err_cm``, ``orn_err_deg``,
+        ``pose`` (B, 10) float64, the pose of ``pred_theta``, and ``pos_err_cm``, ``pos_err_reach_pct``
+        (the position error in percent of the configuration's reach, :func:`reach_m`), ``orn_err_deg``,
         ``geo_err_deg``, each (B,).
     """
     pred_pose = forward_poses(pred_theta, config_id, tables)
     target_pose = target_pose.detach().cpu().double()
+    pos_err_cm = position_error_cm(pred_pose[:, :3], target_pose[:, :3])
     return {
         "pose": pred_pose,
-        "pos_err_cm": position_error_cm(pred_pose[:, :3], target_pose[:, :3]),
+        "pos_err_cm": pos_err_cm,
+        "pos_err_reach_pct": pos_err_cm / reach_m(config_id.cpu(), tables),  # cm / m = percent
         "orn_err_deg": euler_error_deg(pred_pose[:, 3:6], target_pose[:, 3:6]),
         "geo_err_deg": geodesic_error_deg(pred_pose[:, 6:], target_pose[:, 6:]),
     }
 
 
+def _angle_summary(pred_theta: Tensor, target_theta: Tensor, measures: tuple[str, ...] = ("paper", "wrapped")
+                   ) -> dict[str, float]:
+    pred = pred_theta.detach().cpu().double()
+    target = target_theta.detach().cpu().double()
+    pred = pred.expand_as(target) if pred.dim() == 1 else pred
+    out = {}
+    if "paper" in measures:
+        # loss: the training objective, the MSE of the joint angles as numbers (rad²), as the paper's Table I
+        # reports it; r2 as torchmetrics computes it on the flattened angles (the module logs the same).
+        out.update(loss=angle_mse(pred, target), r2=float(r2_score(pred.flatten(), target.flatten())))
+    if "wrapped" in measures:
+        out.update(loss_wrapped=angle_mse(pred, target, wrapped=True), r2_wrapped=angle_r2(pred, target, wrapped=True))
+    return out
+
+
 def _summary(pred_theta: Tensor, target_theta: Tensor, errors: dict[str, Tensor]) -> dict[str, float]:
-    pred = pred_theta.detach().cpu().double().flatten()
-    target = target_theta.detach().cpu().double().flatten()
-    # loss: the training objective, the MSE of the joint angles (rad²), as the paper's Table I reports it.
-    out = {"loss": float(torch.mean((pred - target) ** 2)), "r2": float(r2_score(pred, target))}
+    out = _angle_summary(pred_theta, target_theta)
     for name in ERRORS:
         out.update({f"{name}_{stat}": value for stat, value in summarize(errors[name]).items()})
     return out
+
+
+def baseline_constants(train_theta: Tensor) -> tuple[Tensor, Tensor]:
+    """The DE baselines fitted on the training split: the per-joint constant that is best under the paper's
+    measure (the arithmetic mean) and under the wrapped one (:func:`wrapped_mean`), each (n,) radians.
+
+    Args:
+        train_theta: (N, n) joint angles of the training split, radians.
+    """
+    train_theta = train_theta.double()
+    return train_theta.mean(0), wrapped_mean(train_theta)
+
+
+def baseline_metrics(target_theta: Tensor, target_pose: Tensor, config_id: Tensor, tables: dict[str, Tensor],
+                     paper: Tensor, wrapped: Tensor) -> tuple[dict[str, float], dict[str, Tensor]]:
+    """The figures of a baseline that needs no model, each under its own measure.
+
+    Args:
+        target_theta: (B, n) joint angles, radians.
+        target_pose, config_id, tables: see :func:`split_errors`.
+        paper, wrapped: the baseline's joint angles under the paper's and the wrapped measure, (B, n) (RG: both
+            theta_ref) or (n,) constants (DE: :func:`baseline_constants`).
+
+    Returns:
+        ``(figures, errors)``: ``baseline_loss``, ``baseline_r2`` (paper's measure, of ``paper``),
+        ``baseline_loss_wrapped``, ``baseline_r2_wrapped`` (of ``wrapped``) and ``baseline_<error>_<stat>``, the
+        pose errors of ``wrapped`` (a constant's pose is that of its angles on the circle); and those per-sample
+        errors, (B,) each, keyed ``baseline_<error>``.
+    """
+    size = target_theta.shape[0]
+    paper, wrapped = (t.double().expand(size, -1) if t.dim() == 1 else t.double() for t in (paper, wrapped))
+    errors = split_errors(wrapped, target_pose, config_id, tables)
+    figures = {**_angle_summary(paper, target_theta, ("paper",)), **_angle_summary(wrapped, target_theta, ("wrapped",))}
+    for name in ERRORS:
+        figures.update({f"{name}_{stat}": v for stat, v in summarize(errors[name]).items()})
+    return ({f"baseline_{k}": v for k, v in figures.items()},
+            {f"baseline_{k}": v for k, v in errors.items() if k != "pose"})
 
 
 def pose_metrics(pred_theta: Tensor, target_theta: Tensor, target_pose: Tensor, config_id: Tensor,
@@ -107,24 +173,11 @@ def pose_metrics(pred_theta: Tensor, target_theta: Tensor, target_pose: Tensor, 
         tables: per-configuration D-H rows, see :func:`forward_poses`.
 
     Returns:
-        ``loss`` (MSE of the joint angles, rad²), ``r2`` (over all joint angles, flattened) and
+        ``loss`` (MSE of the joint angles, rad²), ``r2`` (over all joint angles, flattened), the same under the
+        wrapped measure (``loss_wrapped``, ``r2_wrapped``, :mod:`graphmatic_pl.metrics.angles`) and
         ``<error>_<stat>`` for error in :data:`ERRORS` and stat in :data:`STATS`.
     """
     return _summary(pred_theta, target_theta, split_errors(pred_theta, target_pose, config_id, tables))
-
-
-def circular_mean(theta: Tensor) -> Tensor:
-    """Per-joint circular mean of joint angles, in [0, 2 pi).
-
-    Args:
-        theta: (N, n) joint angles, radians.
-
-    Returns:
-        (n,) ``atan2(mean sin, mean cos)`` of every column, wrapped to [0, 2 pi) like the stored angles.
-    """
-    theta = theta.double()
-    mean = torch.remainder(torch.atan2(torch.sin(theta).mean(0), torch.cos(theta).mean(0)), 2 * math.pi)
-    return torch.where(mean >= 2 * math.pi, mean - 2 * math.pi, mean)  # remainder(-1e-17, 2 pi) rounds to 2 pi
 
 
 def predictions_table(data: dict[str, Tensor], tables: dict[str, Tensor], rows: int = 1 << 18):
@@ -132,9 +185,9 @@ def predictions_table(data: dict[str, Tensor], tables: dict[str, Tensor], rows: 
 
     Args:
         data: per-sample tensors of a split: ``sample`` (B,), ``config_id`` (B,), ``target``, ``pred``,
-            ``baseline`` and, in RG mode, ``ref`` (B, n) joint angles; ``pose`` (B, 10) target poses;
+            ``baseline``, ``baseline_wrapped`` and, in RG mode, ``ref`` (B, n) joint angles; ``pose`` (B, 10) target poses;
             ``pred_pose`` (B, 10) and the errors of :func:`split_errors` for ``pred`` and, prefixed
-            ``baseline_``, for ``baseline``.
+            ``baseline_``, for ``baseline_wrapped`` (the pose of a constant is that of its angles on the circle).
         tables: per-configuration D-H rows, see :func:`forward_poses`.
         rows: rows per record batch.
     """
@@ -144,7 +197,8 @@ def predictions_table(data: dict[str, Tensor], tables: dict[str, Tensor], rows: 
     for start in range(0, len(data["sample"]), rows):
         cut = slice(start, start + rows)
         cols: dict[str, Any] = {"sample": data["sample"][cut].numpy().astype(np.int64),
-                                "config_id": data["config_id"][cut].numpy().astype(np.int32)}
+                                "config_id": data["config_id"][cut].numpy().astype(np.int32),
+                                "reach_m": reach_m(data["config_id"][cut], tables)}
         dh = {k: tables[k].index_select(0, conf_row[cut]).numpy() for k in ("a", "d", "alpha", "theta_off")}
         for i in range(n):
             cols[f"theta_true_{i + 1}"] = data["target"][cut, i]
@@ -152,6 +206,7 @@ def predictions_table(data: dict[str, Tensor], tables: dict[str, Tensor], rows: 
             if "ref" in data:
                 cols[f"theta_ref_{i + 1}"] = data["ref"][cut, i]
             cols[f"theta_baseline_{i + 1}"] = data["baseline"][cut, i]
+            cols[f"theta_baseline_wrapped_{i + 1}"] = data["baseline_wrapped"][cut, i]
             for k in ("a", "d", "alpha", "theta_off"):
                 cols[f"{k}_{i + 1}"] = dh[k][:, i]
         for k, name in enumerate(_POSE6):
@@ -171,9 +226,12 @@ class PoseMetrics(L.Callback):
 
     Predictions of all batches (and, under DDP, of all ranks, without the distributed sampler's padding
     duplicates) are gathered before any metric is computed, so the numbers are those of the split, not a
-    mean of per-batch or per-rank values. Every split is also scored for a **baseline** that needs no
-    model: in RG mode the reference ``theta_ref`` itself, in DE mode the per-joint circular mean of the
-    training split's joint angles; its figures carry the prefix ``baseline_``.
+    mean of per-batch or per-rank values. Joint angles are scored under the paper's measure (``loss``,
+    ``r2``) and the wrapped one (``loss_wrapped``, ``r2_wrapped``, :mod:`graphmatic_pl.metrics.angles`).
+    Every split is also scored for a **baseline** that needs no model, the best constant under each measure:
+    in RG mode the reference ``theta_ref`` itself (under both), in DE mode the per-joint constant of the
+    training split that is best under the measure (the arithmetic mean for the paper's, :func:`wrapped_mean`
+    for the wrapped one; pose errors use the latter). Its figures carry the prefix ``baseline_``.
 
     At the end of ``test`` (and of ``predict``) it prints a table, writes ``metrics.json`` (merged with the
     file's other splits) and ``predictions.parquet`` (one row per sample, see ``docs/metrics.md``) to the
@@ -198,6 +256,7 @@ class PoseMetrics(L.Callback):
         self.write_predictions = write_predictions
         self._parts: list[dict[str, Tensor]] = []
         self._baselines: dict[str, dict[str, float]] = {}  # split -> baseline figures, fixed during a fit
+        self._constants: tuple[Tensor, Tensor] | None = None  # DE: the training split's best constants
         self.results: dict[str, dict[str, float]] = {}
         self.predictions: dict[str, dict[str, Tensor]] = {}
 
@@ -213,7 +272,7 @@ class PoseMetrics(L.Callback):
             "pose": batch.pose.detach(),
         }
         if reference:  # RG: the reference is the last node feature
-            part["ref"] = batch.x[:, -1].detach().reshape(size, -1)
+            part["ref"] = batch.x[:, -1].detach().reshape(size, -1)  # TODO batch.theta_ref
         self._parts.append(part)
 
     def on_validation_epoch_start(self, trainer, pl_module) -> None:
@@ -259,11 +318,14 @@ class PoseMetrics(L.Callback):
 
     # --- computing --------------------------------------------------------------------------------------
 
-    def _baseline(self, trainer, data: dict[str, Tensor]) -> Tensor:
+    def _baseline(self, trainer, data: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """The baseline's joint angles under the paper's and the wrapped measure, each (B, n)."""
         if "ref" in data:
-            return data["ref"].double()
-        mean = trainer.datamodule.train_circular_mean()
-        return mean.expand(len(data["sample"]), -1)
+            return data["ref"].double(), data["ref"].double()
+        if self._constants is None:  # fitted once: the training split does not change
+            self._constants = baseline_constants(trainer.datamodule.train_targets())
+        size = len(data["sample"])
+        return tuple(c.expand(size, -1) for c in self._constants)
 
     def _compute(self, trainer, pl_module, split: str, keep: bool) -> None:
         if not self._parts:
@@ -274,10 +336,10 @@ class PoseMetrics(L.Callback):
         metrics = _summary(data["pred"], data["target"], errors)
         baseline = self._baselines.get(split) if trainer.state.fn == "fit" else None
         if baseline is None:
-            data["baseline"] = self._baseline(trainer, data)
-            base_errors = split_errors(data["baseline"], data["pose"], data["config_id"], tables)
-            baseline = {f"baseline_{k}": v for k, v in _summary(data["baseline"], data["target"], base_errors).items()}
-            data.update({f"baseline_{k}": v for k, v in base_errors.items() if k != "pose"})
+            data["baseline"], data["baseline_wrapped"] = self._baseline(trainer, data)
+            baseline, base_errors = baseline_metrics(data["target"], data["pose"], data["config_id"], tables,
+                                                     data["baseline"], data["baseline_wrapped"])
+            data.update(base_errors)
             if trainer.state.fn == "fit":
                 self._baselines[split] = baseline  # the split and its baseline do not change during a fit
         metrics.update(baseline)
@@ -350,7 +412,7 @@ def _rg(trainer) -> bool:
 
 
 def _baseline_name(trainer) -> str:
-    return "theta_ref" if trainer.datamodule.hparams.mode == "rg" else "circular mean of the training split"
+    return "theta_ref" if trainer.datamodule.hparams.mode == "rg" else "best constant of the training split"
 
 
 def _gather_uneven(pl_module, local: dict[str, Tensor]) -> dict[str, Tensor]:
@@ -373,17 +435,22 @@ def _gather_uneven(pl_module, local: dict[str, Tensor]) -> dict[str, Tensor]:
 
 def format_table(split: str, metrics: dict[str, float], baseline: str | None = None) -> str:
     """The metrics of one split as a fixed-width text table, each error with its baseline's row below."""
-    head = f"{split}: {int(metrics.get('samples', 0)):,} samples, R² = {metrics['r2']:.5f}"
-    if "loss" in metrics:
-        head += f", loss = {metrics['loss']:.5f} rad²"
-    if "baseline_r2" in metrics:
-        head += (f" (baseline{f' {baseline}' if baseline else ''}: R² = {metrics['baseline_r2']:.5f}, "
-                 f"loss = {metrics['baseline_loss']:.5f})")
-    lines = [head, f"{'error':<14}" + "".join(f"{s:>10}" for s in STATS)]
+    lines = [f"{split}: {int(metrics.get('samples', 0)):,} samples"
+             + (f"; baseline: {baseline}" if baseline and "baseline_r2" in metrics else ""),
+             f"{'joint angles':<18}{'R²':>10}{'loss rad²':>12}" + (f"{'baseline R²':>14}{'loss rad²':>12}"
+                                                                   if "baseline_r2" in metrics else "")]
+    for label, suffix in (("paper's measure", ""), ("wrapped", "_wrapped")):
+        if f"r2{suffix}" not in metrics:
+            continue
+        line = f"{label:<18}{metrics[f'r2{suffix}']:>10.5f}{metrics[f'loss{suffix}']:>12.5f}"
+        if f"baseline_r2{suffix}" in metrics:
+            line += f"{metrics[f'baseline_r2{suffix}']:>14.5f}{metrics[f'baseline_loss{suffix}']:>12.5f}"
+        lines.append(line)
+    lines.append(f"{'pose error':<18}" + "".join(f"{s:>10}" for s in STATS))
     for name in ERRORS:
-        lines.append(f"{name:<14}" + "".join(f"{metrics[f'{name}_{s}']:>10.3f}" for s in STATS))
+        lines.append(f"{name:<18}" + "".join(f"{metrics[f'{name}_{s}']:>10.3f}" for s in STATS))
         if f"baseline_{name}_mean" in metrics:
-            lines.append(f"{'  baseline':<14}" + "".join(f"{metrics[f'baseline_{name}_{s}']:>10.3f}" for s in STATS))
+            lines.append(f"{'  baseline':<18}" + "".join(f"{metrics[f'baseline_{name}_{s}']:>10.3f}" for s in STATS))
     return "\n".join(lines)
 
 

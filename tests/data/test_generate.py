@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from graphmatic_pl.cli import main
+from graphmatic_pl.data import generate
 from graphmatic_pl.data.distinct import circular_linf
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset, plan_configurations
 from graphmatic_pl.data.storage import columns, read_manifest, sha256_file
@@ -72,6 +73,7 @@ def test_roles_and_link_lengths(small_dataset):
         if c["role"] == "validation":
             u = np.array(c["link_lengths"])
             assert np.all(u >= train.min(0)) and np.all(u <= train.max(0))
+            assert u.sum() <= train.sum(1).max()
         df = pd.read_parquet(small_dataset / c["file"]).query(f"config_id == {c['config_id']}")
         np.testing.assert_allclose(df.d_1, c["link_lengths"][0])
         np.testing.assert_allclose(df.a_2, c["link_lengths"][1])
@@ -123,14 +125,73 @@ def test_different_arguments_never_share_a_folder():
         assert GenerationSpec(fam.with_length_sampling(sampling), **SMALL).folder_name() not in names
 
 
-def test_datasets_of_the_first_release_keep_their_folders():
-    # Folder names computed by the release before length_rule.sampling existed (its only reading was
-    # `clipped`): datasets generated then are found, not regenerated.
-    old = {("dof3", 20_000): "dof3_n20000_c10_val10000_s0_88c627fd53"}
-    for (name, samples), folder in old.items():
-        spec = GenerationSpec(load_family(name).with_length_sampling("clipped"), samples_per_config=samples)
-        assert spec.folder_name() == folder
+# Folder names computed by earlier releases for seed 0 and the default counts, by family, reading and
+# samples per configuration. The first release had no length_rule.sampling (its only reading was
+# `clipped`); none of them had the validation chain condition.
+EARLIER_FOLDERS = {
+    ("dof3", "clipped", 20_000): "dof3_n20000_c10_val10000_s0_88c627fd53",  # the first release
+    ("dof5", "rule", 100_000): "dof5_n100000_c10_val10000_s0_1448bca300",
+    ("dof6", "rule", 100_000): "dof6_n100000_c10_val10000_s0_ae417c2eed",
+    ("dof3", "rule", 500_000): "dof3_n500000_c10_val10000_s0_c75ceaad17",
+    ("dof3", "rule", 20_000): "dof3_n20000_c10_val10000_s0_b17d84e886",
+}
+
+
+def _spec(name: str, sampling: str, samples: int) -> GenerationSpec:
+    return GenerationSpec(load_family(name).with_length_sampling(sampling), samples_per_config=samples)
+
+
+def test_datasets_of_earlier_releases_keep_their_folders_where_their_validation_set_is_unchanged():
+    # Datasets generated then are found, not regenerated, where the chain condition leaves the
+    # validation configurations as they were.
+    for key in [("dof3", "clipped", 20_000), ("dof5", "rule", 100_000), ("dof6", "rule", 100_000)]:
+        spec = _spec(*key)
+        assert spec.folder_name() == EARLIER_FOLDERS[key]
+        assert generate._plan(spec, chain_limit=False) == plan_configurations(spec)
     assert load_family("dof6").with_length_sampling("clipped").digest() == "9cf0573f"
+
+
+@pytest.mark.parametrize("samples", [500_000, 20_000])
+def test_datasets_whose_validation_set_changed_get_new_folders(samples):
+    # dof3 at seed 0 (the paper's size and the quickstart's): the first rule's validation configuration
+    # 15 is a 134.9 cm chain, longer than every training chain (133.2 cm); the chain condition replaces it
+    # and, drawing on from another point of the stream, the four after it.
+    spec = _spec("dof3", "rule", samples)
+    first, now = generate._plan(spec, chain_limit=False), plan_configurations(spec)
+    assert first[:15] == now[:15] and all(a != b for a, b in zip(first[15:], now[15:]))
+    train = max(sum(p.lengths) for p in now if p.role == "train")
+    assert train == pytest.approx(1.3316, abs=1e-4) and sum(first[15].lengths) == pytest.approx(1.349, abs=1e-3)
+    old = EARLIER_FOLDERS[("dof3", "rule", samples)]
+    assert spec.folder_name() != old and spec.folder_name()[:-10] == old[:-10]
+    assert spec.content()["validation_rule"] == "links_and_chain"
+
+
+@pytest.mark.parametrize("sampling", ["rule", "clipped", "uniform"])
+@pytest.mark.parametrize("name", ["dof3", "dof5", "dof6"])
+def test_validation_configurations_lie_within_reach_of_the_training_ones(name, sampling):
+    # The paper's validation link lengths lie "within the reachable area of the training datasets":
+    # every link inside the training min-max is not enough, the chain (sum of U_i) must not be longer
+    # than the longest training chain either. The first rule broke it in 3.5-55 % of these seeds.
+    fam = load_family(name).with_length_sampling(sampling)
+    for seed in range(200):
+        plans = plan_configurations(GenerationSpec(fam, 10, seed=seed))
+        train = np.array([p.lengths for p in plans if p.role == "train"])
+        val = np.array([p.lengths for p in plans if p.role == "validation"])
+        assert len(train) == 9 and len(val) == 10
+        assert np.all(val >= train.min(0)) and np.all(val <= train.max(0)), seed
+        assert val.sum(1).max() <= train.sum(1).max(), seed
+
+
+def test_no_validation_configuration_within_reach(tmp_path, capsys, monkeypatch):
+    # Two configurations: one extrapolates, one trains, so the training min-max is a single point that
+    # no draw hits. (Fewer tries than the default keep the test fast; the message is the same.)
+    monkeypatch.setattr(generate, "_LINK_TRIES", 1000)
+    root = tmp_path / "root"
+    err = expect_error(capsys, ["--family", "dof3", "--root", str(root), "--samples-per-config", "10",
+                                "--configs", "2", "--validation-configs", "1", "--quiet"],
+                       "no validation configuration with every link length within the training ranges")
+    assert "longest training chain after 1000 draws; use more --configs" in err
+    assert not root.exists()
 
 
 def test_generate_takes_a_reading_of_the_length_rule(tmp_path, capsys):

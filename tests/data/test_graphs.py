@@ -7,10 +7,12 @@ import pytest
 import torch
 from torch_geometric.data import Batch, Data
 
+from graphmatic_pl._compat import DataBatch
+from graphmatic_pl.data.features import DH_FIELDS, graph_batch, link_lengths
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
 from graphmatic_pl.data.graphs import ManipulatorGraphs, edge_template, fast_loader
-from graphmatic_pl.data.storage import read_manifest
-from graphmatic_pl.kinematics import load_family
+from graphmatic_pl.data.storage import POSE_COLUMNS, read_manifest
+from graphmatic_pl.kinematics import DHTable, Family, load_family
 
 
 @pytest.fixture(scope="module")
@@ -18,6 +20,13 @@ def folder(tmp_path_factory):
     spec = GenerationSpec(load_family("dof3"), samples_per_config=200, configs=3, validation_samples=60,
                           validation_configs=2, seed=5)
     return generate_dataset(spec, tmp_path_factory.mktemp("graphs"), progress=False)
+
+
+def train_rows(folder) -> tuple[list[dict], pd.DataFrame]:
+    """The train configurations of the manifest (by id) and their Parquet rows, in the dataset's sample order."""
+    manifest = read_manifest(folder)
+    train = sorted((c for c in manifest["configurations"] if c["role"] == "train"), key=lambda c: c["config_id"])
+    return train, pd.concat([pd.read_parquet(folder / c["file"]) for c in train], ignore_index=True)
 
 
 def test_edge_templates_by_hand():
@@ -53,6 +62,7 @@ def data_from_row(row: pd.Series, design: str, connectivity: str, theta_ref: tor
     return Data(x=torch.tensor(x, dtype=torch.float32), edge_index=torch.tensor(edge_index),
                 edge_attr=torch.tensor(edge_attr, dtype=torch.float32),
                 y=torch.tensor([row[f"theta_{i}"] for i in (1, 2, 3)], dtype=torch.float32),
+                theta_ref=None if theta_ref is None else theta_ref.clone(),
                 config_id=torch.tensor([int(row["config_id"])]), pose=torch.tensor([pose10], dtype=torch.float32),
                 sample=torch.tensor([sample]))
 
@@ -62,21 +72,23 @@ def data_from_row(row: pd.Series, design: str, connectivity: str, theta_ref: tor
 @pytest.mark.parametrize("design", ["pair", "receiver", "sender", "sender_hop"])
 def test_fast_batch_equals_graphs_built_from_parquet_rows(folder, mode, connectivity, design):
     graphs = ManipulatorGraphs(folder, "train", mode=mode, connectivity=connectivity, edge_features=design)
-    manifest = read_manifest(folder)
-    train = sorted((c for c in manifest["configurations"] if c["role"] == "train"), key=lambda c: c["config_id"])
-    rows = pd.concat([pd.read_parquet(folder / c["file"]) for c in train], ignore_index=True)
+    _, rows = train_rows(folder)
     index = torch.tensor([17, 3, 399, 250, 3, 207])
     refs = graphs.store.get("theta_ref")
     expected = Batch.from_data_list([data_from_row(rows.iloc[int(i)], design, connectivity,
                                                    None if refs is None else refs[int(i)], int(i)) for i in index])
     fast = graphs.batch(index)
-    assert fast.num_graphs == 6 and graphs.num_edge_features == len(expected.edge_attr[0])
+    assert type(fast) is DataBatch and fast.num_graphs == 6 and graphs.num_edge_features == len(expected.edge_attr[0])
+    assert sorted(fast.keys()) == sorted([*expected.keys(), "edge_template"])
     for key in ("x", "edge_index", "edge_attr", "y", "batch", "ptr", "config_id", "sample"):
         torch.testing.assert_close(fast[key], expected[key], rtol=0, atol=1e-6, msg=key)
     torch.testing.assert_close(fast.pose, expected.pose, rtol=0, atol=1e-6)
     if mode == "rg":  # the references are the model's input, drawn at processing: theta + U(-10, 10) degrees
-        delta = torch.rad2deg(fast.x[:, 7] - fast.y)
+        assert torch.equal(fast.theta_ref, fast.x[:, 7])  # their own attribute, and still the last node feature
+        delta = torch.rad2deg(fast.theta_ref - fast.y)
         assert delta.abs().max() <= 10.0 + 1e-3
+    else:
+        assert "theta_ref" not in fast
 
 
 def test_references_are_within_ten_degrees_and_seeded(folder):
@@ -119,8 +131,59 @@ def test_fast_batch_equals_pyg_collate(folder, mode, connectivity):
     fast = graphs.batch(index)
     reference = Batch.from_data_list([graphs[int(i)] for i in index])
     assert fast.num_graphs == reference.num_graphs == 5
-    for key in ("x", "edge_index", "edge_attr", "y", "batch", "ptr", "config_id", "pose", "sample"):
+    assert sorted(fast.keys()) == sorted([*reference.keys(), "edge_template"])
+    for key in reference.keys():
         assert torch.equal(fast[key], reference[key]), key
+
+
+def assert_same_batch(mem: Batch, fast: Batch) -> None:
+    """Every attribute of two batches equal, bit for bit, with the same dtype."""
+    assert type(mem) is type(fast) is DataBatch and mem.num_graphs == fast.num_graphs
+    assert sorted(mem.keys()) == sorted(fast.keys())
+    for key in fast.keys():
+        assert mem[key].dtype == fast[key].dtype and torch.equal(mem[key], fast[key]), key
+
+
+@pytest.mark.parametrize("mode", ["de", "rg"])
+@pytest.mark.parametrize("connectivity", ["neighbour", "full"])
+@pytest.mark.parametrize(("design", "orientation"), [("pair", "rpy"), ("receiver", "quaternion"), ("sender", "matrix"),
+                                                     ("sender_hop", "rpy"), ("pair", "quaternion"), ("pair", "matrix")])
+def test_graph_batch_from_stored_rows_equals_the_dataset_batch(folder, mode, connectivity, design, orientation):
+    """The in-memory batch of the samples' D-H rows and poses, read from the Parquet files (float64), is the
+    dataset's batch bit for bit; the link lengths come from the D-H rows and the family, not the manifest."""
+    graphs = ManipulatorGraphs(folder, "train", mode=mode, connectivity=connectivity, edge_features=design,
+                               orientation=orientation)
+    _, rows = train_rows(folder)
+    index = torch.tensor([17, 3, 399, 250, 3, 207])
+    picked = rows.iloc[index.numpy()]
+    dh = {k: torch.tensor(picked[[f"{k}_{i}" for i in (1, 2, 3)]].to_numpy()) for k in DH_FIELDS}
+    theta = torch.tensor(picked[[f"theta_{i}" for i in (1, 2, 3)]].to_numpy())
+    refs = graphs.store["theta_ref"][index] if mode == "rg" else None  # drawn at processing, not stored in Parquet
+    mem = graph_batch(dh, torch.tensor(picked[list(POSE_COLUMNS)].to_numpy()), refs,
+                      length=Family.from_dict(read_manifest(folder)["family"]), mode=mode, connectivity=connectivity,
+                      edge_features=design, orientation=orientation, theta=theta,
+                      config_id=torch.tensor(picked["config_id"].to_numpy()), sample=index)
+    assert_same_batch(mem, graphs.batch(index))
+
+
+@pytest.mark.parametrize("mode", ["de", "rg"])
+def test_graph_batch_of_one_configurations_table_equals_the_dataset_batch(folder, mode):
+    graphs = ManipulatorGraphs(folder, "train", mode=mode, connectivity="full", orientation="matrix")
+    train, _ = train_rows(folder)
+    conf = train[1]
+    index = torch.nonzero(graphs.store["config_id"] == conf["config_id"])[::7, 0]
+    store = graphs.store
+    mem = graph_batch(DHTable(**{k: np.array(conf["dh"][k]) for k in DH_FIELDS}), store["pose"][index],
+                      store["theta_ref"][index] if mode == "rg" else None, length=load_family("dof3"), mode=mode,
+                      connectivity="full", edge_features="pair", orientation="matrix", theta=store["theta"][index],
+                      config_id=store["config_id"][index], sample=index)
+    assert_same_batch(mem, graphs.batch(index))
+
+
+def test_link_lengths_of_the_stored_rows_are_the_manifests(folder):
+    graphs = ManipulatorGraphs(folder, "validation", mode="de")
+    tables = graphs.chain_tables()
+    assert torch.equal(link_lengths(tables["a"], tables["d"], load_family("dof3")), tables["length"])
 
 
 def test_loader_covers_the_split_and_reshuffles_by_epoch(folder):
@@ -176,9 +239,7 @@ def test_singularity_free_orientation_inputs_from_parquet_rows(folder, orientati
     from tests.closed_form import rpy_matrix
 
     graphs = ManipulatorGraphs(folder, "train", mode="rg", orientation=orientation)
-    manifest = read_manifest(folder)
-    train = sorted((c for c in manifest["configurations"] if c["role"] == "train"), key=lambda c: c["config_id"])
-    rows = pd.concat([pd.read_parquet(folder / c["file"]) for c in train], ignore_index=True)
+    _, rows = train_rows(folder)
     index = torch.tensor([0, 5, 250, 399])
     x = graphs.batch(index).x.reshape(4, 3, -1)
     assert graphs.num_node_features == {"quaternion": 9, "matrix": 14}[orientation] == x.shape[-1]

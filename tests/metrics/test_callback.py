@@ -13,7 +13,8 @@ import torch
 
 from graphmatic_pl.data.datamodule import GraphMaticDataModule
 from graphmatic_pl.kinematics import DHTable, dh_chain, load_family, pose_from_matrix
-from graphmatic_pl.metrics.callback import PoseMetrics, circular_mean, format_table, forward_poses, pose_metrics
+from graphmatic_pl.metrics.angles import angle_mse, angle_r2, wrap_angle, wrapped_mean
+from graphmatic_pl.metrics.callback import PoseMetrics, format_table, forward_poses, pose_metrics
 from graphmatic_pl.models.module import GraphMaticModule
 from tests.closed_form import dof3_pose, elementary_product, rotation_angle_deg, rpy_matrix
 
@@ -23,6 +24,7 @@ PLANAR = {  # two configurations of a planar 2-link arm (lengths in m)
     "d": torch.zeros(2, 2, dtype=torch.float64),
     "alpha": torch.zeros(2, 2, dtype=torch.float64),
     "theta_off": torch.zeros(2, 2, dtype=torch.float64),
+    "length": torch.tensor([[0.3, 0.2], [0.5, 0.5]], dtype=torch.float64),  # U_i = a_i: reach 0.5 m and 1 m
 }
 
 
@@ -50,6 +52,8 @@ def test_metrics_by_hand():
     assert m["orn_err_deg_max"] == pytest.approx(30.0)
     assert m["geo_err_deg_max"] == pytest.approx(90.0)
     assert m["geo_err_deg_median"] == pytest.approx(45.0)
+    # Reach of configuration 4: 0.3 + 0.2 = 0.5 m, so 28.28 cm is 56.57 % of it.
+    assert m["pos_err_reach_pct_max"] == pytest.approx(100 * math.hypot(0.2, 0.2) / 0.5)
     # R² over all angles: targets all 0 -> SS_tot = 0; torchmetrics returns 0 there, so use a varied case.
     target = torch.tensor([[0.1, 0.2], [0.3, 0.4]])
     pred = target + torch.tensor([[0.1, 0.0], [0.0, -0.1]])
@@ -74,7 +78,8 @@ def family_tables(name: str, lengths: list[list[float]]) -> dict[str, torch.Tens
     fam = load_family(name)
     rows = [fam.dh_table(np.array(u)) for u in lengths]
     return {"config_ids": torch.arange(len(rows)) + 3,
-            **{k: torch.tensor(np.stack([getattr(r, k) for r in rows])) for k in ("a", "d", "alpha", "theta_off")}}
+            **{k: torch.tensor(np.stack([getattr(r, k) for r in rows])) for k in ("a", "d", "alpha", "theta_off")},
+            "length": torch.tensor(lengths, dtype=torch.float64)}
 
 
 def test_forward_poses_of_the_3_dof_family_are_the_closed_form():
@@ -189,11 +194,15 @@ def test_test_writes_predictions_and_merges_metrics(tiny_data, tmp_path):
     assert merged["validation"] == {"r2": 0.5} and merged["extrapolation"]["samples"] == 120
     frame = pd.read_parquet(folder / "predictions.parquet")
     assert len(frame) == 120 and "theta_ref_1" not in frame  # DE: no reference
-    # DE baseline: the circular mean of the training split's angles, the same for every sample.
+    # DE baselines: the training split's arithmetic mean (paper's measure) and its least-squares constant on
+    # the circle (wrapped measure), the same for every sample; brute force over a 0.001 deg grid.
     train = data.graphs("train").store["theta"][data._indices["train"]].double()
-    mean = torch.atan2(torch.sin(train).mean(0), torch.cos(train).mean(0)) % (2 * math.pi)
     np.testing.assert_allclose(frame[[f"theta_baseline_{i}" for i in (1, 2, 3)]].to_numpy(),
-                               mean.expand(120, -1).numpy(), atol=1e-12)
+                               train.mean(0).expand(120, -1).numpy(), atol=1e-12)
+    grid = torch.deg2rad(torch.arange(0, 360, 0.001, dtype=torch.float64))
+    cost = torch.stack([(wrap_angle(train[:, j:j + 1] - grid) ** 2).sum(0) for j in range(3)])
+    found = frame[[f"theta_baseline_wrapped_{i}" for i in (1, 2, 3)]].to_numpy()[0]
+    np.testing.assert_allclose(found, grid[cost.argmin(1)].numpy(), atol=math.radians(0.002))
     (folder / "metrics.json").write_text("{not json")
     trainer.test(model, datamodule=data, verbose=False)
     assert list(json.loads((folder / "metrics.json").read_text())) == ["extrapolation"]  # damaged: replaced
@@ -218,9 +227,50 @@ def test_gathered_predictions_drop_repeated_samples():
     assert data["pred"][:, 0].tolist() == [1.0, 3.0, 5.0, 9.0] and data["ref"].shape == (4, 3)
 
 
-def test_circular_mean_by_hand():
+def test_wrapped_mean_by_hand():
     theta = torch.deg2rad(torch.tensor([[350.0, 90.0], [10.0, 180.0], [0.0, 270.0]], dtype=torch.float64))
-    mean = circular_mean(theta[:, :1]).item()  # 0 deg, up to round-off on either side of the cut
+    mean = wrapped_mean(theta[:, :1]).item()  # 0 deg: across the cut, where the arithmetic mean is 120 deg
     assert min(mean, 2 * math.pi - mean) < 1e-12 and 0 <= mean < 2 * math.pi
-    assert math.degrees(circular_mean(theta[:2, 1:]).item()) == pytest.approx(135.0)
-    assert math.degrees(circular_mean(theta[:, 1:]).item()) == pytest.approx(180.0)
+    assert math.degrees(wrapped_mean(theta[:2, 1:]).item()) == pytest.approx(135.0)
+    assert math.degrees(wrapped_mean(theta[:, 1:]).item()) == pytest.approx(180.0)
+    # Not the circular mean: for 0, 0, 0 and 120 deg, atan2(mean sin, mean cos) = 19.1 deg, the squared arc's
+    # minimum is the plain mean of the unwrapped angles, 30 deg.
+    skewed = torch.deg2rad(torch.tensor([[0.0], [0.0], [0.0], [120.0]], dtype=torch.float64))
+    assert math.degrees(wrapped_mean(skewed).item()) == pytest.approx(30.0)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_wrapped_mean_is_the_brute_force_minimum(seed):
+    g = torch.Generator().manual_seed(seed)
+    n = int(torch.randint(1, 30, (1,), generator=g))
+    theta = torch.remainder(torch.randn(n, 2, generator=g, dtype=torch.float64) * (seed % 4 + 0.3), 2 * math.pi)
+    grid = torch.linspace(0, 2 * math.pi, 720_001, dtype=torch.float64)
+    found = wrapped_mean(theta)
+    for j in range(2):
+        cost = (wrap_angle(theta[:, j:j + 1] - grid) ** 2).sum(0)
+        at = (wrap_angle(theta[:, j] - found[j]) ** 2).sum()
+        assert cost.min() - 1e-9 <= at <= cost.min() + 1e-12  # the grid cannot beat the exact minimum
+
+
+def test_angle_measures_by_hand():
+    target = torch.deg2rad(torch.tensor([[359.0, 10.0], [1.0, 30.0]], dtype=torch.float64))
+    pred = torch.deg2rad(torch.tensor([[1.0, 10.0], [359.0, 30.0]], dtype=torch.float64))
+    # Paper's measure: 358 deg apart twice; wrapped: 2 deg apart twice.
+    assert angle_mse(pred, target) == pytest.approx(2 * math.radians(358.0) ** 2 / 4)
+    assert angle_mse(pred, target, wrapped=True) == pytest.approx(2 * math.radians(2.0) ** 2 / 4)
+    # Wrapped R²: SS_tot about the pooled least-squares constant on the circle of 359, 1, 10, 30 deg: the plain
+    # mean of -1, 1, 10, 30 = 10 deg, so SS_tot = 11² + 9² + 0 + 20² deg².
+    ss_tot = math.radians(1.0) ** 2 * (11 ** 2 + 9 ** 2 + 0 + 20 ** 2)
+    assert angle_r2(pred, target, wrapped=True) == pytest.approx(1 - 2 * math.radians(2.0) ** 2 / ss_tot)
+
+
+def test_de_baselines_are_the_best_constants_of_their_measures(tiny_data):
+    # On the training distribution a baseline's R² is about 0 under its own measure: the early-stop split is
+    # drawn from the training configurations. (The circular mean scored with the plain MSE gave -1.3 here.)
+    callback = PoseMetrics()
+    trainer, model, data = tiny_trainer(tiny_data, callback, max_epochs=1, mode="de")
+    trainer.fit(model, datamodule=data)
+    data.hparams.test_split = "early_stop"
+    trainer.test(model, datamodule=data, verbose=False)
+    m = callback.results["early_stop"]
+    assert abs(m["baseline_r2"]) < 0.05 and abs(m["baseline_r2_wrapped"]) < 0.15

@@ -4,15 +4,21 @@
 * ``--split S`` is short for ``--data.test_split S`` (``early_stop``, ``validation`` or ``extrapolation``).
 * ``configs/defaults.yaml`` (trainer, logger, callbacks) is read first by every subcommand.
 * ``--test_after_fit true`` runs ``test`` on the best checkpoint when ``fit`` ends (the quickstart does).
-* ``test``, ``validate`` and ``predict`` without ``--ckpt_path`` use the best checkpoint of the most recent run:
-  of the given config, or, without ``--config``, the most recent run under ``runs/``, whose saved
-  ``config.yaml`` then supplies every setting. They print which checkpoint they use.
+* A fit records its start in its folder's ``run.json`` (:mod:`graphmatic_pl.run_folder`).
+* ``test``, ``validate`` and ``predict`` without ``--ckpt_path`` use the best checkpoint of the most recent
+  fit (the one launched last, by its ``run.json``): of the given config, or, without ``--config``, under
+  ``runs/``, whose saved ``config.yaml`` then supplies every setting. They print which checkpoint they use
+  and why that run.
+* An evaluation never writes into a fit's folder, whatever the logger's ``version``: it gets a new version
+  beside it.
 * ``fit --ckpt_path .../version_k/checkpoints/last.ckpt`` resumes that run in its own folder
-  (``version_k``); ``fit --ckpt_path last`` is short for the ``last.ckpt`` of the config's most recent run.
+  (``version_k``); ``fit --ckpt_path last`` is short for the ``last.ckpt`` of the config's most recent fit.
+* Only the package's own table is printed after a test, not Lightning's (``verbose=False``).
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -24,8 +30,16 @@ from lightning.pytorch.cli import ArgsType, LightningCLI
 from graphmatic_pl.data.datamodule import GraphMaticDataModule
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.module import GraphMaticModule
+from graphmatic_pl.run_folder import (
+    best_checkpoint,
+    fit_record,
+    is_fit_folder,
+    most_recent_fit,
+    record_fit_start,
+    why_most_recent,
+)
 
-__all__ = ["GraphMaticCLI", "cli_main", "bundled_config", "bundled_configs"]
+__all__ = ["GraphMaticCLI", "cli_main", "main", "bundled_config", "bundled_configs", "run_name"]
 
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
 _EVALUATE = ("validate", "test", "predict")
@@ -33,6 +47,7 @@ _DEFAULTS = "defaults.yaml"
 #: Where runs go unless the command line says otherwise (``trainer.logger.init_args.save_dir`` of defaults.yaml).
 RUNS = "runs"
 _SAVE_DIR = "--trainer.logger.init_args.save_dir"
+_NAMED = ("best", "last", "hpc", "registry")  # the ckpt_path names Lightning resolves itself
 
 
 def _config_folder() -> Path:
@@ -59,38 +74,13 @@ def bundled_config(name: str) -> Path:
     raise UserInputError(f"config file '{name}' does not exist")
 
 
-def _version_number(folder: Path) -> int:
-    try:
-        return int(folder.name.rsplit("_", 1)[1])
-    except (IndexError, ValueError):
-        return -1
-
-
-def _run_checkpoints(folder: Path) -> list[Path]:
-    return sorted((folder / "checkpoints").glob("*.ckpt"))
-
-
-def _most_recent_run(folders: Sequence[Path]) -> Path | None:
-    """The run folder whose newest checkpoint was written last (ties: the higher version)."""
-    runs = [(max(c.stat().st_mtime for c in ckpts), _version_number(f), f)
-            for f in folders if (ckpts := _run_checkpoints(f))]
-    return max(runs)[2] if runs else None
-
-
-def best_checkpoint(folder: Path) -> Path:
-    """The best checkpoint of a run folder: its ``best-*.ckpt`` (the one ``last.ckpt`` names, if several),
-    else its ``last.ckpt``."""
-    checkpoints = _run_checkpoints(folder)
-    best = [c for c in checkpoints if c.name.startswith("best")]
-    if len(best) > 1 and (folder / "checkpoints" / "last.ckpt").is_file():
-        state = torch.load(folder / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
-        named = {Path(str(v.get("best_model_path", ""))).name for k, v in state.get("callbacks", {}).items()
-                 if k.startswith("ModelCheckpoint")}
-        best = [c for c in best if c.name in named] or best
-    if best:
-        return max(best, key=lambda c: c.stat().st_mtime)
-    last = folder / "checkpoints" / "last.ckpt"
-    return last if last.is_file() else checkpoints[-1]
+def _describe(ckpt: Path, run: Path) -> str:
+    """Which checkpoint of ``run`` an evaluation uses, and why that run."""
+    if ckpt.name.startswith("best"):
+        which = f"the best epoch of {run}"
+    else:
+        which = f"{ckpt.name} of {run}, which has no best-*.ckpt"
+    return f"{which}; {why_most_recent(run)}"
 
 
 def _option(args: Sequence[str], name: str) -> str | None:
@@ -105,18 +95,18 @@ def _option(args: Sequence[str], name: str) -> str | None:
 
 
 def _latest_run_arguments(args: list[str]) -> list[str]:
-    """``--config`` and ``--ckpt_path`` of the most recent run, for ``test`` / ``validate`` / ``predict``
+    """``--config`` and ``--ckpt_path`` of the most recent fit, for ``test`` / ``validate`` / ``predict``
     given neither."""
     root = Path(_option(args, _SAVE_DIR) or RUNS)
-    folders = [c.parent for c in root.rglob("checkpoints") if c.is_dir()] if root.is_dir() else []
-    run = _most_recent_run([f for f in folders if (f / "config.yaml").is_file()])
+    folders = {c.parent for c in root.rglob("checkpoints") if c.is_dir()} if root.is_dir() else set()
+    run = most_recent_fit(sorted(f for f in folders if (f / "config.yaml").is_file()))
     if run is None:
         raise UserInputError(f"{args[0]}: no checkpoint to use: no run with a checkpoint and a config.yaml under "
                              f"'{root}' (looked for {root}/**/checkpoints/*.ckpt); run 'fit' first or pass "
                              "--config and --ckpt_path")
     ckpt = best_checkpoint(run)
-    print(f"{args[0]}: using checkpoint {ckpt} (best of the most recent run, {run}; settings from its "
-          "config.yaml)", flush=True)
+    print(f"{args[0]}: using checkpoint {ckpt} ({_describe(ckpt, run)}; settings from its config.yaml)",
+          flush=True)
     return [args[0], "--config", str(run / "config.yaml"), f"--ckpt_path={ckpt}", *args[1:]]
 
 
@@ -193,9 +183,23 @@ def _effective_sampling(data) -> str | None:
         return None
 
 
+def _version_folder(version: int | str) -> str:
+    """The folder name Lightning's TensorBoard and CSV loggers give a ``version``: ``0`` -> ``version_0``."""
+    return version if isinstance(version, str) else f"version_{version}"
+
+
 class GraphMaticCLI(LightningCLI):
-    """LightningCLI with GraphMatic's links, config lookup, checkpoint lookup and checks, resuming in the
-    run's own folder, and ``--test_after_fit``."""
+    """LightningCLI with GraphMatic's links, config lookup, checkpoint lookup and checks, run records,
+    resuming in the run's own folder, evaluations kept out of fits' folders, and ``--test_after_fit``.
+
+    Args:
+        command: the command line to record in a fit's ``run.json`` (default: none).
+        *args, **kwargs: those of ``LightningCLI``.
+    """
+
+    def __init__(self, *args: Any, command: Sequence[str] = (), **kwargs: Any) -> None:
+        self.command = list(command)  # LightningCLI runs the subcommand inside __init__: set it first
+        super().__init__(*args, **kwargs)
 
     def add_arguments_to_parser(self, parser) -> None:
         parser.link_arguments("data.num_node_features", "model.node_channels", apply_on="instantiate")
@@ -210,39 +214,38 @@ class GraphMaticCLI(LightningCLI):
             init_args["name"] = run_name(config)
 
     def _run_folders(self, config) -> tuple[Path, list[Path]]:
-        """The folder of this config's runs and its ``version_*`` folders."""
+        """The folder of this config's runs and the fits' folders in it."""
         init_args = _logger_init_args(config)
         if init_args is None:
             raise UserInputError(f"{self.config.subcommand}: no --ckpt_path and no logger to find this config's "
                                  "runs by; pass --ckpt_path")
-        base = Path(str(init_args.get("save_dir") or RUNS)) / str(run_name(config))
-        return base, sorted(base.glob("version_*")) if base.is_dir() else []
+        base = Path(str(init_args.get("save_dir") or RUNS)) / str(run_name(config) or "")
+        return base, sorted(f for f in base.iterdir() if f.is_dir() and is_fit_folder(f)) if base.is_dir() else []
 
     def _resolve_checkpoint(self, config) -> None:
-        """Fill in ``ckpt_path`` where it was left out (evaluation) or given as ``last`` (fit), and resume a
-        run in its own version folder."""
+        """Fill in ``ckpt_path`` where it was left out (evaluation) or given as ``last`` (fit), resume a run in
+        its own folder, and keep an evaluation out of a fit's folder."""
         subcommand = self.config.get("subcommand")
         ckpt = config.get("ckpt_path")
         if subcommand in _EVALUATE and not ckpt:
             base, folders = self._run_folders(config)
-            run = _most_recent_run(folders)
+            run = most_recent_fit(folders)
             if run is None:
                 raise UserInputError(f"{subcommand}: no --ckpt_path, and no checkpoint of this config's runs "
-                                     f"(looked for {base}/version_*/checkpoints/*.ckpt); run 'fit' first or pass "
+                                     f"(looked for {base}/*/checkpoints/*.ckpt); run 'fit' first or pass "
                                      "--ckpt_path")
             config.ckpt_path = str(best_checkpoint(run))
-            print(f"{subcommand}: using checkpoint {config.ckpt_path} (best of the most recent run, {run})",
+            print(f"{subcommand}: using checkpoint {config.ckpt_path} ({_describe(Path(config.ckpt_path), run)})",
                   flush=True)
         elif subcommand == "fit" and ckpt == "last":
             base, folders = self._run_folders(config)
-            lasts = [f for f in folders if (f / "checkpoints" / "last.ckpt").is_file()]
-            run = _most_recent_run(lasts)
+            run = most_recent_fit([f for f in folders if (f / "checkpoints" / "last.ckpt").is_file()])
             if run is None:
                 raise UserInputError(f"--ckpt_path last: no run of this config to resume (looked for "
-                                     f"{base}/version_*/checkpoints/last.ckpt)")
+                                     f"{base}/*/checkpoints/last.ckpt)")
             config.ckpt_path = str(run / "checkpoints" / "last.ckpt")
         init_args = _logger_init_args(config)
-        if subcommand == "fit" and config.get("ckpt_path") not in (None, "best", "last", "hpc", "registry"):
+        if subcommand == "fit" and config.get("ckpt_path") not in (None, *_NAMED):
             # Resuming a run of this config from its last.ckpt continues in its own folder (logs, checkpoints,
             # metrics); any other checkpoint starts a new run from those weights.
             path = Path(config.ckpt_path)
@@ -252,11 +255,13 @@ class GraphMaticCLI(LightningCLI):
                 init_args["version"] = path.parent.parent.name
                 print(f"fit: resuming {path} in {path.parent.parent}", flush=True)
         elif subcommand in _EVALUATE and init_args is not None and init_args.get("version") is not None:
-            # An evaluation never writes into a fit's folder (a resumed fit saves its version in its config.yaml,
-            # which a bare `test` then reads): a folder with checkpoints gets a new version beside it.
-            folder = self._run_folders(config)[0] / str(init_args["version"])
-            if _run_checkpoints(folder):
+            # An evaluation never writes into a fit's folder, however its version is spelled (0, "version_0";
+            # a resumed fit saves its version in its config.yaml, which a bare `test` then reads): it gets a
+            # new version beside it.
+            folder = self._run_folders(config)[0] / _version_folder(init_args["version"])
+            if is_fit_folder(folder):
                 init_args["version"] = None
+                print(f"{subcommand}: {folder} is a fit's folder; writing to a new version beside it", flush=True)
 
     def _check_checkpoint(self, config) -> None:
         """Refuse, before anything is built, a checkpoint that is missing, unreadable, or trained on other data
@@ -264,7 +269,7 @@ class GraphMaticCLI(LightningCLI):
         ckpt = config.get("ckpt_path")
         if not ckpt:
             return
-        if ckpt in ("best", "last", "hpc", "registry"):
+        if ckpt in _NAMED:
             if self.config.get("subcommand") == "fit":
                 return
             raise UserInputError(f"--ckpt_path {ckpt}: names a checkpoint of the current fit only; "
@@ -294,28 +299,61 @@ class GraphMaticCLI(LightningCLI):
                 raise UserInputError(f"--ckpt_path '{ckpt}' was trained with data.{key}={saved_data[key]}, "
                                      f"but this run has data.{key}={current[key]}")
 
+    # _compat.LIGHTNING_CLI_CKPT_HOOK: LightningCLI's private hook that reads the checkpoint to take the model's
+    # hyperparameters from it, called in __init__ before the classes are built (tests/test_compat.py checks it).
     def _parse_ckpt_path(self) -> None:
-        # LightningCLI reads the checkpoint here to take the model's hyperparameters from it; a missing,
-        # corrupted or incompatible file is refused first, as one line.
+        # Find the checkpoint where it was left out, and refuse a missing, corrupted or incompatible file first,
+        # as one line.
         subcommand = self.config.get("subcommand")
         if subcommand in SUBCOMMANDS:
             self._resolve_checkpoint(self.config[subcommand])
             self._check_checkpoint(self.config[subcommand])
         super()._parse_ckpt_path()
 
+    def before_fit(self) -> None:
+        # Rank 0 only: under DDP every rank runs this CLI; the log folder is rank 0's.
+        if self.trainer.logger is None or not self.trainer.is_global_zero:
+            return
+        log_dir = self.trainer.log_dir
+        if log_dir:
+            ckpt = self.config["fit"].get("ckpt_path")
+            record_fit_start(Path(log_dir), self.command, None if ckpt in (None, *_NAMED) else ckpt)
+
     def after_fit(self) -> None:
         if self.config[self.subcommand].get("test_after_fit"):
-            checkpoint = self.trainer.checkpoint_callback
-            best = "best" if checkpoint is not None and checkpoint.best_model_path else None
-            self.trainer.test(self.model, datamodule=self.datamodule, ckpt_path=best)
+            monitored = [c for c in self.trainer.checkpoint_callbacks if getattr(c, "monitor", None)]
+            best = monitored[0].best_model_path if monitored else ""
+            # verbose=False: PoseMetrics prints the split's table; Lightning's would repeat its keys.
+            self.trainer.test(self.model, datamodule=self.datamodule, ckpt_path=best or None, verbose=False)
+
+    def _keep_out_of_fit_folders(self) -> None:
+        """Refuse an evaluation whose log folder is, or is inside, a fit's folder (``_resolve_checkpoint``
+        moves the logger's version; this catches the rest: ``save_dir`` inside a run, no logger and
+        ``default_root_dir`` a run)."""
+        if not self.trainer.is_global_zero:
+            return
+        target = Path(self.trainer.log_dir or Path.cwd()).resolve()
+        for folder in (target, *target.parents):
+            if (folder == target and is_fit_folder(folder)) or fit_record(folder) is not None:
+                raise UserInputError(f"{self.subcommand}: it would write into {folder}, the folder of a fit; pass "
+                                     "another --trainer.logger.init_args.save_dir (or version)")
+
+    def before_validate(self) -> None:
+        self._keep_out_of_fit_folders()
+
+    def before_test(self) -> None:
+        self._keep_out_of_fit_folders()
+
+    def before_predict(self) -> None:
+        self._keep_out_of_fit_folders()
 
 
 def cli_main(args: ArgsType = None) -> GraphMaticCLI:
     """Run the CLI with ``args`` (``sys.argv[1:]`` when ``None``), as tests and ``__main__`` do."""
-    import sys
-
+    command = list(sys.argv[1:] if args is None else args)
     if args is None:
-        # Rewritten in place: LightningCLI warns when given both sys.argv and args.
+        # Rewritten in place: LightningCLI warns when given both sys.argv and args, and DDP's launcher starts
+        # the other ranks with sys.argv.
         sys.argv = [sys.argv[0], *_rewrite(sys.argv[1:])]
     else:
         args = _rewrite(args)
@@ -331,4 +369,16 @@ def cli_main(args: ArgsType = None) -> GraphMaticCLI:
         parser_kwargs=parser_kwargs,
         save_config_kwargs={"overwrite": True},
         auto_configure_optimizers=False,
+        command=command,
     )
+
+
+def main(argv: Sequence[str]) -> int:
+    """Run ``fit``, ``validate``, ``test`` or ``predict``; ``argv`` is the command line from the subcommand on."""
+    from graphmatic_pl.models.kernels import keep_freed_memory
+
+    keep_freed_memory()  # training allocates the same large activations every step
+    args = list(argv)
+    # The process's own command line goes through sys.argv (see cli_main); any other is passed as args.
+    cli_main(None if args == sys.argv[1:] else args)
+    return 0

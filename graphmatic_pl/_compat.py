@@ -1,0 +1,93 @@
+"""Every place where the package relies on a library's internals, in one module.
+
+Each entry names the library version it was written against; ``tests/test_compat.py`` fails when the
+library stops behaving as assumed here, so an upgrade breaks one test with a clear name instead of a
+figure downstream. Everything else in the package uses public APIs only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+__all__ = [
+    "DataBatch",
+    "set_num_graphs",
+    "cpu_has_native_bf16",
+    "checkpoint_callback_state",
+    "is_user_config_error",
+    "LIGHTNING_CLI_CKPT_HOOK",
+]
+
+
+# --- torch_geometric (written against 2.8.1) ---------------------------------------------------------------
+
+def _data_batch_class() -> type:
+    from torch_geometric.data import Batch
+
+    # ``Batch``'s metaclass builds one class per data class (``DataBatch`` for ``Data``) on every call;
+    # constructing that class directly skips the per-call class lookup and ``inspect.signature``
+    # (about 0.15 ms, a third of a fast batch).
+    return type(Batch())
+
+
+#: The class PyG's ``Batch`` metaclass builds for batches of ``Data`` (``DataBatch``).
+DataBatch: type = _data_batch_class()
+
+
+def set_num_graphs(batch: Any, size: int) -> None:
+    """Tell a ``Batch`` built without ``Batch.from_data_list`` how many graphs it holds.
+
+    ``Batch.num_graphs`` reads the private ``_num_graphs`` first (then falls back to ``ptr`` / ``batch``,
+    which costs a reduction over the batch vector on every call).
+    """
+    batch._num_graphs = size
+
+
+# --- torch (written against 2.13.0) -------------------------------------------------------------------------
+
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU computes bfloat16 products natively: AVX-512 BF16 or AMX tiles.
+
+    torch exposes its cpuinfo probes only as private functions of ``torch.cpu``; elsewhere bfloat16 is
+    emulated, so ``message_precision="auto"`` uses bfloat16 only where this is true.
+    """
+    return bool(torch.backends.mkldnn.is_available()
+                and (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()))
+
+
+# --- lightning (written against 2.6.6) ----------------------------------------------------------------------
+
+def checkpoint_callback_state(checkpoint: dict, kind: str = "ModelCheckpoint",
+                              monitored: bool | None = True) -> dict:
+    """The state a callback saved in a Lightning checkpoint (``{}`` if none).
+
+    Lightning keys ``checkpoint["callbacks"]`` by each callback's ``state_key``: the class name followed
+    by a repr of the arguments that tell two instances apart (``ModelCheckpoint{'monitor': ..., ...}``).
+    With several ``ModelCheckpoint`` callbacks (``configs/defaults.yaml`` has one for the best epoch and one
+    for the last), ``monitored`` picks the one with a monitor (``True``), without (``False``) or the first.
+
+    Args:
+        checkpoint: a loaded checkpoint (``torch.load(path, weights_only=True)``).
+        kind: the callback's class name, ``ModelCheckpoint`` or ``EarlyStopping``.
+        monitored: see above; ignored for other kinds.
+    """
+    states = [(k, v) for k, v in (checkpoint.get("callbacks") or {}).items() if str(k).startswith(kind)]
+    if kind == "ModelCheckpoint" and monitored is not None:
+        states = [(k, v) for k, v in states if ("'monitor': None" not in str(k)) == monitored]
+    return dict(states[0][1]) if states else {}
+
+
+def is_user_config_error(err: BaseException) -> bool:
+    """Whether an exception is a verdict on the user's config rather than a bug: jsonargparse's parse errors
+    and Lightning's ``MisconfigurationException`` (a config that cannot run)."""
+    from jsonargparse import ArgumentError
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
+    return isinstance(err, (ArgumentError, MisconfigurationException))
+
+
+#: The ``LightningCLI`` method that reads ``--ckpt_path`` to take the model's hyperparameters from the
+#: checkpoint (private; overridden by ``GraphMaticCLI`` to find and check the checkpoint first).
+LIGHTNING_CLI_CKPT_HOOK = "_parse_ckpt_path"

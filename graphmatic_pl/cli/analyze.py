@@ -1,0 +1,37 @@
+"""``python -m graphmatic_pl analyze RUN_FOLDER``: figures of a run's worst samples (:mod:`graphmatic_pl.analyze`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+from graphmatic_pl.cli._parser import OneLineParser
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(prog="python -m graphmatic_pl analyze",
+                           description="Figures of the 5 % worst samples of a run (from its predictions.parquet).",
+                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("run_folder", type=Path, help="a run folder with predictions.parquet (written by 'test')")
+    parser.add_argument("--every", type=int, default=100, help="plot every this many of the worst samples' positions")
+    parser.add_argument("--share", type=float, default=0.05, help="share of the worst samples")
+    return parser
+
+
+def main(argv: Sequence[str]) -> int:
+    """Run ``analyze``; ``argv`` is the command line from the subcommand on (``["analyze", RUN_FOLDER, ...]``)."""
+    parser = _parser()
+    args = parser.parse_args(list(argv[1:]))
+    if args.every < 1 or not 0 < args.share <= 1 or math.isnan(args.share):
+        parser.error("--every must be >= 1 and --share in (0, 1]")
+    from graphmatic_pl.analyze import analyze
+
+    summary = analyze(args.run_folder, every=args.every, share=args.share)
+    print(json.dumps(summary, indent=2))
+    print(f"figures written to {args.run_folder}: {', '.join(summary['figures'])}")
+    return 0

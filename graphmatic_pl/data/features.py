@@ -1,0 +1,374 @@
+"""GraphMatic graph features from D-H rows and target poses: the one place every graph is built from.
+
+A manipulator graph has one node per joint and all graphs of a family share one topology. Node i carries
+the target pose and the joint's angular offset, ``[x, y, z, <orientation>, theta_off_i]`` (plus
+``theta_ref_i`` in reference-guided ``rg`` mode); the target is ``theta_i``. The orientation is the
+paper's roll, pitch, yaw or a singularity-free alternative (``orientation``, :data:`ORIENTATIONS`): the
+unit quaternion ``qw, qx, qy, qz`` or the nine entries of the rotation matrix, row by row.
+A directed edge i -> j (sender i, receiver j) carries link geometry, chosen by ``edge_features``
+(:data:`EDGE_FEATURES`; ``docs/data.md`` compares them by training):
+
+* ``pair`` (default): ``[alpha_i, U_i, alpha_j, U_j]``, the twist and link length of both ends' links;
+* ``receiver``: ``[alpha_j, U_j]``, the receiver's own link;
+* ``sender``: ``[alpha_i, U_i]``, the sender's link (the paper's "alpha_i, l_i" read literally). In DE
+  mode it makes joints 1 and 3 of ``dof3`` indistinguishable: equal node features, and one edge each,
+  from joint 2, carrying the same link;
+* ``sender_hop``: ``[alpha_i, U_i, j - i]``, the sender's link and the signed hop along the chain.
+
+With ``neighbour`` connectivity the edges are the chain in both directions; with ``full`` every ordered
+pair.
+
+Units are the package's: metres and radians. Poses are in the base frame of the chain (frame 0 of the
+D-H convention, see :mod:`graphmatic_pl.kinematics.dh`) in the layout of the stored samples,
+``[x, y, z, roll, pitch, yaw, qw, qx, qy, qz]`` (:data:`graphmatic_pl.data.storage.POSE_COLUMNS`,
+orientation convention of :mod:`graphmatic_pl.kinematics.pose`).
+
+:class:`~graphmatic_pl.data.graphs.ManipulatorGraphs` builds its batches from these functions, and
+:func:`graph_batch` builds the same ``Batch`` from tensors in memory (an IK solver's query, the inputs of
+a symbolic distillation of phi_e and phi_v, a robot without a dataset): the tests check the two bit for
+bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch_geometric.data import Batch
+
+from graphmatic_pl._compat import DataBatch, set_num_graphs
+from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.kinematics.family import DHTable, Family
+from graphmatic_pl.kinematics.pose import matrix_to_quat, matrix_to_rpy, rpy_to_matrix
+
+__all__ = [
+    "Mode", "Connectivity", "EdgeFeatures", "Orientation", "MODES", "CONNECTIVITIES", "ORIENTATIONS",
+    "EDGE_FEATURES", "DEFAULT_EDGE_FEATURES", "DH_FIELDS", "edge_template", "node_feature_count",
+    "orientation_features", "stored_pose", "link_lengths", "edge_table", "node_features", "batch_topology",
+    "uniform_batch", "graph_batch", "check_settings",
+]
+
+Mode = Literal["de", "rg"]
+Connectivity = Literal["neighbour", "full"]
+EdgeFeatures = Literal["pair", "receiver", "sender", "sender_hop"]
+Orientation = Literal["rpy", "quaternion", "matrix"]
+#: Graph modes: direct estimation and reference guided (the node features carry theta_ref).
+MODES = ("de", "rg")
+#: Edge sets of a graph (see :func:`edge_template`).
+CONNECTIVITIES = ("neighbour", "full")
+#: Orientation inputs of the nodes and their sizes (see the module docstring).
+ORIENTATIONS = {"rpy": 3, "quaternion": 4, "matrix": 9}
+#: Edge feature designs and their sizes (see the module docstring).
+EDGE_FEATURES = {"pair": 4, "receiver": 2, "sender": 2, "sender_hop": 3}
+DEFAULT_EDGE_FEATURES = "pair"
+#: The D-H parameters of a joint, as :class:`~graphmatic_pl.kinematics.family.DHTable` names them.
+DH_FIELDS = ("a", "d", "alpha", "theta_off")
+#: Widths of the accepted pose layouts: stored, position + roll-pitch-yaw, position + quaternion.
+_POSE_WIDTHS = (10, 6, 7)
+#: ``config_id`` of graphs that do not come from a dataset's configuration.
+NO_CONFIG = -1
+
+
+def check_settings(mode: str, connectivity: str, edge_features: str, orientation: str) -> None:
+    """Raise :class:`UserInputError` naming the first setting that is not one of its known values."""
+    for name, value, known in (("mode", mode, MODES), ("connectivity", connectivity, CONNECTIVITIES),
+                               ("edge_features", edge_features, EDGE_FEATURES),
+                               ("orientation", orientation, ORIENTATIONS)):
+        if value not in known:
+            raise UserInputError(f"{name} '{value}': expected one of {', '.join(known)}")
+
+
+def edge_template(num_nodes: int, connectivity: Connectivity) -> Tensor:
+    """Edges of one graph, shape (2, E), rows (sender, receiver).
+
+    ``neighbour``: (0,1), (1,0), (1,2), (2,1), ...; ``full``: every ordered pair i != j, by sender.
+    """
+    if connectivity == "neighbour":
+        pairs = [(i, j) for i in range(num_nodes - 1) for (i, j) in ((i, i + 1), (i + 1, i))]
+    elif connectivity == "full":
+        pairs = [(i, j) for i in range(num_nodes) for j in range(num_nodes) if i != j]
+    else:
+        raise ValueError(f"unknown connectivity {connectivity!r}: expected 'neighbour' or 'full'")
+    return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).t().contiguous()
+
+
+def node_feature_count(mode: Mode, orientation: str = "rpy") -> int:
+    """Node feature size: position, orientation, theta_off (and theta_ref in RG mode)."""
+    return 3 + ORIENTATIONS[orientation] + 1 + (mode == "rg")
+
+
+def orientation_features(pose: Tensor, orientation: str) -> Tensor:
+    """The orientation input of stored poses.
+
+    Args:
+        pose: (S, 10) poses ``x, y, z, roll, pitch, yaw, qw, qx, qy, qz`` (metres, radians).
+        orientation: one of :data:`ORIENTATIONS`.
+
+    Returns:
+        ``(S, 3)`` roll, pitch, yaw, ``(S, 4)`` the quaternion or ``(S, 9)`` the rotation matrix row by row
+        (computed in float64 from the stored quaternion), in ``pose``'s dtype.
+    """
+    if orientation == "rpy":
+        return pose[:, 3:6]
+    if orientation == "quaternion":
+        return pose[:, 6:10]
+    from pytorch_kinematics.transforms import quaternion_to_matrix
+
+    return quaternion_to_matrix(pose[:, 6:10].double()).reshape(-1, 9).to(pose.dtype)
+
+
+def stored_pose(pose: Tensor) -> Tensor:
+    """Poses in the stored layout, from any of the accepted layouts.
+
+    The missing orientation is computed in float64 with the package's pose helpers
+    (:mod:`graphmatic_pl.kinematics.pose`, pytorch_kinematics' transforms): the quaternion of roll, pitch,
+    yaw (``w >= 0``), or roll, pitch, yaw of a quaternion (normalised first, then ``w >= 0``).
+
+    Args:
+        pose: (B, 10) ``[x, y, z, roll, pitch, yaw, qw, qx, qy, qz]`` (returned as it is), (B, 6)
+            ``[x, y, z, roll, pitch, yaw]`` or (B, 7) ``[x, y, z, qw, qx, qy, qz]``; metres, radians,
+            ``R = Rz(yaw) Ry(pitch) Rx(roll)``, quaternions (w, x, y, z).
+
+    Returns:
+        (B, 10) poses in ``pose``'s dtype.
+    """
+    if pose.dim() != 2 or pose.shape[1] not in _POSE_WIDTHS:
+        raise ValueError(f"pose of shape {tuple(pose.shape)}: expected (B, 10) [x, y, z, roll, pitch, yaw, qw, qx, "
+                         "qy, qz], (B, 6) [x, y, z, roll, pitch, yaw] or (B, 7) [x, y, z, qw, qx, qy, qz]")
+    if pose.shape[1] == 10:
+        return pose
+    from pytorch_kinematics.transforms import quaternion_to_matrix, standardize_quaternion
+
+    position, orientation = pose[:, :3], pose[:, 3:].double()
+    if pose.shape[1] == 6:
+        rpy, quat = orientation, matrix_to_quat(rpy_to_matrix(orientation))
+    else:
+        quat = standardize_quaternion(orientation / orientation.norm(dim=-1, keepdim=True))
+        rpy = matrix_to_rpy(quaternion_to_matrix(quat))
+    return torch.cat([position, rpy.to(pose.dtype), quat.to(pose.dtype)], dim=1)
+
+
+def link_lengths(a: Tensor, d: Tensor, length: Family | Sequence[str]) -> Tensor:
+    """The link lengths U_i of D-H rows: ``a_i`` or ``d_i``, whichever the family names joint i's length.
+
+    The inverse of :meth:`Family.dh_table <graphmatic_pl.kinematics.family.Family.dh_table>`, which puts
+    U_i into ``a_i`` or ``d_i`` by the joint's ``length`` key; a generated dataset's manifest stores the
+    same values as ``link_lengths`` (bit for bit, the tests check it).
+
+    Args:
+        a: (..., n) D-H link lengths a_i, metres.
+        d: (..., n) D-H offsets d_i, metres (same shape as ``a``).
+        length: a :class:`Family`, or per joint ``"a"`` or ``"d"`` (the family file's ``length`` key; for a
+            robot without a family, the parameter that is the link's length).
+
+    Returns:
+        (..., n) link lengths, metres, in ``a``'s dtype.
+    """
+    keys = [joint.length for joint in length.joints] if isinstance(length, Family) else list(length)
+    if len(keys) != a.shape[-1] or set(keys) - {"a", "d"}:
+        raise ValueError(f"length {keys!r}: expected 'a' or 'd' for each of the {a.shape[-1]} joints")
+    from_a = torch.tensor([key == "a" for key in keys], device=a.device)
+    return torch.where(from_a, a, d)
+
+
+def edge_table(alpha: Tensor, length: Tensor, template: Tensor, edge_features: EdgeFeatures) -> Tensor:
+    """Edge features of every configuration, shape (C, E, F_e).
+
+    Args:
+        alpha: (C, n) D-H twists, radians.
+        length: (C, n) link lengths U_i, metres (see :func:`link_lengths`).
+        template: (2, E) edges of one graph, rows (sender, receiver), see :func:`edge_template`.
+        edge_features: the design, one of :data:`EDGE_FEATURES`.
+
+    Returns:
+        (C, E, F_e) in ``alpha``'s dtype, edges in ``template``'s order.
+    """
+    sender, receiver = template
+    if edge_features not in EDGE_FEATURES:
+        raise UserInputError(f"edge_features '{edge_features}': expected one of {', '.join(EDGE_FEATURES)}")
+    ends = {"pair": (sender, receiver), "receiver": (receiver,), "sender": (sender,), "sender_hop": (sender,)}
+    parts = [feature[:, end] for end in ends[edge_features] for feature in (alpha, length)]
+    if edge_features == "sender_hop":
+        parts.append((receiver - sender).to(alpha.dtype).expand(alpha.shape[0], -1))
+    return torch.stack(parts, dim=-1)
+
+
+def node_features(pose: Tensor, theta_off: Tensor, theta_ref: Tensor | None = None, *,
+                  orientation: Orientation) -> Tensor:
+    """Node features of graphs: ``[x, y, z, <orientation>, theta_off_i(, theta_ref_i)]`` on node i.
+
+    Args:
+        pose: (B, 10) target poses in the stored layout (see :func:`stored_pose`), metres, radians.
+        theta_off: (B, n) joint angle offsets of the D-H rows, radians.
+        theta_ref: (B, n) reference joint angles, radians, for RG mode; ``None`` for DE mode.
+        orientation: the orientation input, one of :data:`ORIENTATIONS`.
+
+    Returns:
+        (B, n, F) in ``pose``'s dtype, ``F = node_feature_count(mode, orientation)``.
+    """
+    size, n = theta_off.shape
+    k = 3 + ORIENTATIONS[orientation]
+    x = torch.empty(size, n, k + 1 + (theta_ref is not None), dtype=pose.dtype)
+    x[:, :, :3] = pose[:, None, :3]
+    x[:, :, 3:k] = orientation_features(pose, orientation)[:, None, :]
+    x[:, :, k] = theta_off
+    if theta_ref is not None:
+        x[:, :, k + 1] = theta_ref
+    return x
+
+
+def batch_topology(template: Tensor, num_nodes: int, size: int) -> tuple[Tensor, Tensor, Tensor]:
+    """``edge_index`` (2, B E), ``batch`` (B n,) and ``ptr`` (B + 1,) of ``size`` graphs of one topology.
+
+    Args:
+        template: (2, E) edges of one graph (see :func:`edge_template`).
+        num_nodes: n, the nodes of one graph.
+        size: B, the number of graphs.
+    """
+    offsets = torch.arange(size) * num_nodes
+    edge_index = (template[:, None, :] + offsets[None, :, None]).reshape(2, -1)
+    return edge_index, torch.arange(size).repeat_interleave(num_nodes), torch.arange(size + 1) * num_nodes
+
+
+def uniform_batch(x: Tensor, edge_attr: Tensor, template: Tensor, *, mode: Mode, pose: Tensor, sample: Tensor,
+                  config_id: Tensor, y: Tensor | None = None,
+                  topology: tuple[Tensor, Tensor, Tensor] | None = None) -> Batch:
+    """A ``Batch`` of B graphs of one topology, equal to ``Batch.from_data_list`` of its graphs.
+
+    It carries ``edge_template``, which makes ``GraphMaticModule.forward`` take its fast path
+    (``GraphMaticConv.forward_uniform``).
+
+    Args:
+        x: (B, n, F) node features (see :func:`node_features`; in RG mode the last one is theta_ref).
+        edge_attr: (B, E, F_e) edge features (see :func:`edge_table`).
+        template: (2, E) edges of one graph.
+        mode: ``"de"`` or ``"rg"``: whether the batch gets ``theta_ref``.
+        pose: (B, 10) target poses, stored layout.
+        sample: (B,) the graphs' sample indices.
+        config_id: (B,) the graphs' configurations.
+        y: (B, n) joint angles, radians, or ``None`` (then the batch has no ``y``).
+        topology: ``batch_topology(template, n, B)`` if the caller caches it (shared, not copied).
+
+    Returns:
+        A ``Batch`` with ``x`` (B n, F), ``edge_index`` (2, B E), ``edge_attr`` (B E, F_e), ``y`` (B n,) if
+        given, in RG mode ``theta_ref`` (B n,), the references in radians (a view of the last column of ``x``:
+        no copy, and the same numbers by construction), ``batch`` (B n,), ``ptr`` (B + 1,), per graph
+        ``config_id`` (B,), ``pose`` (B, 10) and ``sample`` (B,), and ``edge_template`` (2, E).
+    """
+    size, n = x.shape[:2]
+    edge_index, batch_vector, ptr = topology if topology is not None else batch_topology(template, n, size)
+    nodes = x.reshape(size * n, -1)
+    attrs = {"x": nodes, "edge_index": edge_index, "edge_attr": edge_attr.reshape(size * template.shape[1], -1)}
+    if y is not None:
+        attrs["y"] = y.reshape(-1)
+    if mode == "rg":
+        attrs["theta_ref"] = nodes[:, -1]
+    # type.__call__ = DataBatch(...) without the metaclass's per-call class lookup (see _compat.DataBatch).
+    batch = type.__call__(DataBatch, **attrs, config_id=config_id, pose=pose, sample=sample, batch=batch_vector,
+                          ptr=ptr, edge_template=template)
+    set_num_graphs(batch, size)
+    return batch
+
+
+def _dh_rows(dh: DHTable | Mapping[str, Tensor | np.ndarray], size: int) -> tuple[dict[str, Tensor], bool]:
+    """The D-H parameters as float64 tensors, each (n,) when all are shared, else (B, n); and whether shared."""
+    if isinstance(dh, DHTable):
+        values = {k: getattr(dh, k) for k in DH_FIELDS}
+    elif isinstance(dh, Mapping) and set(DH_FIELDS) <= set(dh):
+        values = {k: dh[k] for k in DH_FIELDS}
+    else:
+        raise ValueError(f"dh: expected a DHTable or a mapping with keys {', '.join(DH_FIELDS)}")
+    rows = {k: torch.as_tensor(v, dtype=torch.float64) for k, v in values.items()}
+    n = rows["a"].shape[-1] if rows["a"].dim() else 0
+    for k, v in rows.items():
+        if v.shape not in ((n,), (size, n)) or n == 0:
+            raise ValueError(f"dh.{k} of shape {tuple(v.shape)}: expected ({n},) for every sample or ({size}, {n}), "
+                             f"one row per pose, with n >= 1 joints")
+    shared = all(v.dim() == 1 for v in rows.values())
+    if not shared:
+        rows = {k: v.expand(size, n) for k, v in rows.items()}
+    return rows, shared
+
+
+def graph_batch(
+    dh: DHTable | Mapping[str, Tensor | np.ndarray],
+    pose: Tensor,
+    theta_ref: Tensor | None = None,
+    *,
+    length: Family | Sequence[str],
+    mode: Mode,
+    connectivity: Connectivity,
+    edge_features: EdgeFeatures,
+    orientation: Orientation,
+    theta: Tensor | None = None,
+    config_id: Tensor | None = None,
+    sample: Tensor | None = None,
+) -> Batch:
+    """The ``Batch`` of the graphs of target poses on given D-H rows, built in memory.
+
+    The same ``Batch`` as :meth:`ManipulatorGraphs.batch <graphmatic_pl.data.graphs.ManipulatorGraphs.batch>`
+    returns for the same D-H rows, poses and references (same attributes, float32, bit for bit), so a
+    trained ``GraphMaticModule`` takes it as it takes a dataset's batch. The settings must be those the
+    model was trained with (the data config's ``mode``, ``connectivity``, ``edge_features``,
+    ``orientation``): they have no defaults, so that none is chosen silently.
+
+    Args:
+        dh: the D-H rows (metres, radians): a :class:`DHTable` of one configuration, or a mapping with
+            ``a``, ``d``, ``alpha``, ``theta_off``, each (n,), shared by all poses, or (B, n), one row per
+            pose (for example ``ManipulatorGraphs.chain_tables()`` indexed by configuration).
+        pose: the B target poses of the end effector in the chain's base frame (metres, radians): (B, 10)
+            ``[x, y, z, roll, pitch, yaw, qw, qx, qy, qz]`` as the dataset stores them, (B, 6)
+            ``[x, y, z, roll, pitch, yaw]`` or (B, 7) ``[x, y, z, qw, qx, qy, qz]`` (see :func:`stored_pose`).
+        theta_ref: (B, n) reference joint angles, radians: required in RG mode, ``None`` in DE mode.
+        length: which D-H parameter is each joint's link length U_i: a :class:`Family` or per joint ``"a"``
+            or ``"d"`` (see :func:`link_lengths`).
+        mode: ``"de"`` or ``"rg"``.
+        connectivity: ``"neighbour"`` or ``"full"``.
+        edge_features: one of :data:`EDGE_FEATURES`.
+        orientation: one of :data:`ORIENTATIONS`.
+        theta: (B, n) known joint angles, radians, stored as ``y``; ``None`` (an IK query): the batch has
+            no ``y`` (``batch.y`` is ``None``, so a loss on it fails instead of training on a placeholder)
+            (default: ``None``).
+        config_id: (B,) configuration ids (default: ``None``, ``-1`` for every graph: no dataset
+            configuration).
+        sample: (B,) sample ids (default: ``None``, ``0..B-1``).
+
+    Returns:
+        A ``Batch`` of B graphs as :func:`uniform_batch` describes; ``pose`` is (B, 10) in the stored
+        layout.
+    """
+    check_settings(mode, connectivity, edge_features, orientation)
+    pose = stored_pose(torch.as_tensor(pose)).to(torch.float32)
+    size = pose.shape[0]
+    rows, shared = _dh_rows(dh, size)
+    n = rows["a"].shape[-1]
+    if (theta_ref is None) != (mode == "de"):
+        raise ValueError("theta_ref: expected (B, n) reference angles in 'rg' mode and None in 'de' mode")
+
+    def per_joint(name: str, value: Tensor | None) -> Tensor | None:
+        if value is None:
+            return None
+        value = torch.as_tensor(value).to(torch.float32)
+        if value.shape != (size, n):
+            raise ValueError(f"{name} of shape {tuple(value.shape)}: expected ({size}, {n}), one row per pose")
+        return value
+
+    theta_ref, theta = per_joint("theta_ref", theta_ref), per_joint("theta", theta)
+    template = edge_template(n, connectivity)
+    alpha, lengths = (rows["alpha"], link_lengths(rows["a"], rows["d"], length))
+    if shared:  # one configuration: its edge features once, repeated
+        edge_attr = edge_table(alpha[None], lengths[None], template, edge_features).float().expand(size, -1, -1)
+        theta_off = rows["theta_off"].float().expand(size, n)
+    else:
+        edge_attr = edge_table(alpha, lengths, template, edge_features).float()
+        theta_off = rows["theta_off"].float()
+    x = node_features(pose, theta_off, theta_ref, orientation=orientation)
+    config_id = torch.full((size,), NO_CONFIG) if config_id is None else torch.as_tensor(config_id, dtype=torch.long)
+    sample = torch.arange(size) if sample is None else torch.as_tensor(sample, dtype=torch.long)
+    for name, value in (("config_id", config_id), ("sample", sample)):
+        if value.shape != (size,):
+            raise ValueError(f"{name} of shape {tuple(value.shape)}: expected ({size},), one per pose")
+    return uniform_batch(x, edge_attr, template, mode=mode, pose=pose, sample=sample, config_id=config_id, y=theta)
