@@ -19,6 +19,11 @@ fast / PyG. ``load_ms_per_batch`` is the fast loader's time for ``batch_size`` g
 epochs (no DataLoader): the difference to ``load_ms_per_batch`` is the sampler and fetch overhead of the
 ``torch.utils.data.DataLoader`` inside ``fast_loader``.
 
+**In memory**: ``graph_ms_per_batch`` is the median time of ``graph_batch`` (``graphmatic_pl.data.features``)
+building the same ``batch_size`` graphs from tensors, as an IK query without a dataset does: per-sample D-H
+rows (float64), stored poses and references; node and edge features are computed per call, not gathered
+(``--train-steps`` timed calls after one warm-up).
+
 **Training step**: forward + MSE loss + backward + AdamW step of ``GraphMaticModule`` (see
 ``_common.TrainStep``) on one fast batch of ``batch_size`` graphs, at the paper's model size (2 hidden
 layers x 32 units for 3 DOF, 4 x 35 for 5 and 6 DOF); ``--train-warmup`` untimed steps, then the median
@@ -41,7 +46,9 @@ from typing import Any
 import torch
 from torch_geometric.loader import DataLoader
 
+from graphmatic_pl.data.features import DH_FIELDS, graph_batch
 from graphmatic_pl.data.graphs import ManipulatorGraphs, fast_loader
+from graphmatic_pl.kinematics.family import Family
 from graphmatic_pl.models.module import GraphMaticModule
 
 try:
@@ -93,6 +100,29 @@ def time_cut(dataset: ManipulatorGraphs, batch_size: int, min_seconds: float, se
         epochs += 1
     seconds = time.perf_counter() - start
     return {"graphs_per_s": graphs / seconds, "epochs": epochs}
+
+
+def time_graph_batch(dataset: ManipulatorGraphs, batch_size: int, calls: int, seed: int) -> dict[str, Any]:
+    """Median wall time (ms) of ``graph_batch`` on ``batch_size`` samples' D-H rows, poses and references."""
+    index = torch.randperm(len(dataset), generator=torch.Generator().manual_seed(seed))[:batch_size]
+    store, tables = dataset.store, dataset.chain_tables()
+    rows = store["config_row"][index]
+    dh = {k: tables[k][rows] for k in DH_FIELDS}
+    theta_ref = store["theta_ref"][index] if dataset.mode == "rg" else None
+    family = Family.from_dict(dataset.manifest["family"])
+
+    def build():
+        return graph_batch(dh, store["pose"][index], theta_ref, length=family, mode=dataset.mode,
+                           connectivity=dataset.connectivity, edge_features=dataset.edge_features,
+                           orientation=dataset.orientation)
+
+    build()  # warm-up
+    times = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        build()
+        times.append(time.perf_counter() - start)
+    return {"ms": 1000 * statistics.median(times)}
 
 
 def time_train_step(dataset: ManipulatorGraphs, batch_size: int, hidden_layers: int, hidden_units: int,
@@ -158,6 +188,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         pyg = time_pyg(dataset, args.batch_size, args.pyg_batches, args.pyg_seconds)
         fast = time_fast(dataset, args.batch_size, args.fast_seconds, args.seed)
         cut = time_cut(dataset, args.batch_size, args.fast_seconds, args.seed)
+        memory = time_graph_batch(dataset, args.batch_size, args.train_steps, args.seed)
         train = time_train_step(dataset, args.batch_size, layers, units, args.train_warmup, args.train_steps,
                                 args.seed)
 
@@ -190,6 +221,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "cut_graphs_per_s": cut["graphs_per_s"],
         "cut_ms_per_batch": 1000 * args.batch_size / cut["graphs_per_s"],
         "cut_epochs_timed": cut["epochs"],
+        "graph_ms_per_batch": memory["ms"],
         "train_step_min_ms": train["min_ms"],
         "train_step_max_ms": train["max_ms"],
         "train_step_graphs": train["graphs"],
@@ -206,7 +238,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
           f"{result['pyg_graphs_per_s']:,.0f} graphs/s, fast {result['fast_graphs_per_s']:,.0f} graphs/s "
           f"(x{result['ratio']:,.0f}); load {load_ms:.2f} ms/batch = "
           f"{100 * result['load_fraction_of_step']:.1f} % "
-          f"of a {train['ms']:.1f} ms training step ({layers}x{units}), {threads} threads", flush=True)
+          f"of a {train['ms']:.1f} ms training step ({layers}x{units}), {threads} threads; "
+          f"in memory (graph_batch) {memory['ms']:.2f} ms/batch", flush=True)
     return result
 
 

@@ -4,7 +4,7 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
 ``de_f_6_4_35``. Settings (``--variants``):
 
 * ``eager``: the implementation before the fast path: PyG's ``propagate`` on the batch's edge list,
-  float32 products by ``F.linear`` (MKL), the for-loop AdamW, glibc's default ``malloc``;
+  float32 products by ``F.linear`` (MKL), the for-loop AdamW (``fused: false``), glibc's default ``malloc``;
 * ``uniform``: :meth:`GraphMaticConv.forward_uniform` (node-major, split first layer) with ``F.linear``,
   fused AdamW and :func:`keep_freed_memory`;
 * ``onednn``: the same with the products by oneDNN (:func:`onednn_linear`);
@@ -13,14 +13,18 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
 * ``compiled``: ``onednn`` with the fast path under ``torch.compile`` (``model.compile=true``);
 * ``autocast_bf16``: ``onednn`` with the whole step under ``torch.autocast(bfloat16)``, which is what
   Lightning's ``trainer.precision=bf16-mixed`` does;
-* ``default``: whatever ``GraphMaticModule``'s defaults are on this machine (the setting every config trains
-  with; ``message_precision="auto"`` resolved as training on this CPU resolves it).
+* ``default``: the setting every config trains with on this machine: ``configs/defaults.yaml``'s model section
+  on ``GraphMaticModule``'s defaults (``message_precision="auto"`` resolved as training on this CPU resolves it).
+
+Every setting builds its module from ``configs/defaults.yaml``'s model section, as ``fit`` does, with the
+setting's options over it (AdamW's ``fused`` among them), and its optimizer and one-cycle schedule by the
+module's own ``configure_optimizers`` (one epoch: the loader's batches).
 
 Every (model, setting) runs in its own subprocess (so that ``malloc`` settings and compile caches do
 not leak between settings), on one dataset per family generated first (``--samples-per-config`` per
 configuration, no validation set), in full batches of ``--batch-size`` graphs reshuffled every epoch:
 ``--warmup`` untimed steps, then ``--steps`` timed ones; a step is fetch + forward + MSE + backward +
-AdamW + one-cycle step (``_common.TrainStep``; Lightning's logging is not included). Settings are run
+optimizer + schedule step (:class:`ConfiguredStep`; Lightning's logging is not included). Settings are run
 ``--repeats`` times, interleaved, and the median is reported.
 
 FLOPs are counted by ``torch.utils.flop_counter.FlopCounterMode`` on one step of the setting (for
@@ -50,6 +54,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import yaml
 
 try:
     from benchmarks import _common
@@ -72,7 +77,7 @@ VARIANTS = {
                  "keep_memory": True, "autocast": False},
     "autocast_bf16": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": False,
                       "fused": True, "keep_memory": True, "autocast": True},
-    "default": None,  # GraphMaticModule's defaults, filled in by the child
+    "default": None,  # what the configs train with (defaults.yaml), filled in by the child
 }
 BF16 = ("onednn_bf16", "autocast_bf16")
 
@@ -85,36 +90,79 @@ def _parse(name: str) -> dict[str, Any]:
 
 # --- the child: one model, one setting ----------------------------------------------------------------
 
+def default_model_config() -> dict[str, Any]:
+    """The model section of ``configs/defaults.yaml``, which every config trains with."""
+    from importlib import resources
+
+    return yaml.safe_load((resources.files("graphmatic_pl") / "configs" / "defaults.yaml").read_text())["model"]
+
+
+def configured_module(**model_args: Any) -> Any:
+    """A ``GraphMaticModule`` as ``fit`` builds it: :func:`default_model_config`, ``model_args`` over it
+    (``optimizer_fused`` sets the optimizer's ``fused``), parsed and instantiated by jsonargparse."""
+    from jsonargparse import ArgumentParser
+
+    from graphmatic_pl.models.module import GraphMaticModule
+
+    fused = model_args.pop("optimizer_fused", None)
+    config = {**default_model_config(), **model_args}
+    if fused is not None:
+        optimizer = config["optimizer"]
+        config["optimizer"] = {**optimizer, "init_args": {**optimizer.get("init_args", {}), "fused": fused}}
+    parser = ArgumentParser(exit_on_error=False)
+    parser.add_class_arguments(GraphMaticModule, "model")
+    return parser.instantiate(parser.parse_object({"model": config})).model
+
+
+class ConfiguredStep(_common.TrainStep):
+    """``_common.TrainStep`` with the optimizer and schedule of the module's own ``configure_optimizers``.
+
+    Args:
+        module: the model.
+        steps_per_epoch: optimizer steps of one epoch, for the one-cycle's length (its rate does not change the
+            cost of a step).
+        autocast: as ``TrainStep``'s.
+    """
+
+    def __init__(self, module: Any, steps_per_epoch: int, autocast: bool = False) -> None:
+        self.module = module.train()
+        self.autocast = autocast
+        configured = module.configure_optimizers(steps_per_epoch=steps_per_epoch)
+        self.optimizer = configured["optimizer"]
+        self.scheduler = configured["lr_scheduler"]["scheduler"]
+
+
 def child(spec: dict[str, Any]) -> dict[str, Any]:
     from torch.utils.flop_counter import FlopCounterMode
 
     from graphmatic_pl.data.graphs import ManipulatorGraphs, fast_loader
     from graphmatic_pl.models.kernels import keep_freed_memory
-    from graphmatic_pl.models.module import GraphMaticModule
 
     torch.set_num_threads(spec["threads"])
     model = _parse(spec["model"])
     settings = spec["settings"]
-    if settings is None:  # the package's defaults
-        default = GraphMaticModule()
-        defaults = default.hparams
+    if settings is None:  # what the configs train with
+        default = configured_module()
         # "auto" precision resolved as training on this CPU resolves it
-        settings = {"path": "uniform", "gemm": defaults.gemm,
+        settings = {"path": "uniform", "gemm": default.hparams.gemm,
                     "message_precision": default.set_message_precision(torch.device("cpu")),
-                    "compile": defaults.compile, "fused": True, "keep_memory": True, "autocast": False}
+                    "compile": default.hparams.compile,
+                    "fused": bool(default_model_config()["optimizer"]["init_args"].get("fused")),
+                    "keep_memory": True, "autocast": False}
     if settings["keep_memory"]:
         keep_freed_memory()
     dataset = ManipulatorGraphs(spec["folder"], "train", mode=model["mode"], connectivity=model["connectivity"])
     torch.manual_seed(spec["seed"])
 
-    def make_module(compile: bool) -> GraphMaticModule:
-        torch.manual_seed(spec["seed"])
-        return GraphMaticModule(node_channels=dataset.num_node_features, edge_channels=dataset.num_edge_features,
-                                hidden_layers=model["layers"], hidden_units=model["units"],
-                                gemm=settings["gemm"], message_precision=settings["message_precision"],
-                                compile=compile)
-
     loader = fast_loader(dataset, batch_size=spec["batch_size"], shuffle=True, seed=spec["seed"], drop_last=True)
+
+    def make_step(compile: bool) -> ConfiguredStep:
+        torch.manual_seed(spec["seed"])
+        module = configured_module(node_channels=dataset.num_node_features, edge_channels=dataset.num_edge_features,
+                                   hidden_layers=model["layers"], hidden_units=model["units"], gemm=settings["gemm"],
+                                   message_precision=settings["message_precision"], compile=compile,
+                                   optimizer_fused=settings["fused"])
+        return ConfiguredStep(module, steps_per_epoch=len(loader), autocast=settings["autocast"])
 
     def batches():
         epoch = 0
@@ -127,12 +175,11 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
             epoch += 1
 
     source = batches()
-    flops_step = _common.TrainStep(make_module(False), fused=settings["fused"], autocast=settings["autocast"])
+    flops_step = make_step(False)
     with FlopCounterMode(display=False) as counter:
         flops_step(next(source))
     flops = counter.get_total_flops()
-    step = _common.TrainStep(make_module(settings["compile"]), fused=settings["fused"],
-                             autocast=settings["autocast"])
+    step = make_step(settings["compile"])
     start = time.perf_counter()
     for _ in range(spec["warmup"]):
         step(next(source))

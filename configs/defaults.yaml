@@ -1,10 +1,20 @@
 # Read first by every subcommand (fit, validate, test, predict); a config or the command line overrides it.
 seed_everything: 0
 model:
-  # One-cycle over 200 epochs, then training ends: the best of the schedules compared in docs/training.md.
+  # AdamW at the paper's "max. learning rate 0.002" (model.max_lr is the rate of whichever optimizer runs),
+  # one-cycle over 200 epochs, then training ends: the best of the schedules compared in docs/training.md.
   # The paper's literal reading (one-cycle over all 1000 epochs): add --config paper-schedule.yaml.
-  lr_schedule: one_cycle
+  max_lr: 0.002
   schedule_epochs: 200
+  optimizer:
+    class_path: torch.optim.AdamW
+    init_args:
+      weight_decay: 0.01
+      fused: true   # one kernel per parameter (torch 2.13: CPU, CUDA, MPS, XPU); false on other accelerators
+  lr_scheduler:
+    class_path: graphmatic_pl.models.module.OneCycleThenHold
+    init_args:
+      pct_start: 0.3   # 30 % of the horizon rising from max_lr / 25 to max_lr
 trainer:
   max_epochs: 1000
   accelerator: auto

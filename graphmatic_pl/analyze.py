@@ -6,8 +6,9 @@ Section V-C does:
 * ``worst_position_hist.png`` / ``worst_orientation_hist.png``: histograms of the position errors of the
   5 % samples with the largest position error, and of the orientation errors (the paper's Euler measure,
   with the geodesic angle of the same samples beside it) of the 5 % with the largest orientation error;
-* ``worst_positions.png``: the target positions of those samples (every ``--every``-th, 100 as in the
-  paper), in 3-D and projected on the x-z plane;
+* ``worst_positions.png``: the target positions of those samples, in 3-D and projected on the x-z plane;
+  all of them by default (the paper drew every 100th "to avoid visual clutter", which leaves 20 points of a
+  1,000-sample worst share and hides the structure its figures show; ``--every 100`` draws the paper's);
 * for 3 DOF, ``worst_orientation_theta23.png``: theta_2 against theta_3 (targets, degrees) of the 5 % worst
   orientation errors, with the lines theta_2 + theta_3 = n pi, where the paper found them;
 * ``euler_vs_geodesic.png``: the Euler and the geodesic error of every sample against theta_2 + theta_3
@@ -67,7 +68,7 @@ def _read(folder: Path):
     return frame
 
 
-def analyze(folder: Path, every: int = 100, share: float = 0.05, tensorboard: bool = True) -> dict[str, Any]:
+def analyze(folder: Path, every: int = 1, share: float = 0.05, tensorboard: bool = True) -> dict[str, Any]:
     """Draw the figures of the module docstring for the run folder ``folder``; returns their numbers."""
     import matplotlib
 
@@ -111,15 +112,18 @@ def analyze(folder: Path, every: int = 100, share: float = 0.05, tensorboard: bo
                                 (worst_orn, "largest orientation errors", "#4c72b0")):
         picked = np.sort(index)[::every]
         xyz = frame[["x", "y", "z"]].to_numpy()[picked] * 100
-        ax3.scatter(xyz[:, 0], xyz[:, 1], xyz[:, 2], s=4, color=color, label=label)
-        ax2.scatter(xyz[:, 0], xyz[:, 2], s=4, color=color, label=label)
+        size, alpha = (4, 1.0) if len(picked) <= 2000 else (1, 0.3)  # thousands of points: small and translucent
+        ax3.scatter(xyz[:, 0], xyz[:, 1], xyz[:, 2], s=size, alpha=alpha, color=color, label=label, linewidths=0)
+        ax2.scatter(xyz[:, 0], xyz[:, 2], s=size, alpha=alpha, color=color, label=label, linewidths=0)
+        summary.setdefault("worst_positions_plotted", {})[label] = int(len(picked))
     ax3.set_xlabel("x (cm)")
     ax3.set_ylabel("y (cm)")
     ax3.set_zlabel("z (cm)")
     ax2.set_xlabel("x (cm)")
     ax2.set_ylabel("z (cm)")
     ax2.legend(fontsize=7)
-    fig.suptitle(f"target positions of the {100 * share:g} % worst samples (every {every}th)")
+    shown = "all" if every == 1 else f"every {every}th"
+    fig.suptitle(f"target positions of the {100 * share:g} % worst samples ({shown})")
     figures["worst_positions"] = fig
 
     theta = np.degrees(np.stack([frame[f"theta_true_{i}"].to_numpy() for i in range(1, dof + 1)], axis=1))

@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> None:
           "| position error validation (cm) | extrapolation (cm) | fit time (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for variant, design, r in rows:
-        print(f"| {variant.upper()} | `{design}` | {r['epochs']} | {r['best_early_stop_loss']:.5f} "
+        print(f"| {variant.upper()} | `{design}` | {r['epochs_run']} | {r['best_early_stop_loss']:.5f} "
               f"| {r['validation']['r2']:.4f} | {r['extrapolation']['r2']:.4f} "
               f"| {r['validation']['pos_err_cm_mean']:.2f} | {r['extrapolation']['pos_err_cm_mean']:.2f} "
               f"| {r['fit_seconds']:.0f} |")

@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> None:
     for variant, precision, r in rows:
         v = r["validation"]
         print(f"| {variant.upper()} | {'float32' if precision == '32' else 'bfloat16'} "
-              f"| {r['best_early_stop_loss']:.5f} | {r['epochs']} | {r['fit_seconds']:.0f} | {v['r2']:.5f} "
+              f"| {r['best_early_stop_loss']:.5f} | {r['epochs_run']} | {r['fit_seconds']:.0f} | {v['r2']:.5f} "
               f"| {v['pos_err_cm_mean']:.2f} | {v['geo_err_deg_mean']:.2f} |")
 
 

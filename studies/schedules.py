@@ -48,13 +48,13 @@ def main(argv: list[str] | None = None) -> None:
                          *SCHEDULES[schedule]]
             result = fit_and_test("schedules", f"{variant}-{schedule}", variant, overrides, ("validation",))
             rows.append((variant, schedule, result))
-            print(f"{variant} {schedule}: {result['epochs']} epochs, loss {result['best_early_stop_loss']:.5f}",
+            print(f"{variant} {schedule}: {result['epochs_run']} epochs, loss {result['best_early_stop_loss']:.5f}",
                   file=sys.stderr, flush=True)
     print("| variant | schedule | best early-stop loss (rad²) | epochs run | fit time (s) | R² validation "
           "| position error validation (cm) |")
     print("|---|---|---|---|---|---|---|")
     for variant, schedule, r in rows:
-        print(f"| {variant.upper()} | `{schedule}` | {r['best_early_stop_loss']:.5f} | {r['epochs']} "
+        print(f"| {variant.upper()} | `{schedule}` | {r['best_early_stop_loss']:.5f} | {r['epochs_run']} "
               f"| {r['fit_seconds']:.0f} | {r['validation']['r2']:.4f} | {r['validation']['pos_err_cm_mean']:.2f} |")
 
 

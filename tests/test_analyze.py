@@ -48,6 +48,9 @@ def test_figures_and_their_numbers(run_folder):
                  "euler_vs_geodesic"):
         assert (run_folder / f"{name}.png").stat().st_size > 1000
     assert json.loads((run_folder / "analysis.json").read_text())["samples"] == 2000
+    # Every one of the 5 % worst (100 of 2000) is drawn, not every 100th (which would leave one point).
+    assert set(summary["worst_positions_plotted"].values()) == {100}
+    assert set(analyze(run_folder, every=100)["worst_positions_plotted"].values()) == {1}
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = list(run_folder.glob("events.out.tfevents.*"))

@@ -9,7 +9,7 @@ import pytest
 import torch
 import yaml
 
-from graphmatic_pl.cli.trainer import bundled_configs
+from graphmatic_pl.config_files import bundled_configs
 from graphmatic_pl.data.graphs import ManipulatorGraphs
 from graphmatic_pl.models.module import GraphMaticModule
 from graphmatic_pl.paper import table1, table2

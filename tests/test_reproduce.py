@@ -1,4 +1,4 @@
-"""``reproduce`` on a tiny scale: a row is fitted, tested on three splits, reported, and resumed on rerun."""
+"""``reproduce`` on a tiny scale: a row is fitted, tested on three splits, recorded, reported, and resumed on rerun."""
 
 from __future__ import annotations
 
@@ -10,18 +10,21 @@ import time
 
 import pytest
 import torch
+import yaml
 
-from graphmatic_pl import reproduce
 from graphmatic_pl.cli import main
+from graphmatic_pl.experiments import grid, runner
 
 
 @pytest.fixture()
 def tiny_scale(monkeypatch, tmp_path):
-    tiny = [f"--data.root={tmp_path / 'data'}", "--data.samples_per_config=300", "--data.configs=3",
-            "--data.validation_samples=60", "--data.validation_configs=2", "--data.batch_size=128",
-            "--trainer.max_epochs=2", "--trainer.enable_model_summary=false"]
-    monkeypatch.setitem(reproduce.SCALES, "tiny", {"about": "a test scale", "dof3": tiny, "dof5": tiny,
-                                                   "dof6": tiny})
+    overlay = tmp_path / "tiny.yaml"
+    overlay.write_text(yaml.safe_dump({
+        "data": {"root": str(tmp_path / "data"), "samples_per_config": 300, "configs": 3, "validation_samples": 60,
+                 "validation_configs": 2, "batch_size": 128},
+        "trainer": {"max_epochs": 2, "enable_model_summary": False, "enable_progress_bar": False}}))
+    monkeypatch.setitem(grid.SCALES, "tiny", {"about": "a test scale", "overlays": {
+        "dof3": str(overlay), "dof5": str(overlay), "dof6": str(overlay)}})
     return tmp_path
 
 
@@ -32,26 +35,35 @@ def run(args, capsys):
     return info.value.code, out
 
 
-def test_a_row_is_fitted_tested_reported_and_not_run_again(tiny_scale, capsys):
+def paths(tmp):
+    return ["--runs", str(tmp / "runs"), "--records", str(tmp / "records"), "--results", str(tmp / "r.md")]
+
+
+def test_a_row_is_fitted_tested_recorded_reported_and_not_run_again(tiny_scale, capsys):
     tmp = tiny_scale
-    args = ["--scale", "tiny", "--only", "rg-n-3-2-32", "--runs", str(tmp / "runs"), "--results", str(tmp / "r.md")]
+    args = ["--scale", "tiny", "--only", "rg-n-3-2-32", *paths(tmp)]
     code, out = run(args, capsys)
     assert code == 0, out.err
     folder = tmp / "runs" / "tiny" / "rg-n-3-2-32"
-    record = json.loads((folder / "row.json").read_text())
-    assert record["epochs"] == 2 and set(record["splits"]) == {"early_stop", "validation", "extrapolation"}
+    record = json.loads((tmp / "records" / "tiny" / "rg-n-3-2-32.json").read_text())  # the committed record
+    assert record["provenance"] == "measured" and record["configs"][0] == "configs/rg-n-3-2-32.yaml"
+    fit = record["fit"]
+    assert fit["epochs_run"] == 2 and fit["early_stopped"] is False and fit["best_epoch"] in (0, 1)
+    assert fit["seconds_how"].startswith("measured") and record["environment"]["torch"] == torch.__version__
+    assert set(record["splits"]) == {"early_stop", "validation", "extrapolation"}
     for split in record["splits"]:
         assert (folder / f"test_{split}" / "predictions.parquet").is_file()
         metrics = json.loads((folder / f"test_{split}" / "metrics.json").read_text())[split]
         assert record["splits"][split]["r2"] == metrics["r2"]
+        assert record["splits"][split]["pos_err_reach_pct_mean"] == metrics["pos_err_reach_pct_mean"]
     report = (tmp / "r.md").read_text()
     assert "| RG-N-3-2-32 |" in report and "0.9997" in report  # our row beside the paper's R²
     assert "reproduce --scale tiny --only RG-N-3-2-32" in report
     t = record["splits"]["extrapolation"]
     beats = int(t["pos_err_cm_mean"] < t["baseline_pos_err_cm_mean"])
     assert (f"| RG, 3 DOF | 1 | {t['r2']:.4f} | 0.9997 | {t['loss'] / t['baseline_loss']:.3f} "
-            f"| {0.0008 / t['baseline_loss']:.3f} | {t['pos_err_cm_mean']:.1f} | 0.9 "
-            f"| {t['baseline_pos_err_cm_mean']:.1f} | {beats} of 1 |") in report
+            f"| {0.0008 / t['baseline_loss']:.3f} | {t['pos_err_reach_pct_mean']:.1f} | {0.9 / 1.16:.1f} "
+            f"| {t['baseline_pos_err_reach_pct_mean']:.1f} | {beats} of 1 |") in report
     # RG-N-3-2-32 is one of the rows whose worst-sample figures the report shows.
     assert (tmp / "figures" / "tiny" / "rg-n-3-2-32" / "worst_orientation_theta23.png").is_file()
     assert "![worst_orientation_theta23](figures/tiny/rg-n-3-2-32/worst_orientation_theta23.png)" in report
@@ -60,16 +72,41 @@ def test_a_row_is_fitted_tested_reported_and_not_run_again(tiny_scale, capsys):
     assert code == 0 and (folder / "log.txt").read_text() == log
 
 
+def test_only_replaces_that_rows_record_and_the_report_is_built_from_the_records(tiny_scale, capsys):
+    tmp = tiny_scale
+    other = tmp / "records" / "tiny" / "de-n-3-2-22.json"
+    other.parent.mkdir(parents=True)
+    fake = {"row": "DE-N-3-2-22", "scale": "tiny", "provenance": "carried over from a test", "command": "c",
+            "configs": [], "overrides": [], "fit": {"seconds": 60.0, "seconds_how": "typed in a test",
+                                                     "epochs_run": 7, "early_stopped": True, "best_epoch": 3},
+            "splits": {s: {"loss": 0.5, "r2": 0.25, "baseline_loss": 1.0, "pos_err_cm_mean": 2.0,
+                           "pos_err_cm_std": 1.0, "baseline_pos_err_cm_mean": 3.0} for s in grid.SPLITS}}
+    other.write_text(json.dumps(fake))
+    code, out = run(["--scale", "tiny", "--only", "RG-N-3-2-32", *paths(tmp)], capsys)
+    assert code == 0, out.err
+    assert json.loads(other.read_text()) == fake  # untouched
+    report = (tmp / "r.md").read_text()
+    assert "| DE-N-3-2-22 † |" in report and "| RG-N-3-2-32 |" in report
+    assert "| 7 | early stopping | 3 | 1.0 min ‡ |" in report and "- ‡ typed in a test" in report
+    # Without runs: the report is rebuilt from the records alone, to the same text.
+    import shutil
+
+    shutil.rmtree(tmp / "runs")
+    (tmp / "r.md").unlink()
+    code, out = run(["--scale", "tiny", "--report-only", *paths(tmp)], capsys)
+    assert code == 0 and (tmp / "r.md").read_text() == report
+
+
 def test_a_rerun_resumes_a_killed_fit_and_runs_missing_tests(tiny_scale, capsys, monkeypatch):
     tmp = tiny_scale
-    slow = [a for a in reproduce.SCALES["tiny"]["dof3"] if "samples_per_config" not in a and "batch_size" not in a
-            and "max_epochs" not in a] + ["--data.samples_per_config=1500", "--data.batch_size=32",
-                                          "--trainer.max_epochs=3"]
-    monkeypatch.setitem(reproduce.SCALES, "tiny", {"about": "a test scale", "dof3": slow})
-    args = ["--scale", "tiny", "--only", "DE-F-3-2-22", "--runs", str(tmp / "runs"), "--results", str(tmp / "r.md")]
+    overlay = yaml.safe_load((tmp / "tiny.yaml").read_text())
+    overlay["data"].update(samples_per_config=1500, batch_size=32)
+    overlay["trainer"]["max_epochs"] = 3
+    (tmp / "tiny.yaml").write_text(yaml.safe_dump(overlay))
+    args = ["--scale", "tiny", "--only", "DE-F-3-2-22", *paths(tmp)]
     folder = tmp / "runs" / "tiny" / "de-f-3-2-22"
     last = folder / "version_0" / "checkpoints" / "last.ckpt"
-    original = reproduce._run
+    original = runner._run
 
     def killed_during_the_fit(run_args, log):  # kill -9 the fit, then the whole command, at its first checkpoint
         if run_args[0] != "fit":
@@ -83,23 +120,26 @@ def test_a_rerun_resumes_a_killed_fit_and_runs_missing_tests(tiny_scale, capsys,
         child.wait()
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(reproduce, "_run", killed_during_the_fit)
+    monkeypatch.setattr(runner, "_run", killed_during_the_fit)
     with pytest.raises(KeyboardInterrupt):
-        reproduce.reproduce_main(args)
+        main(["reproduce", *args])
     assert torch.load(last, weights_only=False)["epoch"] < 2  # killed during training
-    monkeypatch.setattr(reproduce, "_run", original)
+    monkeypatch.setattr(runner, "_run", original)
     code, out = run(args, capsys)
     assert code == 0, out.err
     assert "resuming the fit" in out.out
-    record = json.loads((folder / "row.json").read_text())
-    assert record["resumed"] and record["epochs"] == 3 and set(record["splits"]) == set(reproduce.SPLITS)
-    assert record["fit_seconds"] > record["fit_seconds_before_resume"] > 0
+    record = json.loads((folder / "record.json").read_text())
+    fit = record["fit"]
+    assert [a["ended"] for a in fit["attempts"]] == ["killed", "finished"] and fit["attempts"][1]["resumed_from_checkpoint"]
+    assert fit["epochs_run"] == 3 and set(record["splits"]) == set(grid.SPLITS)
+    assert fit["seconds"] == pytest.approx(sum(a["seconds"] for a in fit["attempts"])) and fit["attempts"][0]["seconds"] > 0
+    assert "sum of 2 attempts" in fit["seconds_how"]
     assert not (folder / "version_1").exists()
     # A test that is missing (removed here) is run again, and only it.
     del record["splits"]["validation"]
-    (folder / "row.json").write_text(json.dumps(record))
+    (folder / "record.json").write_text(json.dumps(record))
     code, out = run(args, capsys)
-    assert code == 0 and "validation" in json.loads((folder / "row.json").read_text())["splits"]
+    assert code == 0 and "validation" in json.loads((folder / "record.json").read_text())["splits"]
     log = (folder / "log.txt").read_text()
     assert log.count("$ python -m graphmatic_pl fit") == 1 and log.count("$ python -m graphmatic_pl test") == 4
 

@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import torch
 from lightning.pytorch.cli import ArgsType, LightningCLI
 
+from graphmatic_pl.config_files import DEFAULTS, bundled_config, config_folder
 from graphmatic_pl.data.datamodule import GraphMaticDataModule
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.module import GraphMaticModule
@@ -39,39 +39,14 @@ from graphmatic_pl.run_folder import (
     why_most_recent,
 )
 
-__all__ = ["GraphMaticCLI", "cli_main", "main", "bundled_config", "bundled_configs", "run_name"]
+__all__ = ["GraphMaticCLI", "cli_main", "main", "run_name"]
 
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
 _EVALUATE = ("validate", "test", "predict")
-_DEFAULTS = "defaults.yaml"
 #: Where runs go unless the command line says otherwise (``trainer.logger.init_args.save_dir`` of defaults.yaml).
 RUNS = "runs"
 _SAVE_DIR = "--trainer.logger.init_args.save_dir"
 _NAMED = ("best", "last", "hpc", "registry")  # the ckpt_path names Lightning resolves itself
-
-
-def _config_folder() -> Path:
-    """The bundled ``configs/`` folder: the repository's in a source checkout, else the installed copy."""
-    return Path(str(resources.files("graphmatic_pl") / "configs"))
-
-
-def bundled_configs() -> list[str]:
-    return sorted(p.name for p in _config_folder().glob("*.yaml") if p.name != _DEFAULTS)
-
-
-def bundled_config(name: str) -> Path:
-    """Resolve ``--config`` values: an existing path stays, a bare name is looked up in ``configs/``."""
-    path = Path(name)
-    if path.is_file():
-        return path
-    if path.parent == Path("."):
-        for candidate in (name, f"{name}.yaml"):
-            found = _config_folder() / candidate
-            if found.is_file():
-                return found
-        raise UserInputError(f"unknown config '{name}': expected a YAML file or one of the bundled configs "
-                             f"({', '.join(c[:-5] for c in bundled_configs())})")
-    raise UserInputError(f"config file '{name}' does not exist")
 
 
 def _describe(ckpt: Path, run: Path) -> str:
@@ -357,7 +332,7 @@ def cli_main(args: ArgsType = None) -> GraphMaticCLI:
         sys.argv = [sys.argv[0], *_rewrite(sys.argv[1:])]
     else:
         args = _rewrite(args)
-    defaults = [str(_config_folder() / _DEFAULTS)]
+    defaults = [str(config_folder() / DEFAULTS)]
     # exit_on_error=False: parse errors are raised, and printed by graphmatic_pl.cli as one line.
     parser_kwargs: dict[str, Any] = {cmd: {"default_config_files": defaults, "exit_on_error": False}
                                      for cmd in SUBCOMMANDS}

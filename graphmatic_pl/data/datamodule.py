@@ -155,6 +155,13 @@ class GraphMaticDataModule(L.LightningDataModule):
         the DE baselines are fitted on (see :class:`graphmatic_pl.metrics.PoseMetrics`)."""
         return self._graphs["train"].store["theta"][self._indices["train"]]
 
+    def split_samples(self, split: str) -> dict[str, torch.Tensor]:
+        """The stored per-sample tensors of a split (after :meth:`setup`): ``theta`` (S, n) radians, ``pose``
+        (S, 10), ``config_id`` (S,) and, in RG mode, ``theta_ref`` (S, n) radians."""
+        store, index = self._graphs[split].store, self._indices[split]
+        keys = ("theta", "pose", "config_id", "theta_ref") if self.hparams.mode == "rg" else ("theta", "pose", "config_id")
+        return {k: store[k][index] for k in keys}
+
     def graphs(self, split: str) -> ManipulatorGraphs:
         """The stored graphs a split is drawn from (``early_stop`` draws from ``train``)."""
         return self._graphs[split]

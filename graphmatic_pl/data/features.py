@@ -211,7 +211,7 @@ def node_features(pose: Tensor, theta_off: Tensor, theta_ref: Tensor | None = No
     """
     size, n = theta_off.shape
     k = 3 + ORIENTATIONS[orientation]
-    x = torch.empty(size, n, k + 1 + (theta_ref is not None), dtype=pose.dtype)
+    x = torch.empty(size, n, k + 1 + (theta_ref is not None), dtype=pose.dtype, device=pose.device)
     x[:, :, :3] = pose[:, None, :3]
     x[:, :, 3:k] = orientation_features(pose, orientation)[:, None, :]
     x[:, :, k] = theta_off
@@ -224,13 +224,15 @@ def batch_topology(template: Tensor, num_nodes: int, size: int) -> tuple[Tensor,
     """``edge_index`` (2, B E), ``batch`` (B n,) and ``ptr`` (B + 1,) of ``size`` graphs of one topology.
 
     Args:
-        template: (2, E) edges of one graph (see :func:`edge_template`).
+        template: (2, E) edges of one graph (see :func:`edge_template`); the results are on its device.
         num_nodes: n, the nodes of one graph.
         size: B, the number of graphs.
     """
-    offsets = torch.arange(size) * num_nodes
+    device = template.device
+    offsets = torch.arange(size, device=device) * num_nodes
     edge_index = (template[:, None, :] + offsets[None, :, None]).reshape(2, -1)
-    return edge_index, torch.arange(size).repeat_interleave(num_nodes), torch.arange(size + 1) * num_nodes
+    return (edge_index, torch.arange(size, device=device).repeat_interleave(num_nodes),
+            torch.arange(size + 1, device=device) * num_nodes)
 
 
 def uniform_batch(x: Tensor, edge_attr: Tensor, template: Tensor, *, mode: Mode, pose: Tensor, sample: Tensor,
@@ -265,7 +267,7 @@ def uniform_batch(x: Tensor, edge_attr: Tensor, template: Tensor, *, mode: Mode,
     if y is not None:
         attrs["y"] = y.reshape(-1)
     if mode == "rg":
-        attrs["theta_ref"] = nodes[:, -1]
+        attrs["theta_ref"] = nodes.select(1, -1)  # a view: no copy
     # type.__call__ = DataBatch(...) without the metaclass's per-call class lookup (see _compat.DataBatch).
     batch = type.__call__(DataBatch, **attrs, config_id=config_id, pose=pose, sample=sample, batch=batch_vector,
                           ptr=ptr, edge_template=template)
@@ -273,7 +275,8 @@ def uniform_batch(x: Tensor, edge_attr: Tensor, template: Tensor, *, mode: Mode,
     return batch
 
 
-def _dh_rows(dh: DHTable | Mapping[str, Tensor | np.ndarray], size: int) -> tuple[dict[str, Tensor], bool]:
+def _dh_rows(dh: DHTable | Mapping[str, Tensor | np.ndarray], size: int,
+             device: torch.device) -> tuple[dict[str, Tensor], bool]:
     """The D-H parameters as float64 tensors, each (n,) when all are shared, else (B, n); and whether shared."""
     if isinstance(dh, DHTable):
         values = {k: getattr(dh, k) for k in DH_FIELDS}
@@ -281,7 +284,7 @@ def _dh_rows(dh: DHTable | Mapping[str, Tensor | np.ndarray], size: int) -> tupl
         values = {k: dh[k] for k in DH_FIELDS}
     else:
         raise ValueError(f"dh: expected a DHTable or a mapping with keys {', '.join(DH_FIELDS)}")
-    rows = {k: torch.as_tensor(v, dtype=torch.float64) for k, v in values.items()}
+    rows = {k: torch.as_tensor(v, dtype=torch.float64, device=device) for k, v in values.items()}
     n = rows["a"].shape[-1] if rows["a"].dim() else 0
     for k, v in rows.items():
         if v.shape not in ((n,), (size, n)) or n == 0:
@@ -318,7 +321,7 @@ def graph_batch(
     Args:
         dh: the D-H rows (metres, radians): a :class:`DHTable` of one configuration, or a mapping with
             ``a``, ``d``, ``alpha``, ``theta_off``, each (n,), shared by all poses, or (B, n), one row per
-            pose (for example ``ManipulatorGraphs.chain_tables()`` indexed by configuration).
+            pose (for example ``ManipulatorGraphs.chain_tables()`` indexed by the samples' ``config_row``).
         pose: the B target poses of the end effector in the chain's base frame (metres, radians): (B, 10)
             ``[x, y, z, roll, pitch, yaw, qw, qx, qy, qz]`` as the dataset stores them, (B, 6)
             ``[x, y, z, roll, pitch, yaw]`` or (B, 7) ``[x, y, z, qw, qx, qy, qz]`` (see :func:`stored_pose`).
@@ -337,13 +340,14 @@ def graph_batch(
         sample: (B,) sample ids (default: ``None``, ``0..B-1``).
 
     Returns:
-        A ``Batch`` of B graphs as :func:`uniform_batch` describes; ``pose`` is (B, 10) in the stored
-        layout.
+        A ``Batch`` of B graphs as :func:`uniform_batch` describes, on ``pose``'s device; ``pose`` is (B, 10)
+        in the stored layout.
     """
     check_settings(mode, connectivity, edge_features, orientation)
     pose = stored_pose(torch.as_tensor(pose)).to(torch.float32)
+    device = pose.device
     size = pose.shape[0]
-    rows, shared = _dh_rows(dh, size)
+    rows, shared = _dh_rows(dh, size, device)
     n = rows["a"].shape[-1]
     if (theta_ref is None) != (mode == "de"):
         raise ValueError("theta_ref: expected (B, n) reference angles in 'rg' mode and None in 'de' mode")
@@ -351,14 +355,14 @@ def graph_batch(
     def per_joint(name: str, value: Tensor | None) -> Tensor | None:
         if value is None:
             return None
-        value = torch.as_tensor(value).to(torch.float32)
+        value = torch.as_tensor(value).to(device=device, dtype=torch.float32)
         if value.shape != (size, n):
             raise ValueError(f"{name} of shape {tuple(value.shape)}: expected ({size}, {n}), one row per pose")
         return value
 
     theta_ref, theta = per_joint("theta_ref", theta_ref), per_joint("theta", theta)
-    template = edge_template(n, connectivity)
-    alpha, lengths = (rows["alpha"], link_lengths(rows["a"], rows["d"], length))
+    template = edge_template(n, connectivity).to(device)
+    alpha, lengths = rows["alpha"], link_lengths(rows["a"], rows["d"], length)
     if shared:  # one configuration: its edge features once, repeated
         edge_attr = edge_table(alpha[None], lengths[None], template, edge_features).float().expand(size, -1, -1)
         theta_off = rows["theta_off"].float().expand(size, n)
@@ -366,8 +370,10 @@ def graph_batch(
         edge_attr = edge_table(alpha, lengths, template, edge_features).float()
         theta_off = rows["theta_off"].float()
     x = node_features(pose, theta_off, theta_ref, orientation=orientation)
-    config_id = torch.full((size,), NO_CONFIG) if config_id is None else torch.as_tensor(config_id, dtype=torch.long)
-    sample = torch.arange(size) if sample is None else torch.as_tensor(sample, dtype=torch.long)
+    config_id = (torch.full((size,), NO_CONFIG, device=device) if config_id is None
+                 else torch.as_tensor(config_id, dtype=torch.long, device=device))
+    sample = torch.arange(size, device=device) if sample is None else torch.as_tensor(sample, dtype=torch.long,
+                                                                                      device=device)
     for name, value in (("config_id", config_id), ("sample", sample)):
         if value.shape != (size,):
             raise ValueError(f"{name} of shape {tuple(value.shape)}: expected ({size},), one per pose")

@@ -45,8 +45,10 @@ from graphmatic_pl.data.storage import MANIFEST, POSE_COLUMNS, read_manifest, re
 from graphmatic_pl.errors import UserInputError
 
 __all__ = [
-    "ManipulatorGraphs", "edge_template", "edge_table", "node_feature_count", "orientation_features", "EDGE_FEATURES",
-    "ORIENTATIONS", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader", "graph_batch",
+    "ManipulatorGraphs", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader",
+    # re-exported from graphmatic_pl.data.features
+    "edge_template", "edge_table", "node_feature_count", "orientation_features", "graph_batch", "EDGE_FEATURES",
+    "DEFAULT_EDGE_FEATURES", "ORIENTATIONS",
 ]
 
 #: Which configuration roles of the manifest make up each split of stored graphs.

@@ -2,27 +2,33 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
-from typing import Literal
+from collections.abc import Callable, Iterable
+from typing import Any, Literal, Protocol, get_type_hints
 
 import lightning as L
 import torch
 import torch.nn.functional as F
 from lightning.pytorch.trainer.states import TrainerFn
 from torch import Tensor
+from torch.optim import Optimizer
+from torch.optim.lr_scheduler import LRScheduler, OneCycleLR, ReduceLROnPlateau
 from torch_geometric.data import Batch
 from torchmetrics.regression import R2Score
 
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
 
-__all__ = ["GraphMaticModule", "cpu_has_native_bf16"]
+__all__ = ["GraphMaticModule", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory", "adamw", "one_cycle",
+           "cpu_has_native_bf16"]
 
 
-#: Learning-rate schedules by name (``docs/training.md`` compares them).
-LR_SCHEDULES = ("one_cycle", "constant", "plateau")
 #: Values of ``model.message_precision``.
 MESSAGE_PRECISIONS = ("auto", "32", "bf16")
+#: What a ``ReduceLROnPlateau`` watches unless it names its own ``monitor``: the loss of the early-stop split.
+PLATEAU_MONITOR = "early_stop/loss"
 
 
 def cpu_has_native_bf16() -> bool:
@@ -32,12 +38,53 @@ def cpu_has_native_bf16() -> bool:
                 and (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()))
 
 
-class _OneCycleThenHold(torch.optim.lr_scheduler.OneCycleLR):
-    """``OneCycleLR`` that holds its final rate once its ``total_steps`` are done, instead of raising.
+class OptimizerFactory(Protocol):
+    """``model.optimizer``: builds the optimizer of the module's parameters at the rate ``lr`` (``model.max_lr``).
 
-    The module ends training at the horizon (``schedule_epochs``); the hold covers the steps Lightning
-    still takes after that decision (the rest of the epoch under ``max_steps``, a validation-only resume).
+    LightningCLI's ``OptimizerCallable`` (``Callable[[Iterable], Optimizer]``) with the rate left to the module: an
+    optimizer class given in YAML (``class_path`` and ``init_args``) is parsed without its ``lr``, so
+    ``model.max_lr`` is the one place the rate is set, whichever optimizer runs.
     """
+
+    def __call__(self, params: Iterable, /, *, lr: float) -> Optimizer: ...
+
+
+class LRSchedulerFactory(Protocol):
+    """``model.lr_scheduler``: builds the schedule of an optimizer.
+
+    LightningCLI's ``LRSchedulerCallable`` (``Callable[[Optimizer], LRScheduler]``), except that a one-cycle schedule
+    (a ``OneCycleLR``) is also given its length, ``total_steps``, by the module (:meth:`GraphMaticModule.horizon_epochs`
+    epochs of steps); it is parsed without ``total_steps``.
+    """
+
+    def __call__(self, optimizer: Optimizer, /, *, total_steps: int = ...) -> LRScheduler: ...
+
+
+class OneCycleThenHold(OneCycleLR):
+    """torch's ``OneCycleLR`` peaking at the optimizer's own rate, holding its final rate once its ``total_steps`` are
+    done instead of raising.
+
+    The peak is each parameter group's ``lr`` when the schedule is built (``model.max_lr``). The module ends training
+    at the horizon (``model.schedule_epochs``); the hold covers the steps Lightning still takes after that decision
+    (the rest of the epoch under ``max_steps``, a validation-only resume).
+
+    Args:
+        optimizer: the optimizer, at its peak rate.
+        total_steps: the length of the schedule in optimizer steps (filled in by
+            :meth:`GraphMaticModule.configure_optimizers`).
+        pct_start, anneal_strategy, cycle_momentum, base_momentum, max_momentum, div_factor, final_div_factor,
+            three_phase, last_epoch: as ``OneCycleLR``'s (defaults: torch's; 30 % of the steps rising from
+            ``lr / 25``, then falling to ``lr / 25 / 1e4``).
+    """
+
+    def __init__(self, optimizer: Optimizer, total_steps: int, pct_start: float = 0.3,
+                 anneal_strategy: Literal["cos", "linear"] = "cos", cycle_momentum: bool = True,
+                 base_momentum: float = 0.85, max_momentum: float = 0.95, div_factor: float = 25.0,
+                 final_div_factor: float = 1e4, three_phase: bool = False, last_epoch: int = -1) -> None:
+        super().__init__(optimizer, max_lr=[group["lr"] for group in optimizer.param_groups], total_steps=total_steps,
+                         pct_start=pct_start, anneal_strategy=anneal_strategy, cycle_momentum=cycle_momentum,
+                         base_momentum=base_momentum, max_momentum=max_momentum, div_factor=div_factor,
+                         final_div_factor=final_div_factor, three_phase=three_phase, last_epoch=last_epoch)
 
     def step(self, epoch: int | None = None) -> None:
         # The last phase ends at step total_steps - 1; torch extrapolates its cosine beyond, then raises.
@@ -45,8 +92,40 @@ class _OneCycleThenHold(torch.optim.lr_scheduler.OneCycleLR):
             super().step()
 
 
+# The plain-Python defaults are functions, not classes: jsonargparse 4.54 refuses a config's class_path for a
+# callable whose default is a class once defaults.yaml is read as a default config file.
+
+def adamw(params: Iterable, *, lr: float) -> torch.optim.AdamW:
+    """The plain-Python default of ``model.optimizer``: torch's ``AdamW`` at ``lr``, otherwise at torch's defaults
+    (weight decay 0.01); ``configs/defaults.yaml`` gives the same, fused."""
+    return torch.optim.AdamW(params, lr=lr)
+
+
+def one_cycle(optimizer: Optimizer, *, total_steps: int) -> OneCycleThenHold:
+    """The plain-Python default of ``model.lr_scheduler``: :class:`OneCycleThenHold` at torch's defaults."""
+    return OneCycleThenHold(optimizer, total_steps)
+
+
+def _builds(factory: Callable | None, kind: type) -> bool:
+    """Whether ``factory`` builds a ``kind``: a subclass of it, a function annotated to return one, or a
+    ``functools.partial`` of either.
+
+    jsonargparse (4.54) makes of a ``class_path`` with ``init_args`` given for a callable type a
+    ``partial(<caller>, <instantiator>, <class>, **init_args)``: the first class among the partial's function and
+    arguments is what it builds (``tests/models/test_module.py`` checks it on a parsed config).
+    """
+    while isinstance(factory, functools.partial):
+        classes = [a for a in (factory.func, *factory.args) if inspect.isclass(a)]
+        if classes:
+            return issubclass(classes[0], kind)
+        factory = factory.func
+    if inspect.isfunction(factory):
+        factory = get_type_hints(factory).get("return")
+    return inspect.isclass(factory) and issubclass(factory, kind)
+
+
 class GraphMaticModule(L.LightningModule):
-    """GraphMatic inverse kinematics: MSE on theta, AdamW at a peak rate of ``max_lr``, and a schedule.
+    """GraphMatic inverse kinematics: MSE on theta, an optimizer at the rate ``max_lr``, and a schedule.
 
     Args:
         node_channels: node feature size; linked from the data (7 for DE, 8 for RG).
@@ -54,16 +133,19 @@ class GraphMaticModule(L.LightningModule):
         hidden_layers: hidden layers ``l`` of phi_e and phi_v (paper: 2 for 3 DOF, 4 for 5-6 DOF).
         hidden_units: units ``n`` per hidden layer (paper: 22, 32, 42; 35).
         message_size: size of the message vector m_ij (paper: 6).
-        max_lr: the peak (``one_cycle``), constant (``constant``) or initial (``plateau``) learning rate
-            (paper: "max. learning rate 0.002").
-        weight_decay: AdamW weight decay (default: 0.01, torch's default).
-        lr_schedule: ``one_cycle`` (torch's ``OneCycleLR``, stepped every batch), ``constant`` or
-            ``plateau`` (``ReduceLROnPlateau`` on the early-stop loss) (default: ``one_cycle``).
-        schedule_epochs: the one-cycle horizon in epochs; training ends with it, as it does at
-            ``trainer.max_epochs`` (default: ``None``, ``trainer.max_epochs``).
-        pct_start: fraction of the one-cycle horizon spent raising the rate (default: 0.3, torch's default).
-        plateau_factor, plateau_patience: ``ReduceLROnPlateau``'s ``factor`` and ``patience`` (epochs)
-            (default: 0.5 and 3).
+        max_lr: the learning rate the optimizer is built with: the peak of a one-cycle schedule, the rate itself
+            without a schedule, the initial rate of ``ReduceLROnPlateau`` (paper: "max. learning rate 0.002").
+        schedule_epochs: the one-cycle horizon in epochs: the schedule spans this many epochs of steps and training
+            ends with it, as it does at ``trainer.max_epochs``; ignored by other schedules (default: ``None``: the
+            one-cycle spans the whole fit, ``trainer.estimated_stepping_batches``).
+        optimizer: builds the optimizer, called as ``optimizer(parameters, lr=max_lr)``
+            (:class:`OptimizerFactory`; default: :func:`adamw`, torch's ``AdamW``; ``configs/defaults.yaml`` makes it
+            fused).
+        lr_scheduler: builds the schedule, called as ``lr_scheduler(optimizer)``, a one-cycle one (a ``OneCycleLR``)
+            as ``lr_scheduler(optimizer, total_steps=...)`` and stepped every batch, any other every epoch; a
+            ``ReduceLROnPlateau`` watches its own ``monitor`` if it has one, else ``early_stop/loss``; ``None``
+            keeps ``max_lr`` throughout (:class:`LRSchedulerFactory`; default: :func:`one_cycle`, a
+            :class:`OneCycleThenHold`).
         compile: run the layer's fast path through ``torch.compile`` (the layer, not this module: compiling
             a LightningModule breaks ``self.log``) (default: ``False``; ``docs/performance.md`` measures it).
         message_precision: ``"auto"``, ``"32"`` or ``"bf16"``: the dtype of phi_e's hidden layers on the fast
@@ -87,12 +169,9 @@ class GraphMaticModule(L.LightningModule):
         hidden_units: int = 32,
         message_size: int = 6,
         max_lr: float = 0.002,
-        weight_decay: float = 0.01,
-        lr_schedule: Literal["one_cycle", "constant", "plateau"] = "one_cycle",
         schedule_epochs: int | None = None,
-        pct_start: float = 0.3,
-        plateau_factor: float = 0.5,
-        plateau_patience: int = 3,
+        optimizer: OptimizerFactory = adamw,
+        lr_scheduler: LRSchedulerFactory | None = one_cycle,
         compile: bool = False,
         message_precision: Literal["auto", "32", "bf16"] = "auto",
         gemm: Literal["onednn", "aten"] = "onednn",
@@ -101,15 +180,17 @@ class GraphMaticModule(L.LightningModule):
         if message_precision not in MESSAGE_PRECISIONS:
             raise UserInputError(f"model.message_precision '{message_precision}': expected one of "
                                  f"{', '.join(MESSAGE_PRECISIONS)}")
-        if lr_schedule not in LR_SCHEDULES:
-            raise UserInputError(f"model.lr_schedule '{lr_schedule}': expected one of {', '.join(LR_SCHEDULES)}")
         if schedule_epochs is not None and schedule_epochs < 1:
             raise UserInputError(f"model.schedule_epochs {schedule_epochs}: expected >= 1 or null")
         if max_lr <= 0:
             raise UserInputError(f"model.max_lr {max_lr}: expected a learning rate > 0")
         if gemm not in GEMMS:
             raise UserInputError(f"model.gemm '{gemm}': expected one of {', '.join(GEMMS)}")
+        # Under LightningCLI the hyperparameters are the config as parsed: optimizer and lr_scheduler as their
+        # class_path and init_args, which a checkpoint then records and `test --ckpt_path` parses back.
         self.save_hyperparameters()
+        self.optimizer = optimizer
+        self.lr_scheduler = lr_scheduler
         self.conv = GraphMaticConv(node_channels, edge_channels, out_channels=1, message_channels=message_size,
                                    hidden_layers=hidden_layers, hidden_units=hidden_units)
         self.set_message_precision(torch.device("cpu"))
@@ -170,11 +251,17 @@ class GraphMaticModule(L.LightningModule):
     def training_step(self, batch: Batch, batch_idx: int) -> Tensor:
         return self._step(batch, "train")[0]
 
+    @property
+    def horizon_epochs(self) -> int | None:
+        """The epoch after which training ends because the schedule has run its course: ``schedule_epochs`` under a
+        one-cycle ``lr_scheduler``, else ``None`` (no schedule, another schedule, or a one-cycle spanning the fit, which
+        ends at ``trainer.max_epochs`` / ``max_steps`` anyway). The one place that decides it; callbacks ask here."""
+        return self.hparams.schedule_epochs if _builds(self.lr_scheduler, OneCycleLR) else None
+
     def on_train_epoch_end(self) -> None:
         # The one-cycle schedule has run its course: its final rate (max_lr / 25 / 1e4) learns nothing more, and
         # early stopping without min_delta would count its last tiny improvements for hundreds of epochs.
-        h = self.hparams
-        horizon = h.schedule_epochs if h.lr_schedule == "one_cycle" else None
+        horizon = self.horizon_epochs
         if horizon is not None and self.current_epoch + 1 >= horizon:
             self.trainer.should_stop = True
 
@@ -190,32 +277,35 @@ class GraphMaticModule(L.LightningModule):
         return {"sample": batch.sample, "config_id": batch.config_id,
                 "theta": pred.reshape(batch.num_graphs, -1)}
 
-    def configure_optimizers(self):
-        h = self.hparams
-        # fused: one kernel per parameter instead of a dozen small ops (the same update rule).
-        optimizer = torch.optim.AdamW(self.parameters(), lr=h.max_lr, weight_decay=h.weight_decay,
-                                      fused=self._fusable())
-        if h.lr_schedule == "constant":
-            return optimizer
-        if h.lr_schedule == "plateau":
-            scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, mode="min", factor=h.plateau_factor,
-                                                                   patience=h.plateau_patience)
-            return {"optimizer": optimizer,
-                    "lr_scheduler": {"scheduler": scheduler, "interval": "epoch", "monitor": "early_stop/loss"}}
-        if h.schedule_epochs is not None:
-            steps = h.schedule_epochs * self._steps_per_epoch()
-        else:
-            steps = self.trainer.estimated_stepping_batches
-            if not math.isfinite(steps):
-                raise UserInputError("trainer.max_epochs / trainer.max_steps: the one-cycle schedule needs a finite "
-                                     "number of steps; set max_epochs, max_steps or model.schedule_epochs")
-        scheduler = _OneCycleThenHold(optimizer, max_lr=h.max_lr, total_steps=max(int(steps), 1),
-                                      pct_start=h.pct_start)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+    def configure_optimizers(self, steps_per_epoch: int | None = None) -> Optimizer | dict[str, Any]:
+        """The injected optimizer at ``max_lr`` and, if any, the injected schedule, as Lightning takes them.
 
-    def _fusable(self) -> bool:
-        return all(p.device.type in ("cpu", "cuda") and p.dtype in (torch.float32, torch.float64)
-                   for p in self.parameters())
+        Args:
+            steps_per_epoch: optimizer steps of one training epoch, for a one-cycle's ``total_steps``
+                (``schedule_epochs`` of them) (default: ``None``: counted from the trainer's training data, as
+                Lightning counts them; a benchmark without a trainer passes its own).
+        """
+        optimizer = self.optimizer(self.parameters(), lr=self.hparams.max_lr)
+        if self.lr_scheduler is None:
+            return optimizer
+        if _builds(self.lr_scheduler, OneCycleLR):
+            scheduler = self.lr_scheduler(optimizer, total_steps=self._one_cycle_steps(steps_per_epoch))
+            return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+        scheduler = self.lr_scheduler(optimizer)
+        config = {"scheduler": scheduler, "interval": "epoch"}
+        if isinstance(scheduler, ReduceLROnPlateau):
+            config["monitor"] = getattr(scheduler, "monitor", PLATEAU_MONITOR)  # LightningCLI's subclass has one
+        return {"optimizer": optimizer, "lr_scheduler": config}
+
+    def _one_cycle_steps(self, steps_per_epoch: int | None) -> int:
+        """``total_steps`` of a one-cycle schedule: ``horizon_epochs`` epochs of steps, else every step of the fit."""
+        if self.hparams.schedule_epochs is not None:
+            return self.hparams.schedule_epochs * (steps_per_epoch or self._steps_per_epoch())
+        steps = self.trainer.estimated_stepping_batches
+        if not math.isfinite(steps):
+            raise UserInputError("trainer.max_epochs / trainer.max_steps: the one-cycle schedule needs a finite "
+                                 "number of steps; set max_epochs, max_steps or model.schedule_epochs")
+        return max(int(steps), 1)
 
     def _steps_per_epoch(self) -> int:
         """Optimizer steps of one training epoch on this rank."""

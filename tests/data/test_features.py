@@ -149,3 +149,15 @@ def test_edge_template_is_shared_with_the_dataset():
     from graphmatic_pl.data import graphs
 
     assert graphs.edge_template is edge_template and graphs.graph_batch is graph_batch
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_batch_on_the_poses_device_equals_the_cpu_batch():
+    cpu = graph_batch(DH, POSE6, THETA_REF, length=LENGTH, connectivity="full", mode="rg", edge_features="sender_hop",
+                      orientation="matrix")
+    gpu = graph_batch(DH, POSE6.cuda(), THETA_REF, length=LENGTH, connectivity="full", mode="rg",
+                      edge_features="sender_hop", orientation="matrix")
+    assert sorted(cpu.keys()) == sorted(gpu.keys())
+    for key in cpu.keys():
+        assert gpu[key].device.type == "cuda", key
+        torch.testing.assert_close(gpu[key].cpu(), cpu[key], rtol=0, atol=1e-6, msg=key)

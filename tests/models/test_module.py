@@ -2,16 +2,26 @@
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import io
+import sys
 from pathlib import Path
 
 import lightning as L
 import pytest
 import torch
+from jsonargparse import ArgumentParser
 
 from graphmatic_pl.data.datamodule import GraphMaticDataModule
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models import module as module_file
-from graphmatic_pl.models.module import GraphMaticModule, _OneCycleThenHold
+from graphmatic_pl.models.module import GraphMaticModule, OneCycleThenHold, _builds
+
+#: The tiny dataset of these tests: 3 configurations x 100 samples, one of them extrapolation, so 2 x 100 training
+#: samples, 80 % of them (160 graphs) trained on in 5 batches of 32 an epoch.
+TINY = {"family": "dof3", "samples_per_config": 100, "configs": 3, "validation_samples": 0, "batch_size": 32}
+STEPS_PER_EPOCH = 5
 
 
 class RecordRates(L.Callback):
@@ -27,17 +37,21 @@ def data_root(tmp_path_factory):
     return tmp_path_factory.mktemp("module")
 
 
-def rates(root, max_epochs=4, **model_args):
-    # 3 configurations x 100 samples: 2 training ones, 160 training graphs, 5 batches of 32 an epoch.
-    data = GraphMaticDataModule(family="dof3", root=str(root), samples_per_config=100, configs=3,
-                                validation_samples=0, batch_size=32)
+def fit(root, max_epochs=4, **model_args) -> tuple[list[float], L.Trainer]:
+    """The learning rate of every training step, and the trainer, of a fit on :data:`TINY`."""
+    data = GraphMaticDataModule(root=str(root), **TINY)
     model = GraphMaticModule(node_channels=8, edge_channels=data.num_edge_features, hidden_units=8, **model_args)
     record = RecordRates()
     trainer = L.Trainer(max_epochs=max_epochs, callbacks=[record], logger=False, enable_checkpointing=False,
                         enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0)
     trainer.fit(model, datamodule=data)
-    assert isinstance(trainer.optimizers[0], torch.optim.AdamW)  # the paper's optimizer
-    return record.rates
+    return record.rates, trainer
+
+
+def rates(root, max_epochs=4, **model_args) -> list[float]:
+    r, trainer = fit(root, max_epochs, **model_args)
+    assert isinstance(trainer.optimizers[0], torch.optim.AdamW)  # the plain-Python default
+    return r
 
 
 def test_one_cycle_over_max_epochs_peaks_at_max_lr(data_root):
@@ -50,34 +64,122 @@ def test_one_cycle_over_max_epochs_peaks_at_max_lr(data_root):
 
 
 def test_one_cycle_over_a_shorter_horizon_ends_training_there(data_root):
-    r = rates(data_root, max_lr=0.002, schedule_epochs=2)  # 10 steps of one-cycle; max_epochs is 4
+    r, trainer = fit(data_root, max_lr=0.002, schedule_epochs=2)  # 10 steps of one-cycle; max_epochs is 4
     assert len(r) == 10 and max(r) == pytest.approx(0.002, rel=0.05) and max(range(10), key=r.__getitem__) in (2, 3)
     assert r[-1] < 0.002 / 25
+    assert trainer.lightning_module.horizon_epochs == 2 and trainer.current_epoch == 2
 
 
 def test_constant_and_plateau(data_root):
-    assert rates(data_root, lr_schedule="constant") == [0.002] * 20
+    r, trainer = fit(data_root, lr_scheduler=None, schedule_epochs=2)  # no schedule: no horizon either
+    assert r == [0.002] * 20 and trainer.lightning_module.horizon_epochs is None and not trainer.lr_scheduler_configs
     # A rate of 1 makes the early-stop loss jump about, so with patience 0 it is halved at least once.
-    r = rates(data_root, max_epochs=6, lr_schedule="plateau", plateau_patience=0, plateau_factor=0.5, max_lr=1.0)
-    assert r[0] == 1.0 and r[:5] == [1.0] * 5 and min(r) < 1.0
+    plateau = functools.partial(torch.optim.lr_scheduler.ReduceLROnPlateau, factor=0.5, patience=0)
+    r, trainer = fit(data_root, max_epochs=6, lr_scheduler=plateau, max_lr=1.0, schedule_epochs=2)
+    assert r[0] == 1.0 and r[:5] == [1.0] * 5 and min(r) < 1.0 and len(r) == 30
     assert set(r) <= {0.5 ** k for k in range(7)} and r == sorted(r, reverse=True)
+    (config,) = trainer.lr_scheduler_configs
+    assert config.monitor == "early_stop/loss" and config.interval == "epoch"
 
 
-def test_held_one_cycle_never_raises():
+def test_injected_sgd_runs_at_max_lr(data_root):
+    r, trainer = fit(data_root, max_epochs=1, max_lr=0.05, lr_scheduler=None,
+                     optimizer=functools.partial(torch.optim.SGD, momentum=0.9))
+    (optimizer,) = trainer.optimizers
+    assert type(optimizer) is torch.optim.SGD and optimizer.defaults["momentum"] == 0.9 and r == [0.05] * 5
+
+
+def test_held_one_cycle_peaks_at_the_optimizers_rate_and_never_raises():
     p = torch.nn.Parameter(torch.zeros(1))
     opt = torch.optim.AdamW([p], lr=0.01)
-    sched = _OneCycleThenHold(opt, max_lr=0.01, total_steps=5)
+    sched = OneCycleThenHold(opt, total_steps=5)
+    assert opt.param_groups[0]["lr"] == pytest.approx(0.01 / 25) and opt.param_groups[0]["max_lr"] == 0.01
     for _ in range(12):
         opt.step()
         sched.step()
     assert opt.param_groups[0]["lr"] == pytest.approx(0.01 / 25 / 1e4)
-    again = _OneCycleThenHold(torch.optim.AdamW([p], lr=0.01), max_lr=0.01, total_steps=5)
+    again = OneCycleThenHold(torch.optim.AdamW([p], lr=0.01), total_steps=5)
     again.load_state_dict(sched.state_dict())
     assert again.last_epoch == sched.last_epoch == 4
 
 
-@pytest.mark.parametrize(("args", "fragment"), [({"lr_schedule": "cosine"}, "model.lr_schedule"),
-                                                ({"schedule_epochs": 0}, "model.schedule_epochs"),
+def test_one_cycle_is_recognised_however_it_is_given():
+    """The horizon and ``total_steps`` depend on recognising a one-cycle factory; jsonargparse's form included."""
+    parser = ArgumentParser(exit_on_error=False)
+    parser.add_class_arguments(GraphMaticModule, "model")
+    parsed = {}
+    for name, spec in (("one_cycle", {"class_path": "graphmatic_pl.models.module.OneCycleThenHold",
+                                      "init_args": {"pct_start": 0.4}}),
+                       ("plateau", {"class_path": "torch.optim.lr_scheduler.ReduceLROnPlateau"})):
+        parsed[name] = parser.instantiate(parser.parse_object({"model": {"lr_scheduler": spec}})).model.lr_scheduler
+    for factory in (parsed["one_cycle"], OneCycleThenHold, module_file.one_cycle,
+                    functools.partial(torch.optim.lr_scheduler.OneCycleLR, max_lr=0.1)):
+        assert _builds(factory, torch.optim.lr_scheduler.OneCycleLR), factory
+        assert GraphMaticModule(lr_scheduler=factory, schedule_epochs=7).horizon_epochs == 7
+    for factory in (parsed["plateau"], None, torch.optim.lr_scheduler.StepLR, module_file.adamw):
+        assert not _builds(factory, torch.optim.lr_scheduler.OneCycleLR), factory
+        assert GraphMaticModule(lr_scheduler=factory, schedule_epochs=7).horizon_epochs is None
+    assert GraphMaticModule(schedule_epochs=None).horizon_epochs is None  # the fit's own limit ends it
+
+
+# --- through the command line: what configs/defaults.yaml and a user's overrides build ---------------------------
+
+def cli(command: str, data_root: Path, runs: Path, name: str, *extra: str):
+    """``cli_main`` on :data:`TINY` with ``configs/defaults.yaml``, logging to ``runs/name``."""
+    from graphmatic_pl.cli.trainer import cli_main
+
+    args = [command, f"--data.root={data_root}", *(f"--data.{k}={v}" for k, v in TINY.items()),
+            f"--trainer.logger.init_args.save_dir={runs}", f"--trainer.logger.init_args.name={name}",
+            "--trainer.enable_progress_bar=false", "--trainer.enable_model_summary=false", *extra]
+    with contextlib.redirect_stdout(io.StringIO()):
+        return cli_main(args)
+
+
+def hyperparameters(runs: Path, name: str) -> dict:
+    checkpoint = runs / name / "version_0" / "checkpoints" / "last.ckpt"
+    return torch.load(checkpoint, map_location="cpu", weights_only=True)["hyper_parameters"]
+
+
+def test_the_default_config_is_fused_adamw_at_the_papers_rate_and_one_cycle_over_the_horizon(data_root, tmp_path,
+                                                                                             monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["graphmatic_pl"])
+    run = cli("fit", data_root, tmp_path, "defaults", "--trainer.max_epochs=1")
+    (optimizer,) = run.trainer.optimizers
+    assert type(optimizer) is torch.optim.AdamW
+    assert optimizer.defaults["lr"] == 0.002 and optimizer.defaults["weight_decay"] == 0.01
+    assert optimizer.defaults["fused"] is True
+    (config,) = run.trainer.lr_scheduler_configs
+    assert type(config.scheduler) is OneCycleThenHold and config.interval == "step"
+    # defaults.yaml's horizon, 200 epochs, of the 5 steps an epoch of TINY takes: 1000 steps, peaking at 0.002
+    assert config.scheduler.total_steps == 200 * STEPS_PER_EPOCH == 1000 and optimizer.param_groups[0]["max_lr"] == 0.002
+    assert run.model.horizon_epochs == 200
+    # The checkpoint records what ran: the optimizer and the schedule as the config gave them.
+    saved = hyperparameters(tmp_path, "defaults")
+    assert saved["max_lr"] == 0.002 and saved["schedule_epochs"] == 200
+    assert saved["optimizer"]["class_path"] == "torch.optim.AdamW"
+    assert saved["optimizer"]["init_args"]["weight_decay"] == 0.01 and saved["optimizer"]["init_args"]["fused"]
+    assert saved["lr_scheduler"]["class_path"] == "graphmatic_pl.models.module.OneCycleThenHold"
+
+
+def test_an_optimizer_from_the_command_line_runs_is_recorded_and_tests_from_its_checkpoint(data_root, tmp_path,
+                                                                                           monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["graphmatic_pl"])
+    run = cli("fit", data_root, tmp_path, "sgd", "--trainer.max_epochs=1", "--model.optimizer=SGD",
+              "--model.optimizer.momentum=0.9", "--model.max_lr=0.01", "--model.lr_scheduler=null")
+    (optimizer,) = run.trainer.optimizers
+    assert type(optimizer) is torch.optim.SGD and not run.trainer.lr_scheduler_configs
+    assert optimizer.param_groups[0]["lr"] == 0.01 and optimizer.param_groups[0]["momentum"] == 0.9
+    saved = hyperparameters(tmp_path, "sgd")
+    assert saved["optimizer"]["class_path"] == "torch.optim.SGD" and saved["optimizer"]["init_args"]["momentum"] == 0.9
+    assert saved["lr_scheduler"] is None and saved["max_lr"] == 0.01
+    # test takes the model's settings from the checkpoint (LightningCLI), the injected optimizer among them.
+    checkpoint = tmp_path / "sgd" / "version_0" / "checkpoints" / "last.ckpt"
+    tested = cli("test", data_root, tmp_path, "sgd-test", f"--ckpt_path={checkpoint}")
+    assert tested.model.hparams.optimizer["class_path"] == "torch.optim.SGD" and tested.model.hparams.max_lr == 0.01
+    assert tested.model.lr_scheduler is None and tested.trainer.callback_metrics["test/loss"] > 0
+
+
+@pytest.mark.parametrize(("args", "fragment"), [({"schedule_epochs": 0}, "model.schedule_epochs"),
                                                 ({"max_lr": 0.0}, "model.max_lr"),
                                                 ({"message_precision": "16"}, "model.message_precision")])
 def test_bad_settings(args, fragment):
