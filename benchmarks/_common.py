@@ -23,6 +23,7 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
+import yaml
 from torch_geometric.data import Batch
 
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
@@ -94,28 +95,47 @@ def generate(family: str, samples_per_config: int, configs: int, seed: int, root
     return generate_dataset(spec, root, workers=workers, progress=False)
 
 
-class TrainStep:
-    """One training step of a :class:`GraphMaticModule`: forward, MSE loss, backward, AdamW step.
+def default_model_config() -> dict[str, Any]:
+    """The model section of ``configs/defaults.yaml``, which every config trains with."""
+    from importlib import resources
 
-    The optimizer is AdamW at the module's ``max_lr`` and ``weight_decay`` with a ``OneCycleLR`` schedule
-    stepped every step, as in ``configure_optimizers``; its ``total_steps`` is set far beyond any
-    benchmark so that the schedule never runs out (the learning rate does not change the cost of a step).
+    return yaml.safe_load((resources.files("graphmatic_pl") / "configs" / "defaults.yaml").read_text())["model"]
+
+
+def configured_module(**model_args: Any) -> Any:
+    """A ``GraphMaticModule`` as ``fit`` builds it: :func:`default_model_config`, ``model_args`` over it
+    (``optimizer_fused`` sets the optimizer's ``fused``), parsed and instantiated by jsonargparse."""
+    from jsonargparse import ArgumentParser
+
+
+    fused = model_args.pop("optimizer_fused", None)
+    config = {**default_model_config(), **model_args}
+    if fused is not None:
+        optimizer = config["optimizer"]
+        config["optimizer"] = {**optimizer, "init_args": {**optimizer.get("init_args", {}), "fused": fused}}
+    parser = ArgumentParser(exit_on_error=False)
+    parser.add_class_arguments(GraphMaticModule, "model")
+    return parser.instantiate(parser.parse_object({"model": config})).model
+
+
+class TrainStep:
+    """One training step of a :class:`GraphMaticModule` outside Lightning: forward, MSE loss, backward, and the
+    optimizer and schedule of the module's own ``configure_optimizers`` (no second copy of them).
 
     Args:
         module: the model.
-        fused: AdamW's ``fused`` (the package's setting: ``True``).
+        steps_per_epoch: optimizer steps of one epoch, for the one-cycle's length (its rate does not change the
+            cost of a step).
         autocast: run forward and loss under ``torch.autocast(dtype=bfloat16)``, as Lightning's
             ``precision="bf16-mixed"`` does.
     """
 
-    def __init__(self, module: GraphMaticModule, fused: bool = True, autocast: bool = False) -> None:
+    def __init__(self, module: Any, steps_per_epoch: int, autocast: bool = False) -> None:
         self.module = module.train()
         self.autocast = autocast
-        h = module.hparams
-        self.optimizer = torch.optim.AdamW(module.parameters(), lr=h.max_lr, weight_decay=h.weight_decay,
-                                           fused=fused)
-        self.scheduler = torch.optim.lr_scheduler.OneCycleLR(self.optimizer, max_lr=h.max_lr,
-                                                             total_steps=10_000_000, pct_start=h.pct_start)
+        configured = module.configure_optimizers(steps_per_epoch=steps_per_epoch)
+        self.optimizer = configured["optimizer"]
+        self.scheduler = configured["lr_scheduler"]["scheduler"]
 
     def __call__(self, batch: Batch) -> float:
         """Run one step on ``batch``; the loss before the step."""

@@ -49,7 +49,6 @@ from torch_geometric.loader import DataLoader
 from graphmatic_pl.data.features import DH_FIELDS, graph_batch
 from graphmatic_pl.data.graphs import ManipulatorGraphs, fast_loader
 from graphmatic_pl.kinematics.family import Family
-from graphmatic_pl.models.module import GraphMaticModule
 
 try:
     from benchmarks import _common
@@ -131,10 +130,10 @@ def time_train_step(dataset: ManipulatorGraphs, batch_size: int, hidden_layers: 
     torch.manual_seed(seed)
     index = torch.randperm(len(dataset))[:batch_size]
     batch = dataset.batch(index)
-    module = GraphMaticModule(node_channels=dataset.num_node_features,
-                              edge_channels=dataset.num_edge_features, hidden_layers=hidden_layers,
-                              hidden_units=hidden_units)
-    step = _common.TrainStep(module)
+    module = _common.configured_module(node_channels=dataset.num_node_features,
+                                       edge_channels=dataset.num_edge_features, hidden_layers=hidden_layers,
+                                       hidden_units=hidden_units)
+    step = _common.TrainStep(module, steps_per_epoch=len(dataset) // batch_size)
     for _ in range(warmup):
         step(batch)
     times = []

@@ -24,7 +24,7 @@ Every (model, setting) runs in its own subprocess (so that ``malloc`` settings a
 not leak between settings), on one dataset per family generated first (``--samples-per-config`` per
 configuration, no validation set), in full batches of ``--batch-size`` graphs reshuffled every epoch:
 ``--warmup`` untimed steps, then ``--steps`` timed ones; a step is fetch + forward + MSE + backward +
-optimizer + schedule step (:class:`ConfiguredStep`; Lightning's logging is not included). Settings are run
+optimizer + schedule step (:class:`_common.TrainStep`; Lightning's logging is not included). Settings are run
 ``--repeats`` times, interleaved, and the median is reported.
 
 FLOPs are counted by ``torch.utils.flop_counter.FlopCounterMode`` on one step of the setting (for
@@ -54,7 +54,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import yaml
 
 try:
     from benchmarks import _common
@@ -90,48 +89,6 @@ def _parse(name: str) -> dict[str, Any]:
 
 # --- the child: one model, one setting ----------------------------------------------------------------
 
-def default_model_config() -> dict[str, Any]:
-    """The model section of ``configs/defaults.yaml``, which every config trains with."""
-    from importlib import resources
-
-    return yaml.safe_load((resources.files("graphmatic_pl") / "configs" / "defaults.yaml").read_text())["model"]
-
-
-def configured_module(**model_args: Any) -> Any:
-    """A ``GraphMaticModule`` as ``fit`` builds it: :func:`default_model_config`, ``model_args`` over it
-    (``optimizer_fused`` sets the optimizer's ``fused``), parsed and instantiated by jsonargparse."""
-    from jsonargparse import ArgumentParser
-
-    from graphmatic_pl.models.module import GraphMaticModule
-
-    fused = model_args.pop("optimizer_fused", None)
-    config = {**default_model_config(), **model_args}
-    if fused is not None:
-        optimizer = config["optimizer"]
-        config["optimizer"] = {**optimizer, "init_args": {**optimizer.get("init_args", {}), "fused": fused}}
-    parser = ArgumentParser(exit_on_error=False)
-    parser.add_class_arguments(GraphMaticModule, "model")
-    return parser.instantiate(parser.parse_object({"model": config})).model
-
-
-class ConfiguredStep(_common.TrainStep):
-    """``_common.TrainStep`` with the optimizer and schedule of the module's own ``configure_optimizers``.
-
-    Args:
-        module: the model.
-        steps_per_epoch: optimizer steps of one epoch, for the one-cycle's length (its rate does not change the
-            cost of a step).
-        autocast: as ``TrainStep``'s.
-    """
-
-    def __init__(self, module: Any, steps_per_epoch: int, autocast: bool = False) -> None:
-        self.module = module.train()
-        self.autocast = autocast
-        configured = module.configure_optimizers(steps_per_epoch=steps_per_epoch)
-        self.optimizer = configured["optimizer"]
-        self.scheduler = configured["lr_scheduler"]["scheduler"]
-
-
 def child(spec: dict[str, Any]) -> dict[str, Any]:
     from torch.utils.flop_counter import FlopCounterMode
 
@@ -142,12 +99,12 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
     model = _parse(spec["model"])
     settings = spec["settings"]
     if settings is None:  # what the configs train with
-        default = configured_module()
+        default = _common.configured_module()
         # "auto" precision resolved as training on this CPU resolves it
         settings = {"path": "uniform", "gemm": default.hparams.gemm,
                     "message_precision": default.set_message_precision(torch.device("cpu")),
                     "compile": default.hparams.compile,
-                    "fused": bool(default_model_config()["optimizer"]["init_args"].get("fused")),
+                    "fused": bool(_common.default_model_config()["optimizer"]["init_args"].get("fused")),
                     "keep_memory": True, "autocast": False}
     if settings["keep_memory"]:
         keep_freed_memory()
@@ -156,13 +113,13 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
 
     loader = fast_loader(dataset, batch_size=spec["batch_size"], shuffle=True, seed=spec["seed"], drop_last=True)
 
-    def make_step(compile: bool) -> ConfiguredStep:
+    def make_step(compile: bool) -> _common.TrainStep:
         torch.manual_seed(spec["seed"])
-        module = configured_module(node_channels=dataset.num_node_features, edge_channels=dataset.num_edge_features,
-                                   hidden_layers=model["layers"], hidden_units=model["units"], gemm=settings["gemm"],
-                                   message_precision=settings["message_precision"], compile=compile,
-                                   optimizer_fused=settings["fused"])
-        return ConfiguredStep(module, steps_per_epoch=len(loader), autocast=settings["autocast"])
+        module = _common.configured_module(
+            node_channels=dataset.num_node_features, edge_channels=dataset.num_edge_features,
+            hidden_layers=model["layers"], hidden_units=model["units"], gemm=settings["gemm"],
+            message_precision=settings["message_precision"], compile=compile, optimizer_fused=settings["fused"])
+        return _common.TrainStep(module, steps_per_epoch=len(loader), autocast=settings["autocast"])
 
     def batches():
         epoch = 0

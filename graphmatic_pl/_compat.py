@@ -7,7 +7,10 @@ figure downstream. Everything else in the package uses public APIs only.
 
 from __future__ import annotations
 
-from typing import Any
+import functools
+import inspect
+from collections.abc import Callable
+from typing import Any, get_type_hints
 
 import torch
 
@@ -15,6 +18,7 @@ __all__ = [
     "DataBatch",
     "set_num_graphs",
     "cpu_has_native_bf16",
+    "callable_builds",
     "checkpoint_callback_state",
     "is_user_config_error",
     "LIGHTNING_CLI_CKPT_HOOK",
@@ -55,6 +59,29 @@ def cpu_has_native_bf16() -> bool:
     """
     return bool(torch.backends.mkldnn.is_available()
                 and (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()))
+
+
+# --- jsonargparse (written against 4.54.0) -------------------------------------------------------------------
+
+def callable_builds(factory: Callable | None, kind: type) -> bool:
+    """Whether ``factory`` builds a ``kind``: a subclass of it, a function annotated to return one, or a
+    ``functools.partial`` of either.
+
+    jsonargparse (4.54) makes of a ``class_path`` with ``init_args`` given for a callable type a
+    ``partial(<caller>, <instantiator>, <class>, **init_args)``: the first class among the partial's function and
+    arguments is what it builds (``tests/models/test_module.py`` checks it on a parsed config).
+    """
+    while isinstance(factory, functools.partial):
+        classes = [a for a in (factory.func, *factory.args) if inspect.isclass(a)]
+        if classes:
+            return issubclass(classes[0], kind)
+        factory = factory.func
+    if inspect.isfunction(factory):
+        try:
+            factory = get_type_hints(factory).get("return")
+        except (NameError, TypeError):  # an annotation that does not resolve: not known to build anything
+            return False
+    return inspect.isclass(factory) and issubclass(factory, kind)
 
 
 # --- lightning (written against 2.6.6) ----------------------------------------------------------------------

@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 
 from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.metrics.callback import PREDICTIONS
 
 __all__ = ["analyze", "worst"]
 
-PREDICTIONS = "predictions.parquet"
 
 
 def worst(values: np.ndarray, share: float = 0.05) -> np.ndarray:

@@ -64,10 +64,10 @@ def carry_over(report: str, commit: str) -> list[dict]:
                              "came later; configs/scales/cpu-dof*.yaml pin it to 32)",
             "fit": {"seconds": float(run[5].split()[0]) * 60, "seconds_how": fit_how, "best_epoch": best - 1,
                     "epochs_run": horizon, "early_stopped": False,
-                    "epochs_how": (f"carried-over rows: that report's 'epochs' column was the best epoch (1-based); "
-                                   f"every row's best epoch was the horizon's last or last but one, and early stopping "
-                                   f"needs 10 epochs without improvement after the best, so each fit ran to its "
-                                   f"one-cycle horizon (20 epochs for 3 DOF, 30 for 5-6 DOF)")},
+                    "epochs_how": ("carried-over rows: that report's 'epochs' column was the best epoch (1-based); "
+                                   "every row's best epoch was the horizon's last or last but one, and early stopping "
+                                   "needs 10 epochs without improvement after the best, so each fit ran to its "
+                                   "one-cycle horizon (20 epochs for 3 DOF, 30 for 5-6 DOF)")},
             "tests_seconds": float(run[6].split()[0]) * 60,
             "splits": {
                 "early_stop": {"loss": float(t1[1]), "r2": float(t1[3])},

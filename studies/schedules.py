@@ -5,10 +5,14 @@ after 10 epochs. Every run here: ``dof3`` at a tenth of the paper's data (10 con
 ``--samples``), the paper's batch 5000, up to 1000 epochs, early stopping with patience 10, seeds fixed;
 only the schedule differs:
 
-* ``one_cycle_1000``: one-cycle over all 1000 epochs (the literal reading: 300 epochs of warm-up);
-* ``one_cycle_<H>``: one-cycle over H epochs (``--model.schedule_epochs H``), then the final rate;
-* ``constant``: 0.002 throughout;
-* ``plateau``: 0.002, halved after 3 epochs without improvement of the early-stop loss.
+* ``one_cycle_1000``: one-cycle over all 1000 epochs (the literal reading: 300 epochs of warm-up;
+  ``--model.schedule_epochs null``, as ``configs/paper-schedule.yaml``);
+* ``one_cycle_<H>``: one-cycle over H epochs (``--model.schedule_epochs H``), then training ends;
+* ``constant``: 0.002 throughout (``--model.lr_scheduler null``);
+* ``plateau``: 0.002, halved after 3 epochs without improvement of the early-stop loss (torch's
+  ``ReduceLROnPlateau``, which the module points at ``early_stop/loss``).
+
+The one-cycle schedule and AdamW come from ``configs/defaults.yaml``; ``SCHEDULES`` overrides only what differs.
 
 Prints a markdown table: best early-stop loss, epochs run, fit wall time, R² and position error on the
 validation split.
@@ -27,11 +31,12 @@ except ImportError:  # run as a script
     from _runs import fit_and_test
 
 SCHEDULES = {
-    "one_cycle_1000": ["--model.lr_schedule=one_cycle", "--model.schedule_epochs=null"],
-    "one_cycle_200": ["--model.lr_schedule=one_cycle", "--model.schedule_epochs=200"],
-    "one_cycle_50": ["--model.lr_schedule=one_cycle", "--model.schedule_epochs=50"],
-    "constant": ["--model.lr_schedule=constant"],
-    "plateau": ["--model.lr_schedule=plateau"],
+    "one_cycle_1000": ["--model.schedule_epochs=null"],
+    "one_cycle_200": ["--model.schedule_epochs=200"],
+    "one_cycle_50": ["--model.schedule_epochs=50"],
+    "constant": ["--model.lr_scheduler=null"],
+    "plateau": ["--model.lr_scheduler=torch.optim.lr_scheduler.ReduceLROnPlateau", "--model.lr_scheduler.factor=0.5",
+                "--model.lr_scheduler.patience=3"],
 }
 
 

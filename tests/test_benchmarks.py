@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from benchmarks import train
-from graphmatic_pl.models.module import cpu_has_native_bf16
+from graphmatic_pl._compat import cpu_has_native_bf16
 
 
+@pytest.mark.slow
 def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
     out = tmp_path / "train.json"
     result = train.main(["--models", "rg_n_3_2_32", "--variants", "eager", "default", "--samples-per-config", "300",
@@ -27,6 +30,7 @@ def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
     assert result[f"{name}_graphs_per_s"] == result[f"{name}_default_graphs_per_s"]
     assert result[f"{name}_gflops"] == result[f"{name}_default_gflops"]
     # the default's share is of the peak of its dtype: message_precision "auto" resolves per CPU
+    assert result[f"{name}_default_settings"]["fused"] is True  # defaults.yaml's AdamW
     precision = result[f"{name}_default_settings"]["message_precision"]
     assert precision == ("bf16" if cpu_has_native_bf16() else "32")
     peak = result["gemm_bf16_gflops" if precision == "bf16" else "gemm_fp32_gflops"]
@@ -35,3 +39,17 @@ def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
     # The eager setting counts the products of PyG's per-edge propagate; the fast path's split first layer
     # computes fewer of them for the same function.
     assert result[f"{name}_default_flops_per_step"] < result[f"{name}_eager_flops_per_step"]
+
+
+def test_train_benchmark_steps_the_modules_own_optimizer_and_schedule():
+    """What ``fit`` builds (defaults.yaml through the module's configure_optimizers), with only ``fused`` set."""
+    import torch
+
+    from graphmatic_pl.models.module import OneCycleThenHold
+
+    for fused in (True, False):
+        step = train.ConfiguredStep(train.configured_module(hidden_units=8, optimizer_fused=fused), steps_per_epoch=3)
+        assert type(step.optimizer) is torch.optim.AdamW and step.optimizer.defaults["fused"] is fused
+        assert step.optimizer.defaults["lr"] == 0.002 and step.optimizer.defaults["weight_decay"] == 0.01
+        # defaults.yaml's one-cycle over 200 epochs of 3 steps
+        assert type(step.scheduler) is OneCycleThenHold and step.scheduler.total_steps == 600

@@ -13,17 +13,22 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import torch
 
 from graphmatic_pl._compat import checkpoint_callback_state
 
-FROZEN = ["--model.lr_schedule=constant", "--model.max_lr=1e-30"]
+FROZEN = ["--model.lr_scheduler=null", "--model.max_lr=1e-30"]
+
+# Whole fits in subprocesses: the full suite only (bash .ci/run, or -m slow).
+pytestmark = pytest.mark.slow
 
 
 def _args(tmp: Path, name: str, *extra: str) -> list[str]:
     return [sys.executable, "-m", "graphmatic_pl", "fit", "--config", "quickstart", f"--data.root={tmp / 'data'}",
             "--data.samples_per_config=300", "--data.configs=3", "--data.validation_samples=60",
-            "--data.validation_configs=2", "--data.batch_size=128", f"--trainer.logger.init_args.save_dir={tmp / 'runs'}",
+            "--data.validation_configs=2", "--data.batch_size=128",
+            f"--trainer.logger.init_args.save_dir={tmp / 'runs'}",
             f"--trainer.logger.init_args.name={name}", "--trainer.enable_progress_bar=false",
             "--trainer.enable_model_summary=false", "--test_after_fit=false", *extra]
 

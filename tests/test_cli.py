@@ -143,6 +143,34 @@ def test_print_config(name, capsys):
     assert "class_path: lightning.pytorch.callbacks.EarlyStopping" in capsys.readouterr().out
 
 
+def test_every_subcommand_has_a_module_with_main():
+    import importlib
+    import importlib.util
+
+    from graphmatic_pl.cli import SUBCOMMANDS
+
+    for name, module in SUBCOMMANDS.items():
+        if name == "reproduce" and importlib.util.find_spec(module) is None:
+            continue  # being written
+        assert callable(importlib.import_module(module).main), name
+
+
+def test_nothing_outside_the_cli_imports_it():
+    """The subcommands call the package, never the reverse: no import of graphmatic_pl.cli outside it."""
+    import ast
+
+    import graphmatic_pl
+
+    package = Path(graphmatic_pl.__file__).parent
+    for path in package.rglob("*.py"):
+        if package / "cli" in path.parents or path == package / "__main__.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n == "graphmatic_pl.cli" or n.startswith("graphmatic_pl.cli.") for n in names), path
+
+
 def run_main(args, capsys):
     with pytest.raises(SystemExit) as info:
         main(args)
@@ -154,6 +182,8 @@ def test_bad_inputs(trained, capsys, tmp_path):
     tmp, run = trained
     ckpt = run / "checkpoints" / "last.ckpt"
     cases = [
+        ([], "no subcommand: expected one of generate, fit"),
+        (["rg-n-5"], "unknown subcommand 'rg-n-5': expected one of generate, fit"),
         (["fit", "--config", "rg-n-7"], "unknown config 'rg-n-7'"),
         (["fit", "--config", "no/such.yaml"], "config file 'no/such.yaml' does not exist"),
         (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--split=holdout")], 'Parser key "data.test_split"'),
@@ -187,6 +217,7 @@ def test_bad_inputs(trained, capsys, tmp_path):
         assert line.startswith("error: ") and fragment in line, (fragment, line)
 
 
+@pytest.mark.slow
 def test_ddp_runs_the_same_config_and_reports_whole_split_metrics(trained):
     tmp, run = trained
     ckpt = run / "checkpoints" / "last.ckpt"
@@ -218,10 +249,11 @@ def test_ddp_runs_the_same_config_and_reports_whole_split_metrics(trained):
 
 # --- what fit learns ----------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_fit_learns_and_beats_its_baseline(tmp_path):
-    """A small DE-F-3 run: the losses fall and the model beats the circular-mean baseline on unseen link
-    lengths (a higher rate than the paper's, so that 30 short epochs suffice; at 15 the position error
-    still equals the baseline's: 36.9 against 36.4 cm)."""
+    """A small DE-F-3 run: the losses fall and the model beats the best constant on unseen link lengths, under
+    both angle measures (a higher rate than the paper's, so that 30 short epochs suffice; at 15 the position
+    error still equalled the baseline's: 36.9 against 36.4 cm)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     args = tiny(tmp_path, "--data.mode=de", "--data.connectivity=full", "--data.samples_per_config=3000",
@@ -239,7 +271,9 @@ def test_fit_learns_and_beats_its_baseline(tmp_path):
     for tag, values in scalars.items():
         assert len(values) == 30 and values[-1] < 0.5 * values[0], (tag, values)
     metrics = json.loads((run / "metrics.json").read_text())["validation"]
-    assert metrics["r2"] > 0.5 and metrics["r2"] > metrics["baseline_r2"] + 1.0
+    # The best constant explains next to nothing under its own measure; the model most of the variance.
+    assert abs(metrics["baseline_r2"]) < 0.1 and abs(metrics["baseline_r2_wrapped"]) < 0.2
+    assert metrics["r2"] > 0.5 and metrics["r2_wrapped"] > 0.5
     assert metrics["pos_err_cm_mean"] < 0.9 * metrics["baseline_pos_err_cm_mean"]
     assert metrics["geo_err_deg_mean"] < 0.6 * metrics["baseline_geo_err_deg_mean"]
 
@@ -378,24 +412,51 @@ def test_predictions_recompute_every_figure_of_metrics_json(trained):
     frame = pd.read_parquet(run / "predictions.parquet")
     metrics = json.loads((run / "metrics.json").read_text())["extrapolation"]
     n = 3
-    columns = ["sample", "config_id"]
+    columns = ["sample", "config_id", "reach_m"]
     for i in range(1, n + 1):
-        columns += [f"theta_{k}_{i}" for k in ("true", "pred", "ref", "baseline")] + \
+        columns += [f"theta_{k}_{i}" for k in ("true", "pred", "ref", "baseline", "baseline_wrapped")] + \
             [f"{k}_{i}" for k in ("a", "d", "alpha", "theta_off")]
     pose = ["x", "y", "z", "roll", "pitch", "yaw"]
-    columns += pose + [f"{p}_pred" for p in pose] + ["pos_err_cm", "orn_err_deg", "geo_err_deg"]
-    columns += [f"baseline_{e}" for e in ("pos_err_cm", "orn_err_deg", "geo_err_deg")]
+    errors = ("pos_err_cm", "pos_err_reach_pct", "orn_err_deg", "geo_err_deg")
+    columns += pose + [f"{p}_pred" for p in pose] + list(errors) + [f"baseline_{e}" for e in errors]
     assert list(frame.columns) == columns
     assert len(frame) == metrics["samples"] and frame["sample"].is_unique
 
     def r2(pred, true):
         return 1 - ((pred - true) ** 2).sum() / ((true - true.mean()) ** 2).sum()
 
+    def wrap(angle):
+        return (angle + np.pi) % (2 * np.pi) - np.pi
+
+    def r2_wrapped(pred, true):
+        # SS_tot about the least-squares constant on the circle: a 0.05 deg grid, then Brent's method around
+        # its best point (scipy), independent of the exact branch search the package uses.
+        from scipy.optimize import minimize_scalar
+
+        def cost(c):
+            return (wrap(true - c) ** 2).sum()
+
+        grid = np.radians(np.arange(0, 360, 0.05))
+        start = grid[np.argmin([cost(c) for c in grid])]
+        step = np.radians(0.05)
+        found = minimize_scalar(cost, bounds=(start - step, start + step), method="bounded",
+                                options={"xatol": 1e-12})
+        return 1 - (wrap(pred - true) ** 2).sum() / min(found.fun, cost(start))
+
     true = frame[[f"theta_true_{i}" for i in (1, 2, 3)]].to_numpy().ravel()
     for prefix, key in (("", "theta_pred"), ("baseline_", "theta_baseline")):
         pred = frame[[f"{key}_{i}" for i in (1, 2, 3)]].to_numpy().ravel()
         assert metrics[f"{prefix}r2"] == pytest.approx(r2(pred, true), rel=1e-9, abs=1e-12)
         assert metrics[f"{prefix}loss"] == pytest.approx(((pred - true) ** 2).mean(), rel=1e-9, abs=1e-12)
+    for prefix, key in (("", "theta_pred"), ("baseline_", "theta_baseline_wrapped")):
+        pred = frame[[f"{key}_{i}" for i in (1, 2, 3)]].to_numpy().ravel()
+        assert metrics[f"{prefix}loss_wrapped"] == pytest.approx((wrap(pred - true) ** 2).mean(), rel=1e-9)
+        assert metrics[f"{prefix}r2_wrapped"] == pytest.approx(r2_wrapped(pred, true), rel=1e-6, abs=1e-9)
+    # Reach: the sum of the row's link lengths (dof3: d_1, a_2, a_3), and the position error as its share.
+    np.testing.assert_allclose(frame["reach_m"], frame["d_1"] + frame["a_2"] + frame["a_3"], rtol=1e-12)
+    for prefix in ("", "baseline_"):
+        np.testing.assert_allclose(frame[f"{prefix}pos_err_reach_pct"], frame[f"{prefix}pos_err_cm"] / frame["reach_m"],
+                                   rtol=1e-12)
     # The errors of the model's row from the poses in the row, by hand.
     xyz, xyz_pred = frame[["x", "y", "z"]].to_numpy(), frame[["x_pred", "y_pred", "z_pred"]].to_numpy()
     np.testing.assert_allclose(frame["pos_err_cm"], 100 * np.linalg.norm(xyz - xyz_pred, axis=1), rtol=1e-6)
@@ -411,18 +472,19 @@ def test_predictions_recompute_every_figure_of_metrics_json(trained):
     np.testing.assert_allclose(xyz_pred, position, atol=1e-9)
     # Every statistic of metrics.json, from the columns.
     for prefix in ("", "baseline_"):
-        for name in ("pos_err_cm", "orn_err_deg", "geo_err_deg"):
+        for name in errors:
             values = frame[f"{prefix}{name}"].to_numpy()
             expected = {"mean": values.mean(), "std": values.std(ddof=1), "median": np.median(values),
                         "p95": np.percentile(values, 95), "max": values.max()}
             for stat, value in expected.items():
                 assert metrics[f"{prefix}{name}_{stat}"] == pytest.approx(value, rel=1e-9, abs=1e-12), (name, stat)
     figures = {k for k in metrics if k != "samples"}
-    assert len(figures) == 2 * (2 + 3 * 5)  # nothing in metrics.json that the test above did not recompute
+    assert len(figures) == 2 * (4 + 4 * 5)  # nothing in metrics.json that the test above did not recompute
 
 
 # --- training survives being killed -------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path, monkeypatch, capsys):
     base = [sys.executable, "-m", "graphmatic_pl", "fit"]
     args = tiny(tmp_path, "--data.samples_per_config=800", "--data.batch_size=32", "--trainer.max_epochs=4")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import sys
 from pathlib import Path
 
 import pytest
@@ -40,8 +41,12 @@ def test_every_table_one_row_has_a_config():
     assert {f"{row.lower()}.yaml" for row in ROWS} <= set(bundled_configs())
 
 
+def _callbacks(config: dict, name: str) -> list[dict]:
+    return [c.get("init_args", {}) for c in config["trainer"]["callbacks"] if c["class_path"].endswith(name)]
+
+
 def _callback(config: dict, name: str) -> dict:
-    found = [c["init_args"] for c in config["trainer"]["callbacks"] if c["class_path"].endswith(name)]
+    found = _callbacks(config, name)
     assert len(found) == 1, name
     return found[0]
 
@@ -55,6 +60,8 @@ def test_config_has_the_papers_settings(row):
     assert data["connectivity"] == {"N": "neighbour", "F": "full"}[conn]
     assert model["hidden_layers"] == int(layers) and model["hidden_units"] == int(units)
     assert model["message_size"] == PAPER["message_size"] and model["max_lr"] == PAPER["max_lr"]
+    # ... and that is the rate that runs: the optimizer is built at model.max_lr and has no rate of its own.
+    assert "lr" not in model["optimizer"].get("init_args", {})
     assert data["batch_size"] == PAPER["batch_size"] and trainer["max_epochs"] == PAPER["max_epochs"]
     assert data["samples_per_config"] == SAMPLES[dof] and data["configs"] == PAPER["configs"]
     assert data["validation_samples"] == PAPER["validation_samples"]
@@ -62,8 +69,11 @@ def test_config_has_the_papers_settings(row):
     assert data["ref_range_deg"] == PAPER["ref_range_deg"]
     stop = _callback(config, "EarlyStopping")
     assert stop["patience"] == PAPER["patience"] and stop["monitor"] == "early_stop/loss" and stop["mode"] == "min"
-    best = _callback(config, "ModelCheckpoint")
-    assert best["monitor"] == "early_stop/loss" and best["save_last"]
+    # One checkpoint of the best epoch by the early-stop loss, one of the last epoch written every epoch (not
+    # save_last, which Lightning 2.6 writes only together with a top-k checkpoint: tests/test_checkpoints.py).
+    best, last = _callbacks(config, "ModelCheckpoint")
+    assert best["monitor"] == "early_stop/loss" and not best.get("save_last")
+    assert last["monitor"] is None and last["filename"] == "last" and last["save_top_k"] == 1
 
 
 @pytest.mark.parametrize("short", [f"{m}-{c}-{d}" for m in ("de", "rg") for c in ("n", "f") for d in (5, 6)])
@@ -72,21 +82,53 @@ def test_short_names_are_their_rows(short):
     assert resolved_config(short) == resolved_config(f"{short}-4-35")
 
 
-def test_the_default_schedule_and_the_papers_literal_one_a_config_away(capsys, monkeypatch):
-    import sys
-
+def _print_config(capsys, *args: str) -> dict:
     from graphmatic_pl.cli.trainer import cli_main
 
+    with pytest.raises(SystemExit):
+        cli_main(["fit", *args, "--print_config"])
+    return yaml.safe_load(capsys.readouterr().out)
+
+
+ONE_CYCLE = "graphmatic_pl.models.module.OneCycleThenHold"
+
+
+def test_the_default_schedule_and_the_papers_literal_one_a_config_away(capsys, monkeypatch):
     monkeypatch.setattr(sys, "argv", ["graphmatic_pl"])
     default = resolved_config("rg-n-3-2-32")
-    assert default["model"]["lr_schedule"] == "one_cycle" and default["model"]["schedule_epochs"] == 200
-    with pytest.raises(SystemExit):
-        cli_main(["fit", "--config", "rg-n-3-2-32", "--config", "paper-schedule.yaml", "--print_config"])
-    literal = yaml.safe_load(capsys.readouterr().out)
-    assert literal["model"]["lr_schedule"] == "one_cycle" and literal["model"]["schedule_epochs"] is None
-    assert literal["trainer"]["max_epochs"] == 1000  # one-cycle over all of them, as the paper's 1000 epochs
+    model = default["model"]
+    # AdamW (fused) at max_lr, weight decay 0.01; one-cycle over 200 epochs, 30 % of them rising (defaults.yaml).
+    assert model["optimizer"]["class_path"] == "torch.optim.AdamW"
+    assert model["optimizer"]["init_args"]["weight_decay"] == 0.01 and model["optimizer"]["init_args"]["fused"] is True
+    assert model["lr_scheduler"]["class_path"] == ONE_CYCLE and model["lr_scheduler"]["init_args"]["pct_start"] == 0.3
+    assert model["schedule_epochs"] == 200
+    literal = _print_config(capsys, "--config", "rg-n-3-2-32", "--config", "paper-schedule.yaml")
+    assert literal["model"]["lr_scheduler"] == model["lr_scheduler"] and literal["model"]["schedule_epochs"] is None
+    # one-cycle over all of trainer.max_epochs, the paper's 1000 epochs: 300 of them rising
+    assert literal["trainer"]["max_epochs"] * literal["model"]["lr_scheduler"]["init_args"]["pct_start"] == 300
     assert {k: v for k, v in literal["model"].items() if k != "schedule_epochs"} == \
-        {k: v for k, v in default["model"].items() if k != "schedule_epochs"}
+        {k: v for k, v in model.items() if k != "schedule_epochs"}
+    # Whatever schedule a config before it chose, paper-schedule.yaml restores the one-cycle.
+    after_constant = _print_config(capsys, "--config", "rg-n-3-2-32", "--model.lr_scheduler=null", "--config",
+                                   "paper-schedule.yaml")
+    assert after_constant["model"] == literal["model"]
+
+
+def test_the_schedule_studys_overrides_are_its_schedules(capsys, monkeypatch):
+    from studies.schedules import SCHEDULES
+
+    monkeypatch.setattr(sys, "argv", ["graphmatic_pl"])
+    default = resolved_config("rg-n-3-2-32")["model"]
+    models = {name: _print_config(capsys, "--config", "rg-n-3-2-32", *overrides)["model"]
+              for name, overrides in SCHEDULES.items()}
+    for name, horizon in (("one_cycle_1000", None), ("one_cycle_200", 200), ("one_cycle_50", 50)):
+        assert models[name] == {**default, "schedule_epochs": horizon}, name
+    assert models["constant"] == {**default, "lr_scheduler": None}
+    plateau = models["plateau"]["lr_scheduler"]
+    assert plateau["class_path"] == "torch.optim.lr_scheduler.ReduceLROnPlateau"
+    assert plateau["init_args"]["mode"] == "min" and plateau["init_args"]["factor"] == 0.5
+    assert plateau["init_args"]["patience"] == 3
+    assert models["plateau"]["optimizer"] == default["optimizer"] and models["plateau"]["max_lr"] == 0.002
 
 
 @pytest.mark.parametrize("name", [c[: -len(".yaml")] for c in bundled_configs()])

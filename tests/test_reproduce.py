@@ -15,6 +15,9 @@ import yaml
 from graphmatic_pl.cli import main
 from graphmatic_pl.experiments import grid, runner
 
+# Whole fits in subprocesses: the full suite only (bash .ci/run, or -m slow).
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture()
 def tiny_scale(monkeypatch, tmp_path):
@@ -121,8 +124,8 @@ def test_a_rerun_resumes_a_killed_fit_and_runs_missing_tests(tiny_scale, capsys,
         raise KeyboardInterrupt
 
     monkeypatch.setattr(runner, "_run", killed_during_the_fit)
-    with pytest.raises(KeyboardInterrupt):
-        main(["reproduce", *args])
+    code, out = run(args, capsys)  # Ctrl-C: one line saying how to resume, exit code 130
+    assert code == 130 and "rerun the same command to resume" in out.err
     assert torch.load(last, weights_only=False)["epoch"] < 2  # killed during training
     monkeypatch.setattr(runner, "_run", original)
     code, out = run(args, capsys)
@@ -130,9 +133,10 @@ def test_a_rerun_resumes_a_killed_fit_and_runs_missing_tests(tiny_scale, capsys,
     assert "resuming the fit" in out.out
     record = json.loads((folder / "record.json").read_text())
     fit = record["fit"]
-    assert [a["ended"] for a in fit["attempts"]] == ["killed", "finished"] and fit["attempts"][1]["resumed_from_checkpoint"]
+    assert [a["ended"] for a in fit["attempts"]] == ["killed", "finished"]
+    assert fit["attempts"][1]["resumed_from_checkpoint"] and fit["attempts"][0]["seconds"] > 0
     assert fit["epochs_run"] == 3 and set(record["splits"]) == set(grid.SPLITS)
-    assert fit["seconds"] == pytest.approx(sum(a["seconds"] for a in fit["attempts"])) and fit["attempts"][0]["seconds"] > 0
+    assert fit["seconds"] == pytest.approx(sum(a["seconds"] for a in fit["attempts"]))
     assert "sum of 2 attempts" in fit["seconds_how"]
     assert not (folder / "version_1").exists()
     # A test that is missing (removed here) is run again, and only it.

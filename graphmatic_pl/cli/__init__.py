@@ -35,9 +35,20 @@ SUBCOMMANDS: dict[str, str] = {
 }
 
 
+def _usage() -> str:
+    return (f"usage: python -m graphmatic_pl {{{','.join(SUBCOMMANDS)}}} ...\n"
+            "  python -m graphmatic_pl SUBCOMMAND -h shows a subcommand's options\n")
+
+
 def _run(args: list[str]) -> int:
-    # Anything that is not one of ours goes to LightningCLI, which prints the usage (-h) or the one-line error.
-    module = importlib.import_module(SUBCOMMANDS.get(args[0] if args else "", "graphmatic_pl.cli.trainer"))
+    if args and args[0] in ("-h", "--help"):
+        print(_usage(), end="")
+        return 0
+    if not args or (not args[0].startswith("-") and args[0] not in SUBCOMMANDS):
+        given = f"unknown subcommand '{args[0]}'" if args else "no subcommand"
+        raise UserInputError(f"{given}: expected one of {', '.join(SUBCOMMANDS)}")
+    # Options before the subcommand (--config X fit, --print_config) are LightningCLI's, as they were.
+    module = importlib.import_module(SUBCOMMANDS.get(args[0], "graphmatic_pl.cli.trainer"))
     return module.main(args)
 
 

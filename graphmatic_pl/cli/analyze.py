@@ -19,7 +19,7 @@ def _parser() -> argparse.ArgumentParser:
                            formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("run_folder", type=Path, help="a run folder with predictions.parquet (written by 'test')")
     parser.add_argument("--every", type=int, default=1,
-                        help="plot every this many of the worst samples' positions (1: all; the paper drew every 100th)")
+                        help="plot every this many of the worst samples' positions (1: all; the paper: 100)")
     parser.add_argument("--share", type=float, default=0.05, help="share of the worst samples")
     return parser
 

@@ -48,6 +48,9 @@ def main(argv: Sequence[str]) -> int:
     from graphmatic_pl.experiments.report import write_results
 
     args = _parser().parse_args(list(argv[1:]))
+    from graphmatic_pl.models.kernels import keep_freed_memory
+
+    keep_freed_memory()  # the rows' fits run in subprocesses; the report and the rescoring allocate large arrays
     picked = grid.resolve_rows(args.only)
     if args.dry_run:
         for row in picked:

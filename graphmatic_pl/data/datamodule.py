@@ -159,7 +159,7 @@ class GraphMaticDataModule(L.LightningDataModule):
         """The stored per-sample tensors of a split (after :meth:`setup`): ``theta`` (S, n) radians, ``pose``
         (S, 10), ``config_id`` (S,) and, in RG mode, ``theta_ref`` (S, n) radians."""
         store, index = self._graphs[split].store, self._indices[split]
-        keys = ("theta", "pose", "config_id", "theta_ref") if self.hparams.mode == "rg" else ("theta", "pose", "config_id")
+        keys = ("theta", "pose", "config_id", *(("theta_ref",) if self.hparams.mode == "rg" else ()))
         return {k: store[k][index] for k in keys}
 
     def graphs(self, split: str) -> ManipulatorGraphs:

@@ -41,7 +41,7 @@ from torch_geometric.data import Batch
 
 from graphmatic_pl._compat import DataBatch, set_num_graphs
 from graphmatic_pl.errors import UserInputError
-from graphmatic_pl.kinematics.family import DHTable, Family
+from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family
 from graphmatic_pl.kinematics.pose import matrix_to_quat, matrix_to_rpy, rpy_to_matrix
 
 __all__ = [
@@ -65,7 +65,6 @@ ORIENTATIONS = {"rpy": 3, "quaternion": 4, "matrix": 9}
 EDGE_FEATURES = {"pair": 4, "receiver": 2, "sender": 2, "sender_hop": 3}
 DEFAULT_EDGE_FEATURES = "pair"
 #: The D-H parameters of a joint, as :class:`~graphmatic_pl.kinematics.family.DHTable` names them.
-DH_FIELDS = ("a", "d", "alpha", "theta_off")
 #: Widths of the accepted pose layouts: stored, position + roll-pitch-yaw, position + quaternion.
 _POSE_WIDTHS = (10, 6, 7)
 #: ``config_id`` of graphs that do not come from a dataset's configuration.

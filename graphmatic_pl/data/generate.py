@@ -47,7 +47,7 @@ from graphmatic_pl.data.storage import (
 )
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.dh import dh_frames
-from graphmatic_pl.kinematics.family import Family
+from graphmatic_pl.kinematics.family import DH_FIELDS, Family
 from graphmatic_pl.kinematics.pose import pose_from_matrix
 
 __all__ = ["GenerationSpec", "ConfigPlan", "plan_configurations", "sample_configuration", "generate_dataset"]
@@ -328,7 +328,7 @@ def _record_batches(family: Family, parts: list[ConfigSamples], rows: int = 1 <<
         for start in range(0, len(part.theta), rows):
             theta = part.theta[start:start + rows]
             pose = pose_from_matrix(dh_frames(torch.from_numpy(theta), table)[:, -1]).numpy()
-            dh = {key: np.broadcast_to(getattr(table, key), theta.shape) for key in ("a", "d", "alpha", "theta_off")}
+            dh = {key: np.broadcast_to(getattr(table, key), theta.shape) for key in DH_FIELDS}
             yield samples_batch(np.full(len(theta), part.plan.config_id), theta, dh, pose)
 
 
@@ -554,7 +554,7 @@ def _manifest(spec: GenerationSpec, plans: list[ConfigPlan], done: dict, val_don
             "config_id": plan.config_id,
             "role": plan.role,
             "link_lengths": list(plan.lengths),
-            "dh": {k: getattr(table, k).tolist() for k in ("a", "d", "alpha", "theta_off")},
+            "dh": {k: getattr(table, k).tolist() for k in DH_FIELDS},
             "samples": plan.samples,
             "file": name,
             "counts": counts,

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from graphmatic_pl.config_files import bundled_config
+from graphmatic_pl.data.datamodule import SPLITS  # every row is tested on every split
 from graphmatic_pl.data.storage import write_json
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.experiments.runner import Experiment, run_experiment
@@ -24,8 +25,6 @@ from graphmatic_pl.paper import table1
 __all__ = ["SCALES", "SPLITS", "rows", "resolve_rows", "row_experiment", "run_row", "read_records", "record_path",
            "rescore_baselines", "FIGURE_ROWS", "FIGURES"]
 
-#: Splits every row is tested on: the early-stop split stands in for the paper's "training" columns.
-SPLITS = ("early_stop", "validation", "extrapolation")
 #: Rows whose extrapolation analysis (``analyze``) is copied next to the report and shown in it.
 FIGURE_ROWS = ("RG-N-3-2-32", "RG-N-6-4-35", "DE-N-6-4-35")
 #: Figures of each such row, as ``analyze`` names them.
@@ -107,6 +106,7 @@ def run_row(row: str, scale: str, runs: Path, records: Path, extra: Sequence[str
         folder.mkdir(parents=True, exist_ok=True)
         write_json(r, working)
         if "seconds" in r.get("fit", {}):
+            committed.parent.mkdir(parents=True, exist_ok=True)
             write_json(r, committed)
 
     return run_experiment(row_experiment(row, scale, extra), folder, record=record, save=save)

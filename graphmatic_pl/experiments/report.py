@@ -19,7 +19,7 @@ PAPER_REACH_M = {"3": 0.60 + 0.36 + 0.20, "5": 0.60 + 0.36 + 0.20 + 0.13 + 0.08,
 
 
 def _pm(figures: dict[str, float] | None, key: str, digits: int = 1) -> str:
-    if not figures or f"{key}_mean" not in figures:
+    if not figures or f"{key}_mean" not in figures or f"{key}_std" not in figures:
         return "–"
     return f"{figures[key + '_mean']:.{digits}f} ± {figures[key + '_std']:.{digits}f}"
 
@@ -33,7 +33,9 @@ def _span(values: list[float | None], digits: int) -> str:
     if not values:
         return "–"
     low, high = min(values), max(values)
-    return f"{low:.{digits}f}" if round(low, digits) == round(high, digits) else f"{low:.{digits}f} to {high:.{digits}f}"
+    if round(low, digits) == round(high, digits):
+        return f"{low:.{digits}f}"
+    return f"{low:.{digits}f} to {high:.{digits}f}"
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:
@@ -60,12 +62,14 @@ def _reading(mine: list[dict], one: dict, two: dict) -> list[str]:
         beats = sum(t["pos_err_cm_mean"] < t["baseline_pos_err_cm_mean"] for t in test)
         paper_share = [two[r["row"]]["test_pos_cm_mean"] / PAPER_REACH_M[r["row"].split("-")[2]]
                        if r["row"] in two else None for r in group]
+        ratio = [_ratio(t["loss"], t["baseline_loss"]) for t in test]
+        paper_ratio = [_ratio(one[r["row"]]["test_loss"], t["baseline_loss"]) for r, t in zip(group, test)]
+        share = [t.get("pos_err_reach_pct_mean") for t in test]
+        base_share = [t.get("baseline_pos_err_reach_pct_mean") for t in test]
         lines.append(f"| {name} | {len(group)} | {_span([t['r2'] for t in test], 4)} "
-                     f"| {_span([one[r['row']]['test_r2'] for r in group], 4)} "
-                     f"| {_span([_ratio(t['loss'], t['baseline_loss']) for t in test], 3)} "
-                     f"| {_span([_ratio(one[r['row']]['test_loss'], t['baseline_loss']) for r, t in zip(group, test)], 3)} "
-                     f"| {_span([t.get('pos_err_reach_pct_mean') for t in test], 1)} | {_span(paper_share, 1)} "
-                     f"| {_span([t.get('baseline_pos_err_reach_pct_mean') for t in test], 1)} | {beats} of {len(group)} |")
+                     f"| {_span([one[r['row']]['test_r2'] for r in group], 4)} | {_span(ratio, 3)} "
+                     f"| {_span(paper_ratio, 3)} | {_span(share, 1)} | {_span(paper_share, 1)} "
+                     f"| {_span(base_share, 1)} | {beats} of {len(group)} |")
     lines += ["", "\"test loss / baseline's\": 1 means the model adds nothing to its baseline. For RG the baseline is "
               "theta_ref, whose loss is the variance of the reference noise, (10 deg)² / 3 = 0.0102 rad², the same in "
               "the paper's setup, so the paper's test loss divided by it compares directly; for DE the baseline "
@@ -84,10 +88,10 @@ def _provenance(mine: list[dict]) -> list[str]:
              "timings with how each was taken.", ""]
     if carried:
         lines += [f"Rows marked † ({len(carried)} of {len(mine)}) were not rerun since the defects of issue 10 were "
-                  "fixed: their model figures (loss, R², pose errors in cm and deg, fit and test times) are carried over "
-                  "from the committed report of the grid run before (`docs/results.md` at commit da53546; its runs were "
-                  "not kept), at the digits it printed. Their baseline figures are recomputed from the data by "
-                  "`reproduce --rescore-baselines` (no model needed). Not available for them, because it needs the "
+                  "fixed: their model figures (loss, R², pose errors in cm and deg, fit and test times) are carried "
+                  "over from the committed report of the grid run before (`docs/results.md` at commit da53546; its "
+                  "runs were not kept), at the digits it printed. Their baseline figures are recomputed from the data "
+                  "by `reproduce --rescore-baselines` (no model needed). Not available for them, because it needs the "
                   "model's predictions: the wrapped measure of the model, the position error as a share of reach "
                   "(mean ± std of the model), and, for 3-DOF rows, validation figures on the validation set as it is "
                   "now (the validation configurations of dof3 seed 0 were redrawn; the carried-over 3-DOF validation "
@@ -121,15 +125,17 @@ def write_results(records: Path, path: Path) -> None:
         for r in mine:
             p, s = one[r["row"]], r["splits"]
             e, t = s["early_stop"], s["extrapolation"]
-            lines.append(f"| {r['row']}{_mark(r)} | {_fmt(e.get('loss'))} | {p['train_loss']:.4f} | {_fmt(e.get('r2'))} "
+            lines.append(f"| {r['row']}{_mark(r)} | {_fmt(e.get('loss'))} | {p['train_loss']:.4f} "
+                         f"| {_fmt(e.get('r2'))} "
                          f"| {p['train_r2']:.4f} | {_fmt(t.get('loss'))} | {p['test_loss']:.4f} | {_fmt(t.get('r2'))} "
                          f"| {p['test_r2']:.4f} | {_fmt(t.get('baseline_loss'))} | {_fmt(t.get('baseline_r2'))} "
                          f"| {_fmt(t.get('loss_wrapped'))} | {_fmt(t.get('r2_wrapped'))} "
                          f"| {_fmt(t.get('baseline_loss_wrapped'))} | {_fmt(t.get('baseline_r2_wrapped'))} |")
         lines += ["", "### Table II: position (cm, and % of the configuration's reach) and orientation (deg) errors, "
                   "mean ± std", "",
-                  "Orientation is the paper's Euler measure; the geodesic angle and the baseline's errors are beside it "
-                  "(the paper reports neither). Reach is the sum of the configuration's link lengths. Validation: unseen "
+                  "Orientation is the paper's Euler measure; the geodesic angle and the baseline's errors are beside "
+                  "it (the paper reports neither). Reach is the sum of the configuration's link lengths. Validation: "
+                  "unseen "
                   "link lengths inside the training min-max on every link, on chains no longer than the longest "
                   "training chain; test: the extrapolation configuration.", "",
                   "| row | val position | paper | val orientation | paper | test position | paper "
@@ -147,7 +153,8 @@ def write_results(records: Path, path: Path) -> None:
         lines += ["### Runs", "", "\"epochs run\" counts the epochs trained; \"ended by\" says what ended the fit: "
                   "early stopping (10 epochs without improvement of the early-stop loss) or the one-cycle horizon / "
                   "`trainer.max_epochs`.", "",
-                  "| row | command | configs and overrides as run | epochs run | ended by | best epoch (from 0) | fit wall time "
+                  "| row | command | configs and overrides as run | epochs run | ended by | best epoch (from 0) "
+                  "| fit wall time "
                   "| tests wall time | CPU |", "|---|---|---|---|---|---|---|---|---|"]
         for r in mine:
             fit = r["fit"]

@@ -19,11 +19,12 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from graphmatic_pl._compat import checkpoint_callback_state
+from graphmatic_pl.data.datamodule import SPLITS
 from graphmatic_pl.data.storage import write_json
 from graphmatic_pl.errors import UserInputError
 
@@ -46,7 +47,7 @@ class Experiment:
     name: str
     configs: tuple[str, ...]
     overrides: tuple[str, ...] = ()
-    splits: tuple[str, ...] = ("early_stop", "validation", "extrapolation")
+    splits: tuple[str, ...] = SPLITS
     recorded_configs: tuple[str, ...] = field(default=())
 
     def config_arguments(self, recorded: bool = False) -> list[str]:
@@ -154,7 +155,7 @@ def run_experiment(experiment: Experiment, folder: Path, record: dict[str, Any] 
             attempts[-1]["seconds"] = max(0.0, last.stat().st_mtime - attempts[-1]["started"])
             print(f"{experiment.name}: resuming the fit from {last}", flush=True)
         fit_record.update(command=command_line(["fit", *shown]))
-        fit_record.setdefault("started_utc", datetime.now(timezone.utc).isoformat(timespec="seconds"))
+        fit_record.setdefault("started_utc", datetime.now(UTC).isoformat(timespec="seconds"))
         attempts.append({"started": time.time(), "resumed_from_checkpoint": bool(resume)})
         save(record)
         seconds = _run([*fit, *resume], log)
@@ -176,7 +177,8 @@ def run_experiment(experiment: Experiment, folder: Path, record: dict[str, Any] 
         seconds = _run(test, log)
         metrics = json.loads((folder / f"test_{split}" / "metrics.json").read_text())[split]
         splits[split] = {**metrics, "test_seconds": seconds,
-                         "command": command_line(["test", *shown, f"--ckpt_path=<run>/version_0/checkpoints/{best.name}",
+                         "command": command_line(["test", *shown,
+                                                  f"--ckpt_path=<run>/version_0/checkpoints/{best.name}",
                                                   f"--split={split}"])}
         save(record)
     return record

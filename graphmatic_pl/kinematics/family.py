@@ -28,7 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -101,6 +101,11 @@ class DHTable:
     @property
     def dof(self) -> int:
         return len(self.a)
+
+
+#: The D-H fields of a joint row, in the order of :class:`DHTable`: the one list the package reads them by
+#: (dataset columns ``a_i, d_i, alpha_i, theta_off_i``, manifests, chain tables, predictions).
+DH_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(DHTable))
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,14 @@
 """Metrics over whole evaluated splits: R², position, Euler and geodesic orientation errors, baselines.
 
 The pure functions (:func:`forward_poses`, :func:`split_errors`, :func:`pose_metrics`,
-:func:`predictions_table`, and the joint-angle measures of :mod:`graphmatic_pl.metrics.angles`) do the work;
-:class:`PoseMetrics` gathers a split's predictions and calls them. Every figure of ``metrics.json`` follows from the ``predictions.parquet`` it is
-written beside (the tests recompute them from it).
+:func:`predictions_table`, the joint-angle measures of :mod:`graphmatic_pl.metrics.angles`) do the work;
+:class:`PoseMetrics` gathers a split's predictions and calls them. Every figure of ``metrics.json`` follows
+from the ``predictions.parquet`` it is written beside (the tests recompute them from it).
 """
 
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +21,7 @@ from torchmetrics.functional import r2_score
 
 from graphmatic_pl.data.storage import write_json, write_parquet
 from graphmatic_pl.kinematics.dh import dh_chain
-from graphmatic_pl.kinematics.family import DHTable
+from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable
 from graphmatic_pl.kinematics.pose import pose_from_matrix
 from graphmatic_pl.metrics.angles import angle_mse, angle_r2, wrapped_mean
 from graphmatic_pl.metrics.pose_errors import euler_error_deg, geodesic_error_deg, position_error_cm, summarize
@@ -62,7 +61,7 @@ def forward_poses(theta: Tensor, config_id: Tensor, tables: dict[str, Tensor]) -
         mask = config_id == cid
         if not mask.any():
             continue
-        table = DHTable(*(tables[k][row].numpy() for k in ("a", "d", "alpha", "theta_off")))
+        table = DHTable(*(tables[k][row].numpy() for k in DH_FIELDS))
         chain = dh_chain(table, dtype=torch.float64)
         poses[mask] = pose_from_matrix(chain.forward_kinematics(theta[mask]).get_matrix())
     return poses
@@ -185,7 +184,8 @@ def predictions_table(data: dict[str, Tensor], tables: dict[str, Tensor], rows: 
 
     Args:
         data: per-sample tensors of a split: ``sample`` (B,), ``config_id`` (B,), ``target``, ``pred``,
-            ``baseline``, ``baseline_wrapped`` and, in RG mode, ``ref`` (B, n) joint angles; ``pose`` (B, 10) target poses;
+            ``baseline``, ``baseline_wrapped`` and, in RG mode, ``ref`` (B, n) joint angles; ``pose`` (B, 10)
+            target poses;
             ``pred_pose`` (B, 10) and the errors of :func:`split_errors` for ``pred`` and, prefixed
             ``baseline_``, for ``baseline_wrapped`` (the pose of a constant is that of its angles on the circle).
         tables: per-configuration D-H rows, see :func:`forward_poses`.
@@ -199,7 +199,7 @@ def predictions_table(data: dict[str, Tensor], tables: dict[str, Tensor], rows: 
         cols: dict[str, Any] = {"sample": data["sample"][cut].numpy().astype(np.int64),
                                 "config_id": data["config_id"][cut].numpy().astype(np.int32),
                                 "reach_m": reach_m(data["config_id"][cut], tables)}
-        dh = {k: tables[k].index_select(0, conf_row[cut]).numpy() for k in ("a", "d", "alpha", "theta_off")}
+        dh = {k: tables[k].index_select(0, conf_row[cut]).numpy() for k in DH_FIELDS}
         for i in range(n):
             cols[f"theta_true_{i + 1}"] = data["target"][cut, i]
             cols[f"theta_pred_{i + 1}"] = data["pred"][cut, i]
@@ -207,7 +207,7 @@ def predictions_table(data: dict[str, Tensor], tables: dict[str, Tensor], rows: 
                 cols[f"theta_ref_{i + 1}"] = data["ref"][cut, i]
             cols[f"theta_baseline_{i + 1}"] = data["baseline"][cut, i]
             cols[f"theta_baseline_wrapped_{i + 1}"] = data["baseline_wrapped"][cut, i]
-            for k in ("a", "d", "alpha", "theta_off"):
+            for k in DH_FIELDS:
                 cols[f"{k}_{i + 1}"] = dh[k][:, i]
         for k, name in enumerate(_POSE6):
             cols[name] = data["pose"][cut, k]
@@ -271,8 +271,8 @@ class PoseMetrics(L.Callback):
             "target": batch.y.detach().reshape(size, -1),
             "pose": batch.pose.detach(),
         }
-        if reference:  # RG: the reference is the last node feature
-            part["ref"] = batch.x[:, -1].detach().reshape(size, -1)  # TODO batch.theta_ref
+        if reference:  # RG: the reference the model was given
+            part["ref"] = batch.theta_ref.detach().reshape(size, -1)
         self._parts.append(part)
 
     def on_validation_epoch_start(self, trainer, pl_module) -> None:
@@ -288,8 +288,7 @@ class PoseMetrics(L.Callback):
         if not self.on_early_stop or trainer.sanity_checking:
             return False
         epochs = trainer.current_epoch + 1
-        hparams = getattr(trainer.lightning_module, "hparams", {})
-        horizon = hparams.get("schedule_epochs") if hparams.get("lr_schedule") == "one_cycle" else None
+        horizon = getattr(trainer.lightning_module, "horizon_epochs", None)  # the module decides when it ends
         last = epochs >= (trainer.max_epochs or 0) > 0 or (horizon is not None and epochs >= horizon)
         return last or trainer.current_epoch % self.every_n_epochs == 0
 

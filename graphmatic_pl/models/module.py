@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import functools
-import inspect
 import math
-from collections.abc import Callable, Iterable
-from typing import Any, Literal, Protocol, get_type_hints
+from collections.abc import Iterable
+from typing import Any, Literal, Protocol
 
 import lightning as L
 import torch
@@ -18,6 +16,8 @@ from torch.optim.lr_scheduler import LRScheduler, OneCycleLR, ReduceLROnPlateau
 from torch_geometric.data import Batch
 from torchmetrics.regression import R2Score
 
+from graphmatic_pl._compat import callable_builds as _builds
+from graphmatic_pl._compat import cpu_has_native_bf16
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
 
@@ -29,13 +29,6 @@ __all__ = ["GraphMaticModule", "OneCycleThenHold", "OptimizerFactory", "LRSchedu
 MESSAGE_PRECISIONS = ("auto", "32", "bf16")
 #: What a ``ReduceLROnPlateau`` watches unless it names its own ``monitor``: the loss of the early-stop split.
 PLATEAU_MONITOR = "early_stop/loss"
-
-
-def cpu_has_native_bf16() -> bool:
-    """Whether this CPU computes bfloat16 products natively: AVX-512 BF16 or AMX tiles (torch's cpuinfo probes).
-    Elsewhere bfloat16 is emulated, so ``message_precision="auto"`` uses bfloat16 only then."""
-    return bool(torch.backends.mkldnn.is_available()
-                and (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()))
 
 
 class OptimizerFactory(Protocol):
@@ -53,8 +46,8 @@ class LRSchedulerFactory(Protocol):
     """``model.lr_scheduler``: builds the schedule of an optimizer.
 
     LightningCLI's ``LRSchedulerCallable`` (``Callable[[Optimizer], LRScheduler]``), except that a one-cycle schedule
-    (a ``OneCycleLR``) is also given its length, ``total_steps``, by the module (:meth:`GraphMaticModule.horizon_epochs`
-    epochs of steps); it is parsed without ``total_steps``.
+    (a ``OneCycleLR``) is also given its length by the module, ``total_steps`` (``model.schedule_epochs`` epochs of
+    steps, see :meth:`GraphMaticModule.configure_optimizers`), so it is parsed without ``total_steps``.
     """
 
     def __call__(self, optimizer: Optimizer, /, *, total_steps: int = ...) -> LRScheduler: ...
@@ -104,24 +97,6 @@ def adamw(params: Iterable, *, lr: float) -> torch.optim.AdamW:
 def one_cycle(optimizer: Optimizer, *, total_steps: int) -> OneCycleThenHold:
     """The plain-Python default of ``model.lr_scheduler``: :class:`OneCycleThenHold` at torch's defaults."""
     return OneCycleThenHold(optimizer, total_steps)
-
-
-def _builds(factory: Callable | None, kind: type) -> bool:
-    """Whether ``factory`` builds a ``kind``: a subclass of it, a function annotated to return one, or a
-    ``functools.partial`` of either.
-
-    jsonargparse (4.54) makes of a ``class_path`` with ``init_args`` given for a callable type a
-    ``partial(<caller>, <instantiator>, <class>, **init_args)``: the first class among the partial's function and
-    arguments is what it builds (``tests/models/test_module.py`` checks it on a parsed config).
-    """
-    while isinstance(factory, functools.partial):
-        classes = [a for a in (factory.func, *factory.args) if inspect.isclass(a)]
-        if classes:
-            return issubclass(classes[0], kind)
-        factory = factory.func
-    if inspect.isfunction(factory):
-        factory = get_type_hints(factory).get("return")
-    return inspect.isclass(factory) and issubclass(factory, kind)
 
 
 class GraphMaticModule(L.LightningModule):
@@ -298,7 +273,7 @@ class GraphMaticModule(L.LightningModule):
         return {"optimizer": optimizer, "lr_scheduler": config}
 
     def _one_cycle_steps(self, steps_per_epoch: int | None) -> int:
-        """``total_steps`` of a one-cycle schedule: ``horizon_epochs`` epochs of steps, else every step of the fit."""
+        """``total_steps`` of a one-cycle schedule: ``schedule_epochs`` epochs of steps, else every step of the fit."""
         if self.hparams.schedule_epochs is not None:
             return self.hparams.schedule_epochs * (steps_per_epoch or self._steps_per_epoch())
         steps = self.trainer.estimated_stepping_batches

@@ -341,6 +341,7 @@ def _margins(geo: LinkGeometry, theta: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return ground, self_margin
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FAMILIES)
 def test_backends_agree(name):
     family = load_family(name)

@@ -237,6 +237,7 @@ def run_cli(*args, cwd=None):
                           capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_resume_after_kill_9(tmp_path):
     args = ["--family", "dof3", "--samples-per-config", "60000", "--configs", "6", "--validation-samples", "500",
             "--validation-configs", "1", "--seed", "1", "--quiet"]

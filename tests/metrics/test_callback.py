@@ -216,7 +216,7 @@ def test_gathered_predictions_drop_repeated_samples():
         ids = torch.tensor(samples)
         return SimpleNamespace(num_graphs=n, sample=ids, config_id=torch.zeros(n, dtype=torch.long),
                                y=ids.repeat_interleave(3).float(), pose=torch.zeros(n, 10),
-                               x=torch.zeros(3 * n, 8))
+                               x=torch.zeros(3 * n, 8), theta_ref=torch.zeros(3 * n))
 
     for samples in ([5, 1, 3], [3, 9], [1]):  # a distributed sampler repeats samples to even out ranks
         b = batch(samples)

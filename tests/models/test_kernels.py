@@ -56,6 +56,7 @@ print(rss_mib() - before)
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_keep_freed_memory_keeps_a_freed_block_in_the_heap():
     """glibc gives a freed 64 MiB block back to the system (it was mmapped); kept, it stays resident."""

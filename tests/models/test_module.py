@@ -13,10 +13,11 @@ import pytest
 import torch
 from jsonargparse import ArgumentParser
 
+from graphmatic_pl._compat import callable_builds as _builds
 from graphmatic_pl.data.datamodule import GraphMaticDataModule
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models import module as module_file
-from graphmatic_pl.models.module import GraphMaticModule, OneCycleThenHold, _builds
+from graphmatic_pl.models.module import GraphMaticModule, OneCycleThenHold
 
 #: The tiny dataset of these tests: 3 configurations x 100 samples, one of them extrapolation, so 2 x 100 training
 #: samples, 80 % of them (160 graphs) trained on in 5 batches of 32 an epoch.
@@ -40,6 +41,7 @@ def data_root(tmp_path_factory):
 def fit(root, max_epochs=4, **model_args) -> tuple[list[float], L.Trainer]:
     """The learning rate of every training step, and the trainer, of a fit on :data:`TINY`."""
     data = GraphMaticDataModule(root=str(root), **TINY)
+    torch.manual_seed(0)  # the same weights (and plateau decisions) whichever tests ran before
     model = GraphMaticModule(node_channels=8, edge_channels=data.num_edge_features, hidden_units=8, **model_args)
     record = RecordRates()
     trainer = L.Trainer(max_epochs=max_epochs, callbacks=[record], logger=False, enable_checkpointing=False,
@@ -70,6 +72,7 @@ def test_one_cycle_over_a_shorter_horizon_ends_training_there(data_root):
     assert trainer.lightning_module.horizon_epochs == 2 and trainer.current_epoch == 2
 
 
+@pytest.mark.slow
 def test_constant_and_plateau(data_root):
     r, trainer = fit(data_root, lr_scheduler=None, schedule_epochs=2)  # no schedule: no horizon either
     assert r == [0.002] * 20 and trainer.lightning_module.horizon_epochs is None and not trainer.lr_scheduler_configs
@@ -151,7 +154,8 @@ def test_the_default_config_is_fused_adamw_at_the_papers_rate_and_one_cycle_over
     (config,) = run.trainer.lr_scheduler_configs
     assert type(config.scheduler) is OneCycleThenHold and config.interval == "step"
     # defaults.yaml's horizon, 200 epochs, of the 5 steps an epoch of TINY takes: 1000 steps, peaking at 0.002
-    assert config.scheduler.total_steps == 200 * STEPS_PER_EPOCH == 1000 and optimizer.param_groups[0]["max_lr"] == 0.002
+    assert config.scheduler.total_steps == 200 * STEPS_PER_EPOCH == 1000
+    assert optimizer.param_groups[0]["max_lr"] == 0.002
     assert run.model.horizon_epochs == 200
     # The checkpoint records what ran: the optimizer and the schedule as the config gave them.
     saved = hyperparameters(tmp_path, "defaults")
