@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from benchmarks import train
+from benchmarks import _common, train
 from graphmatic_pl._compat import cpu_has_native_bf16
 
 
@@ -48,7 +48,8 @@ def test_train_benchmark_steps_the_modules_own_optimizer_and_schedule():
     from graphmatic_pl.models.module import OneCycleThenHold
 
     for fused in (True, False):
-        step = train.ConfiguredStep(train.configured_module(hidden_units=8, optimizer_fused=fused), steps_per_epoch=3)
+        module = _common.configured_module(hidden_units=8, optimizer_fused=fused)
+        step = _common.TrainStep(module, steps_per_epoch=3)
         assert type(step.optimizer) is torch.optim.AdamW and step.optimizer.defaults["fused"] is fused
         assert step.optimizer.defaults["lr"] == 0.002 and step.optimizer.defaults["weight_decay"] == 0.01
         # defaults.yaml's one-cycle over 200 epochs of 3 steps
