@@ -78,11 +78,12 @@ def environment() -> dict[str, str]:
         pass
     out = {"graphmatic_pl": __version__, "torch": torch.__version__, "lightning": version("lightning"),
            "torch_geometric": version("torch_geometric"), "python": platform.python_version(), "cpu": cpu}
-    try:  # the source it ran from, where that is a git checkout: the commit, and whether files differed from it
+    try:  # the source it ran from, where that is a git checkout: the commit, and whether its code differed from it
         where = Path(__file__).resolve().parent
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=where,
-                               capture_output=True, text=True, timeout=10)
+        # Only the code and the configs count: a grid rewrites its committed records while it runs.
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", "graphmatic_pl",
+                                "configs"], cwd=where.parent, capture_output=True, text=True, timeout=10)
         if head.returncode == 0:
             out["commit"] = head.stdout.strip() + (" (with uncommitted changes)" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
