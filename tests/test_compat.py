@@ -46,3 +46,44 @@ def test_checkpoint_callback_state_tells_the_two_model_checkpoints_apart():
     assert checkpoint_callback_state(checkpoint, monitored=False) == {"best_model_path": "last.ckpt"}
     assert checkpoint_callback_state(checkpoint, "EarlyStopping") == {"stopped_epoch": 7}
     assert checkpoint_callback_state({}) == {}
+
+
+def test_the_data_batch_class_is_what_batch_builds_and_num_graphs_reads_the_private_count():
+    # torch_geometric 2.8.1: Batch's metaclass builds one `DataBatch` class for Data; num_graphs reads
+    # `_num_graphs` before it counts `ptr`.
+    import torch
+    from torch_geometric.data import Batch, Data
+
+    from graphmatic_pl._compat import DataBatch, set_num_graphs
+
+    built = Batch.from_data_list([Data(x=torch.zeros(2, 1)), Data(x=torch.zeros(3, 1))])
+    assert type(built) is DataBatch and DataBatch.__name__ == "DataBatch"
+    direct = type.__call__(DataBatch, x=torch.zeros(5, 1), ptr=torch.tensor([0, 2, 5]))
+    set_num_graphs(direct, 7)  # a count that differs from ptr's, to show which one is read
+    assert direct.num_graphs == 7
+
+
+def test_the_cpu_probes_exist_and_answer():
+    import torch
+
+    from graphmatic_pl._compat import cpu_has_native_bf16
+
+    assert callable(torch.cpu._is_avx512_bf16_supported) and callable(torch.cpu._is_amx_tile_supported)
+    assert isinstance(cpu_has_native_bf16(), bool)
+
+
+def test_jsonargparse_callables_are_partials_of_their_class():
+    # jsonargparse 4.54: a class_path given for a callable type parses to a functools.partial naming the class.
+    from collections.abc import Callable
+
+    import torch
+    from jsonargparse import ArgumentParser
+
+    from graphmatic_pl._compat import callable_builds
+
+    parser = ArgumentParser(exit_on_error=False)
+    parser.add_argument("--scheduler", type=Callable[[torch.optim.Optimizer], torch.optim.lr_scheduler.LRScheduler])
+    config = parser.parse_args(["--scheduler=torch.optim.lr_scheduler.OneCycleLR", "--scheduler.max_lr=0.1"])
+    factory = parser.instantiate_classes(config).scheduler
+    assert callable_builds(factory, torch.optim.lr_scheduler.OneCycleLR)
+    assert not callable_builds(factory, torch.optim.lr_scheduler.StepLR)
