@@ -107,6 +107,7 @@ def test_samples_are_distinct_and_collision_free(small_dataset):
     assert (outcome == FREE).all()
 
 
+@pytest.mark.slow
 def test_same_arguments_same_bytes_whatever_workers(tmp_path, small_dataset):
     spec = GenerationSpec(load_family("dof3"), **SMALL)
     again = generate_dataset(spec, tmp_path / "two", workers=2, progress=False)
@@ -318,6 +319,7 @@ def test_impossible_counts_for_a_small_joint_space(tmp_path, capsys):
     assert not list((tmp_path / "r").iterdir())
 
 
+@pytest.mark.slow
 def test_cli_prints_summary(tmp_path):
     out = run_cli("--family", "dof5", "--root", str(tmp_path), "--samples-per-config", "200", "--configs", "3",
                   "--validation-samples", "20", "--validation-configs", "1")

@@ -56,6 +56,7 @@ def rates(root, max_epochs=4, **model_args) -> list[float]:
     return r
 
 
+@pytest.mark.slow
 def test_one_cycle_over_max_epochs_peaks_at_max_lr(data_root):
     r = rates(data_root, max_lr=0.002)
     assert len(r) == 20
@@ -191,6 +192,7 @@ def test_bad_settings(args, fragment):
         GraphMaticModule(**args)
 
 
+@pytest.mark.slow
 def test_compiled_fast_path_computes_the_same():
     from torch_geometric.data import Batch, Data
 
