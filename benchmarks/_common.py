@@ -27,6 +27,7 @@ import yaml
 from torch_geometric.data import Batch
 
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
+from graphmatic_pl.experiments.runner import cpu_model  # re-exported: the benchmarks name the CPU too
 from graphmatic_pl.kinematics.family import load_family
 from graphmatic_pl.models.module import GraphMaticModule
 
@@ -40,17 +41,6 @@ PAPER_BATCH = 5000
 def paper_model_size(num_joints: int) -> tuple[int, int]:
     """The paper's (hidden_layers, hidden_units): 2 x 32 for 3 DOF, 4 x 35 for 5 and 6 DOF."""
     return (2, 32) if num_joints <= 3 else (4, 35)
-
-
-def cpu_model() -> str:
-    """The CPU model name from /proc/cpuinfo (Linux), else ``platform.processor()``."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
 
 
 def set_threads(threads: int) -> int:

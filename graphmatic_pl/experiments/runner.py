@@ -28,7 +28,7 @@ from graphmatic_pl.data.datamodule import SPLITS
 from graphmatic_pl.data.storage import write_json
 from graphmatic_pl.errors import UserInputError
 
-__all__ = ["Experiment", "run_experiment", "fit_summary", "environment", "command_line"]
+__all__ = ["Experiment", "run_experiment", "fit_summary", "environment", "command_line", "cpu_model"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,17 @@ def command_line(args: Sequence[str]) -> str:
     return "python -m graphmatic_pl " + " ".join(shlex.quote(str(a)) for a in args)
 
 
+def cpu_model() -> str:
+    """The CPU model name from /proc/cpuinfo (Linux), else ``platform.processor()``: named beside every figure."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def environment() -> dict[str, str]:
     """What a figure was measured with: package and library versions, Python, the CPU."""
     from importlib.metadata import version
@@ -68,16 +79,8 @@ def environment() -> dict[str, str]:
 
     from graphmatic_pl import __version__
 
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     out = {"graphmatic_pl": __version__, "torch": torch.__version__, "lightning": version("lightning"),
-           "torch_geometric": version("torch_geometric"), "python": platform.python_version(), "cpu": cpu}
+           "torch_geometric": version("torch_geometric"), "python": platform.python_version(), "cpu": cpu_model()}
     try:  # the source it ran from, where that is a git checkout: the commit, and whether its code differed from it
         where = Path(__file__).resolve().parent
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10)

@@ -67,11 +67,17 @@ def forward_poses(theta: Tensor, config_id: Tensor, tables: dict[str, Tensor]) -
     return poses
 
 
+def config_rows(config_id: Tensor, tables: dict[str, Tensor]) -> Tensor:
+    """The row of every sample's configuration in ``tables``, (B,) long, by one table lookup."""
+    ids = tables["config_ids"].long()
+    lookup = torch.full((int(ids.max()) + 1,), -1, dtype=torch.long)
+    lookup[ids] = torch.arange(len(ids))
+    return lookup[config_id.long().cpu()]
+
+
 def reach_m(config_id: Tensor, tables: dict[str, Tensor]) -> Tensor:
     """The reach of every sample's configuration: the sum of its link lengths U_i, metres, (B,) float64."""
-    position = {cid: row for row, cid in enumerate(tables["config_ids"].tolist())}
-    rows = torch.tensor([position[c] for c in config_id.tolist()], dtype=torch.long)
-    return tables["length"].double().sum(1).index_select(0, rows)
+    return tables["length"].double().sum(1).index_select(0, config_rows(config_id, tables))
 
 
 def split_errors(pred_theta: Tensor, target_pose: Tensor, config_id: Tensor,
@@ -106,7 +112,6 @@ def _angle_summary(pred_theta: Tensor, target_theta: Tensor, measures: tuple[str
                    ) -> dict[str, float]:
     pred = pred_theta.detach().cpu().double()
     target = target_theta.detach().cpu().double()
-    pred = pred.expand_as(target) if pred.dim() == 1 else pred
     out = {}
     if "paper" in measures:
         # loss: the training objective, the MSE of the joint angles as numbers (rad²), as the paper's Table I
@@ -192,13 +197,13 @@ def predictions_table(data: dict[str, Tensor], tables: dict[str, Tensor], rows: 
         rows: rows per record batch.
     """
     n = data["target"].shape[1]
-    position = {cid: row for row, cid in enumerate(tables["config_ids"].tolist())}
-    conf_row = torch.tensor([position[c] for c in data["config_id"].tolist()], dtype=torch.long)
+    conf_row = config_rows(data["config_id"], tables)
+    reach = tables["length"].double().sum(1).index_select(0, conf_row)
     for start in range(0, len(data["sample"]), rows):
         cut = slice(start, start + rows)
         cols: dict[str, Any] = {"sample": data["sample"][cut].numpy().astype(np.int64),
                                 "config_id": data["config_id"][cut].numpy().astype(np.int32),
-                                "reach_m": reach_m(data["config_id"][cut], tables)}
+                                "reach_m": reach[cut]}
         dh = {k: tables[k].index_select(0, conf_row[cut]).numpy() for k in DH_FIELDS}
         for i in range(n):
             cols[f"theta_true_{i + 1}"] = data["target"][cut, i]
