@@ -66,3 +66,17 @@ def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
                      np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
                      np.stack([-sp, cp * sr, cp * cr], -1)], axis=-2)
+
+
+def rodrigues(vector):
+    """Rotation matrices exp([v]x) = I + sin(t) K + (1 - cos(t)) K^2 of (N, 3) rotation vectors (torch, float64)."""
+    import torch
+
+    angle = vector.norm(dim=-1, keepdim=True)
+    axis = vector / angle.clamp_min(1e-300)
+    x, y, z = axis.unbind(-1)
+    zero = torch.zeros_like(x)
+    k = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(-1, 3, 3)
+    eye = torch.eye(3, dtype=vector.dtype).expand_as(k)
+    s, c = torch.sin(angle)[..., None], torch.cos(angle)[..., None]
+    return eye + s * k + (1 - c) * (k @ k)

@@ -31,7 +31,8 @@ SUBCOMMANDS: dict[str, str] = {
     "predict": "graphmatic_pl.cli.trainer",
     "reproduce": "graphmatic_pl.cli.reproduce",
     "analyze": "graphmatic_pl.cli.analyze",
-    # To come, one module each, registered here: "solve", "distill", "family".
+    "solve": "graphmatic_pl.cli.solve",
+    # To come, one module each, registered here: "distill", "family".
 }
 
 

@@ -27,7 +27,7 @@ import torch
 from lightning.pytorch.cli import ArgsType, LightningCLI
 
 from graphmatic_pl.config_files import DEFAULTS, bundled_config, config_folder
-from graphmatic_pl.data.datamodule import GraphMaticDataModule
+from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.module import GraphMaticModule
 from graphmatic_pl.run_folder import (
@@ -264,8 +264,7 @@ class GraphMaticCLI(LightningCLI):
         # Checkpoints from before data.edge_features (length_sampling, orientation) existed were trained with the
         # sender's link (the clipped link lengths, roll-pitch-yaw).
         if saved_data:
-            legacy = {"edge_features": "sender", "orientation": "rpy", "length_sampling": "clipped"}
-            saved_data = {**legacy, **saved_data}
+            saved_data = {**LEGACY_SETTINGS, **saved_data}
             saved_data["length_sampling"] = _effective_sampling(saved_data)
         keys = ("family", "mode", "connectivity", "edge_features", "orientation", "length_sampling")
         current = {k: _effective_sampling(config.data) if k == "length_sampling" else config.data[k] for k in keys}

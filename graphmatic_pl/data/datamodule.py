@@ -19,11 +19,16 @@ from graphmatic_pl.data.graphs import (
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.family import load_family
 
-__all__ = ["GraphMaticDataModule", "SPLITS"]
+__all__ = ["GraphMaticDataModule", "SPLITS", "LEGACY_SETTINGS", "GRAPH_SETTINGS"]
 
 #: Evaluation splits by name: the early-stop 20 % of the training configurations, the paper's
 #: validation set (unseen link lengths inside the training range) and its test set (extrapolation).
 SPLITS = ("early_stop", "validation", "extrapolation")
+#: The data settings that shape a model's graphs: a trained model takes graphs built with the same values.
+GRAPH_SETTINGS = ("family", "mode", "connectivity", "edge_features", "orientation")
+#: What checkpoints from before ``edge_features``, ``orientation`` and ``length_sampling`` existed were trained
+#: with: the sender's link, roll-pitch-yaw, the clipped reading of the link-length rule.
+LEGACY_SETTINGS = {"edge_features": "sender", "orientation": "rpy", "length_sampling": "clipped"}
 
 
 class GraphMaticDataModule(L.LightningDataModule):

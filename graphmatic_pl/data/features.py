@@ -48,7 +48,7 @@ __all__ = [
     "Mode", "Connectivity", "EdgeFeatures", "Orientation", "MODES", "CONNECTIVITIES", "ORIENTATIONS",
     "EDGE_FEATURES", "DEFAULT_EDGE_FEATURES", "DH_FIELDS", "edge_template", "node_feature_count",
     "orientation_features", "stored_pose", "link_lengths", "edge_table", "node_features", "batch_topology",
-    "uniform_batch", "graph_batch", "check_settings",
+    "uniform_batch", "graph_batch", "check_settings", "dh_rows",
 ]
 
 Mode = Literal["de", "rg"]
@@ -274,9 +274,16 @@ def uniform_batch(x: Tensor, edge_attr: Tensor, template: Tensor, *, mode: Mode,
     return batch
 
 
-def _dh_rows(dh: DHTable | Mapping[str, Tensor | np.ndarray], size: int,
+def dh_rows(dh: DHTable | Mapping[str, Tensor | np.ndarray], size: int,
              device: torch.device) -> tuple[dict[str, Tensor], bool]:
-    """The D-H parameters as float64 tensors, each (n,) when all are shared, else (B, n); and whether shared."""
+    """The D-H parameters as float64 tensors on ``device``, each (n,) when all poses share them, else (B, n)
+    (a shared row among per-pose ones is repeated); and whether they are shared.
+
+    Args:
+        dh: a :class:`DHTable`, or a mapping with ``a``, ``d``, ``alpha``, ``theta_off``, each (n,) or (B, n).
+        size: B, the number of poses.
+        device: where the tensors go.
+    """
     if isinstance(dh, DHTable):
         values = {k: getattr(dh, k) for k in DH_FIELDS}
     elif isinstance(dh, Mapping) and set(DH_FIELDS) <= set(dh):
@@ -346,7 +353,7 @@ def graph_batch(
     pose = stored_pose(torch.as_tensor(pose)).to(torch.float32)
     device = pose.device
     size = pose.shape[0]
-    rows, shared = _dh_rows(dh, size, device)
+    rows, shared = dh_rows(dh, size, device)
     n = rows["a"].shape[-1]
     if (theta_ref is None) != (mode == "de"):
         raise ValueError("theta_ref: expected (B, n) reference angles in 'rg' mode and None in 'de' mode")

@@ -1,0 +1,305 @@
+"""What the learned seed is worth: the solver against numerical IK on the same targets, in one run.
+
+For each model (``--models LABEL=CHECKPOINT``, e.g. ``dof6=runs/.../best.ckpt``) the targets are ``--targets``
+samples of its dataset's extrapolation configuration (random collision-free joint angles, held out from
+training), and every method solves all of them:
+
+* ``learned``: the model alone (one forward pass);
+* ``refined``: the model's angles refined by :func:`graphmatic_pl.ik.refine` (:func:`graphmatic_pl.solve`);
+* ``dls_reference`` (RG models): the same refinement from theta_ref, the seed an RG user already has;
+* ``dls_random``: the same refinement from random starts, restarting the unconverged targets from new random
+  starts until the wall time of ``refined`` is spent (one round at least);
+* ``pk_pinv``: pytorch-kinematics' ``PseudoInverseIK`` with 10 random restarts, batched as its README shows
+  (``max_iterations=30, num_retries=10, early_stopping_any_converged=True, early_stopping_no_improvement="all",
+  lr=0.2``), on the configuration's D-H chain in float64.
+
+Every method's angles are scored by one independent evaluation: the package's serial D-H product
+(:func:`graphmatic_pl.kinematics.dh_frames`, not the solver's Jacobian code) and the geodesic angle between
+quaternions. Success is within ``--pos-tol`` and ``--rot-tol`` (1 mm, 0.01 rad). Keys, per ``<label>`` and
+``<method>``: ``_success``, ``_solves_per_s``, ``_seconds``, ``_pos_err_mm_median``, ``_pos_err_mm_p95``,
+``_rot_err_rad_median``, ``_rot_err_rad_p95``, ``_iterations_mean`` and, for a single target at a time,
+``_latency_ms_median`` and ``_latency_ms_p95`` (time to the first solution; ``refined``, ``dls_reference``,
+``pk_pinv``). ``kinematics_*`` keys time the chain evaluation of one refinement step by its two code paths,
+``gemm_fp64_gflops`` the machine's float64 product peak for the share of it that step reaches.
+
+Usage::
+
+    python benchmarks/ik.py --models dof3=A.ckpt dof6=B.ckpt dof6_de=C.ckpt --json ik.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+if __package__ in (None, ""):  # run as a script: make the repository root importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._common import context, set_threads, write_json  # noqa: E402
+from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule  # noqa: E402
+from graphmatic_pl.data.graphs import ManipulatorGraphs  # noqa: E402
+from graphmatic_pl.ik import LearnedIK, refine, solve, target_frames  # noqa: E402
+from graphmatic_pl.ik.refine import JointLimits  # noqa: E402
+from graphmatic_pl.kinematics import DHTable, dh_chain, dh_frames, matrix_to_quat  # noqa: E402
+from graphmatic_pl.kinematics.jacobian import _kinematics_entrywise, _kinematics_matrices  # noqa: E402
+from graphmatic_pl.metrics.pose_errors import geodesic_error_deg  # noqa: E402
+
+METHODS = ("learned", "refined", "dls_reference", "dls_random", "pk_pinv")
+#: PseudoInverseIK as pytorch-kinematics' README runs it.
+PK_SETTINGS = {"num_retries": 10, "early_stopping_any_converged": True}
+
+
+
+def load_targets(ckpt: Path, count: int, seed: int, root: str | None) -> dict[str, Any]:
+    """``count`` samples of the extrapolation configuration of a checkpoint's dataset (generated if missing)."""
+    saved = torch.load(ckpt, map_location="cpu", weights_only=True)["datamodule_hyper_parameters"]
+    settings = {**LEGACY_SETTINGS, **{k: v for k, v in saved.items() if not k.startswith("_")}}
+    if root is not None:
+        settings["root"] = root
+    data = GraphMaticDataModule(**settings)
+    if not (data.folder / "manifest.json").is_file():
+        data.prepare_data()
+    graphs = ManipulatorGraphs(data.folder, "extrapolation", mode=settings["mode"],
+                               connectivity=settings["connectivity"], edge_features=settings["edge_features"],
+                               orientation=settings["orientation"], ref_range_deg=settings["ref_range_deg"],
+                               ref_seed=settings["ref_seed"])
+    store, tables = graphs.store, graphs.chain_tables()
+    pick = torch.randperm(len(store["theta"]), generator=torch.Generator().manual_seed(seed))[:count]
+    table = DHTable(**{k: tables[k][0].numpy() for k in ("a", "d", "alpha", "theta_off")})
+    return {"pose": store["pose"][pick].double(), "theta": store["theta"][pick].double(),
+            "theta_ref": store["theta_ref"][pick].double() if "theta_ref" in store else None,
+            "table": table, "dh": {k: torch.as_tensor(getattr(table, k)) for k in ("a", "d", "alpha", "theta_off")},
+            "folder": str(data.folder), "config_id": int(tables["config_ids"][0])}
+
+
+def score(theta: torch.Tensor, table: DHTable, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Position (m) and geodesic rotation (rad) errors of ``theta`` by the serial D-H product, quaternions."""
+    frames = dh_frames(theta.double(), table)[:, -1]
+    pos_err = (frames[:, :3, 3] - pose[:, :3]).norm(dim=-1)
+    rot_err = torch.deg2rad(geodesic_error_deg(matrix_to_quat(frames[:, :3, :3]), pose[:, 6:10]))
+    return pos_err, rot_err
+
+
+def summarize(theta: torch.Tensor, iterations: torch.Tensor | float, seconds: float, targets: dict[str, Any],
+              pos_tol: float, rot_tol: float) -> dict[str, float]:
+    pos_err, rot_err = score(theta, targets["table"], targets["pose"])
+    pos_mm = pos_err * 1000
+    count = len(theta)
+    return {"success": float(((pos_err <= pos_tol) & (rot_err <= rot_tol)).double().mean()),
+            "solves_per_s": count / seconds, "seconds": seconds,
+            "pos_err_mm_median": float(pos_mm.median()), "pos_err_mm_p95": float(pos_mm.quantile(0.95)),
+            "rot_err_rad_median": float(rot_err.median()), "rot_err_rad_p95": float(rot_err.quantile(0.95)),
+            "iterations_mean": float(torch.as_tensor(iterations, dtype=torch.float64).mean())}
+
+
+def timed(run: Callable[[], Any], repeats: int) -> tuple[Any, float]:
+    """The result of the last of ``repeats`` runs and the median of their wall times."""
+    times, result = [], None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = run()
+        times.append(time.perf_counter() - started)
+    return result, float(np.median(times))
+
+
+def dls_random(targets: dict[str, Any], limits: JointLimits, budget: float, refine_steps: int, pos_tol: float,
+               rot_tol: float, seed: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Refinement from random starts; the unconverged restart until ``budget`` seconds are spent."""
+    generator = torch.Generator().manual_seed(seed)
+    position, rotation = target_frames(targets["pose"])
+    size = len(position)
+    theta = torch.zeros(size, len(limits.lower), dtype=torch.float64)
+    iterations = torch.zeros(size, dtype=torch.long)
+    best = torch.full((size,), math.inf, dtype=torch.float64)
+    todo = torch.arange(size)
+    started, rounds = time.perf_counter(), 0
+    while len(todo) and (rounds == 0 or time.perf_counter() - started < budget):
+        sol = refine(limits.sample(len(todo), generator), position[todo], rotation[todo], targets["dh"], limits,
+                     max_iterations=refine_steps, pos_tol=pos_tol, rot_tol=rot_tol)
+        rounds += 1
+        iterations[todo] += sol.iterations
+        # keep the closest attempt of a target that never converges (errors in tolerance units)
+        closeness = torch.maximum(sol.pos_err / pos_tol, sol.rot_err / rot_tol)
+        better = closeness < best[todo]
+        theta[todo[better]] = sol.theta[better]
+        best[todo[better]] = closeness[better]
+        todo = todo[~sol.converged]
+    return theta, iterations, rounds
+
+
+def pk_pinv(targets: dict[str, Any], limits: JointLimits, pos_tol: float, rot_tol: float,
+            poses: torch.Tensor | None = None) -> tuple[torch.Tensor, int]:
+    """PseudoInverseIK's angles per target: its first converged retry, else the retry closest to the target."""
+    import pytorch_kinematics as pk
+
+    pose = targets["pose"] if poses is None else poses
+    chain = dh_chain(targets["table"], dtype=torch.float64)
+    ik = pk.PseudoInverseIK(chain, pos_tolerance=pos_tol, rot_tolerance=rot_tol,
+                            joint_limits=torch.stack([limits.lower, limits.upper], dim=1), **PK_SETTINGS)
+    position, rotation = target_frames(pose)
+    matrix = torch.eye(4, dtype=torch.float64).repeat(len(pose), 1, 1)
+    matrix[:, :3, :3], matrix[:, :3, 3] = rotation, position
+    sol = ik.solve(pk.Transform3d(matrix=matrix, dtype=torch.float64))
+    closeness = torch.maximum(sol.err_pos / pos_tol, sol.err_rot / rot_tol)
+    closeness = torch.where(sol.converged, closeness - 1e9, closeness)  # a converged retry first
+    pick = closeness.argmin(dim=1)
+    return sol.solutions[torch.arange(len(pose)), pick], sol.iterations
+
+
+def latency(run_one: Callable[[int], Any], count: int) -> dict[str, float]:
+    """Median and 95th percentile of the time to solve one target, over ``count`` targets (after 3 warm-ups)."""
+    for k in range(3):
+        run_one(k)
+    times = []
+    for k in range(count):
+        started = time.perf_counter()
+        run_one(k)
+        times.append((time.perf_counter() - started) * 1000)
+    return {"latency_ms_median": float(np.median(times)), "latency_ms_p95": float(np.quantile(times, 0.95))}
+
+
+def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, Any]:
+    model = LearnedIK.from_checkpoint(ckpt)
+    targets = load_targets(ckpt, args.targets, args.seed, args.root)
+    limits = model.limits()
+    position, rotation = target_frames(targets["pose"])
+    tol = {"pos_tol": args.pos_tol, "rot_tol": args.rot_tol}
+    reference = targets["theta_ref"] if model.mode == "rg" else None
+    dh = targets["dh"]
+    out: dict[str, Any] = {}
+
+    def put(method: str, values: dict[str, float]) -> None:
+        out.update({f"{label}_{method}_{k}": v for k, v in values.items()})
+
+    seed, seconds = timed(lambda: model.predict(targets["pose"], dh, reference), args.repeats)
+    put("learned", summarize(limits.project(seed), 0.0, seconds, targets, **tol))
+    sol, refined_seconds = timed(lambda: solve(model, targets["pose"], dh, reference, refine=args.refine, **tol),
+                                 args.repeats)
+    put("refined", summarize(sol.theta, sol.iterations, refined_seconds, targets, **tol))
+    if reference is not None:
+        sol, seconds = timed(lambda: refine(reference, position, rotation, dh, limits, max_iterations=args.refine,
+                                            **tol), args.repeats)
+        put("dls_reference", summarize(sol.theta, sol.iterations, seconds, targets, **tol))
+    (theta, iterations, rounds), seconds = timed(
+        lambda: dls_random(targets, limits, refined_seconds, args.refine, seed=args.seed, **tol), args.repeats)
+    put("dls_random", {**summarize(theta, iterations, seconds, targets, **tol), "rounds": rounds})
+    (theta, pk_iterations), seconds = timed(lambda: pk_pinv(targets, limits, **tol), args.pk_repeats)
+    put("pk_pinv", summarize(theta, float(pk_iterations), seconds, targets, **tol))
+
+    if args.latency > 0:
+        pose, ref = targets["pose"], reference
+        put("refined", latency(lambda k: solve(model, pose[k:k + 1], dh, None if ref is None else ref[k:k + 1],
+                                               refine=args.refine, **tol), args.latency))
+        if ref is not None:
+            put("dls_reference", latency(lambda k: refine(ref[k:k + 1], position[k:k + 1], rotation[k:k + 1], dh,
+                                                          limits, max_iterations=args.refine, **tol), args.latency))
+        put("pk_pinv", latency(lambda k: pk_pinv(targets, limits, poses=pose[k:k + 1], **tol),
+                               max(1, args.latency // 5)))
+    out[f"{label}_settings"] = {"checkpoint": str(ckpt), "family": model.family.name, "mode": model.mode,
+                                "targets": len(targets["pose"]), "dataset": targets["folder"],
+                                "extrapolation_config_id": targets["config_id"], "refine": args.refine,
+                                "message_precision": "bf16" if model.module.conv.message_dtype == torch.bfloat16
+                                else "32", **tol}
+    return out
+
+
+def kinematics_rates(sizes: Sequence[int], dof: int = 6, repeats: int = 20) -> dict[str, float]:
+    """Microseconds per call and per row of one chain evaluation (pose and Jacobian), by both code paths."""
+    out = {}
+    generator = torch.Generator().manual_seed(0)
+    dh = {k: torch.rand(dof, dtype=torch.float64, generator=generator) for k in ("a", "d", "alpha", "theta_off")}
+    for size in sizes:
+        theta = torch.rand(size, dof, dtype=torch.float64, generator=generator)
+        for name, fn in (("matrices", _kinematics_matrices), ("entrywise", _kinematics_entrywise)):
+            calls = max(3, repeats * 1000 // max(size, 1000))
+            _, seconds = timed(lambda fn=fn, theta=theta, calls=calls: [fn(theta, **dh) for _ in range(calls)], 3)
+            out[f"kinematics_{name}_us_per_call_{size}"] = seconds / calls * 1e6
+    return out
+
+
+def gemm_fp64_gflops(size: int = 2048) -> float:
+    a = torch.rand(size, size, dtype=torch.float64)
+    b = torch.rand(size, size, dtype=torch.float64)
+    _, seconds = timed(lambda: a @ b, 5)
+    return 2 * size**3 / seconds / 1e9
+
+
+#: Floating-point operations of one entrywise chain evaluation per row and joint: 36 for the rotation product,
+#: 12 for the origin, 12 for the lever and cross product, 2 for sin and cos (counted as one each).
+KINEMATICS_FLOPS_PER_JOINT = 62
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--models", nargs="+", required=True, metavar="LABEL=CHECKPOINT",
+                        help="the models; LABEL prefixes their keys (dof6, dof6_de, ...)")
+    parser.add_argument("--targets", type=int, default=10_000, help="targets per model")
+    parser.add_argument("--refine", type=int, default=30, help="refinement iterations at most per round")
+    parser.add_argument("--pos-tol", type=float, default=1e-3, help="success: position error within, metres")
+    parser.add_argument("--rot-tol", type=float, default=1e-2, help="success: rotation error within, radians")
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each batched method (median time)")
+    parser.add_argument("--pk-repeats", type=int, default=1, help="runs of pk_pinv (the slowest)")
+    parser.add_argument("--latency", type=int, default=200, help="single targets timed per method (0: none)")
+    parser.add_argument("--kinematics-sizes", type=int, nargs="*", default=[1, 16, 64, 256, 1024, 10_000],
+                        help="batch sizes of the chain-evaluation timing (none: skip it)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the target draw and the random starts")
+    parser.add_argument("--root", default=None, help="data root (default: the checkpoint's)")
+    parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    args = _parser().parse_args(argv)
+    if args.threads is not None:
+        set_threads(args.threads)
+    models = {}
+    for spec in args.models:
+        label, sep, path = spec.partition("=")
+        if not sep or not label or not Path(path).is_file():
+            raise SystemExit(f"--models {spec}: expected LABEL=CHECKPOINT with an existing checkpoint file")
+        models[label] = Path(path)
+    result: dict[str, Any] = {"context": context(), "command": " ".join(["python", "benchmarks/ik.py", *(
+        argv if argv is not None else sys.argv[1:])])}
+    if args.kinematics_sizes:
+        result.update(kinematics_rates(args.kinematics_sizes))
+        result["gemm_fp64_gflops"] = gemm_fp64_gflops()
+        largest = max(args.kinematics_sizes)
+        best = min(result[f"kinematics_{p}_us_per_call_{largest}"] for p in ("matrices", "entrywise"))
+        gflops = KINEMATICS_FLOPS_PER_JOINT * 6 * largest / (best * 1e-6) / 1e9
+        result["kinematics_gflops"] = gflops
+        result["kinematics_peak_share"] = gflops / result["gemm_fp64_gflops"]
+    for label, ckpt in models.items():
+        result.update(bench_model(label, ckpt, args))
+    _print(result, models)
+    if args.json is not None:
+        write_json(args.json, result)
+    return result
+
+
+def _print(result: dict[str, Any], models: dict[str, Path]) -> None:
+    print(f"{'model':10} {'method':14} {'success':>8} {'solves/s':>10} {'pos mm p50':>10} {'pos mm p95':>10} "
+          f"{'rot rad p50':>11} {'iters':>6} {'latency ms':>10}")
+    for label in models:
+        for method in METHODS:
+            key = f"{label}_{method}"
+            if f"{key}_success" not in result:
+                continue
+            lat = result.get(f"{key}_latency_ms_median")
+            print(f"{label:10} {method:14} {result[f'{key}_success']:8.2%} {result[f'{key}_solves_per_s']:10,.0f} "
+                  f"{result[f'{key}_pos_err_mm_median']:10.3g} {result[f'{key}_pos_err_mm_p95']:10.3g} "
+                  f"{result[f'{key}_rot_err_rad_median']:11.3g} {result[f'{key}_iterations_mean']:6.2f} "
+                  f"{'' if lat is None else f'{lat:10.2f}'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,136 @@
+"""``python -m graphmatic_pl solve``: joint angles for a Parquet file of target poses (:mod:`graphmatic_pl.ik`).
+
+``--ckpt_path`` is a checkpoint file or a fit's run folder (its best checkpoint); left out, the best checkpoint
+of the most recent fit under ``--runs`` (``runs/``), as ``test`` finds it. The input's columns are those of
+:mod:`graphmatic_pl.ik.table`; the output is written only when every row is solved.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from graphmatic_pl.cli._parser import OneLineParser
+from graphmatic_pl.errors import UserInputError
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="python -m graphmatic_pl solve",
+        description="Solve IK for a Parquet file of target poses: the model's angles, refined by batched damped "
+                    "least squares until both tolerances hold.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--ckpt_path", "--ckpt-path", dest="ckpt_path", default=None,
+                        help="a checkpoint, or a fit's run folder (its best checkpoint); default: the best checkpoint "
+                             "of the most recent fit under --runs")
+    parser.add_argument("--input", required=True, type=Path,
+                        help="Parquet file: a_i, d_i, alpha_i, theta_off_i, x, y, z, roll, pitch, yaw or qw, qx, qy, "
+                             "qz, and theta_ref_i for an RG model")
+    parser.add_argument("--output", required=True, type=Path, help="Parquet file to write")
+    parser.add_argument("--refine", type=int, default=30, help="refinement iterations at most per target (0: the "
+                        "model alone)")
+    parser.add_argument("--pos-tol", type=float, default=1e-3, help="position tolerance, metres")
+    parser.add_argument("--rot-tol", type=float, default=1e-2, help="rotation tolerance (geodesic), radians")
+    parser.add_argument("--batch-size", type=int, default=10_000, help="targets solved at once")
+    parser.add_argument("--device", default="cpu", help="where the model and the refinement run: cpu, cuda, cuda:1")
+    parser.add_argument("--runs", type=Path, default=Path("runs"), help="where to look for the most recent fit")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar and summary")
+    return parser
+
+
+def _checkpoint(given: str | None, runs: Path) -> Path:
+    """The checkpoint to use: the file given, a run folder's best, or the most recent fit's best."""
+    from graphmatic_pl.run_folder import best_checkpoint, checkpoints, most_recent_fit, why_most_recent
+
+    if given is not None:
+        path = Path(given)
+        if path.is_dir():
+            if not checkpoints(path):
+                raise UserInputError(f"--ckpt_path '{given}': a folder without checkpoints/*.ckpt")
+            return best_checkpoint(path)
+        if not path.is_file():
+            raise UserInputError(f"--ckpt_path '{given}' does not exist")
+        return path
+    folders = {c.parent for c in runs.rglob("checkpoints") if c.is_dir()} if runs.is_dir() else set()
+    run = most_recent_fit(sorted(folders))
+    if run is None:
+        raise UserInputError(f"solve: no --ckpt_path and no checkpoint under '{runs}' (looked for "
+                             f"{runs}/**/checkpoints/*.ckpt); run 'fit' first or pass --ckpt_path")
+    ckpt = best_checkpoint(run)
+    print(f"solve: using checkpoint {ckpt} ({why_most_recent(run)})", flush=True)
+    return ckpt
+
+
+def _read(path: Path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    if not path.is_file():
+        raise UserInputError(f"--input '{path}' does not exist")
+    try:
+        return pq.read_table(path)
+    except (pa.ArrowException, OSError) as err:
+        raise UserInputError(f"--input '{path}' is not a readable Parquet file ({' '.join(str(err).split())})") \
+            from None
+
+
+def main(argv: Sequence[str]) -> int:
+    """Run ``solve``; ``argv`` is the command line from the subcommand on (``["solve", "--input", ...]``)."""
+    parser = _parser()
+    args = parser.parse_args(list(argv[1:]))
+    if args.refine < 0 or args.batch_size < 1:
+        parser.error("--refine must be >= 0 and --batch-size >= 1")
+    if not (args.pos_tol > 0 and args.rot_tol > 0 and math.isfinite(args.pos_tol) and math.isfinite(args.rot_tol)):
+        parser.error("--pos-tol and --rot-tol must be finite numbers > 0")
+    if args.output.resolve() == args.input.resolve():
+        raise UserInputError(f"--output '{args.output}' is the input file; name another")
+    if not args.output.parent.is_dir():
+        raise UserInputError(f"--output '{args.output}': folder '{args.output.parent}' does not exist")
+    import torch
+
+    try:
+        device = torch.device(args.device)
+    except RuntimeError:
+        raise UserInputError(f"--device '{args.device}': expected cpu, cuda or cuda:K") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise UserInputError(f"--device '{args.device}': no CUDA device is available")
+    from tqdm import tqdm
+
+    from graphmatic_pl.data.storage import write_parquet
+    from graphmatic_pl.ik.solver import LearnedIK
+    from graphmatic_pl.ik.table import check_table, solve_table
+
+    ckpt = _checkpoint(args.ckpt_path, args.runs)
+    table = _read(args.input)
+    model = LearnedIK.from_checkpoint(ckpt, map_location=device)
+    check_table(table, model.dof, model.mode, model.family.name, f"--input '{args.input}'")
+    started = time.perf_counter()
+    with tqdm(total=table.num_rows, unit="target", disable=args.quiet, desc="solve") as bar:
+        out = solve_table(model, table, refine=args.refine, pos_tol=args.pos_tol, rot_tol=args.rot_tol,
+                          batch_size=args.batch_size, source=f"--input '{args.input}'", progress=bar.update)
+    seconds = time.perf_counter() - started
+    write_parquet(out, args.output)
+    if not args.quiet:
+        _summary(out, seconds, args)
+    return 0
+
+
+def _summary(out, seconds: float, args: argparse.Namespace) -> None:
+    import numpy as np
+
+    rows = out.num_rows
+    converged = out.column("converged").to_numpy(zero_copy_only=False)
+    pos = out.column("pos_err_mm").to_numpy()
+    rot = out.column("rot_err_rad").to_numpy()
+    iterations = out.column("iterations").to_numpy()
+    if rows:
+        print(f"{rows} targets in {seconds:.2f} s ({rows / max(seconds, 1e-9):,.0f} per second): "
+              f"{converged.mean():.2%} within {args.pos_tol * 1000:g} mm and {args.rot_tol:g} rad; "
+              f"median error {np.median(pos):.3g} mm, {np.median(rot):.3g} rad; {iterations.mean():.2f} iterations "
+              f"on average")
+    print(f"written to {args.output}")

@@ -1,0 +1,197 @@
+"""The learned IK solver: a trained model's angles as the seed, refined by batched damped least squares.
+
+One forward pass of the model gives angles for target poses on any arm of its family (each target may
+have its own D-H values); :func:`~graphmatic_pl.ik.refine.refine` then takes them to the tolerances.
+Nothing here needs Lightning's trainer: :meth:`LearnedIK.from_checkpoint` rebuilds the module from a
+checkpoint's hyperparameters and weights, and the graphs from its data settings.
+
+Example::
+
+    from graphmatic_pl import solve
+    sol = solve("runs/quickstart/version_0/checkpoints/last.ckpt", poses, dh, reference=theta_ref)
+    sol.theta, sol.pos_err, sol.converged          # (B, n) radians, (B,) metres, (B,) bool
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from graphmatic_pl.data.datamodule import GRAPH_SETTINGS, LEGACY_SETTINGS
+from graphmatic_pl.data.features import dh_rows, graph_batch, stored_pose
+from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.ik.refine import IKSolution, JointLimits
+from graphmatic_pl.ik.refine import refine as dls_refine
+from graphmatic_pl.kinematics.family import DHTable, Family, load_family
+from graphmatic_pl.kinematics.pose import pose_from_matrix, rpy_to_matrix
+from graphmatic_pl.models.module import GraphMaticModule
+
+__all__ = ["LearnedIK", "solve", "target_frames", "DEFAULT_REFINE"]
+
+#: Refinement iterations at most per target, unless told otherwise.
+DEFAULT_REFINE = 30
+#: The module's constructor arguments a checkpoint's hyperparameters give (the optimizer and schedule are not
+#: needed to predict).
+_MODEL_ARGS = tuple(p for p in inspect.signature(GraphMaticModule.__init__).parameters
+                    if p not in ("self", "optimizer", "lr_scheduler"))
+
+
+def target_frames(poses: Tensor) -> tuple[Tensor, Tensor]:
+    """Target positions and rotations, float64, of poses in any accepted layout.
+
+    Args:
+        poses: (B, 10) ``[x, y, z, roll, pitch, yaw, qw, qx, qy, qz]`` (the dataset's layout), (B, 6)
+            ``[x, y, z, roll, pitch, yaw]``, (B, 7) ``[x, y, z, qw, qx, qy, qz]`` or (B, 4, 4) homogeneous
+            transforms; metres, radians, ``R = Rz(yaw) Ry(pitch) Rx(roll)``, base frame of the chain.
+
+    Returns:
+        ``(position, rotation)``: (B, 3) and (B, 3, 3); a 10-wide pose's rotation is taken from its quaternion.
+    """
+    from pytorch_kinematics.transforms import quaternion_to_matrix
+
+    poses = torch.as_tensor(poses)
+    if poses.dim() == 3 and poses.shape[1:] == (4, 4):
+        return poses[:, :3, 3].double(), poses[:, :3, :3].double()
+    pose = stored_pose(poses.double()) if poses.dim() == 2 and poses.shape[1] != 6 else poses.double()
+    if pose.dim() == 2 and pose.shape[1] == 6:
+        return pose[:, :3], rpy_to_matrix(pose[:, 3:6])
+    quat = pose[:, 6:10]
+    return pose[:, :3], quaternion_to_matrix(quat / quat.norm(dim=-1, keepdim=True))
+
+
+def _model_poses(poses: Tensor) -> Tensor:
+    """Poses in a layout :func:`graph_batch` takes: (B, 4, 4) transforms become the stored (B, 10)."""
+    poses = torch.as_tensor(poses)
+    if poses.dim() == 3 and poses.shape[1:] == (4, 4):
+        return pose_from_matrix(poses.double())
+    return poses
+
+
+class LearnedIK:
+    """A trained GraphMatic model with the data settings its graphs are built with: the solver's seed.
+
+    Args:
+        module: the trained module (in any mode; predictions run in eval mode without gradients).
+        family: the manipulator family it was trained on: which D-H parameter is each joint's link length, and
+            the joint limits.
+        mode, connectivity, edge_features, orientation: the data settings it was trained with.
+    """
+
+    def __init__(self, module: GraphMaticModule, family: Family, *, mode: str, connectivity: str,
+                 edge_features: str, orientation: str) -> None:
+        self.module = module
+        self.family = family
+        self.settings = {"mode": mode, "connectivity": connectivity, "edge_features": edge_features,
+                         "orientation": orientation}
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, map_location: str | torch.device = "cpu") -> LearnedIK:
+        """The model of a checkpoint written by ``fit``, without a trainer.
+
+        Raises:
+            UserInputError: the file is missing, is not a GraphMatic checkpoint, or names a family file that no
+                longer exists.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise UserInputError(f"checkpoint '{path}' does not exist")
+        try:
+            # weights_only: no code runs from a foreign pickle.
+            checkpoint = torch.load(path, map_location=map_location, weights_only=True)
+        except Exception as err:  # a truncated or foreign file: torch raises many kinds
+            raise UserInputError(f"checkpoint '{path}' is not a readable checkpoint ({type(err).__name__})") from None
+        hparams = checkpoint.get("hyper_parameters") if isinstance(checkpoint, dict) else None
+        data = checkpoint.get("datamodule_hyper_parameters") if isinstance(checkpoint, dict) else None
+        if not isinstance(hparams, dict) or not isinstance(data, dict) or "state_dict" not in checkpoint:
+            raise UserInputError(f"checkpoint '{path}' is not a GraphMatic checkpoint (no model and data "
+                                 "hyperparameters)")
+        module = GraphMaticModule(**{k: hparams[k] for k in _MODEL_ARGS if k in hparams})
+        try:
+            module.load_state_dict(checkpoint["state_dict"])
+        except RuntimeError as err:
+            raise UserInputError(f"checkpoint '{path}': its weights do not fit its hyperparameters "
+                                 f"({str(err).splitlines()[0]})") from None
+        module.to(map_location).eval()
+        data = {**LEGACY_SETTINGS, **data}
+        family = load_family(data["family"])
+        return cls(module, family, **{k: data[k] for k in GRAPH_SETTINGS if k != "family"})
+
+    @property
+    def dof(self) -> int:
+        return self.family.dof
+
+    @property
+    def mode(self) -> str:
+        return self.settings["mode"]
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.module.parameters()).device
+
+    def limits(self) -> JointLimits:
+        """The family's joint limits, float64, on the model's device."""
+        return JointLimits.of_family(self.family, device=self.device)
+
+    def predict(self, poses: Tensor, dh: DHTable | Mapping[str, Tensor], reference: Tensor | None = None) -> Tensor:
+        """The model's joint angles for target poses: (B, n) float64 radians, as the model gives them.
+
+        Args:
+            poses: target poses in a layout :func:`target_frames` takes, base frame.
+            dh: the arm's D-H rows: a :class:`DHTable` or a mapping ``a, d, alpha, theta_off``, each (n,) or
+                (B, n) (metres, radians).
+            reference: (B, n) theta_ref, radians: required by an RG model, ``None`` for a DE model.
+        """
+        device = self.device
+        poses = _model_poses(poses).to(device)
+        if (reference is None) != (self.mode == "de"):
+            raise ValueError(f"reference: a {self.mode.upper()} model "
+                             + ("takes none" if self.mode == "de" else "needs theta_ref, (B, n) radians"))
+        batch = graph_batch(dh, poses, None if reference is None else torch.as_tensor(reference).to(device),
+                            length=self.family, **self.settings)
+        with torch.inference_mode():
+            self.module.eval()
+            theta = self.module(batch)
+        return theta.reshape(poses.shape[0], -1).double()
+
+
+def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Mapping[str, Tensor],
+          reference: Tensor | None = None, refine: int = DEFAULT_REFINE, pos_tol: float = 1e-3,
+          rot_tol: float = 1e-2) -> IKSolution:
+    """Joint angles that reach target poses: the model's prediction, refined by damped least squares.
+
+    Args:
+        model: a :class:`LearnedIK`, or the path of a checkpoint (loaded on every call: load it once with
+            :meth:`LearnedIK.from_checkpoint` to solve many batches).
+        poses: B target poses of the end effector in the arm's base frame (D-H frame 0): (B, 10) as the
+            dataset stores them, (B, 6) position and roll-pitch-yaw, (B, 7) position and quaternion (w, x, y, z)
+            or (B, 4, 4) transforms; metres, radians (see :func:`target_frames`).
+        dh: the arm's D-H rows, standard convention (:mod:`graphmatic_pl.kinematics.dh`): a :class:`DHTable` or
+            a mapping ``a, d, alpha, theta_off``, each (n,) for one arm or (B, n) for one arm per target, any
+            configuration of the model's family (metres, radians).
+        reference: (B, n) theta_ref (radians) for an RG model, ``None`` for a DE model.
+        refine: refinement iterations at most per target (0: the learned angles alone, with their errors).
+        pos_tol: position tolerance, metres (default: 1 mm).
+        rot_tol: rotation tolerance, geodesic, radians (default: 0.01).
+
+    Returns:
+        An :class:`IKSolution` on the model's device: ``theta`` (B, n) radians within the family's joint limits,
+        ``pos_err`` (B,) metres, ``rot_err`` (B,) radians, ``converged`` (B,), ``iterations`` (B,), and ``seed``,
+        the learned angles (in the limits).
+    """
+    if not isinstance(model, LearnedIK):
+        model = LearnedIK.from_checkpoint(model)
+    device = model.device
+    size = torch.as_tensor(poses).shape[0]
+    rows, _ = dh_rows(dh, size, device)
+    if rows["a"].shape[-1] != model.dof:
+        raise ValueError(f"dh has {rows['a'].shape[-1]} joints; the model's family '{model.family.name}' has "
+                         f"{model.dof}")
+    seed = model.predict(poses, rows, reference)
+    position, rotation = target_frames(torch.as_tensor(poses).to(device))
+    return dls_refine(seed, position, rotation, rows, model.limits(), max_iterations=refine, pos_tol=pos_tol,
+                      rot_tol=rot_tol)

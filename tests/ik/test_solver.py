@@ -1,0 +1,137 @@
+"""The learned solver: a checkpoint loaded without a trainer, the learned seed, its refinement, and the poses
+it accepts; every error recomputed by the 3-DOF arm's closed form."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import graphmatic_pl
+from graphmatic_pl.data.features import graph_batch
+from graphmatic_pl.data.graphs import ManipulatorGraphs
+from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.ik import LearnedIK, solve, target_frames
+from graphmatic_pl.kinematics import pose_from_matrix
+from graphmatic_pl.models.module import GraphMaticModule
+from graphmatic_pl.run_folder import best_checkpoint
+from tests.closed_form import dof3_pose, rotation_angle_deg
+
+FIELDS = ("a", "d", "alpha", "theta_off")
+
+
+def extrapolation(run, mode: str) -> dict:
+    """The extrapolation samples of a tiny fit's dataset: poses, theta, theta_ref (RG) and the D-H rows."""
+    folder = next((run.parents[2] / "data").glob("dof3_*"))
+    graphs = ManipulatorGraphs(folder, "extrapolation", mode=mode, connectivity="neighbour", edge_features="pair",
+                               orientation="rpy")
+    tables = graphs.chain_tables()
+    return {"pose": graphs.store["pose"].double(), "theta": graphs.store["theta"].double(),
+            "theta_ref": graphs.store.get("theta_ref"), "dh": {k: tables[k][0] for k in FIELDS}}
+
+
+def closed_form_errors(theta: torch.Tensor, dh: dict, pose: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    p, r = dof3_pose(theta.numpy(), float(dh["d"][0]), float(dh["a"][1]), float(dh["a"][2]))
+    _, target_r = target_frames(pose)
+    return (np.linalg.norm(p - pose[:, :3].numpy(), axis=-1),
+            np.radians(rotation_angle_deg(r, target_r.numpy())))
+
+
+def test_a_checkpoint_loads_as_lightning_loads_it(rg_fit):
+    ckpt = best_checkpoint(rg_fit)
+    model = LearnedIK.from_checkpoint(ckpt)
+    assert model.settings == {"mode": "rg", "connectivity": "neighbour", "edge_features": "pair",
+                              "orientation": "rpy"}
+    assert model.family.name == "dof3" and model.dof == 3
+    data = extrapolation(rg_fit, "rg")
+    lightning = GraphMaticModule.load_from_checkpoint(ckpt, map_location="cpu").eval()
+    batch = graph_batch(data["dh"], data["pose"], data["theta_ref"], length=model.family, **model.settings)
+    with torch.no_grad():
+        expected = lightning(batch).reshape(-1, 3).double()
+    torch.testing.assert_close(model.predict(data["pose"], data["dh"], data["theta_ref"]), expected, rtol=0, atol=0)
+
+
+def test_solve_reaches_the_targets_and_reports_its_errors_truthfully(rg_fit):
+    model = LearnedIK.from_checkpoint(best_checkpoint(rg_fit))
+    data = extrapolation(rg_fit, "rg")
+    sol = solve(model, data["pose"], data["dh"], reference=data["theta_ref"], refine=30)
+    pos_err, rot_err = closed_form_errors(sol.theta, data["dh"], data["pose"])
+    np.testing.assert_allclose(sol.pos_err.numpy(), pos_err, atol=1e-9)
+    np.testing.assert_allclose(sol.rot_err.numpy(), rot_err, atol=1e-6)
+    within = (pos_err <= 1e-3) & (rot_err <= 1e-2 + 1e-9)
+    assert np.array_equal(sol.converged.numpy(), within)
+    assert sol.converged.any()  # a two-epoch model is a poor seed: how often it converges is the benchmark's
+    assert ((sol.theta >= 0) & (sol.theta < 2 * math.pi)).all()
+    assert (sol.iterations <= 30).all() and sol.iterations.dtype == torch.long
+    learned = model.predict(data["pose"], data["dh"], data["theta_ref"])
+    torch.testing.assert_close(sol.seed, model.limits().project(learned))
+
+
+def test_refine_zero_is_the_model_alone(rg_fit):
+    model = LearnedIK.from_checkpoint(best_checkpoint(rg_fit))
+    data = extrapolation(rg_fit, "rg")
+    sol = solve(model, data["pose"], data["dh"], reference=data["theta_ref"], refine=0)
+    assert (sol.iterations == 0).all()
+    torch.testing.assert_close(sol.theta, sol.seed)
+    pos_err, _ = closed_form_errors(sol.theta, data["dh"], data["pose"])
+    np.testing.assert_allclose(sol.pos_err.numpy(), pos_err, atol=1e-9)
+
+
+def test_every_pose_layout_gives_the_same_solution(rg_fit):
+    model = LearnedIK.from_checkpoint(best_checkpoint(rg_fit))
+    data = extrapolation(rg_fit, "rg")
+    pose, ref = data["pose"][:40], data["theta_ref"][:40]
+    position, rotation = target_frames(pose)
+    matrix = torch.eye(4, dtype=torch.float64).repeat(40, 1, 1)
+    matrix[:, :3, :3], matrix[:, :3, 3] = rotation, position
+    layouts = {"stored": pose, "rpy": pose[:, :6], "quaternion": torch.cat([pose[:, :3], pose[:, 6:]], 1),
+               "matrix": matrix}
+    # the same targets (the stored poses are float32: roll-pitch-yaw and quaternion agree to 1e-7), and the
+    # same model input up to the float32 rounding of a converted orientation
+    for name, poses in layouts.items():
+        for got, want in zip(target_frames(poses), (position, rotation)):
+            torch.testing.assert_close(got, want, atol=1e-6 if name == "rpy" else 1e-12, rtol=0, msg=name)
+        seed = solve(model, poses, data["dh"], reference=ref, refine=0).seed
+        torch.testing.assert_close(seed, model.limits().project(model.predict(pose, data["dh"], ref)), atol=1e-4,
+                                   rtol=0, msg=name)
+    torch.testing.assert_close(pose_from_matrix(matrix), pose, atol=1e-6, rtol=0)  # float32 data
+
+
+def test_de_model_and_a_checkpoint_path(de_fit):
+    ckpt = best_checkpoint(de_fit)
+    data = extrapolation(de_fit, "de")
+    sol = solve(str(ckpt), data["pose"][:50], data["dh"], refine=50)
+    pos_err, rot_err = closed_form_errors(sol.theta, data["dh"], data["pose"][:50])
+    assert np.array_equal(sol.converged.numpy(), (pos_err <= 1e-3) & (rot_err <= 1e-2 + 1e-9))
+    assert torch.isfinite(sol.pos_err).all() and torch.isfinite(sol.theta).all()
+    assert graphmatic_pl.solve is solve and graphmatic_pl.LearnedIK is LearnedIK
+
+
+def test_wrong_arguments_are_refused(rg_fit, de_fit, tmp_path):
+    rg = LearnedIK.from_checkpoint(best_checkpoint(rg_fit))
+    de = LearnedIK.from_checkpoint(best_checkpoint(de_fit))
+    data = extrapolation(rg_fit, "rg")
+    with pytest.raises(ValueError, match="needs theta_ref"):
+        solve(rg, data["pose"], data["dh"])
+    with pytest.raises(ValueError, match="takes none"):
+        solve(de, data["pose"], data["dh"], reference=data["theta_ref"])
+    with pytest.raises(ValueError, match="dh has 4 joints; the model's family 'dof3' has 3"):
+        solve(de, data["pose"], {k: torch.cat([v, v[:1]]) for k, v in data["dh"].items()})
+    with pytest.raises(UserInputError, match="does not exist"):
+        LearnedIK.from_checkpoint(tmp_path / "none.ckpt")
+    (tmp_path / "bad.ckpt").write_bytes(b"junk")
+    with pytest.raises(UserInputError, match="not a readable checkpoint"):
+        LearnedIK.from_checkpoint(tmp_path / "bad.ckpt")
+    torch.save({"state_dict": {}}, tmp_path / "plain.ckpt")
+    with pytest.raises(UserInputError, match="not a GraphMatic checkpoint"):
+        LearnedIK.from_checkpoint(tmp_path / "plain.ckpt")
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_solve_on_a_gpu_matches_the_cpu(rg_fit):
+    data = extrapolation(rg_fit, "rg")
+    cpu = solve(LearnedIK.from_checkpoint(best_checkpoint(rg_fit)), data["pose"], data["dh"], data["theta_ref"])
+    gpu = solve(LearnedIK.from_checkpoint(best_checkpoint(rg_fit), map_location="cuda"), data["pose"].cuda(),
+                data["dh"], data["theta_ref"].cuda())
+    assert gpu.theta.device.type == "cuda"
+    assert (gpu.converged.cpu() == cpu.converged).double().mean() >= 0.99
