@@ -10,8 +10,9 @@ training), and every method solves all of them:
 * ``dls_random``: the same refinement from random starts, restarting the unconverged targets from new random
   starts until the wall time of ``refined`` is spent (one round at least);
 * ``pk_pinv``: pytorch-kinematics' ``PseudoInverseIK`` with 10 random restarts, batched as its README shows
-  (``max_iterations=30, num_retries=10, early_stopping_any_converged=True, early_stopping_no_improvement="all",
-  lr=0.2``), on the configuration's D-H chain in float64.
+  (all targets in one ``solve``, ``num_retries=10, early_stopping_any_converged=True``), at its defaults otherwise
+  (``max_iterations=50, lr=1.0``; its README's example has ``lr=0.2, max_iterations=30``, which solves far fewer
+  targets: ``--pk-lr``, ``--pk-iterations``), on the configuration's D-H chain in float64.
 
 Every method's angles are scored by one independent evaluation: the package's serial D-H product
 (:func:`graphmatic_pl.kinematics.dh_frames`, not the solver's Jacobian code) and the geodesic angle between
@@ -53,7 +54,8 @@ from graphmatic_pl.kinematics.jacobian import _kinematics_entrywise, _kinematics
 from graphmatic_pl.metrics.pose_errors import geodesic_error_deg  # noqa: E402
 
 METHODS = ("learned", "refined", "dls_reference", "dls_random", "pk_pinv")
-#: PseudoInverseIK as pytorch-kinematics' README runs it.
+#: PseudoInverseIK's settings besides its defaults (max_iterations 50, lr 1.0, lm_damping 0.1): 10 random restarts,
+#: a problem done when one of them converges.
 PK_SETTINGS = {"num_retries": 10, "early_stopping_any_converged": True}
 
 
@@ -136,14 +138,15 @@ def dls_random(targets: dict[str, Any], limits: JointLimits, budget: float, refi
 
 
 def pk_pinv(targets: dict[str, Any], limits: JointLimits, pos_tol: float, rot_tol: float,
-            poses: torch.Tensor | None = None) -> tuple[torch.Tensor, int]:
+            poses: torch.Tensor | None = None, lr: float = 1.0, max_iterations: int = 50) -> tuple[torch.Tensor, int]:
     """PseudoInverseIK's angles per target: its first converged retry, else the retry closest to the target."""
     import pytorch_kinematics as pk
 
     pose = targets["pose"] if poses is None else poses
     chain = dh_chain(targets["table"], dtype=torch.float64)
     ik = pk.PseudoInverseIK(chain, pos_tolerance=pos_tol, rot_tolerance=rot_tol,
-                            joint_limits=torch.stack([limits.lower, limits.upper], dim=1), **PK_SETTINGS)
+                            joint_limits=torch.stack([limits.lower, limits.upper], dim=1), lr=lr,
+                            max_iterations=max_iterations, **PK_SETTINGS)
     position, rotation = target_frames(pose)
     matrix = torch.eye(4, dtype=torch.float64).repeat(len(pose), 1, 1)
     matrix[:, :3, :3], matrix[:, :3, 3] = rotation, position
@@ -191,7 +194,8 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
     (theta, iterations, rounds), seconds = timed(
         lambda: dls_random(targets, limits, refined_seconds, args.refine, seed=args.seed, **tol), args.repeats)
     put("dls_random", {**summarize(theta, iterations, seconds, targets, **tol), "rounds": rounds})
-    (theta, pk_iterations), seconds = timed(lambda: pk_pinv(targets, limits, **tol), args.pk_repeats)
+    pk = {"lr": args.pk_lr, "max_iterations": args.pk_iterations}
+    (theta, pk_iterations), seconds = timed(lambda: pk_pinv(targets, limits, **tol, **pk), args.pk_repeats)
     put("pk_pinv", summarize(theta, float(pk_iterations), seconds, targets, **tol))
 
     if args.latency > 0:
@@ -201,11 +205,12 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
         if ref is not None:
             put("dls_reference", latency(lambda k: refine(ref[k:k + 1], position[k:k + 1], rotation[k:k + 1], dh,
                                                           limits, max_iterations=args.refine, **tol), args.latency))
-        put("pk_pinv", latency(lambda k: pk_pinv(targets, limits, poses=pose[k:k + 1], **tol),
+        put("pk_pinv", latency(lambda k: pk_pinv(targets, limits, poses=pose[k:k + 1], **tol, **pk),
                                max(1, args.latency // 5)))
     out[f"{label}_settings"] = {"checkpoint": str(ckpt), "family": model.family.name, "mode": model.mode,
                                 "targets": len(targets["pose"]), "dataset": targets["folder"],
                                 "extrapolation_config_id": targets["config_id"], "refine": args.refine,
+                                "pk_pinv": {**PK_SETTINGS, **pk},
                                 "message_precision": "bf16" if model.module.conv.message_dtype == torch.bfloat16
                                 else "32", **tol}
     return out
@@ -248,6 +253,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--rot-tol", type=float, default=1e-2, help="success: rotation error within, radians")
     parser.add_argument("--repeats", type=int, default=3, help="runs of each batched method (median time)")
     parser.add_argument("--pk-repeats", type=int, default=1, help="runs of pk_pinv (the slowest)")
+    parser.add_argument("--pk-lr", type=float, default=1.0, help="PseudoInverseIK's lr (its README's example: 0.2)")
+    parser.add_argument("--pk-iterations", type=int, default=50,
+                        help="PseudoInverseIK's max_iterations (its README's example: 30)")
     parser.add_argument("--latency", type=int, default=200, help="single targets timed per method (0: none)")
     parser.add_argument("--kinematics-sizes", type=int, nargs="*", default=[1, 16, 64, 256, 1024, 10_000],
                         help="batch sizes of the chain-evaluation timing (none: skip it)")
@@ -286,19 +294,33 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     return result
 
 
-def _print(result: dict[str, Any], models: dict[str, Path]) -> None:
-    print(f"{'model':10} {'method':14} {'success':>8} {'solves/s':>10} {'pos mm p50':>10} {'pos mm p95':>10} "
-          f"{'rot rad p50':>11} {'iters':>6} {'latency ms':>10}")
-    for label in models:
+def markdown(result: dict[str, Any], labels: Sequence[str]) -> str:
+    """The results as the Markdown table of ``docs/performance.md``."""
+    lines = ["| model | method | success | solves/s | pos. error mm, median / p95 | rot. error rad, median / p95 "
+             "| iterations, mean | latency ms, median / p95 |", "|---|---|---|---|---|---|---|---|"]
+    for label in labels:
+        settings = result[f"{label}_settings"]
+        name = f"{label} ({settings['mode'].upper()})"
         for method in METHODS:
             key = f"{label}_{method}"
             if f"{key}_success" not in result:
                 continue
-            lat = result.get(f"{key}_latency_ms_median")
-            print(f"{label:10} {method:14} {result[f'{key}_success']:8.2%} {result[f'{key}_solves_per_s']:10,.0f} "
-                  f"{result[f'{key}_pos_err_mm_median']:10.3g} {result[f'{key}_pos_err_mm_p95']:10.3g} "
-                  f"{result[f'{key}_rot_err_rad_median']:11.3g} {result[f'{key}_iterations_mean']:6.2f} "
-                  f"{'' if lat is None else f'{lat:10.2f}'}")
+            latency = (f"{result[f'{key}_latency_ms_median']:.2f} / {result[f'{key}_latency_ms_p95']:.2f}"
+                       if f"{key}_latency_ms_median" in result else "")
+            lines.append(f"| {name} | `{method}` | {result[f'{key}_success']:.2%} "
+                         f"| {result[f'{key}_solves_per_s']:,.0f} "
+                         f"| {result[f'{key}_pos_err_mm_median']:.3g} / {result[f'{key}_pos_err_mm_p95']:.3g} "
+                         f"| {result[f'{key}_rot_err_rad_median']:.2g} / {result[f'{key}_rot_err_rad_p95']:.2g} "
+                         f"| {result[f'{key}_iterations_mean']:.2f} | {latency} |")
+    return "\n".join(lines)
+
+
+def _print(result: dict[str, Any], models: dict[str, Path]) -> None:
+    print(markdown(result, list(models)))
+    if "kinematics_gflops" in result:
+        print(f"chain evaluation (pose + Jacobian, 6 joints): {result['kinematics_gflops']:.2f} GFLOP/s, "
+              f"{result['kinematics_peak_share']:.1%} of the float64 product peak "
+              f"({result['gemm_fp64_gflops']:.1f} GFLOP/s)")
 
 
 if __name__ == "__main__":

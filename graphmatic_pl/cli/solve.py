@@ -34,6 +34,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--output", required=True, type=Path, help="Parquet file to write")
     parser.add_argument("--refine", type=int, default=30, help="refinement iterations at most per target (0: the "
                         "model alone)")
+    parser.add_argument("--restarts", type=int, default=0, help="refinements from random starts for the targets the "
+                        "learned seed does not solve")
     parser.add_argument("--pos-tol", type=float, default=1e-3, help="position tolerance, metres")
     parser.add_argument("--rot-tol", type=float, default=1e-2, help="rotation tolerance (geodesic), radians")
     parser.add_argument("--batch-size", type=int, default=10_000, help="targets solved at once")
@@ -83,8 +85,8 @@ def main(argv: Sequence[str]) -> int:
     """Run ``solve``; ``argv`` is the command line from the subcommand on (``["solve", "--input", ...]``)."""
     parser = _parser()
     args = parser.parse_args(list(argv[1:]))
-    if args.refine < 0 or args.batch_size < 1:
-        parser.error("--refine must be >= 0 and --batch-size >= 1")
+    if args.refine < 0 or args.restarts < 0 or args.batch_size < 1:
+        parser.error("--refine and --restarts must be >= 0 and --batch-size >= 1")
     if not (args.pos_tol > 0 and args.rot_tol > 0 and math.isfinite(args.pos_tol) and math.isfinite(args.rot_tol)):
         parser.error("--pos-tol and --rot-tol must be finite numbers > 0")
     if args.output.resolve() == args.input.resolve():
@@ -112,6 +114,7 @@ def main(argv: Sequence[str]) -> int:
     started = time.perf_counter()
     with tqdm(total=table.num_rows, unit="target", disable=args.quiet, desc="solve") as bar:
         out = solve_table(model, table, refine=args.refine, pos_tol=args.pos_tol, rot_tol=args.rot_tol,
+                          restarts=args.restarts,
                           batch_size=args.batch_size, source=f"--input '{args.input}'", progress=bar.update)
     seconds = time.perf_counter() - started
     write_parquet(out, args.output)

@@ -161,7 +161,7 @@ class LearnedIK:
 
 def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Mapping[str, Tensor],
           reference: Tensor | None = None, refine: int = DEFAULT_REFINE, pos_tol: float = 1e-3,
-          rot_tol: float = 1e-2) -> IKSolution:
+          rot_tol: float = 1e-2, restarts: int = 0, seed: int = 0) -> IKSolution:
     """Joint angles that reach target poses: the model's prediction, refined by damped least squares.
 
     Args:
@@ -177,11 +177,15 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
         refine: refinement iterations at most per target (0: the learned angles alone, with their errors).
         pos_tol: position tolerance, metres (default: 1 mm).
         rot_tol: rotation tolerance, geodesic, radians (default: 0.01).
+        restarts: for the targets the learned seed does not take to the tolerances, this many more refinements
+            from random starts in the joint limits (default: 0: the learned seed alone).
+        seed: seed of the random starts.
 
     Returns:
         An :class:`IKSolution` on the model's device: ``theta`` (B, n) radians within the family's joint limits,
-        ``pos_err`` (B,) metres, ``rot_err`` (B,) radians, ``converged`` (B,), ``iterations`` (B,), and ``seed``,
-        the learned angles (in the limits).
+        ``pos_err`` (B,) metres, ``rot_err`` (B,) radians, ``converged`` (B,), ``iterations`` (B,) (over all
+        attempts), and ``seed``, the learned angles (in the limits). An unconverged target keeps the closest
+        angles of its attempts (the larger of its two errors in tolerance units).
     """
     if not isinstance(model, LearnedIK):
         model = LearnedIK.from_checkpoint(model)
@@ -191,7 +195,24 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
     if rows["a"].shape[-1] != model.dof:
         raise ValueError(f"dh has {rows['a'].shape[-1]} joints; the model's family '{model.family.name}' has "
                          f"{model.dof}")
-    seed = model.predict(poses, rows, reference)
+    if restarts < 0:
+        raise ValueError(f"restarts {restarts}: expected >= 0")
+    learned = model.predict(poses, rows, reference)
     position, rotation = target_frames(torch.as_tensor(poses).to(device))
-    return dls_refine(seed, position, rotation, rows, model.limits(), max_iterations=refine, pos_tol=pos_tol,
-                      rot_tol=rot_tol)
+    limits = model.limits()
+    tol = {"max_iterations": refine, "pos_tol": pos_tol, "rot_tol": rot_tol}
+    sol = dls_refine(learned, position, rotation, rows, limits, **tol)
+    generator = torch.Generator(device=device).manual_seed(seed)
+    for _ in range(restarts):
+        todo = (~sol.converged).nonzero().squeeze(1)
+        if len(todo) == 0:
+            break
+        sub_rows = {k: v if v.dim() == 1 else v[todo] for k, v in rows.items()}
+        again = dls_refine(limits.sample(len(todo), generator), position[todo], rotation[todo], sub_rows, limits, **tol)
+        sol.iterations[todo] += again.iterations
+        closer = torch.maximum(again.pos_err / pos_tol, again.rot_err / rot_tol) < torch.maximum(
+            sol.pos_err[todo] / pos_tol, sol.rot_err[todo] / rot_tol)
+        take = todo[closer]
+        for name in ("theta", "pos_err", "rot_err", "converged"):
+            getattr(sol, name)[take] = getattr(again, name)[closer]
+    return sol

@@ -92,14 +92,15 @@ def _matrix(table: pa.Table, names: list[str]) -> torch.Tensor:
 
 
 def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFINE, pos_tol: float = 1e-3,
-                rot_tol: float = 1e-2, batch_size: int = 10_000, source: str = "input",
+                rot_tol: float = 1e-2, restarts: int = 0, batch_size: int = 10_000, source: str = "input",
                 progress: Callable[[int], None] | None = None) -> pa.Table:
     """Solve every row of a table of targets (the layout of the module docstring).
 
     Args:
         model: the learned solver.
         table: the targets.
-        refine, pos_tol, rot_tol: as :func:`graphmatic_pl.solve`.
+        refine, pos_tol, rot_tol, restarts: as :func:`graphmatic_pl.solve` (the random starts are seeded by the
+            batch's first row, so a table gives the same result whatever else runs).
         batch_size: rows solved at once.
         source: the table's name in error messages.
         progress: called with the number of rows after each batch.
@@ -122,7 +123,8 @@ def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFI
         dh = {k: dh_values[:, :, j].to(device) for j, k in enumerate(DH_FIELDS)}
         poses = _matrix(chunk, pose_names).to(device)
         reference = _matrix(chunk, columns["theta_ref"]).to(device) if mode == "rg" else None
-        solution = solve(model, poses, dh, reference=reference, refine=refine, pos_tol=pos_tol, rot_tol=rot_tol)
+        solution = solve(model, poses, dh, reference=reference, refine=refine, pos_tol=pos_tol, rot_tol=rot_tol,
+                         restarts=restarts, seed=start)
         theta = solution.theta.cpu().numpy()
         for i in range(dof):
             results[f"theta_{i + 1}"].append(theta[:, i])

@@ -135,3 +135,25 @@ def test_solve_on_a_gpu_matches_the_cpu(rg_fit):
                 data["dh"], data["theta_ref"].cuda())
     assert gpu.theta.device.type == "cuda"
     assert (gpu.converged.cpu() == cpu.converged).double().mean() >= 0.99
+
+
+def test_restarts_solve_what_the_seed_does_not_and_keep_what_it_does(de_fit):
+    model = LearnedIK.from_checkpoint(best_checkpoint(de_fit))
+    data = extrapolation(de_fit, "de")
+    pose = data["pose"][:120]
+    once = solve(model, pose, data["dh"], refine=20)
+    again = solve(model, pose, data["dh"], refine=20, restarts=4, seed=3)
+    assert not once.converged.all()  # a two-epoch DE model: its seed misses some targets
+    assert again.converged.sum() > once.converged.sum()
+    kept = once.converged
+    torch.testing.assert_close(again.theta[kept], once.theta[kept])  # a solved target is not touched
+    assert torch.equal(again.iterations[kept], once.iterations[kept])
+    assert (again.iterations[~kept] > once.iterations[~kept]).all()
+    pos_err, rot_err = closed_form_errors(again.theta, data["dh"], pose)
+    np.testing.assert_allclose(again.pos_err.numpy(), pos_err, atol=1e-9)
+    assert np.array_equal(again.converged.numpy(), (pos_err <= 1e-3) & (rot_err <= 1e-2 + 1e-9))
+    # the unconverged keep their closest attempt: never farther than the seed's refinement alone
+    closeness = torch.maximum(again.pos_err / 1e-3, again.rot_err / 1e-2)
+    assert (closeness <= torch.maximum(once.pos_err / 1e-3, once.rot_err / 1e-2) + 1e-12).all()
+    with pytest.raises(ValueError, match="restarts -1"):
+        solve(model, pose, data["dh"], restarts=-1)

@@ -105,7 +105,7 @@ def test_bad_input_is_one_line_and_writes_nothing(rg_fit, tmp_path, capsys):
         ("four.parquet", [], "D-H columns of 4 joints (a_1 .. a_4); the model's family 'dof3' has 3"),
         ("nan.parquet", [], "column y has a value that is not a finite number (row 5)"),
         ("text_column.parquet", [], "expected numbers"),
-        ("good.parquet", ["--refine", "-1"], "--refine must be >= 0"),
+        ("good.parquet", ["--refine", "-1"], "--refine and --restarts must be >= 0"),
         ("good.parquet", ["--pos-tol", "0"], "--pos-tol and --rot-tol must be finite numbers > 0"),
         ("good.parquet", ["--device", "tpu"], "--device 'tpu'"),
     ]
