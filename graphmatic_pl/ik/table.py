@@ -111,9 +111,8 @@ def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFI
     if batch_size < 1:
         raise UserInputError(f"batch size {batch_size}: expected >= 1")
     dof, mode = model.dof, model.mode
+    # x, y, z and roll, pitch, yaw and / or qw, qx, qy, qz: the (B, 6), (B, 7) or stored (B, 10) layout
     pose_names = check_table(table, dof, mode, model.family.name, source)
-    if pose_names[3:6] == list(_QUATERNION):  # position and quaternion only: the (B, 7) layout
-        pose_names = [*_POSITION, *_QUATERNION]
     columns = input_columns(dof, mode)
     results: dict[str, list[np.ndarray]] = {name: [] for name in output_columns(dof)}
     device = model.device

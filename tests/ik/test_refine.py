@@ -9,7 +9,7 @@ import torch
 
 from graphmatic_pl.ik import JointLimits, refine
 from graphmatic_pl.kinematics import load_family
-from tests.closed_form import dof3_pose, elementary_product, rotation_angle_deg
+from tests.closed_form import dof3_pose, elementary_product, rodrigues, rotation_angle_deg
 
 FIELDS = ("a", "d", "alpha", "theta_off")
 
@@ -166,3 +166,52 @@ def test_bad_arguments():
         refine(theta[0], position, rotation, dh)
     with pytest.raises(ValueError, match="pos_tol, rot_tol > 0"):
         refine(theta, position, rotation, dh, pos_tol=0.0)
+
+
+def test_a_stalled_target_leaves_the_batch_before_the_iterations_run_out():
+    fam, table, dh = arm("dof3")
+    truth = angles(6, 3, seed=10)
+    position, rotation = closed_form_targets(table, truth)
+    far = position * (3.0 * (table.a[1] + table.a[2] + table.d[0]) / position.norm(dim=-1, keepdim=True))
+    sol = refine(perturbed(truth, 10, seed=11), far, rotation, dh, JointLimits.of_family(fam), max_iterations=400)
+    assert not sol.converged.any() and (sol.iterations < 200).all(), sol.iterations
+
+
+def test_converged_means_the_reported_errors_are_within_the_tolerances():
+    fam, table, dh = arm("dof6", seed=21)
+    truth = angles(3000, 6, seed=22)
+    position, rotation = product_targets(table, truth)
+    sol = refine(perturbed(truth, 40, seed=23), position, rotation, dh, JointLimits.of_family(fam),
+                 max_iterations=15, pos_tol=1e-2, rot_tol=5e-2)
+    within = (sol.pos_err <= 1e-2) & (sol.rot_err <= 5e-2)
+    assert torch.equal(sol.converged, within)
+
+
+def test_the_damping_is_relative_to_the_diagonal():
+    # one revolute joint, a 0.5 m link: the Gauss-Newton step is ~phi; Marquardt's damping lambda = 1 halves it
+    dh = {"a": torch.tensor([0.5]), "d": torch.tensor([0.0]), "alpha": torch.tensor([0.0]),
+          "theta_off": torch.tensor([0.0])}
+    phi = 0.01
+    position = torch.tensor([[0.5 * math.cos(phi), 0.5 * math.sin(phi), 0.0]], dtype=torch.float64)
+    rotation = rodrigues(torch.tensor([[0.0, 0.0, phi]], dtype=torch.float64))
+    sol = refine(torch.zeros(1, 1, dtype=torch.float64), position, rotation, dh, max_iterations=1, damping=1.0)
+    assert sol.iterations.item() == 1
+    assert sol.theta.item() == pytest.approx(phi / 2, rel=1e-3)
+
+
+def test_periodic_joints_wrap_into_a_range_that_does_not_start_at_zero():
+    lower = torch.full((3,), -math.pi, dtype=torch.float64)
+    limits = JointLimits(lower, -lower, torch.tensor([True, True, True]))
+    theta = torch.tensor([[3.5, -3.5, 10.0]], dtype=torch.float64)
+    expected = torch.tensor([[3.5 - 2 * math.pi, -3.5 + 2 * math.pi, 10.0 - 4 * math.pi]], dtype=torch.float64)
+    torch.testing.assert_close(limits.project(theta), expected, atol=1e-12, rtol=0)
+
+
+def test_a_target_at_a_stationary_point_leaves_by_the_damping_limit():
+    # one joint, target behind the base with the current orientation: J^T e = 0, every step is exactly zero and
+    # changes nothing; a step that does not lower the cost is rejected, so the damping grows past MAX_DAMPING
+    dh = {"a": torch.tensor([0.5]), "d": torch.tensor([0.0]), "alpha": torch.tensor([0.0]),
+          "theta_off": torch.tensor([0.0])}
+    sol = refine(torch.zeros(1, 1, dtype=torch.float64), torch.tensor([[-0.5, 0.0, 0.0]], dtype=torch.float64),
+                 torch.eye(3, dtype=torch.float64)[None], dh, max_iterations=30)
+    assert not sol.converged.item() and sol.iterations.item() == 12  # 1e-3 * 10**12 > 1e8

@@ -34,6 +34,7 @@ def run(args, capsys) -> tuple[int, str, str]:
 def test_solve_writes_angles_that_reach_the_targets(rg_fit, tmp_path, capsys):
     frame = targets(rg_fit, with_reference=True)
     frame["label"] = [f"target {k}" for k in range(len(frame))]  # carried over
+    frame.loc[3, ["x", "y", "z"]] = [4.0, 3.0, 2.0]  # 5.4 m away: out of reach of a 1 m arm
     frame.to_parquet(tmp_path / "targets.parquet")
     code, out, _ = run(["solve", "--ckpt_path", str(best_checkpoint(rg_fit)), "--input",
                         str(tmp_path / "targets.parquet"), "--output", str(tmp_path / "solutions.parquet"),
@@ -52,6 +53,8 @@ def test_solve_writes_angles_that_reach_the_targets(rg_fit, tmp_path, capsys):
     np.testing.assert_allclose(solved["rot_err_rad"], rot, atol=1e-6)
     assert (solved["converged"] == ((pos_mm <= 1) & (rot <= 0.01 + 1e-9))).all()
     assert solved["converged"].dtype == bool and (solved["iterations"] <= 40).all()
+    assert not solved["converged"][3] and np.isfinite(solved.loc[3, ["theta_1", "pos_err_mm", "rot_err_rad"]]).all()
+    assert solved["pos_err_mm"][3] > 4000
 
 
 def test_the_bare_lookup_uses_the_most_recent_fit_and_a_run_folder_its_best(rg_fit, tmp_path, capsys):

@@ -120,3 +120,25 @@ def test_pose_error_of_a_known_offset():
     assert pos_err.item() == pytest.approx(0.05, abs=1e-15) and rot_err.item() == pytest.approx(0.25, abs=1e-15)
     zero, zero_p, zero_r = pose_error(position, rotation, position, rotation)
     assert zero.abs().max() == 0 and zero_p.item() == 0 and zero_r.item() == 0
+
+
+@pytest.mark.parametrize("gap", [0.0, 1e-12, 1e-9, 1e-6])
+def test_rotation_log_at_and_next_to_pi(gap):
+    axis = torch.tensor([[1.0, 2.0, -2.0], [0.0, 0.0, 1.0], [0.6, -0.8, 0.0]], dtype=torch.float64) / \
+        torch.tensor([[3.0], [1.0], [1.0]], dtype=torch.float64)
+    vector = axis * (math.pi - gap)
+    got, angle = rotation_log(rodrigues(vector))
+    np.testing.assert_allclose(angle.numpy(), math.pi - gap, atol=1e-12)
+    err = torch.minimum((got - vector).norm(dim=-1), (got + vector).norm(dim=-1)) if gap == 0 else \
+        (got - vector).norm(dim=-1)  # at pi exactly, +axis and -axis are the same rotation
+    assert err.max() <= 1e-9, err
+
+
+def test_rotation_log_keeps_every_digit_from_154_degrees_to_pi():
+    generator = torch.Generator().manual_seed(0)
+    axis = torch.randn(20000, 3, dtype=torch.float64, generator=generator)
+    axis = axis / axis.norm(dim=-1, keepdim=True)
+    gap = 10 ** (-torch.rand(20000, dtype=torch.float64, generator=generator) * 2.5 - 0.35)  # 0.45 .. 1.4e-3 rad
+    vector = axis * (math.pi - gap)[:, None]
+    got, _ = rotation_log(rodrigues(vector))
+    assert (got - vector).norm(dim=-1).max() <= 1e-14
