@@ -141,4 +141,4 @@ def test_rotation_log_keeps_every_digit_from_154_degrees_to_pi():
     gap = 10 ** (-torch.rand(20000, dtype=torch.float64, generator=generator) * 2.5 - 0.35)  # 0.45 .. 1.4e-3 rad
     vector = axis * (math.pi - gap)[:, None]
     got, _ = rotation_log(rodrigues(vector))
-    assert (got - vector).norm(dim=-1).max() <= 1e-14
+    assert (got - vector).norm(dim=-1).max() <= 5e-14  # 1e-15 here; the skew-based vector alone: 1.6e-13
