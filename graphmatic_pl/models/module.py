@@ -21,12 +21,15 @@ from graphmatic_pl._compat import cpu_has_native_bf16
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
 
-__all__ = ["GraphMaticModule", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory", "adamw", "one_cycle",
+__all__ = ["GraphMaticModule", "TARGETS", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory", "adamw", "one_cycle",
            "cpu_has_native_bf16"]
 
 
 #: Values of ``model.message_precision``.
 MESSAGE_PRECISIONS = ("auto", "32", "bf16")
+#: What the layer is trained to output per joint (``model.target``): the paper's angle; ours, without a jump at
+#: 0 / 2 pi: the wrapped residual theta - theta_ref (RG), or (sin theta, cos theta).
+TARGETS = ("angle", "residual", "sincos")
 #: What a ``ReduceLROnPlateau`` watches unless it names its own ``monitor``: the loss of the early-stop split.
 PLATEAU_MONITOR = "early_stop/loss"
 
@@ -51,6 +54,13 @@ class LRSchedulerFactory(Protocol):
     """
 
     def __call__(self, optimizer: Optimizer, /, *, total_steps: int = ...) -> LRScheduler: ...
+
+
+def _theta_ref(batch: Batch) -> Tensor:
+    reference = getattr(batch, "theta_ref", None)
+    if reference is None:
+        raise UserInputError("model.target 'residual' refines theta_ref: it needs data.mode rg")
+    return reference
 
 
 class OneCycleThenHold(OneCycleLR):
@@ -130,6 +140,11 @@ class GraphMaticModule(L.LightningModule):
             learned models, ``docs/performance.md`` the speed).
         gemm: ``"onednn"`` or ``"aten"``: what computes the fast path's float32 products
             (:data:`graphmatic_pl.models.conv.GEMMS`; default: ``"onednn"``).
+        target: what the layer outputs and the loss compares (:data:`TARGETS`): ``"angle"``, theta itself (the
+            paper's); ``"residual"`` (ours, RG only), the residual ``wrap(theta - theta_ref)`` in [-pi, pi), the
+            angle being ``theta_ref + residual``; ``"sincos"`` (ours), ``(sin theta, cos theta)`` (two outputs per
+            node), the angle being their ``atan2`` in [0, 2 pi). The MSE is on the output; ``forward``, the metrics
+            and the predictions are angles whatever the target (default: ``"angle"``).
 
     Batches cut by :meth:`ManipulatorGraphs.batch` carry their graphs' common ``edge_template`` and run
     through :meth:`GraphMaticConv.forward_uniform`; any other batch through PyG's ``propagate``. Both
@@ -150,6 +165,7 @@ class GraphMaticModule(L.LightningModule):
         compile: bool = False,
         message_precision: Literal["auto", "32", "bf16"] = "auto",
         gemm: Literal["onednn", "aten"] = "onednn",
+        target: Literal["angle", "residual", "sincos"] = "angle",
     ) -> None:
         super().__init__()
         if message_precision not in MESSAGE_PRECISIONS:
@@ -161,12 +177,15 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.max_lr {max_lr}: expected a learning rate > 0")
         if gemm not in GEMMS:
             raise UserInputError(f"model.gemm '{gemm}': expected one of {', '.join(GEMMS)}")
+        if target not in TARGETS:
+            raise UserInputError(f"model.target '{target}': expected one of {', '.join(TARGETS)}")
         # Under LightningCLI the hyperparameters are the config as parsed: optimizer and lr_scheduler as their
         # class_path and init_args, which a checkpoint then records and `test --ckpt_path` parses back.
         self.save_hyperparameters()
         self.optimizer = optimizer
         self.lr_scheduler = lr_scheduler
-        self.conv = GraphMaticConv(node_channels, edge_channels, out_channels=1, message_channels=message_size,
+        self.conv = GraphMaticConv(node_channels, edge_channels, out_channels=2 if target == "sincos" else 1,
+                                   message_channels=message_size,
                                    hidden_layers=hidden_layers, hidden_units=hidden_units)
         self.set_message_precision(torch.device("cpu"))
         self.conv.gemm = gemm
@@ -197,11 +216,34 @@ class GraphMaticModule(L.LightningModule):
 
     def forward(self, batch: Batch) -> Tensor:
         """Predicted joint angles, shape (total nodes,), radians."""
+        return self.decode(self.output(batch), batch)
+
+    def decode(self, output: Tensor, batch: Batch) -> Tensor:
+        """Joint angles (total nodes,) from the layer's output (total nodes, 1 or 2), by ``target``."""
+        target = self.hparams.target
+        if target == "angle":
+            return output[:, 0]
+        if target == "residual":
+            return _theta_ref(batch) + output[:, 0]
+        return torch.remainder(torch.atan2(output[:, 0], output[:, 1]), 2 * math.pi)
+
+    def encode(self, theta: Tensor, batch: Batch) -> Tensor:
+        """What the layer is trained to output for joint angles ``theta`` (total nodes,): (total nodes, 1 or 2)."""
+        target = self.hparams.target
+        if target == "angle":
+            return theta[:, None]
+        if target == "residual":
+            residual = theta - _theta_ref(batch)
+            return (torch.remainder(residual + math.pi, 2 * math.pi) - math.pi)[:, None]
+        return torch.stack([torch.sin(theta), torch.cos(theta)], dim=-1)
+
+    def output(self, batch: Batch) -> Tensor:
+        """The layer's output, shape (total nodes, 1 or 2): what the loss compares (see ``target``)."""
         if self.hparams.message_precision == "auto" and batch.x.device.type != self._precision_device:
             self.set_message_precision(batch.x.device)  # resolved for the device the model runs on
         template = getattr(batch, "edge_template", None)
         if template is None:
-            return self.conv(batch.x, batch.edge_index, batch.edge_attr).squeeze(-1)
+            return self.conv(batch.x, batch.edge_index, batch.edge_attr)
         if self._uniform is None:
             # Static shapes: one graph per batch size (full, last and evaluation batches, a handful); inductor
             # fails on the oneDNN products with symbolic sizes (torch 2.13).
@@ -210,11 +252,12 @@ class GraphMaticModule(L.LightningModule):
         size = batch.num_graphs
         x = batch.x.reshape(size, -1, batch.x.shape[-1])
         edge_attr = batch.edge_attr.reshape(size, template.shape[1], -1)
-        return self._uniform(x, edge_attr, template).reshape(-1)
+        return self._uniform(x, edge_attr, template).reshape(size * x.shape[1], -1)
 
     def _step(self, batch: Batch, stage: str) -> tuple[Tensor, Tensor]:
-        pred = self(batch)
-        loss = F.mse_loss(pred, batch.y)
+        output = self.output(batch)
+        loss = F.mse_loss(output, self.encode(batch.y, batch))
+        pred = self.decode(output, batch)
         metric = self.r2[f"{stage}_r2"]
         metric.update(pred.detach(), batch.y)
         on_step = stage == "train"
