@@ -21,8 +21,8 @@ from graphmatic_pl._compat import cpu_has_native_bf16
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
 
-__all__ = ["GraphMaticModule", "TARGETS", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory", "adamw", "one_cycle",
-           "cpu_has_native_bf16"]
+__all__ = ["GraphMaticModule", "TARGETS", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory", "adamw",
+           "one_cycle", "cpu_has_native_bf16"]
 
 
 #: Values of ``model.message_precision``.
