@@ -72,7 +72,7 @@ def load_targets(ckpt: Path, count: int, seed: int, root: str | None) -> dict[st
     graphs = ManipulatorGraphs(data.folder, "extrapolation", mode=settings["mode"],
                                connectivity=settings["connectivity"], edge_features=settings["edge_features"],
                                orientation=settings["orientation"], ref_range_deg=settings["ref_range_deg"],
-                               ref_seed=settings["ref_seed"])
+                               ref_seed=settings["ref_seed"], feedback=settings["feedback"])
     store, tables = graphs.store, graphs.chain_tables()
     pick = torch.randperm(len(store["theta"]), generator=torch.Generator().manual_seed(seed))[:count]
     table = DHTable(**{k: tables[k][0].numpy() for k in ("a", "d", "alpha", "theta_off")})

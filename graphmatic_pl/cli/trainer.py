@@ -27,7 +27,7 @@ import torch
 from lightning.pytorch.cli import ArgsType, LightningCLI
 
 from graphmatic_pl.config_files import DEFAULTS, bundled_config, config_folder
-from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule
+from graphmatic_pl.data.datamodule import GRAPH_SETTINGS, LEGACY_SETTINGS, GraphMaticDataModule
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.module import GraphMaticModule
 from graphmatic_pl.run_folder import (
@@ -266,7 +266,7 @@ class GraphMaticCLI(LightningCLI):
         if saved_data:
             saved_data = {**LEGACY_SETTINGS, **saved_data}
             saved_data["length_sampling"] = _effective_sampling(saved_data)
-        keys = ("family", "mode", "connectivity", "edge_features", "orientation", "length_sampling")
+        keys = (*GRAPH_SETTINGS, "length_sampling")
         current = {k: _effective_sampling(config.data) if k == "length_sampling" else config.data[k] for k in keys}
         for key in keys:
             if key in saved_data and not _same(key, saved_data[key], current[key]):

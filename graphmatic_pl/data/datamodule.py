@@ -25,10 +25,10 @@ __all__ = ["GraphMaticDataModule", "SPLITS", "LEGACY_SETTINGS", "GRAPH_SETTINGS"
 #: validation set (unseen link lengths inside the training range) and its test set (extrapolation).
 SPLITS = ("early_stop", "validation", "extrapolation")
 #: The data settings that shape a model's graphs: a trained model takes graphs built with the same values.
-GRAPH_SETTINGS = ("family", "mode", "connectivity", "edge_features", "orientation")
+GRAPH_SETTINGS = ("family", "mode", "connectivity", "edge_features", "orientation", "feedback")
 #: What checkpoints from before ``edge_features``, ``orientation`` and ``length_sampling`` existed were trained
 #: with: the sender's link, roll-pitch-yaw, the clipped reading of the link-length rule.
-LEGACY_SETTINGS = {"edge_features": "sender", "orientation": "rpy", "length_sampling": "clipped"}
+LEGACY_SETTINGS = {"edge_features": "sender", "orientation": "rpy", "length_sampling": "clipped", "feedback": False}
 
 
 class GraphMaticDataModule(L.LightningDataModule):
@@ -51,6 +51,8 @@ class GraphMaticDataModule(L.LightningDataModule):
             ``receiver``, ``sender`` or ``sender_hop`` (see :mod:`graphmatic_pl.data.graphs`).
         orientation: the nodes' orientation input: ``rpy`` (the paper's Euler angles), ``quaternion`` or
             ``matrix`` (the rotation matrix's nine entries).
+        feedback: the nodes also carry the pose error of theta_ref (ours, RG only; see
+            :mod:`graphmatic_pl.data.features`) (default: ``False``, the paper's graphs).
         early_stop_fraction: share of the training samples held out for early stopping (paper: 0.2).
         split_seed: seed of the train / early-stop split and of the shuffling.
         ref_range_deg: RG references are theta + U(-ref_range_deg, ref_range_deg) degrees (paper: 10).
@@ -75,6 +77,7 @@ class GraphMaticDataModule(L.LightningDataModule):
         connectivity: Literal["neighbour", "full"] = "neighbour",
         edge_features: Literal["pair", "receiver", "sender", "sender_hop"] = DEFAULT_EDGE_FEATURES,
         orientation: Literal["rpy", "quaternion", "matrix"] = "rpy",
+        feedback: bool = False,
         early_stop_fraction: float = 0.2,
         split_seed: int = 0,
         ref_range_deg: float = 10.0,
@@ -96,7 +99,7 @@ class GraphMaticDataModule(L.LightningDataModule):
     # Sizes the model needs, known without loading anything (linked into the model's arguments).
     @property
     def num_node_features(self) -> int:
-        return node_feature_count(self.hparams.mode, self.hparams.orientation)
+        return node_feature_count(self.hparams.mode, self.hparams.orientation, self.hparams.feedback)
 
     @property
     def num_edge_features(self) -> int:
@@ -123,7 +126,7 @@ class GraphMaticDataModule(L.LightningDataModule):
         h = self.hparams
         return ManipulatorGraphs(self.folder, split, mode=h.mode, connectivity=h.connectivity,
                                  edge_features=h.edge_features, orientation=h.orientation,
-                                 ref_range_deg=h.ref_range_deg, ref_seed=h.ref_seed)
+                                 ref_range_deg=h.ref_range_deg, ref_seed=h.ref_seed, feedback=h.feedback)
 
     def _stored_split(self, split: str) -> str:
         if split not in SPLITS:

@@ -5,6 +5,10 @@ the target pose and the joint's angular offset, ``[x, y, z, <orientation>, theta
 ``theta_ref_i`` in reference-guided ``rg`` mode); the target is ``theta_i``. The orientation is the
 paper's roll, pitch, yaw or a singularity-free alternative (``orientation``, :data:`ORIENTATIONS`): the
 unit quaternion ``qw, qx, qy, qz`` or the nine entries of the rotation matrix, row by row.
+With ``feedback`` (ours, RG only) every node also carries the pose error of the reference,
+``[p - p_ref, log(R R_ref^T)]`` (metres, radians, base frame): the target pose against the pose of
+theta_ref on the configuration's chain (:func:`reference_feedback`), placed before theta_ref; the model
+then learns a correction step from where theta_ref lands rather than the whole inverse.
 A directed edge i -> j (sender i, receiver j) carries link geometry, chosen by ``edge_features``
 (:data:`EDGE_FEATURES`; ``docs/data.md`` compares them by training):
 
@@ -48,7 +52,8 @@ __all__ = [
     "Mode", "Connectivity", "EdgeFeatures", "Orientation", "MODES", "CONNECTIVITIES", "ORIENTATIONS",
     "EDGE_FEATURES", "DEFAULT_EDGE_FEATURES", "DH_FIELDS", "edge_template", "node_feature_count",
     "orientation_features", "stored_pose", "link_lengths", "edge_table", "node_features", "batch_topology",
-    "uniform_batch", "graph_batch", "check_settings", "dh_rows",
+    "uniform_batch", "graph_batch", "check_settings", "dh_rows", "reference_feedback", "FEEDBACK_SIZE",
+    "check_feedback",
 ]
 
 Mode = Literal["de", "rg"]
@@ -67,6 +72,8 @@ DEFAULT_EDGE_FEATURES = "pair"
 #: The D-H parameters of a joint, as :class:`~graphmatic_pl.kinematics.family.DHTable` names them.
 #: Widths of the accepted pose layouts: stored, position + roll-pitch-yaw, position + quaternion.
 _POSE_WIDTHS = (10, 6, 7)
+#: Node features the reference's pose error adds (``feedback``): 3 of position, 3 of rotation vector.
+FEEDBACK_SIZE = 6
 #: ``config_id`` of graphs that do not come from a dataset's configuration.
 NO_CONFIG = -1
 
@@ -94,9 +101,40 @@ def edge_template(num_nodes: int, connectivity: Connectivity) -> Tensor:
     return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).t().contiguous()
 
 
-def node_feature_count(mode: Mode, orientation: str = "rpy") -> int:
-    """Node feature size: position, orientation, theta_off (and theta_ref in RG mode)."""
-    return 3 + ORIENTATIONS[orientation] + 1 + (mode == "rg")
+def node_feature_count(mode: Mode, orientation: str = "rpy", feedback: bool = False) -> int:
+    """Node feature size: position, orientation, theta_off (the reference's pose error with ``feedback``, and
+    theta_ref in RG mode)."""
+    return 3 + ORIENTATIONS[orientation] + 1 + FEEDBACK_SIZE * bool(feedback) + (mode == "rg")
+
+
+def check_feedback(mode: str, feedback: bool) -> None:
+    """Refuse ``feedback`` without a reference (DE mode)."""
+    if feedback and mode != "rg":
+        raise UserInputError("feedback: the pose error of theta_ref needs a reference: data.mode rg")
+
+
+def reference_feedback(theta_ref: Tensor, dh: Mapping[str, Tensor], pose: Tensor) -> Tensor:
+    """The pose error of the references: target pose against the pose of theta_ref on each sample's chain.
+
+    Args:
+        theta_ref: (B, n) reference angles, radians.
+        dh: D-H rows ``a, d, alpha, theta_off``, each (n,) or (B, n) (metres, radians).
+        pose: (B, 10) target poses, stored layout (the rotation is taken from the quaternion).
+
+    Returns:
+        (B, 6) ``[p - p_ref, log(R R_ref^T)]`` in ``pose``'s dtype, computed in float64 (metres, radians, base
+        frame; :func:`graphmatic_pl.kinematics.jacobian.pose_error`).
+    """
+    from pytorch_kinematics.transforms import quaternion_to_matrix
+
+    from graphmatic_pl.kinematics.jacobian import dh_kinematics, pose_error
+
+    rows = {k: torch.as_tensor(dh[k], dtype=torch.float64, device=pose.device) for k in DH_FIELDS}
+    position, rotation, _ = dh_kinematics(theta_ref.double(), **rows)
+    quat = pose[:, 6:10].double()
+    target = quaternion_to_matrix(quat / quat.norm(dim=-1, keepdim=True))
+    error, _, _ = pose_error(position, rotation, pose[:, :3].double(), target)
+    return error.to(pose.dtype)
 
 
 def orientation_features(pose: Tensor, orientation: str) -> Tensor:
@@ -196,26 +234,32 @@ def edge_table(alpha: Tensor, length: Tensor, template: Tensor, edge_features: E
 
 
 def node_features(pose: Tensor, theta_off: Tensor, theta_ref: Tensor | None = None, *,
-                  orientation: Orientation) -> Tensor:
-    """Node features of graphs: ``[x, y, z, <orientation>, theta_off_i(, theta_ref_i)]`` on node i.
+                  orientation: Orientation, feedback: Tensor | None = None) -> Tensor:
+    """Node features of graphs: ``[x, y, z, <orientation>, theta_off_i(, <feedback>)(, theta_ref_i)]`` on node i.
 
     Args:
         pose: (B, 10) target poses in the stored layout (see :func:`stored_pose`), metres, radians.
         theta_off: (B, n) joint angle offsets of the D-H rows, radians.
         theta_ref: (B, n) reference joint angles, radians, for RG mode; ``None`` for DE mode.
         orientation: the orientation input, one of :data:`ORIENTATIONS`.
+        feedback: (B, 6) the references' pose error (:func:`reference_feedback`), the same on every node, or
+            ``None`` (default).
 
     Returns:
-        (B, n, F) in ``pose``'s dtype, ``F = node_feature_count(mode, orientation)``.
+        (B, n, F) in ``pose``'s dtype, ``F = node_feature_count(mode, orientation, feedback is not None)``;
+        theta_ref, if any, is the last feature.
     """
     size, n = theta_off.shape
     k = 3 + ORIENTATIONS[orientation]
-    x = torch.empty(size, n, k + 1 + (theta_ref is not None), dtype=pose.dtype, device=pose.device)
+    extra = 0 if feedback is None else FEEDBACK_SIZE
+    x = torch.empty(size, n, k + 1 + extra + (theta_ref is not None), dtype=pose.dtype, device=pose.device)
     x[:, :, :3] = pose[:, None, :3]
     x[:, :, 3:k] = orientation_features(pose, orientation)[:, None, :]
     x[:, :, k] = theta_off
+    if feedback is not None:
+        x[:, :, k + 1:k + 1 + extra] = feedback[:, None, :]
     if theta_ref is not None:
-        x[:, :, k + 1] = theta_ref
+        x[:, :, -1] = theta_ref
     return x
 
 
@@ -312,6 +356,7 @@ def graph_batch(
     connectivity: Connectivity,
     edge_features: EdgeFeatures,
     orientation: Orientation,
+    feedback: bool = False,
     theta: Tensor | None = None,
     config_id: Tensor | None = None,
     sample: Tensor | None = None,
@@ -338,6 +383,8 @@ def graph_batch(
         connectivity: ``"neighbour"`` or ``"full"``.
         edge_features: one of :data:`EDGE_FEATURES`.
         orientation: one of :data:`ORIENTATIONS`.
+        feedback: whether the nodes carry the references' pose error (ours, RG only; see the module docstring)
+            (default: ``False``, the paper's graphs).
         theta: (B, n) known joint angles, radians, stored as ``y``; ``None`` (an IK query): the batch has
             no ``y`` (``batch.y`` is ``None``, so a loss on it fails instead of training on a placeholder)
             (default: ``None``).
@@ -350,6 +397,7 @@ def graph_batch(
         in the stored layout.
     """
     check_settings(mode, connectivity, edge_features, orientation)
+    check_feedback(mode, feedback)
     pose = stored_pose(torch.as_tensor(pose)).to(torch.float32)
     device = pose.device
     size = pose.shape[0]
@@ -375,7 +423,8 @@ def graph_batch(
     else:
         edge_attr = edge_table(alpha, lengths, template, edge_features).float()
         theta_off = rows["theta_off"].float()
-    x = node_features(pose, theta_off, theta_ref, orientation=orientation)
+    error = reference_feedback(theta_ref, rows, pose) if feedback else None
+    x = node_features(pose, theta_off, theta_ref, orientation=orientation, feedback=error)
     config_id = (torch.full((size,), NO_CONFIG, device=device) if config_id is None
                  else torch.as_tensor(config_id, dtype=torch.long, device=device))
     sample = torch.arange(size, device=device) if sample is None else torch.as_tensor(sample, dtype=torch.long,

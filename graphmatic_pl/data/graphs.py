@@ -25,6 +25,7 @@ from torch_geometric.io import fs
 
 from graphmatic_pl.data.features import (
     DEFAULT_EDGE_FEATURES,
+    DH_FIELDS,
     EDGE_FEATURES,
     ORIENTATIONS,
     Connectivity,
@@ -32,6 +33,7 @@ from graphmatic_pl.data.features import (
     Mode,
     Orientation,
     batch_topology,
+    check_feedback,
     check_settings,
     edge_table,
     edge_template,
@@ -39,6 +41,7 @@ from graphmatic_pl.data.features import (
     node_feature_count,
     node_features,
     orientation_features,
+    reference_feedback,
     uniform_batch,
 )
 from graphmatic_pl.data.storage import MANIFEST, POSE_COLUMNS, read_manifest, read_samples
@@ -76,6 +79,8 @@ class ManipulatorGraphs(InMemoryDataset):
         ref_range_deg (float): RG references are ``theta + U(-ref_range_deg, ref_range_deg)`` degrees,
             not wrapped, as in the paper (default: ``10.0``).
         ref_seed (int): seed of the references (default: ``0``).
+        feedback (bool): the nodes also carry the references' pose error (ours, RG only, see
+            :mod:`graphmatic_pl.data.features`) (default: ``False``, the paper's graphs).
     """
 
     def __init__(
@@ -93,11 +98,13 @@ class ManipulatorGraphs(InMemoryDataset):
         orientation: Orientation = "rpy",
         ref_range_deg: float = 10.0,
         ref_seed: int = 0,
+        feedback: bool = False,
     ) -> None:
         if split not in SPLIT_ROLES:
             raise UserInputError(f"split '{split}': expected one of {', '.join(SPLIT_ROLES)}")
         check_settings(mode, connectivity, edge_features, orientation)
-        self.orientation = orientation
+        check_feedback(mode, feedback)
+        self.orientation, self.feedback = orientation, bool(feedback)
         if pre_transform is not None or pre_filter is not None:
             raise ValueError("ManipulatorGraphs builds graphs on the fly: pre_transform and pre_filter must be None")
         self.split, self.mode, self.connectivity, self.edge_features = split, mode, connectivity, edge_features
@@ -199,8 +206,12 @@ class ManipulatorGraphs(InMemoryDataset):
         if self._node_features is None:
             store = self.store
             theta_off = self.tables["theta_off"].float()[store["config_row"]]
+            error = None
+            if self.feedback:
+                rows = {k: self.tables[k][store["config_row"]] for k in DH_FIELDS}
+                error = reference_feedback(store["theta_ref"], rows, store["pose"])
             self._node_features = node_features(store["pose"], theta_off, store.get("theta_ref"),
-                                                orientation=self.orientation)
+                                                orientation=self.orientation, feedback=error)
         return self._node_features
 
     def _batch_topology(self, size: int) -> tuple[Tensor, Tensor, Tensor]:
@@ -216,7 +227,7 @@ class ManipulatorGraphs(InMemoryDataset):
 
     @property
     def num_node_features(self) -> int:
-        return node_feature_count(self.mode, self.orientation)
+        return node_feature_count(self.mode, self.orientation, self.feedback)
 
     @property
     def num_edge_features(self) -> int:

@@ -79,15 +79,15 @@ class LearnedIK:
         module: the trained module (in any mode; predictions run in eval mode without gradients).
         family: the manipulator family it was trained on: which D-H parameter is each joint's link length, and
             the joint limits.
-        mode, connectivity, edge_features, orientation: the data settings it was trained with.
+        mode, connectivity, edge_features, orientation, feedback: the data settings it was trained with.
     """
 
     def __init__(self, module: GraphMaticModule, family: Family, *, mode: str, connectivity: str,
-                 edge_features: str, orientation: str) -> None:
+                 edge_features: str, orientation: str, feedback: bool = False) -> None:
         self.module = module
         self.family = family
         self.settings = {"mode": mode, "connectivity": connectivity, "edge_features": edge_features,
-                         "orientation": orientation}
+                         "orientation": orientation, "feedback": bool(feedback)}
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, map_location: str | torch.device = "cpu") -> LearnedIK:

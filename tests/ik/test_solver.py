@@ -41,7 +41,7 @@ def test_a_checkpoint_loads_as_lightning_loads_it(rg_fit):
     ckpt = best_checkpoint(rg_fit)
     model = LearnedIK.from_checkpoint(ckpt)
     assert model.settings == {"mode": "rg", "connectivity": "neighbour", "edge_features": "pair",
-                              "orientation": "rpy"}
+                              "orientation": "rpy", "feedback": False}
     assert model.family.name == "dof3" and model.dof == 3
     data = extrapolation(rg_fit, "rg")
     lightning = GraphMaticModule.load_from_checkpoint(ckpt, map_location="cpu").eval()
