@@ -131,7 +131,8 @@ class TrainStep:
         """Run one step on ``batch``; the loss before the step."""
         self.optimizer.zero_grad(set_to_none=True)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.autocast):
-            loss = F.mse_loss(self.module.output(batch).float(), self.module.encode(batch.y, batch))
+            output, last = self.module.rounds_output(batch)
+            loss = F.mse_loss(output.float(), self.module.encode(batch.y, last))
         loss.backward()
         self.optimizer.step()
         self.scheduler.step()

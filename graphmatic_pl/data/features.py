@@ -53,7 +53,7 @@ __all__ = [
     "EDGE_FEATURES", "DEFAULT_EDGE_FEATURES", "DH_FIELDS", "edge_template", "node_feature_count",
     "orientation_features", "stored_pose", "link_lengths", "edge_table", "node_features", "batch_topology",
     "uniform_batch", "graph_batch", "check_settings", "dh_rows", "reference_feedback", "FEEDBACK_SIZE",
-    "check_feedback",
+    "check_feedback", "next_round",
 ]
 
 Mode = Literal["de", "rg"]
@@ -280,7 +280,7 @@ def batch_topology(template: Tensor, num_nodes: int, size: int) -> tuple[Tensor,
 
 def uniform_batch(x: Tensor, edge_attr: Tensor, template: Tensor, *, mode: Mode, pose: Tensor, sample: Tensor,
                   config_id: Tensor, y: Tensor | None = None,
-                  topology: tuple[Tensor, Tensor, Tensor] | None = None) -> Batch:
+                  topology: tuple[Tensor, Tensor, Tensor] | None = None, dh: Tensor | None = None) -> Batch:
     """A ``Batch`` of B graphs of one topology, equal to ``Batch.from_data_list`` of its graphs.
 
     It carries ``edge_template``, which makes ``GraphMaticModule.forward`` take its fast path
@@ -296,6 +296,8 @@ def uniform_batch(x: Tensor, edge_attr: Tensor, template: Tensor, *, mode: Mode,
         config_id: (B,) the graphs' configurations.
         y: (B, n) joint angles, radians, or ``None`` (then the batch has no ``y``).
         topology: ``batch_topology(template, n, B)`` if the caller caches it (shared, not copied).
+        dh: (B, n, 4) float64 D-H rows ``a, d, alpha, theta_off`` of every graph, for models that evaluate the
+            chain (the feedback rounds of ``GraphMaticModule``); ``None``: the batch has none (default).
 
     Returns:
         A ``Batch`` with ``x`` (B n, F), ``edge_index`` (2, B E), ``edge_attr`` (B E, F_e), ``y`` (B n,) if
@@ -312,6 +314,8 @@ def uniform_batch(x: Tensor, edge_attr: Tensor, template: Tensor, *, mode: Mode,
     if mode == "rg":
         attrs["theta_ref"] = nodes.select(1, -1)  # a view: no copy
     # type.__call__ = DataBatch(...) without the metaclass's per-call class lookup (see _compat.DataBatch).
+    if dh is not None:
+        attrs["dh"] = dh
     batch = type.__call__(DataBatch, **attrs, config_id=config_id, pose=pose, sample=sample, batch=batch_vector,
                           ptr=ptr, edge_template=template)
     set_num_graphs(batch, size)
@@ -432,4 +436,27 @@ def graph_batch(
     for name, value in (("config_id", config_id), ("sample", sample)):
         if value.shape != (size,):
             raise ValueError(f"{name} of shape {tuple(value.shape)}: expected ({size},), one per pose")
-    return uniform_batch(x, edge_attr, template, mode=mode, pose=pose, sample=sample, config_id=config_id, y=theta)
+    dh = torch.stack([rows[k].expand(size, n) for k in DH_FIELDS], dim=-1) if feedback else None
+    return uniform_batch(x, edge_attr, template, mode=mode, pose=pose, sample=sample, config_id=config_id, y=theta,
+                         dh=dh)
+
+
+def next_round(batch: Batch, theta: Tensor) -> Batch:
+    """The batch of the next feedback round: ``theta`` (total nodes,) as the new reference, and its pose error.
+
+    A shallow copy of ``batch`` (graphs built with ``feedback``, carrying ``dh``) whose node features have the
+    new theta_ref in their last column and its pose error (:func:`reference_feedback`) in the six before it;
+    ``theta_ref`` is the view of that column, as in every batch.
+    """
+    import copy
+
+    size, n = batch.num_graphs, batch.dh.shape[1]
+    reference = theta.detach().to(batch.x.dtype).reshape(size, n)
+    rows = {k: batch.dh[:, :, j] for j, k in enumerate(DH_FIELDS)}
+    x = batch.x.reshape(size, n, -1).clone()
+    x[:, :, -1] = reference
+    x[:, :, -1 - FEEDBACK_SIZE:-1] = reference_feedback(reference, rows, batch.pose)[:, None, :]
+    out = copy.copy(batch)
+    out.x = x.reshape(size * n, -1)
+    out.theta_ref = out.x.select(1, -1)
+    return out

@@ -193,6 +193,8 @@ class ManipulatorGraphs(InMemoryDataset):
         # the same for every design.
         self._edge_table = edge_table(tables["alpha"], tables["length"], self.template, self.edge_features).float()
         self._node_features: Tensor | None = None
+        # (C, n, 4) D-H rows per configuration: batches of feedback graphs carry them for the model's rounds.
+        self._dh_table = torch.stack([tables[k] for k in DH_FIELDS], dim=-1)
         self._topology: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
 
     @property
@@ -271,6 +273,7 @@ class ManipulatorGraphs(InMemoryDataset):
             config_id=store["config_id"].index_select(0, index),
             y=store["theta"].index_select(0, index),
             topology=self._batch_topology(len(index)),
+            dh=self._dh_table.index_select(0, rows) if self.feedback else None,
         )
 
     def chain_tables(self) -> dict[str, Tensor]:

@@ -18,6 +18,7 @@ from torchmetrics.regression import R2Score
 
 from graphmatic_pl._compat import callable_builds as _builds
 from graphmatic_pl._compat import cpu_has_native_bf16
+from graphmatic_pl.data.features import next_round
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
 
@@ -145,6 +146,11 @@ class GraphMaticModule(L.LightningModule):
             angle being ``theta_ref + residual``; ``"sincos"`` (ours), ``(sin theta, cos theta)`` (two outputs per
             node), the angle being their ``atan2`` in [0, 2 pi). The MSE is on the output; ``forward``, the metrics
             and the predictions are angles whatever the target (default: ``"angle"``).
+        rounds: feedback rounds (ours; graphs built with ``data.feedback``): round 1 is the layer on the data's
+            graphs; every further round applies the same layer (shared weights) to the graphs rebuilt with the last
+            round's angles as theta_ref and their pose error as the feedback
+            (:func:`graphmatic_pl.data.features.next_round`), a learned iterative solver; the loss is the last
+            round's (default: 1, the paper's single pass).
 
     Batches cut by :meth:`ManipulatorGraphs.batch` carry their graphs' common ``edge_template`` and run
     through :meth:`GraphMaticConv.forward_uniform`; any other batch through PyG's ``propagate``. Both
@@ -166,6 +172,7 @@ class GraphMaticModule(L.LightningModule):
         message_precision: Literal["auto", "32", "bf16"] = "auto",
         gemm: Literal["onednn", "aten"] = "onednn",
         target: Literal["angle", "residual", "sincos"] = "angle",
+        rounds: int = 1,
     ) -> None:
         super().__init__()
         if message_precision not in MESSAGE_PRECISIONS:
@@ -179,6 +186,8 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.gemm '{gemm}': expected one of {', '.join(GEMMS)}")
         if target not in TARGETS:
             raise UserInputError(f"model.target '{target}': expected one of {', '.join(TARGETS)}")
+        if rounds < 1:
+            raise UserInputError(f"model.rounds {rounds}: expected >= 1")
         # Under LightningCLI the hyperparameters are the config as parsed: optimizer and lr_scheduler as their
         # class_path and init_args, which a checkpoint then records and `test --ckpt_path` parses back.
         self.save_hyperparameters()
@@ -215,8 +224,20 @@ class GraphMaticModule(L.LightningModule):
         checkpoint["message_precision_used"] = "bf16" if self.conv.message_dtype == torch.bfloat16 else "32"
 
     def forward(self, batch: Batch) -> Tensor:
-        """Predicted joint angles, shape (total nodes,), radians."""
-        return self.decode(self.output(batch), batch)
+        """Predicted joint angles, shape (total nodes,), radians (of the last round)."""
+        output, batch = self.rounds_output(batch)
+        return self.decode(output, batch)
+
+    def rounds_output(self, batch: Batch) -> tuple[Tensor, Batch]:
+        """The last round's output and the batch it was computed on (``batch`` itself with one round)."""
+        output = self.output(batch)
+        for _ in range(1, self.hparams.rounds):
+            if getattr(batch, "dh", None) is None:
+                raise UserInputError("model.rounds > 1 recomputes the pose of each round's angles: it needs graphs "
+                                     "with feedback (data.feedback true)")
+            batch = next_round(batch, self.decode(output, batch))
+            output = self.output(batch)
+        return output, batch
 
     def decode(self, output: Tensor, batch: Batch) -> Tensor:
         """Joint angles (total nodes,) from the layer's output (total nodes, 1 or 2), by ``target``."""
@@ -255,9 +276,9 @@ class GraphMaticModule(L.LightningModule):
         return self._uniform(x, edge_attr, template).reshape(size * x.shape[1], -1)
 
     def _step(self, batch: Batch, stage: str) -> tuple[Tensor, Tensor]:
-        output = self.output(batch)
-        loss = F.mse_loss(output, self.encode(batch.y, batch))
-        pred = self.decode(output, batch)
+        output, last = self.rounds_output(batch)
+        loss = F.mse_loss(output, self.encode(batch.y, last))
+        pred = self.decode(output, last)
         metric = self.r2[f"{stage}_r2"]
         metric.update(pred.detach(), batch.y)
         on_step = stage == "train"

@@ -60,3 +60,42 @@ def test_residual_needs_theta_ref_and_unknown_targets_are_refused():
         GraphMaticModule(target="residual").encode(torch.zeros(3), batch_of(torch.zeros(3), None))
     with pytest.raises(UserInputError, match="model.target 'quaternion': expected one of angle, residual, sincos"):
         GraphMaticModule(target="quaternion")
+
+
+def test_k_rounds_equal_k_single_rounds_applied_in_turn(family_datasets):
+    """Rounds against graphs rebuilt from scratch by graph_batch with the last round's angles as theta_ref."""
+    from graphmatic_pl.data.features import graph_batch
+    from graphmatic_pl.data.graphs import ManipulatorGraphs
+    from graphmatic_pl.kinematics import load_family
+
+    graphs = ManipulatorGraphs(family_datasets["dof6"], "train", mode="rg", feedback=True)
+    index = torch.arange(0, len(graphs), 5)
+    torch.manual_seed(0)
+    three = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, hidden_units=8,
+                             target="residual", rounds=3, message_precision="32").eval()
+    one = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, hidden_units=8,
+                           target="residual", rounds=1, message_precision="32").eval()
+    one.load_state_dict(three.state_dict())
+    tables = graphs.chain_tables()
+    rows = {k: tables[k][graphs.store["config_row"][index]] for k in ("a", "d", "alpha", "theta_off")}
+    pose = graphs.store["pose"][index]
+    with torch.no_grad():
+        theta = one(graphs.batch(index))
+        for _ in range(2):
+            rebuilt = graph_batch(rows, pose, theta.reshape(len(index), 6), length=load_family("dof6"), mode="rg",
+                                  connectivity="neighbour", edge_features="pair", orientation="rpy", feedback=True)
+            theta = one(rebuilt)
+        torch.testing.assert_close(three(graphs.batch(index)), theta, atol=1e-5, rtol=0)
+        # and a round changes the prediction: it is not the first round repeated
+        assert (three(graphs.batch(index)) - one(graphs.batch(index))).abs().max() > 1e-4
+
+
+def test_rounds_need_feedback_graphs_and_at_least_one_round(family_datasets):
+    from graphmatic_pl.data.graphs import ManipulatorGraphs
+
+    graphs = ManipulatorGraphs(family_datasets["dof3"], "train", mode="rg")
+    module = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, rounds=2)
+    with pytest.raises(UserInputError, match="needs graphs with feedback"):
+        module(graphs.batch(torch.arange(4)))
+    with pytest.raises(UserInputError, match="model.rounds 0: expected >= 1"):
+        GraphMaticModule(rounds=0)
