@@ -207,13 +207,19 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
                                                           limits, max_iterations=args.refine, **tol), args.latency))
         put("pk_pinv", latency(lambda k: pk_pinv(targets, limits, poses=pose[k:k + 1], **tol, **pk),
                                max(1, args.latency // 5)))
-    out[f"{label}_settings"] = {"checkpoint": str(ckpt), "family": model.family.name, "mode": model.mode,
-                                "targets": len(targets["pose"]), "dataset": targets["folder"],
+    out[f"{label}_settings"] = {"checkpoint": _tail(ckpt), "family": model.family.name, "mode": model.mode,
+                                "targets": len(targets["pose"]), "dataset": Path(targets["folder"]).name,
                                 "extrapolation_config_id": targets["config_id"], "refine": args.refine,
                                 "pk_pinv": {**PK_SETTINGS, **pk},
                                 "message_precision": "bf16" if model.module.conv.message_dtype == torch.bfloat16
                                 else "32", **tol}
     return out
+
+
+def _tail(path: Path, parts: int = 4) -> str:
+    """The last ``parts`` parts of a path (``<run>/version_k/checkpoints/<file>``): what names a run, without the
+    machine's folders above it."""
+    return "/".join(Path(path).parts[-parts:])
 
 
 def kinematics_rates(sizes: Sequence[int], dof: int = 6, repeats: int = 20) -> dict[str, float]:
@@ -276,8 +282,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         if not sep or not label or not Path(path).is_file():
             raise SystemExit(f"--models {spec}: expected LABEL=CHECKPOINT with an existing checkpoint file")
         models[label] = Path(path)
-    result: dict[str, Any] = {"context": context(), "command": " ".join(["python", "benchmarks/ik.py", *(
-        argv if argv is not None else sys.argv[1:])])}
+    given = list(argv if argv is not None else sys.argv[1:])
+    shown = [f"{a.partition('=')[0]}={_tail(Path(a.partition('=')[2]))}" if a in args.models else a for a in given]
+    result: dict[str, Any] = {"context": context(), "command": " ".join(["python", "benchmarks/ik.py", *shown])}
     if args.kinematics_sizes:
         result.update(kinematics_rates(args.kinematics_sizes))
         result["gemm_fp64_gflops"] = gemm_fp64_gflops()

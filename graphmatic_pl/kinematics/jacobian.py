@@ -29,7 +29,7 @@ __all__ = ["dh_kinematics", "rotation_log", "pose_error", "ENTRYWISE_MIN_ROWS"]
 #: From this many rows on, :func:`dh_kinematics` multiplies entry by entry on (B,) tensors (structure of arrays);
 #: below it, as batched 3x3 products, which take fewer operations: a single target costs per operation, not per
 #: number (``docs/performance.md`` measures both; the tests check they agree).
-ENTRYWISE_MIN_ROWS = 256
+ENTRYWISE_MIN_ROWS = 512
 
 
 def dh_kinematics(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor,
