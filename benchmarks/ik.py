@@ -48,7 +48,7 @@ from benchmarks._common import context, set_threads, write_json  # noqa: E402
 from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule  # noqa: E402
 from graphmatic_pl.data.graphs import ManipulatorGraphs  # noqa: E402
 from graphmatic_pl.ik import LearnedIK, refine, solve, target_frames  # noqa: E402
-from graphmatic_pl.ik.refine import JointLimits  # noqa: E402
+from graphmatic_pl.ik.refine import JointLimits, closeness  # noqa: E402
 from graphmatic_pl.kinematics import DHTable, dh_chain, dh_frames, matrix_to_quat  # noqa: E402
 from graphmatic_pl.kinematics.jacobian import _kinematics_entrywise, _kinematics_matrices  # noqa: E402
 from graphmatic_pl.metrics.pose_errors import geodesic_error_deg  # noqa: E402
@@ -129,10 +129,10 @@ def dls_random(targets: dict[str, Any], limits: JointLimits, budget: float, refi
         rounds += 1
         iterations[todo] += sol.iterations
         # keep the closest attempt of a target that never converges (errors in tolerance units)
-        closeness = torch.maximum(sol.pos_err / pos_tol, sol.rot_err / rot_tol)
-        better = closeness < best[todo]
+        distance = closeness(sol.pos_err, sol.rot_err, pos_tol, rot_tol)
+        better = distance < best[todo]
         theta[todo[better]] = sol.theta[better]
-        best[todo[better]] = closeness[better]
+        best[todo[better]] = distance[better]
         todo = todo[~sol.converged]
     return theta, iterations, rounds
 
@@ -151,9 +151,9 @@ def pk_pinv(targets: dict[str, Any], limits: JointLimits, pos_tol: float, rot_to
     matrix = torch.eye(4, dtype=torch.float64).repeat(len(pose), 1, 1)
     matrix[:, :3, :3], matrix[:, :3, 3] = rotation, position
     sol = ik.solve(pk.Transform3d(matrix=matrix, dtype=torch.float64))
-    closeness = torch.maximum(sol.err_pos / pos_tol, sol.err_rot / rot_tol)
-    closeness = torch.where(sol.converged, closeness - 1e9, closeness)  # a converged retry first
-    pick = closeness.argmin(dim=1)
+    distance = closeness(sol.err_pos, sol.err_rot, pos_tol, rot_tol)
+    distance = torch.where(sol.converged, distance - 1e9, distance)  # a converged retry first
+    pick = distance.argmin(dim=1)
     return sol.solutions[torch.arange(len(pose)), pick], sol.iterations
 
 

@@ -31,7 +31,7 @@ from torch import Tensor
 from graphmatic_pl.kinematics.family import DH_FIELDS, Family
 from graphmatic_pl.kinematics.jacobian import dh_kinematics, pose_error
 
-__all__ = ["JointLimits", "IKSolution", "refine", "DAMPING", "MAX_DAMPING"]
+__all__ = ["JointLimits", "IKSolution", "refine", "closeness", "DAMPING", "MAX_DAMPING"]
 
 #: The damping ``lambda`` every target starts with (relative to the diagonal of J_w^T J_w).
 DAMPING = 1e-3
@@ -102,6 +102,12 @@ class IKSolution:
 
     def __len__(self) -> int:
         return self.theta.shape[0]
+
+
+def closeness(pos_err: Tensor, rot_err: Tensor, pos_tol: float, rot_tol: float) -> Tensor:
+    """How far from converged: the larger of the two errors in units of its tolerance (<= 1: converged). What
+    picks the closest of several attempts at a target."""
+    return torch.maximum(pos_err / pos_tol, rot_err / rot_tol)
 
 
 def _rows(dh: Mapping[str, Tensor], index: Tensor | None) -> dict[str, Tensor]:

@@ -25,7 +25,7 @@ from torch import Tensor
 from graphmatic_pl.data.datamodule import GRAPH_SETTINGS, LEGACY_SETTINGS
 from graphmatic_pl.data.features import dh_rows, graph_batch, stored_pose
 from graphmatic_pl.errors import UserInputError
-from graphmatic_pl.ik.refine import IKSolution, JointLimits
+from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness
 from graphmatic_pl.ik.refine import refine as dls_refine
 from graphmatic_pl.kinematics.family import DHTable, Family, load_family
 from graphmatic_pl.kinematics.pose import pose_from_matrix, rpy_to_matrix
@@ -210,8 +210,8 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
         sub_rows = {k: v if v.dim() == 1 else v[todo] for k, v in rows.items()}
         again = dls_refine(limits.sample(len(todo), generator), position[todo], rotation[todo], sub_rows, limits, **tol)
         sol.iterations[todo] += again.iterations
-        closer = torch.maximum(again.pos_err / pos_tol, again.rot_err / rot_tol) < torch.maximum(
-            sol.pos_err[todo] / pos_tol, sol.rot_err[todo] / rot_tol)
+        closer = closeness(again.pos_err, again.rot_err, pos_tol, rot_tol) < closeness(
+            sol.pos_err[todo], sol.rot_err[todo], pos_tol, rot_tol)
         take = todo[closer]
         for name in ("theta", "pos_err", "rot_err", "converged"):
             getattr(sol, name)[take] = getattr(again, name)[closer]
