@@ -11,6 +11,8 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
 * ``onednn_glibc``: ``onednn`` with glibc's default ``malloc`` (no :func:`keep_freed_memory`);
 * ``onednn_bf16``: the same with phi_e's hidden layers in bfloat16 (``model.message_precision=bf16``);
 * ``compiled``: ``onednn`` with the fast path under ``torch.compile`` (``model.compile=true``);
+* ``chunked``: ``uniform`` with both MLPs after their first layers run over blocks of ``CHUNK_ROWS`` rows and
+  recomputed in the backward pass (``model.chunk_rows``, :func:`graphmatic_pl.models.kernels.chunked_mlp`);
 * ``autocast_bf16``: ``onednn`` with the whole step under ``torch.autocast(bfloat16)``, which is what
   Lightning's ``trainer.precision=bf16-mixed`` does;
 * ``default``: the setting every config trains with on this machine: ``configs/defaults.yaml``'s model section
@@ -54,6 +56,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import torch.utils._pytree
+from torch.utils._python_dispatch import TorchDispatchMode
 
 try:
     from benchmarks import _common
@@ -74,6 +78,8 @@ VARIANTS = {
                     "fused": True, "keep_memory": True, "autocast": False},
     "compiled": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": True, "fused": True,
                  "keep_memory": True, "autocast": False},
+    "chunked": {"path": "uniform", "gemm": "aten", "message_precision": "32", "compile": False, "fused": True,
+                "keep_memory": True, "autocast": False, "chunk_rows": 8192},
     "autocast_bf16": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": False,
                       "fused": True, "keep_memory": True, "autocast": True},
     "default": None,  # what the configs train with (defaults.yaml), filled in by the child
@@ -118,7 +124,8 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
         module = _common.configured_module(
             node_channels=dataset.num_node_features, edge_channels=dataset.num_edge_features,
             hidden_layers=model["layers"], hidden_units=model["units"], gemm=settings["gemm"],
-            message_precision=settings["message_precision"], compile=compile, optimizer_fused=settings["fused"])
+            message_precision=settings["message_precision"], compile=compile, optimizer_fused=settings["fused"],
+            chunk_rows=settings.get("chunk_rows"))
         return _common.TrainStep(module, steps_per_epoch=len(loader), autocast=settings["autocast"])
 
     def batches():
@@ -136,6 +143,9 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
     with FlopCounterMode(display=False) as counter:
         flops_step(next(source))
     flops = counter.get_total_flops()
+    moved = OperandBytes()
+    with moved:
+        flops_step(next(source))
     step = make_step(settings["compile"])
     start = time.perf_counter()
     for _ in range(spec["warmup"]):
@@ -150,7 +160,47 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
     seconds = time.perf_counter() - start
     return {"graphs_per_s": graphs / seconds, "step_ms": 1000 * seconds / spec["steps"],
             "flops_per_step": flops, "gflops": flops * spec["steps"] / seconds / 1e9, "warmup_s": warmup,
-            "settings": settings}
+            "bytes_per_step": moved.total, "large_bytes_per_step": moved.large, "settings": settings}
+
+
+class OperandBytes(TorchDispatchMode):
+    """Bytes of every operand (inputs and outputs) of every ATen operation run under it: what a step would move
+    to and from memory if no operand stayed in a cache (``total``), and the same counting only operands of at least
+    ``large`` bytes (``large``; default 1 MiB, a core's L2 on the CPUs measured here), the better estimate of the
+    memory traffic of a step whose small operands stay in the caches. A view counts its own size."""
+
+    def __init__(self, large: int = 1 << 20) -> None:
+        super().__init__()
+        self.threshold, self.total, self.large = large, 0, 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        out = func(*args, **(kwargs or {}))
+        flat = [*torch.utils._pytree.tree_leaves(args), *torch.utils._pytree.tree_leaves(kwargs or {}),
+                *torch.utils._pytree.tree_leaves(out)]
+        for t in flat:
+            if isinstance(t, torch.Tensor) and t.device.type == "cpu":
+                size = t.numel() * t.element_size()
+                self.total += size
+                if size >= self.threshold:
+                    self.large += size
+        return out
+
+
+def memory_bandwidth(threads: int, megabytes: int = 512, reps: int = 10) -> dict[str, float]:
+    """GB/s of a large copy (``dst.copy_(src)``: bytes read + written over the time) and of ``a + b -> c`` (three
+    streams), the best of ``reps``: the memory roofline's slope."""
+    torch.set_num_threads(threads)
+    n = megabytes * (1 << 20) // 4
+    a, b, c = torch.randn(n), torch.randn(n), torch.empty(n)
+    best = {"copy": 0.0, "add": 0.0}
+    for _ in range(reps):
+        start = time.perf_counter()
+        c.copy_(a)
+        best["copy"] = max(best["copy"], 2 * 4 * n / (time.perf_counter() - start) / 1e9)
+        start = time.perf_counter()
+        torch.add(a, b, out=c)
+        best["add"] = max(best["add"], 3 * 4 * n / (time.perf_counter() - start) / 1e9)
+    return {"memory_copy_gbs": best["copy"], "memory_add_gbs": best["add"]}
 
 
 def gemm_peaks(threads: int, sizes: tuple[int, ...] = (1024, 2048, 4096)) -> dict[str, float]:
@@ -184,6 +234,7 @@ def gemm_peaks(threads: int, sizes: tuple[int, ...] = (1024, 2048, 4096)) -> dic
     out["gemm_fp32_onednn_gflops"] = best
     x, w = torch.randn(150_000, 35), torch.randn(35, 35)
     out["gemm_fp32_onednn_narrow_gflops"] = rate(lambda: onednn_linear(x, w), 2 * 150_000 * 35 * 35, reps=30)
+    out.update(memory_bandwidth(threads))
     return out
 
 
@@ -261,6 +312,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         result[f"{name}_{variant}_peak_share"] = gflops / peak
         result[f"{name}_{variant}_step_ms"] = statistics.median(v["step_ms"] for v in values)
         details[f"{name}_{variant}_flops_per_step"] = values[0]["flops_per_step"]
+        # the memory roofline: bytes a step moves against what the measured bandwidth moves in its time
+        result[f"{name}_{variant}_bytes_per_step"] = values[0]["bytes_per_step"]
+        result[f"{name}_{variant}_large_bytes_per_step"] = values[0]["large_bytes_per_step"]
+        step_s = result[f"{name}_{variant}_step_ms"] / 1000
+        result[f"{name}_{variant}_large_gbs"] = values[0]["large_bytes_per_step"] / step_s / 1e9
+        result[f"{name}_{variant}_bandwidth_share"] = result[f"{name}_{variant}_large_gbs"] / result["memory_add_gbs"]
         details[f"{name}_{variant}_warmup_s"] = statistics.median(v["warmup_s"] for v in values)
         details[f"{name}_{variant}_all_graphs_per_s"] = [v["graphs_per_s"] for v in values]
         if variant == "default":
@@ -277,12 +334,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     _common.write_json(args.json, result)
     print(f"GEMM peak: float32 {result['gemm_fp32_gflops']:.0f} GFLOP/s (oneDNN "
           f"{result['gemm_fp32_onednn_gflops']:.0f}), bfloat16 {result['gemm_bf16_gflops']:.0f} GFLOP/s")
-    print(f"{'model':<14}{'setting':<15}{'graphs/s':>12}{'GFLOP/s':>10}{'of peak':>9}{'ms/step':>9}")
+    print(f"memory: copy {result['memory_copy_gbs']:.1f} GB/s, a + b -> c {result['memory_add_gbs']:.1f} GB/s")
+    print(f"{'model':<14}{'setting':<15}{'graphs/s':>12}{'GFLOP/s':>10}{'of peak':>9}{'ms/step':>9}"
+          f"{'MB >=1MiB':>11}{'GB/s':>7}{'of bw':>7}")
     for name in args.models:
         for variant in args.variants:
             key = f"{name}_{variant}"
             print(f"{name:<14}{variant:<15}{result[key + '_graphs_per_s']:>12,.0f}{result[key + '_gflops']:>10.1f}"
-                  f"{100 * result[key + '_peak_share']:>8.1f}%{result[key + '_step_ms']:>9.1f}")
+                  f"{100 * result[key + '_peak_share']:>8.1f}%{result[key + '_step_ms']:>9.1f}"
+                  f"{result[key + '_large_bytes_per_step'] / 1e6:>11.0f}{result[key + '_large_gbs']:>7.1f}"
+                  f"{100 * result[key + '_bandwidth_share']:>6.0f}%")
         if f"{name}_speedup" in result:
             print(f"{name:<14}{'speedup':<15}{result[name + '_speedup']:>11.2f}x")
     return result

@@ -5,13 +5,19 @@ Variants (config options of the same layer and module, ``docs/models.md``):
 * ``paper``: ``rg-n-6-4-35``, the paper's row;
 * ``residual``: ``ours-rg-n-6-res``, the wrapped residual theta - theta_ref as the target;
 * ``feedback``: ``ours-rg-n-6-fb``, the pose error of theta_ref on every node, and the residual target;
-* ``feedback-3``: the same with three feedback rounds (shared weights), ``--model.rounds=3``.
+* ``feedback-3``: the same with three feedback rounds (shared weights), ``--model.rounds=3``;
+* ``feedback-3-fk``: that with the forward-kinematics loss beside the angle loss (``--model.pose_loss=1``);
+* ``messages-3`` (``-unshared``): the paper's row with three rounds of message passing (one layer shared by the
+  rounds, or one layer per round);
+* ``de-*``: DE-N-6-4-35 as the paper's, with the (sin, cos) target, with the FK loss beside it or alone;
+* ``rg3-*``, ``de3-*``: the same ideas on RG-N-3-2-32 and DE-F-3-2-32.
 
 Each is fitted at the given scale (one-cycle over ``--epochs``), its best checkpoint tested on the validation and
-extrapolation splits, and a Markdown table printed: test loss against the baseline's (theta = theta_ref),
-position and geodesic errors, and the fit's time. Resumes when rerun (``runs/studies/variants/<name>``).
+extrapolation splits, and a Markdown table printed: test loss against the baseline's (theta = theta_ref for RG,
+the circular mean for DE), position and geodesic errors, and the fit's time. Resumes when rerun
+(``runs/studies/variants/<name>-s<samples>-e<epochs>``); ``--samples 0`` keeps the config's own data size.
 
-    python studies/variants.py --samples 100000 --epochs 30
+    python studies/variants.py --samples 100000 --epochs 30 --variants paper feedback-3
 """
 
 from __future__ import annotations
@@ -27,10 +33,31 @@ except ImportError:  # run as a script
     from _runs import add_scale_arguments, fit_and_test, scale_overrides
 
 VARIANTS = {
+    # RG-6: the paper's row against ours
     "paper": ("rg-n-6-4-35", []),
     "residual": ("ours-rg-n-6-res", []),
     "feedback": ("ours-rg-n-6-fb", []),
     "feedback-3": ("ours-rg-n-6-fb", ["--model.rounds=3"]),
+    "feedback-3-fk": ("ours-rg-n-6-fb", ["--model.rounds=3", "--model.pose_loss=1"]),
+    "feedback-5": ("ours-rg-n-6-fb", ["--model.rounds=5"]),
+    "feedback-3-messages-3": ("ours-rg-n-6-fb", ["--model.rounds=3", "--model.message_rounds=3"]),
+    "messages-3": ("rg-n-6-4-35", ["--model.message_rounds=3"]),
+    "messages-3-unshared": ("rg-n-6-4-35", ["--model.message_rounds=3", "--model.share_rounds=false"]),
+    "residual-messages-3": ("ours-rg-n-6-res", ["--model.message_rounds=3"]),
+    # DE-6
+    "de-paper": ("de-n-6-4-35", []),
+    "de-sincos": ("de-n-6-4-35", ["--model.target=sincos"]),
+    "de-sincos-fk": ("de-n-6-4-35", ["--model.target=sincos", "--model.pose_loss=1"]),
+    "de-fk": ("de-n-6-4-35", ["--model.target=sincos", "--model.angle_loss=0", "--model.pose_loss=1"]),
+    "de-fk-messages-3": ("de-n-6-4-35", ["--model.target=sincos", "--model.angle_loss=0", "--model.pose_loss=1",
+                                         "--model.message_rounds=3"]),
+    # 3 DOF
+    "rg3-paper": ("rg-n-3-2-32", []),
+    "rg3-feedback-3": ("rg-n-3-2-32", ["--data.feedback=true", "--model.target=residual", "--model.rounds=3"]),
+    "de3-paper": ("de-f-3-2-32", []),
+    "de3-sincos": ("de-f-3-2-32", ["--model.target=sincos"]),
+    "de3-fk": ("de-f-3-2-32", ["--model.target=sincos", "--model.angle_loss=0", "--model.pose_loss=1"]),
+    "de3-sincos-fk": ("de-f-3-2-32", ["--model.target=sincos", "--model.pose_loss=1"]),
 }
 SPLITS = ("validation", "extrapolation")
 
@@ -83,9 +110,14 @@ def main(argv: list[str] | None = None) -> str:
     results = []
     for name in args.variants:
         config, overrides = VARIANTS[name]
-        results.append(fit_and_test("variants", name, config, [*scale_overrides(args.samples, args.epochs),
-                                                                "--model.message_precision=32", *overrides,
-                                                                *args.extra], SPLITS, runs=args.runs))
+        scale = scale_overrides(args.samples, args.epochs)
+        if not args.samples:  # the config's own data size
+            scale = [o for o in scale if not o.startswith("--data.samples_per_config")]
+        result = fit_and_test("variants", f"{name}-s{args.samples}-e{args.epochs}", config,
+                              [*scale, "--model.message_precision=32", *overrides, *args.extra], SPLITS,
+                              runs=args.runs)
+        results.append({**result, "name": name})
+        print(table(results[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
     out = table(results)
     print(out)
     return out

@@ -297,13 +297,14 @@ def uniform_batch(x: Tensor, edge_attr: Tensor, template: Tensor, *, mode: Mode,
         y: (B, n) joint angles, radians, or ``None`` (then the batch has no ``y``).
         topology: ``batch_topology(template, n, B)`` if the caller caches it (shared, not copied).
         dh: (B, n, 4) float64 D-H rows ``a, d, alpha, theta_off`` of every graph, for models that evaluate the
-            chain (the feedback rounds of ``GraphMaticModule``); ``None``: the batch has none (default).
+            chain (the feedback rounds and the forward-kinematics loss of ``GraphMaticModule``); ``None``: the
+            batch has none (default).
 
     Returns:
         A ``Batch`` with ``x`` (B n, F), ``edge_index`` (2, B E), ``edge_attr`` (B E, F_e), ``y`` (B n,) if
         given, in RG mode ``theta_ref`` (B n,), the references in radians (a view of the last column of ``x``:
         no copy, and the same numbers by construction), ``batch`` (B n,), ``ptr`` (B + 1,), per graph
-        ``config_id`` (B,), ``pose`` (B, 10) and ``sample`` (B,), and ``edge_template`` (2, E).
+        ``config_id`` (B,), ``pose`` (B, 10) and ``sample`` (B,), ``edge_template`` (2, E) and ``dh`` if given.
     """
     size, n = x.shape[:2]
     edge_index, batch_vector, ptr = topology if topology is not None else batch_topology(template, n, size)
@@ -436,7 +437,7 @@ def graph_batch(
     for name, value in (("config_id", config_id), ("sample", sample)):
         if value.shape != (size,):
             raise ValueError(f"{name} of shape {tuple(value.shape)}: expected ({size},), one per pose")
-    dh = torch.stack([rows[k].expand(size, n) for k in DH_FIELDS], dim=-1) if feedback else None
+    dh = torch.stack([rows[k].expand(size, n) for k in DH_FIELDS], dim=-1)
     return uniform_batch(x, edge_attr, template, mode=mode, pose=pose, sample=sample, config_id=config_id, y=theta,
                          dh=dh)
 

@@ -193,7 +193,8 @@ class ManipulatorGraphs(InMemoryDataset):
         # the same for every design.
         self._edge_table = edge_table(tables["alpha"], tables["length"], self.template, self.edge_features).float()
         self._node_features: Tensor | None = None
-        # (C, n, 4) D-H rows per configuration: batches of feedback graphs carry them for the model's rounds.
+        # (C, n, 4) D-H rows per configuration: batches carry them for the models that evaluate the chain (the
+        # feedback rounds, the forward-kinematics loss).
         self._dh_table = torch.stack([tables[k] for k in DH_FIELDS], dim=-1)
         self._topology: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
 
@@ -239,7 +240,7 @@ class ManipulatorGraphs(InMemoryDataset):
         batch = self.batch(torch.tensor([idx]))
         return Data(x=batch.x, edge_index=self.template.clone(), edge_attr=batch.edge_attr, y=batch.y,
                     theta_ref=batch.theta_ref if self.mode == "rg" else None, config_id=batch.config_id,
-                    pose=batch.pose, sample=batch.sample)
+                    pose=batch.pose, sample=batch.sample, dh=batch.dh)
 
     # --- fast batches --------------------------------------------------------------------------------
 
@@ -257,7 +258,8 @@ class ManipulatorGraphs(InMemoryDataset):
             A ``Batch`` with ``x`` (B n, F), ``edge_index`` (2, B E), ``edge_attr`` (B E, F_e), ``y`` (B n,)
             joint angles (radians), in RG mode ``theta_ref`` (B n,), the references (radians; a view of the
             last column of ``x``), ``batch`` (B n,), ``ptr`` (B + 1,), and per graph ``config_id`` (B,),
-            ``pose`` (B, 10) and ``sample`` (B,) (the index in this dataset), and ``edge_template`` (2, E),
+            ``pose`` (B, 10) and ``sample`` (B,) (the index in this dataset), ``dh`` (B, n, 4) (the float64 D-H
+            rows ``a, d, alpha, theta_off`` of every graph), and ``edge_template`` (2, E),
             the edges of one graph, which all graphs share (the model's fast path, ``forward_uniform``).
         """
         index = torch.as_tensor(index, dtype=torch.long)
@@ -273,7 +275,7 @@ class ManipulatorGraphs(InMemoryDataset):
             config_id=store["config_id"].index_select(0, index),
             y=store["theta"].index_select(0, index),
             topology=self._batch_topology(len(index)),
-            dh=self._dh_table.index_select(0, rows) if self.feedback else None,
+            dh=self._dh_table.index_select(0, rows),
         )
 
     def chain_tables(self) -> dict[str, Tensor]:

@@ -22,7 +22,8 @@ from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.experiments.runner import Experiment, run_experiment
 from graphmatic_pl.paper import table1
 
-__all__ = ["SCALES", "SPLITS", "rows", "resolve_rows", "row_experiment", "run_row", "read_records", "record_path",
+__all__ = ["SCALES", "SPLITS", "rows", "OURS", "all_rows", "resolve_rows", "row_experiment", "run_row", "read_records",
+           "record_path",
            "rescore_baselines", "FIGURE_ROWS", "FIGURES"]
 
 #: Rows whose extrapolation analysis (``analyze``) is copied next to the report and shown in it.
@@ -49,14 +50,25 @@ SCALES: dict[str, dict[str, Any]] = {
 }
 
 
+#: Our rows beyond the paper's (``docs/models.md``): each the bundled config of its name (``configs/ours-*.yaml``),
+#: run at a scale like the paper's rows and reported beside them under the same columns, without paper figures.
+OURS = ("OURS-RG-N-3-FB3", "OURS-DE-F-3-FK", "OURS-RG-N-6-FB3", "OURS-DE-N-6-FK")
+
+
 def rows() -> list[str]:
     """The 20 rows of the paper's Table I, in its order (DE before RG, as printed)."""
     return list(table1())
 
 
+def all_rows() -> list[str]:
+    """The paper's rows, then ours (:data:`OURS`)."""
+    return [*rows(), *OURS]
+
+
 def resolve_rows(only: Sequence[str] | None) -> list[str]:
-    """Rows named by ``--only`` (any case, ``.yaml`` allowed), in the order given; all rows when empty."""
-    known = {r.lower(): r for r in rows()}
+    """Rows named by ``--only`` (any case, ``.yaml`` allowed), in the order given; the paper's 20 rows when empty
+    (ours run when named)."""
+    known = {r.lower(): r for r in all_rows()}
     if not only:
         return rows()
     picked = []
@@ -64,13 +76,14 @@ def resolve_rows(only: Sequence[str] | None) -> list[str]:
         key = name.lower().removesuffix(".yaml")
         if key not in known:
             raise UserInputError(f"--only {name}: unknown row; expected Table I names such as RG-N-3-2-32 "
-                                 f"({', '.join(rows())})")
+                                 f"({', '.join(rows())}) or ours ({', '.join(OURS)})")
         picked.append(known[key])
     return picked
 
 
 def _family(row: str) -> str:
-    return f"dof{row.split('-')[2]}"
+    """``dof<n>`` of a row's name: its first all-digit part (``RG-N-3-2-32``, ``OURS-RG-N-6-FB3``)."""
+    return f"dof{next(part for part in row.split('-') if part.isdigit())}"
 
 
 def row_experiment(row: str, scale: str, extra: Sequence[str] = ()) -> Experiment:
@@ -138,11 +151,11 @@ def export_figures(row: str, scale: str, runs: Path, results: Path) -> list[Path
 
 
 def read_records(records: Path) -> list[dict[str, Any]]:
-    """Every committed row record under ``records``, scales in :data:`SCALES` order and rows in Table I order;
-    a damaged record is one line naming it."""
+    """Every committed row record under ``records``, scales in :data:`SCALES` order and rows in Table I order, then
+    ours; a damaged record is one line naming it."""
     out = []
     for scale in SCALES:
-        for row in rows():
+        for row in all_rows():
             path = record_path(records, scale, row)
             if path.is_file():
                 out.append(read_records_file(path))

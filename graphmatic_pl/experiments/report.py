@@ -123,12 +123,13 @@ def write_results(records: Path, path: Path) -> None:
                   "| baseline test loss | baseline test R² | test loss, wrapped | test R², wrapped "
                   "| baseline, wrapped: loss | R² |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in mine:
-            p, s = one[r["row"]], r["splits"]
+            p, s = one.get(r["row"], {}), r["splits"]
             e, t = s["early_stop"], s["extrapolation"]
-            lines.append(f"| {r['row']}{_mark(r)} | {_fmt(e.get('loss'))} | {p['train_loss']:.4f} "
+            lines.append(f"| {r['row']}{_mark(r)} | {_fmt(e.get('loss'))} | {_fmt(p.get('train_loss'))} "
                          f"| {_fmt(e.get('r2'))} "
-                         f"| {p['train_r2']:.4f} | {_fmt(t.get('loss'))} | {p['test_loss']:.4f} | {_fmt(t.get('r2'))} "
-                         f"| {p['test_r2']:.4f} | {_fmt(t.get('baseline_loss'))} | {_fmt(t.get('baseline_r2'))} "
+                         f"| {_fmt(p.get('train_r2'))} | {_fmt(t.get('loss'))} | {_fmt(p.get('test_loss'))} "
+                         f"| {_fmt(t.get('r2'))} "
+                         f"| {_fmt(p.get('test_r2'))} | {_fmt(t.get('baseline_loss'))} | {_fmt(t.get('baseline_r2'))} "
                          f"| {_fmt(t.get('loss_wrapped'))} | {_fmt(t.get('r2_wrapped'))} "
                          f"| {_fmt(t.get('baseline_loss_wrapped'))} | {_fmt(t.get('baseline_r2_wrapped'))} |")
         lines += ["", "### Table II: position (cm, and % of the configuration's reach) and orientation (deg) errors, "
@@ -149,7 +150,12 @@ def write_results(records: Path, path: Path) -> None:
                          f"| {_pm(p, 'test_pos_cm')} | {_pm(t, 'pos_err_reach_pct')} | {_pm(t, 'orn_err_deg')} "
                          f"| {_pm(p, 'test_orn_deg')} | {_pm(t, 'geo_err_deg')} | {_pm(t, 'baseline_pos_err_cm')} "
                          f"| {_pm(t, 'baseline_pos_err_reach_pct')} | {_pm(t, 'baseline_orn_err_deg')} |")
-        lines += ["", *_reading(mine, one, two)]
+        ours = [r["row"] for r in mine if r["row"] not in one]
+        if ours:
+            lines += ["", f"{', '.join(ours)}: ours, not rows of the paper (`docs/models.md` says what each changes; "
+                      "configs `configs/<row>.yaml`), run at the same scale and scored the same way; the paper has no "
+                      "figures for them (–)."]
+        lines += ["", *_reading([r for r in mine if r["row"] in one], one, two)]
         lines += ["### Runs", "", "\"epochs run\" counts the epochs trained; \"ended by\" says what ended the fit: "
                   "early stopping (10 epochs without improvement of the early-stop loss) or the one-cycle horizon / "
                   "`trainer.max_epochs`.", "",

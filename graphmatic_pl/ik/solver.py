@@ -110,14 +110,16 @@ class LearnedIK:
         if not isinstance(hparams, dict) or not isinstance(data, dict) or "state_dict" not in checkpoint:
             raise UserInputError(f"checkpoint '{path}' is not a GraphMatic checkpoint (no model and data "
                                  "hyperparameters)")
-        module = GraphMaticModule(**{k: hparams[k] for k in _MODEL_ARGS if k in hparams})
+        data = {**LEGACY_SETTINGS, **data}
+        # Checkpoints written before model.feedback existed: the data's setting is the model's.
+        module_args = {"feedback": bool(data["feedback"]), **{k: hparams[k] for k in _MODEL_ARGS if k in hparams}}
+        module = GraphMaticModule(**module_args)
         try:
             module.load_state_dict(checkpoint["state_dict"])
         except RuntimeError as err:
             raise UserInputError(f"checkpoint '{path}': its weights do not fit its hyperparameters "
                                  f"({str(err).splitlines()[0]})") from None
         module.to(map_location).eval()
-        data = {**LEGACY_SETTINGS, **data}
         family = load_family(data["family"])
         return cls(module, family, **{k: data[k] for k in GRAPH_SETTINGS if k != "family"})
 

@@ -23,7 +23,7 @@ from torch import Tensor
 
 from graphmatic_pl.kinematics.dh import dh_matrices
 
-__all__ = ["dh_kinematics", "rotation_log", "pose_error", "ENTRYWISE_MIN_ROWS"]
+__all__ = ["dh_kinematics", "dh_pose", "rotation_log", "pose_error", "ENTRYWISE_MIN_ROWS"]
 
 
 #: From this many rows on, :func:`dh_kinematics` multiplies entry by entry on (B,) tensors (structure of arrays);
@@ -50,6 +50,21 @@ def dh_kinematics(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor,
     return _kinematics_matrices(theta, a, d, alpha, theta_off)
 
 
+def dh_pose(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor, theta_off: Tensor) -> tuple[Tensor, Tensor]:
+    """End-effector position and rotation of standard D-H chains, without the Jacobian: what a loss on the
+    forward kinematics of predicted angles evaluates (differentiable, entry by entry on (B,) tensors).
+
+    Args:
+        theta: (B, n) joint angles, radians.
+        a, d, alpha, theta_off: D-H parameters (metres, radians), each (n,) or (B, n), in ``theta``'s dtype.
+
+    Returns:
+        ``(position, rotation)``: (B, 3) O_n and (B, 3, 3) the rotation of T_0^n, in the base frame.
+    """
+    position, rotation, _ = _kinematics_entrywise(theta, a, d, alpha, theta_off, jacobian=False)
+    return position, rotation
+
+
 def _kinematics_matrices(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor,
                          theta_off: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """:func:`dh_kinematics` by batched 3x3 products: about 60 operations for 6 joints."""
@@ -70,8 +85,8 @@ def _kinematics_matrices(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor,
     return pos, rot, jacobian
 
 
-def _kinematics_entrywise(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor,
-                          theta_off: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def _kinematics_entrywise(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor, theta_off: Tensor,
+                          jacobian: bool = True) -> tuple[Tensor, Tensor, Tensor | None]:
     """:func:`dh_kinematics` entry by entry on contiguous (B,) tensors: about 50 operations per joint, each
     vectorised over the whole batch (batched products of 3x3 matrices run at a fraction of that speed)."""
     size, n = theta.shape
@@ -96,12 +111,15 @@ def _kinematics_entrywise(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor,
             new += [u, w * ca + r2 * sa, r2 * ca - w * sa]
             pos[r] = pos[r] + u * ai + r2 * di
         rot = new
+    position, rotation = torch.stack(pos, dim=-1), torch.stack(rot, dim=-1).reshape(size, 3, 3)
+    if not jacobian:
+        return position, rotation, None
     jacobian = theta.new_empty(6, n, size)
     for i, ((zx, zy, zz), (ox, oy, oz)) in enumerate(zip(axes, origins)):
         lx, ly, lz = pos[0] - ox, pos[1] - oy, pos[2] - oz
         jacobian[0, i], jacobian[1, i], jacobian[2, i] = zy * lz - zz * ly, zz * lx - zx * lz, zx * ly - zy * lx
         jacobian[3, i], jacobian[4, i], jacobian[5, i] = zx, zy, zz
-    return torch.stack(pos, dim=-1), torch.stack(rot, dim=-1).reshape(size, 3, 3), jacobian.permute(2, 0, 1)
+    return position, rotation, jacobian.permute(2, 0, 1)
 
 
 def rotation_log(rot: Tensor) -> tuple[Tensor, Tensor]:

@@ -9,7 +9,7 @@ from torch_geometric.nn import MLP
 from torch_geometric.nn.conv import MessagePassing
 from torch_geometric.typing import Adj
 
-from graphmatic_pl.models.kernels import onednn_linear
+from graphmatic_pl.models.kernels import chunked_mlp, onednn_linear
 
 __all__ = ["GraphMaticConv"]
 
@@ -25,13 +25,16 @@ def _mlp(in_channels: int, out_channels: int, hidden_layers: int, hidden_units: 
     )
 
 
-def _mlp_after_first(mlp: MLP, h: Tensor, linear: Callable = F.linear) -> Tensor:
+def _mlp_after_first(mlp: MLP, h: Tensor, linear: Callable = F.linear, chunk_rows: int | None = None) -> Tensor:
     """The rest of ``mlp`` from the first layer's pre-activation ``h``: ReLU, then every later layer.
 
     For the plain MLPs of :func:`_mlp` (no norm, no dropout, ReLU after every layer but the last) this is
     exactly ``MLP.forward`` after its first ``Linear``, each layer computed by ``linear(h, weight, bias)``;
-    it skips MLP's identity norms and ``dropout(p=0)`` calls. ``h`` is overwritten.
+    it skips MLP's identity norms and ``dropout(p=0)`` calls. ``h`` is overwritten. With ``chunk_rows``, the
+    layers run block by block instead (:func:`graphmatic_pl.models.kernels.chunked_mlp`; ``linear`` unused).
     """
+    if chunk_rows:
+        return chunked_mlp(h, [lin.weight for lin in mlp.lins[1:]], [lin.bias for lin in mlp.lins[1:]], chunk_rows)
     for lin in mlp.lins[1:]:
         # In place: no layer's backward needs its output, and a fresh (rows, hidden) buffer is a memory pass.
         h = linear(torch.relu_(h), lin.weight, lin.bias)
@@ -114,6 +117,8 @@ class GraphMaticConv(MessagePassing):
         self.message_dtype: torch.dtype | None = None
         #: products of the fast path, a key of :data:`GEMMS`; see forward_uniform.
         self.gemm = "aten"
+        #: rows per block of the fast path's MLPs in float32 (``None``: whole tensors); see forward_uniform.
+        self.chunk_rows: int | None = None
         self.phi_e = _mlp(2 * node_channels + edge_channels, message_channels, hidden_layers, hidden_units)
         self.phi_v = _mlp(node_channels + message_channels, out_channels, hidden_layers, hidden_units)
 
@@ -147,7 +152,10 @@ class GraphMaticConv(MessagePassing):
         blocks are computed once per node, not once per edge. The tests check it against
         :meth:`forward` (PyG's ``propagate``).
 
-        :attr:`gemm` picks the products (:data:`GEMMS`); with :attr:`message_dtype` set
+        :attr:`gemm` picks the products (:data:`GEMMS`); :attr:`chunk_rows` runs both MLPs after their
+        first layers over blocks of rows that stay in the caches, recomputed in the backward pass
+        (:func:`graphmatic_pl.models.kernels.chunked_mlp`; float32 and float64, not with
+        :attr:`message_dtype`); with :attr:`message_dtype` set
         (``torch.bfloat16``), phi_e runs under autocast in that dtype and its messages are cast back
         before they are summed; phi_v always runs in the input's dtype, so the predicted angle (and, in
         RG mode, the reference it refines) keeps full precision.
@@ -171,8 +179,12 @@ class GraphMaticConv(MessagePassing):
         aggregated = messages.new_zeros(nodes.shape[0], nodes.shape[1], self.message_channels)
         aggregated = aggregated.index_add_(0, receiver, messages)
         v = self.phi_v.lins[0]
-        out = _mlp_after_first(self.phi_v, linear(torch.cat([nodes, aggregated], dim=-1), v.weight, v.bias), linear)
+        out = _mlp_after_first(self.phi_v, linear(torch.cat([nodes, aggregated], dim=-1), v.weight, v.bias), linear,
+                               self._chunk_rows())
         return out.transpose(0, 1)
+
+    def _chunk_rows(self) -> int | None:
+        return self.chunk_rows if self.message_dtype is None else None
 
     def _messages_uniform(self, nodes: Tensor, edges: Tensor, sender: Tensor, receiver: Tensor,
                           linear: Callable) -> Tensor:
@@ -183,7 +195,7 @@ class GraphMaticConv(MessagePassing):
                                                            self.edge_channels], dim=1)
         h = (linear(nodes, w_sender).index_select(0, sender) + linear(nodes, w_receiver, first.bias)
              .index_select(0, receiver) + linear(edges, w_edge))
-        return _mlp_after_first(self.phi_e, h, linear)
+        return _mlp_after_first(self.phi_e, h, linear, self._chunk_rows())
 
     def edge_messages(self, x: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
         """Returns the per-edge messages :math:`\\mathbf{m}_{ij}` of shape ``(E, message_channels)``.

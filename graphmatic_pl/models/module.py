@@ -22,7 +22,8 @@ from graphmatic_pl.data.features import next_round
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
 
-__all__ = ["GraphMaticModule", "TARGETS", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory", "adamw",
+__all__ = ["GraphMaticModule", "TARGETS", "fk_loss", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory",
+           "adamw",
            "one_cycle", "cpu_has_native_bf16"]
 
 
@@ -62,6 +63,28 @@ def _theta_ref(batch: Batch) -> Tensor:
     if reference is None:
         raise UserInputError("model.target 'residual' refines theta_ref: it needs data.mode rg")
     return reference
+
+
+def fk_loss(theta: Tensor, batch: Batch) -> Tensor:
+    """The forward-kinematics loss of joint angles ``theta`` (total nodes,) on ``batch``'s graphs: the mean over
+    graphs of ``|p - p_t|² + |R - R_t|_F² / 2`` (m² and rad²: ``|R - R_t|_F² = 4 (1 - cos angle)``, the squared
+    geodesic angle to second order), ``p, R`` the pose of ``theta`` on each graph's own D-H chain (``batch.dh``),
+    ``p_t, R_t`` its target (``batch.pose``, the rotation from the quaternion), computed in ``theta``'s dtype."""
+    from pytorch_kinematics.transforms import quaternion_to_matrix
+
+    from graphmatic_pl.kinematics.jacobian import dh_pose
+
+    dh = getattr(batch, "dh", None)
+    if dh is None:
+        raise UserInputError("model.pose_loss evaluates each graph's chain: its batches need the D-H rows (graphs "
+                             "of a dataset or of graph_batch carry them)")
+    size, n = dh.shape[:2]
+    rows = dh.to(theta.dtype).unbind(-1)
+    position, rotation = dh_pose(theta.reshape(size, n), *rows)
+    quat = batch.pose[:, 6:10].to(theta.dtype)
+    target = quaternion_to_matrix(quat / quat.norm(dim=-1, keepdim=True))
+    return ((position - batch.pose[:, :3].to(theta.dtype)).square().sum(-1)
+            + 0.5 * (rotation - target).square().sum((-1, -2))).mean()
 
 
 class OneCycleThenHold(OneCycleLR):
@@ -141,6 +164,9 @@ class GraphMaticModule(L.LightningModule):
             learned models, ``docs/performance.md`` the speed).
         gemm: ``"onednn"`` or ``"aten"``: what computes the fast path's float32 products
             (:data:`graphmatic_pl.models.conv.GEMMS`; default: ``"onednn"``).
+        chunk_rows: run the fast path's MLPs in float32 over blocks of this many rows, recomputing each block's
+            activations in the backward pass instead of keeping them (:func:`graphmatic_pl.models.kernels.chunked_mlp`;
+            the same function; ``docs/performance.md`` measures it) (default: ``None``, whole tensors).
         target: what the layer outputs and the loss compares (:data:`TARGETS`): ``"angle"``, theta itself (the
             paper's); ``"residual"`` (ours, RG only), the residual ``wrap(theta - theta_ref)`` in [-pi, pi), the
             angle being ``theta_ref + residual``; ``"sincos"`` (ours), ``(sin theta, cos theta)`` (two outputs per
@@ -151,6 +177,20 @@ class GraphMaticModule(L.LightningModule):
             round's angles as theta_ref and their pose error as the feedback
             (:func:`graphmatic_pl.data.features.next_round`), a learned iterative solver; the loss is the last
             round's (default: 1, the paper's single pass).
+        feedback: whether the graphs' nodes carry the pose error of theta_ref (``data.feedback``, linked from the
+            data by the command line), which every feedback round replaces (default: ``False``).
+        message_rounds: rounds of message passing within one pass (ours), so that a node hears about links beyond
+            its neighbours: every round's layer takes the node features and the last round's node state
+            (``state_channels`` numbers, zero before the first round) and outputs the target and the new state;
+            the last round's target is the output (default: 1, the paper's single layer).
+        share_rounds: with ``message_rounds > 1``, one layer applied every round (shared weights), or one layer
+            per round (default: ``True``).
+        state_channels: size of the node state passed between message rounds (default: 8).
+        angle_loss: weight of the MSE of the target (the paper's loss, see ``target``) (default: 1.0).
+        pose_loss: weight of the forward-kinematics loss (ours): per graph the squared position error (m²) of
+            FK(theta_pred) on the graph's own D-H chain plus half the squared Frobenius distance of its rotation to
+            the target's (rad², the squared geodesic angle for small errors; smooth where the angle is not), so
+            that the model can settle on one of several IK solutions instead of their mean (default: 0.0, off).
 
     Batches cut by :meth:`ManipulatorGraphs.batch` carry their graphs' common ``edge_template`` and run
     through :meth:`GraphMaticConv.forward_uniform`; any other batch through PyG's ``propagate``. Both
@@ -171,8 +211,15 @@ class GraphMaticModule(L.LightningModule):
         compile: bool = False,
         message_precision: Literal["auto", "32", "bf16"] = "auto",
         gemm: Literal["onednn", "aten"] = "onednn",
+        chunk_rows: int | None = None,
         target: Literal["angle", "residual", "sincos"] = "angle",
         rounds: int = 1,
+        feedback: bool = False,
+        message_rounds: int = 1,
+        share_rounds: bool = True,
+        state_channels: int = 8,
+        angle_loss: float = 1.0,
+        pose_loss: float = 0.0,
     ) -> None:
         super().__init__()
         if message_precision not in MESSAGE_PRECISIONS:
@@ -188,19 +235,47 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.target '{target}': expected one of {', '.join(TARGETS)}")
         if rounds < 1:
             raise UserInputError(f"model.rounds {rounds}: expected >= 1")
+        if rounds > 1 and not feedback:
+            raise UserInputError(f"model.rounds {rounds}: each round after the first replaces the feedback of the "
+                                 "graphs: it needs graphs with feedback (data.feedback true)")
+        if message_rounds < 1:
+            raise UserInputError(f"model.message_rounds {message_rounds}: expected >= 1")
+        if state_channels < 1:
+            raise UserInputError(f"model.state_channels {state_channels}: expected >= 1")
+        if angle_loss < 0 or pose_loss < 0 or angle_loss + pose_loss == 0:
+            raise UserInputError(f"model.angle_loss {angle_loss}, model.pose_loss {pose_loss}: expected weights >= 0, "
+                                 "not both 0")
         # Under LightningCLI the hyperparameters are the config as parsed: optimizer and lr_scheduler as their
         # class_path and init_args, which a checkpoint then records and `test --ckpt_path` parses back.
         self.save_hyperparameters()
         self.optimizer = optimizer
         self.lr_scheduler = lr_scheduler
-        self.conv = GraphMaticConv(node_channels, edge_channels, out_channels=2 if target == "sincos" else 1,
-                                   message_channels=message_size,
-                                   hidden_layers=hidden_layers, hidden_units=hidden_units)
+        self.out_channels = 2 if target == "sincos" else 1
+        state = state_channels if message_rounds > 1 else 0
+
+        def layer() -> GraphMaticConv:
+            return GraphMaticConv(node_channels + state, edge_channels, out_channels=self.out_channels + state,
+                                  message_channels=message_size, hidden_layers=hidden_layers,
+                                  hidden_units=hidden_units)
+
+        self.conv = layer()
+        #: the layers of message rounds 2.. when they do not share the first's weights
+        self.round_convs = torch.nn.ModuleList(layer() for _ in range(message_rounds - 1 if not share_rounds
+                                                                      else 0))
         self.set_message_precision(torch.device("cpu"))
-        self.conv.gemm = gemm
+        if chunk_rows is not None and chunk_rows < 1:
+            raise UserInputError(f"model.chunk_rows {chunk_rows}: expected >= 1 or null")
+        for conv in self.layers():
+            conv.gemm = gemm
+            conv.chunk_rows = chunk_rows
         # ModuleDict keys may not shadow Module attributes such as `train`, hence the suffix.
         self.r2 = torch.nn.ModuleDict({f"{stage}_r2": R2Score() for stage in ("train", "early_stop", "test")})
-        self._uniform = None
+        self._uniform: dict[int, Any] = {}
+
+    def layers(self) -> list[GraphMaticConv]:
+        """The layer of each message round, in order (``conv`` every round when they share weights)."""
+        rounds = self.hparams.message_rounds
+        return [self.conv, *self.round_convs] if len(self.round_convs) else [self.conv] * rounds
 
     def set_message_precision(self, device: torch.device) -> str:
         """Resolve ``message_precision`` for training on ``device`` and set phi_e's dtype; returns ``"32"`` or
@@ -208,7 +283,8 @@ class GraphMaticModule(L.LightningModule):
         precision = self.hparams.message_precision
         if precision == "auto":
             precision = "bf16" if device.type == "cpu" and cpu_has_native_bf16() else "32"
-        self.conv.message_dtype = torch.bfloat16 if precision == "bf16" else None
+        for conv in self.layers():
+            conv.message_dtype = torch.bfloat16 if precision == "bf16" else None
         self._precision_device = device.type
         return precision
 
@@ -232,9 +308,6 @@ class GraphMaticModule(L.LightningModule):
         """The last round's output and the batch it was computed on (``batch`` itself with one round)."""
         output = self.output(batch)
         for _ in range(1, self.hparams.rounds):
-            if getattr(batch, "dh", None) is None:
-                raise UserInputError("model.rounds > 1 recomputes the pose of each round's angles: it needs graphs "
-                                     "with feedback (data.feedback true)")
             batch = next_round(batch, self.decode(output, batch))
             output = self.output(batch)
         return output, batch
@@ -262,23 +335,50 @@ class GraphMaticModule(L.LightningModule):
         """The layer's output, shape (total nodes, 1 or 2): what the loss compares (see ``target``)."""
         if self.hparams.message_precision == "auto" and batch.x.device.type != self._precision_device:
             self.set_message_precision(batch.x.device)  # resolved for the device the model runs on
+        layers = self.layers()
+        if len(layers) == 1:
+            return self._layer(0, batch.x, batch)
+        state = batch.x.new_zeros(batch.x.shape[0], self.hparams.state_channels)
+        for k in range(len(layers)):
+            out = self._layer(k, torch.cat([batch.x, state], dim=-1), batch)
+            state = out[:, self.out_channels:]
+        return out[:, :self.out_channels]
+
+    def _layer(self, k: int, x: Tensor, batch: Batch) -> Tensor:
+        """Message round ``k``'s layer on node features ``x`` (total nodes, F) of ``batch``'s graphs."""
+        conv = self.layers()[k]
         template = getattr(batch, "edge_template", None)
         if template is None:
-            return self.conv(batch.x, batch.edge_index, batch.edge_attr)
-        if self._uniform is None:
+            return conv(x, batch.edge_index, batch.edge_attr)
+        if id(conv) not in self._uniform:
             # Static shapes: one graph per batch size (full, last and evaluation batches, a handful); inductor
             # fails on the oneDNN products with symbolic sizes (torch 2.13).
-            self._uniform = (torch.compile(self.conv.forward_uniform, dynamic=False) if self.hparams.compile
-                             else self.conv.forward_uniform)
+            self._uniform[id(conv)] = (torch.compile(conv.forward_uniform, dynamic=False) if self.hparams.compile
+                                       else conv.forward_uniform)
         size = batch.num_graphs
-        x = batch.x.reshape(size, -1, batch.x.shape[-1])
+        x = x.reshape(size, -1, x.shape[-1])
         edge_attr = batch.edge_attr.reshape(size, template.shape[1], -1)
-        return self._uniform(x, edge_attr, template).reshape(size * x.shape[1], -1)
+        return self._uniform[id(conv)](x, edge_attr, template).reshape(size * x.shape[1], -1)
+
+    def loss(self, output: Tensor, pred: Tensor, batch: Batch, last: Batch) -> tuple[Tensor, dict[str, Tensor]]:
+        """The training objective of a step and its parts: ``angle_loss`` times the MSE of the output against the
+        encoded angles plus ``pose_loss`` times the forward-kinematics loss of the predicted angles."""
+        parts = {}
+        if self.hparams.angle_loss:
+            parts["angle_loss"] = F.mse_loss(output, self.encode(batch.y, last))
+        if self.hparams.pose_loss:
+            parts["pose_loss"] = fk_loss(pred, batch)
+        total = sum(getattr(self.hparams, name) * value for name, value in parts.items())
+        return total, parts
 
     def _step(self, batch: Batch, stage: str) -> tuple[Tensor, Tensor]:
         output, last = self.rounds_output(batch)
-        loss = F.mse_loss(output, self.encode(batch.y, last))
         pred = self.decode(output, last)
+        loss, parts = self.loss(output, pred, batch, last)
+        if len(parts) > 1:
+            for name, value in parts.items():
+                self.log(f"{stage}/{name}", value, on_step=False, on_epoch=True, batch_size=batch.num_graphs,
+                         sync_dist=True)
         metric = self.r2[f"{stage}_r2"]
         metric.update(pred.detach(), batch.y)
         on_step = stage == "train"

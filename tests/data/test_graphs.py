@@ -64,7 +64,9 @@ def data_from_row(row: pd.Series, design: str, connectivity: str, theta_ref: tor
                 y=torch.tensor([row[f"theta_{i}"] for i in (1, 2, 3)], dtype=torch.float32),
                 theta_ref=None if theta_ref is None else theta_ref.clone(),
                 config_id=torch.tensor([int(row["config_id"])]), pose=torch.tensor([pose10], dtype=torch.float32),
-                sample=torch.tensor([sample]))
+                sample=torch.tensor([sample]),
+                dh=torch.tensor([[[row[f"{k}_{i}"] for k in ("a", "d", "alpha", "theta_off")] for i in (1, 2, 3)]],
+                                dtype=torch.float64))
 
 
 @pytest.mark.parametrize("mode", ["de", "rg"])
@@ -82,6 +84,7 @@ def test_fast_batch_equals_graphs_built_from_parquet_rows(folder, mode, connecti
     assert sorted(fast.keys()) == sorted([*expected.keys(), "edge_template"])
     for key in ("x", "edge_index", "edge_attr", "y", "batch", "ptr", "config_id", "sample"):
         torch.testing.assert_close(fast[key], expected[key], rtol=0, atol=1e-6, msg=key)
+    torch.testing.assert_close(fast.dh, expected.dh, rtol=0, atol=1e-12)  # each graph's own chain
     torch.testing.assert_close(fast.pose, expected.pose, rtol=0, atol=1e-6)
     if mode == "rg":  # the references are the model's input, drawn at processing: theta + U(-10, 10) degrees
         assert torch.equal(fast.theta_ref, fast.x[:, 7])  # their own attribute, and still the last node feature

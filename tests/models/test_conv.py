@@ -295,6 +295,23 @@ def test_forward_uniform_is_the_loop_reference(edges, node_channels, edge_channe
         torch.testing.assert_close(fast[k], expected, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("chunk_rows", [1, 5, 64, 10_000])
+def test_chunked_mlps_are_the_same_function_with_the_same_gradients(chunk_rows):
+    """Float64: blocks of any size against whole tensors, values and every gradient (inputs and weights)."""
+    layer = GraphMaticConv(8, 4, hidden_layers=4, hidden_units=16).double()
+    template = _edge_index(FULL_EDGES)
+    x = torch.randn(9, 4, 8, dtype=torch.float64, requires_grad=True)
+    edge_attr = torch.randn(9, 12, 4, dtype=torch.float64, requires_grad=True)
+    results = []
+    for rows in (None, chunk_rows):
+        layer.chunk_rows = rows
+        out = layer.forward_uniform(x, edge_attr, template)
+        results.append((out, torch.autograd.grad((out.sin() ** 2).sum(), [x, edge_attr, *layer.parameters()])))
+    torch.testing.assert_close(results[1][0], results[0][0], rtol=1e-12, atol=1e-12)
+    for chunked, whole in zip(results[1][1], results[0][1]):
+        torch.testing.assert_close(chunked, whole, rtol=1e-10, atol=1e-12)
+
+
 def test_forward_uniform_with_bf16_messages_is_close_and_keeps_phi_v_in_float32():
     layer = GraphMaticConv(8, 4, hidden_layers=4, hidden_units=35)
     template = _edge_index(FULL_EDGES)
@@ -321,12 +338,13 @@ def test_module_takes_the_fast_path_for_fast_batches_only():
     assert calls == [1]
 
 
-@pytest.mark.parametrize("gemm", ["aten", "onednn"])
+@pytest.mark.parametrize(("gemm", "chunk_rows"), [("aten", None), ("onednn", None), ("aten", 7)])
 @pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["neighbour", "full"])
-def test_forward_uniform_has_the_gradients_of_propagate(edges, gemm):
-    """Same loss, same weight gradients as PyG's propagate (float32: the oneDNN path only runs float32)."""
+def test_forward_uniform_has_the_gradients_of_propagate(edges, gemm, chunk_rows):
+    """Same loss, same weight gradients as PyG's propagate (float32: the oneDNN path only runs float32); in blocks
+    of 7 rows, which do not divide the rows, the same."""
     layer = GraphMaticConv(8, 4, hidden_layers=3, hidden_units=16)
-    layer.gemm = gemm
+    layer.gemm, layer.chunk_rows = gemm, chunk_rows
     template = _edge_index(edges)
     graphs = [_random_graph(edges, 4, 8, 4) for _ in range(32)]
     x, edge_attr = torch.stack([g[0] for g in graphs]), torch.stack([g[2] for g in graphs])

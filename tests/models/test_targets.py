@@ -72,9 +72,9 @@ def test_k_rounds_equal_k_single_rounds_applied_in_turn(family_datasets):
     index = torch.arange(0, len(graphs), 5)
     torch.manual_seed(0)
     three = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, hidden_units=8,
-                             target="residual", rounds=3, message_precision="32").eval()
+                             target="residual", rounds=3, feedback=True, message_precision="32").eval()
     one = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, hidden_units=8,
-                           target="residual", rounds=1, message_precision="32").eval()
+                           target="residual", rounds=1, feedback=True, message_precision="32").eval()
     one.load_state_dict(three.state_dict())
     tables = graphs.chain_tables()
     rows = {k: tables[k][graphs.store["config_row"][index]] for k in ("a", "d", "alpha", "theta_off")}
@@ -90,12 +90,8 @@ def test_k_rounds_equal_k_single_rounds_applied_in_turn(family_datasets):
         assert (three(graphs.batch(index)) - one(graphs.batch(index))).abs().max() > 1e-4
 
 
-def test_rounds_need_feedback_graphs_and_at_least_one_round(family_datasets):
-    from graphmatic_pl.data.graphs import ManipulatorGraphs
-
-    graphs = ManipulatorGraphs(family_datasets["dof3"], "train", mode="rg")
-    module = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, rounds=2)
+def test_rounds_need_feedback_graphs_and_at_least_one_round():
     with pytest.raises(UserInputError, match="needs graphs with feedback"):
-        module(graphs.batch(torch.arange(4)))
+        GraphMaticModule(rounds=2)
     with pytest.raises(UserInputError, match="model.rounds 0: expected >= 1"):
         GraphMaticModule(rounds=0)

@@ -1,0 +1,54 @@
+"""Our rows beside the paper's in ``reproduce``: named, resolved to their bundled configs and families, and reported
+under the same columns with no paper figures."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from graphmatic_pl.cli import main
+from graphmatic_pl.config_files import bundled_config
+from graphmatic_pl.experiments import grid
+
+
+@pytest.mark.parametrize("row", grid.OURS)
+def test_every_ours_row_has_its_config_and_its_family(row):
+    config = yaml.safe_load(bundled_config(row.lower()).read_text())
+    assert row.startswith("OURS-") and row not in grid.rows()
+    dof = next(part for part in row.split("-") if part.isdigit())
+    assert config["data"]["family"] == f"dof{dof}" == grid._family(row)
+    mode, connectivity = row.split("-")[1:3]
+    assert config["data"]["mode"] == mode.lower() and config["data"]["connectivity"][0] == connectivity.lower()
+    experiment = grid.row_experiment(row, "cpu")
+    assert experiment.recorded_configs == (f"configs/{row.lower()}.yaml", f"configs/scales/cpu-dof{dof}.yaml")
+
+
+def test_ours_rows_run_only_when_named():
+    assert grid.resolve_rows(None) == grid.rows()
+    assert grid.resolve_rows(["ours-rg-n-6-fb3", "RG-N-3-2-32"]) == ["OURS-RG-N-6-FB3", "RG-N-3-2-32"]
+
+
+def test_the_report_shows_ours_after_the_papers_rows_without_paper_figures(tmp_path, capsys):
+    def record(row):
+        return {"row": row, "scale": "cpu", "provenance": "measured", "command": f"c {row}", "configs": [],
+                "overrides": [], "fit": {"seconds": 60.0, "seconds_how": "measured: typed in a test", "epochs_run": 7,
+                                         "early_stopped": False, "best_epoch": 6},
+                "splits": {s: {"loss": 0.5, "r2": 0.25, "baseline_loss": 1.0, "pos_err_cm_mean": 2.0,
+                               "pos_err_cm_std": 1.0, "baseline_pos_err_cm_mean": 3.0} for s in grid.SPLITS}}
+    folder = tmp_path / "records" / "cpu"
+    folder.mkdir(parents=True)
+    for row in ("OURS-RG-N-6-FB3", "RG-N-6-4-35"):
+        (folder / f"{row.lower()}.json").write_text(json.dumps(record(row)))
+    with pytest.raises(SystemExit) as info:
+        main(["reproduce", "--report-only", "--records", str(tmp_path / "records"), "--results",
+              str(tmp_path / "r.md")])
+    assert info.value.code == 0, capsys.readouterr().err
+    report = (tmp_path / "r.md").read_text()
+    ours = "| OURS-RG-N-6-FB3 | 0.5000 | – | 0.2500 | – | 0.5000 | – | 0.2500 | – | 1.0000 |"
+    assert ours in report and "| RG-N-6-4-35 | 0.5000 | 0.0082 |" in report
+    assert report.index("| RG-N-6-4-35 | 0.5000") < report.index(ours)
+    assert "OURS-RG-N-6-FB3: ours, not rows of the paper" in report
+    # the paper's reading of its rows counts the paper's rows only
+    assert "| RG, 5-6 DOF | 1 |" in report
