@@ -306,10 +306,15 @@ class GraphMaticModule(L.LightningModule):
 
     def rounds_output(self, batch: Batch) -> tuple[Tensor, Batch]:
         """The last round's output and the batch it was computed on (``batch`` itself with one round)."""
-        output = self.output(batch)
-        for _ in range(1, self.hparams.rounds):
-            batch = next_round(batch, self.decode(output, batch))
+        rounds = self.hparams.rounds
+        # Only the last round's output reaches the loss, and each round's reference is detached
+        # (next_round): the earlier rounds need no autograd graph.
+        with torch.set_grad_enabled(torch.is_grad_enabled() and rounds == 1):
             output = self.output(batch)
+        for k in range(1, rounds):
+            with torch.set_grad_enabled(torch.is_grad_enabled() and k == rounds - 1):
+                batch = next_round(batch, self.decode(output, batch))
+                output = self.output(batch)
         return output, batch
 
     def decode(self, output: Tensor, batch: Batch) -> Tensor:

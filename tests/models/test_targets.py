@@ -95,3 +95,23 @@ def test_rounds_need_feedback_graphs_and_at_least_one_round():
         GraphMaticModule(rounds=2)
     with pytest.raises(UserInputError, match="model.rounds 0: expected >= 1"):
         GraphMaticModule(rounds=0)
+
+
+def test_only_the_last_round_is_differentiated_and_its_gradients_are_those_of_all_rounds_recorded(family_datasets):
+    from graphmatic_pl.data.features import next_round
+    from graphmatic_pl.data.graphs import ManipulatorGraphs
+
+    graphs = ManipulatorGraphs(family_datasets["dof6"], "train", mode="rg", feedback=True)
+    batch = graphs.batch(torch.arange(0, len(graphs), 4))
+    torch.manual_seed(0)
+    module = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, hidden_units=8,
+                              target="residual", rounds=3, feedback=True, message_precision="32")
+    output, last = module.rounds_output(batch)
+    grads = torch.autograd.grad(output.square().sum(), list(module.conv.parameters()))
+    recorded, current = module.output(batch), batch  # every round with its autograd graph
+    for _ in range(2):
+        current = next_round(current, module.decode(recorded, current))
+        recorded = module.output(current)
+    torch.testing.assert_close(output, recorded, rtol=0, atol=0)
+    for got, expected in zip(grads, torch.autograd.grad(recorded.square().sum(), list(module.conv.parameters()))):
+        torch.testing.assert_close(got, expected, rtol=0, atol=0)
