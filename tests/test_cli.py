@@ -178,6 +178,16 @@ def run_main(args, capsys):
     return info.value.code, err[-1] if err else ""
 
 
+def test_the_data_tells_the_model_whether_its_graphs_carry_feedback(trained, capsys):
+    """``model.feedback`` is linked from ``data.feedback``: feedback rounds fit from the command line, on the
+    feedback graphs' wider nodes, with no model setting but the rounds."""
+    tmp, _ = trained
+    args = ["fit", *tiny(tmp, "--data.feedback=true", "--model.target=residual", "--model.rounds=2",
+                         "--trainer.fast_dev_run=true", "--trainer.logger.init_args.name=feedback")]
+    code, line = run_main(args, capsys)
+    assert code in (0, None), line
+
+
 def test_bad_inputs(trained, capsys, tmp_path):
     tmp, run = trained
     ckpt = run / "checkpoints" / "last.ckpt"
@@ -204,6 +214,9 @@ def test_bad_inputs(trained, capsys, tmp_path):
          "the one-cycle schedule needs a finite number"),
         (["test", *tiny(tmp, f"--ckpt_path={ckpt}", "--data.validation_samples=0", "--split=validation")],
          "split 'validation': this dataset has none"),
+        (["fit", *tiny(tmp, "--model.rounds=2")], "model.rounds 2: each round after the first replaces the feedback"),
+        (["fit", *tiny(tmp, "--model.angle_loss=0")], "model.angle_loss 0.0, model.pose_loss 0.0: expected weights"),
+        (["fit", *tiny(tmp, "--model.message_rounds=0")], "model.message_rounds 0: expected >= 1"),
     ]
     bad_ckpt = tmp_path / "broken.ckpt"
     bad_ckpt.write_bytes(b"not a checkpoint")
