@@ -52,3 +52,20 @@ def test_the_report_shows_ours_after_the_papers_rows_without_paper_figures(tmp_p
     assert "OURS-RG-N-6-FB3: ours, not rows of the paper" in report
     # the paper's reading of its rows counts the paper's rows only
     assert "| RG, 5-6 DOF | 1 |" in report
+
+
+#: What an ours config may change from its paper's row: our options, nothing of the paper's.
+OURS_KEYS = {"data": {"feedback"}, "model": {"target", "rounds", "angle_loss", "pose_loss", "message_rounds",
+                                                "share_rounds", "state_channels"}}
+
+
+@pytest.mark.parametrize("row", grid.OURS)
+def test_every_ours_config_is_its_papers_row_with_our_options_only(row):
+    mode, connectivity, dof = row.split("-")[1:4]
+    paper_row = f"{mode}-{connectivity}-{dof}-{'2-32' if dof == '3' else '4-35'}".lower()
+    ours = yaml.safe_load(bundled_config(row.lower()).read_text())
+    paper = yaml.safe_load(bundled_config(paper_row).read_text())
+    assert set(ours) == set(paper) == {"data", "model"}
+    for section, allowed in OURS_KEYS.items():
+        changed = {k for k in {*ours[section], *paper[section]} if ours[section].get(k) != paper[section].get(k)}
+        assert changed and changed <= allowed or section == "data" and not changed, (section, changed)

@@ -101,7 +101,8 @@ class _ChunkedMLP(torch.autograd.Function):
                 grad_b[k].add_(g.sum(0))
                 if k == 0 and grad_h is None:
                     break
-                g = (g @ weights[k]).mul_(acts[k] > 0)  # through the ReLU: relu(x) > 0 exactly where x > 0
+                # through the ReLU (relu(x) > 0 exactly where x > 0), by the kernel of ReLU's own backward
+                g = torch.ops.aten.threshold_backward(g @ weights[k], acts[k], 0)
             if grad_h is not None:
                 grad_h[start:start + chunk] = g
         out = [grad_h.reshape(h.shape) if grad_h is not None else None, None]
