@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 import yaml
 from torch_geometric.data import Batch
 
@@ -109,7 +108,7 @@ def configured_module(**model_args: Any) -> Any:
 
 
 class TrainStep:
-    """One training step of a :class:`GraphMaticModule` outside Lightning: forward, MSE loss, backward, and the
+    """One training step of a :class:`GraphMaticModule` outside Lightning: forward, the module's loss, backward, and the
     optimizer and schedule of the module's own ``configure_optimizers`` (no second copy of them).
 
     Args:
@@ -132,7 +131,8 @@ class TrainStep:
         self.optimizer.zero_grad(set_to_none=True)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.autocast):
             output, last = self.module.rounds_output(batch)
-            loss = F.mse_loss(output.float(), self.module.encode(batch.y, last))
+            output = output.float()
+            loss, _ = self.module.loss(output, self.module.decode(output, last), batch, last)
         loss.backward()
         self.optimizer.step()
         self.scheduler.step()

@@ -11,8 +11,9 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
 * ``onednn_glibc``: ``onednn`` with glibc's default ``malloc`` (no :func:`keep_freed_memory`);
 * ``onednn_bf16``: the same with phi_e's hidden layers in bfloat16 (``model.message_precision=bf16``);
 * ``compiled``: ``onednn`` with the fast path under ``torch.compile`` (``model.compile=true``);
-* ``chunked``: ``uniform`` with both MLPs after their first layers run over blocks of ``CHUNK_ROWS`` rows and
-  recomputed in the backward pass (``model.chunk_rows``, :func:`graphmatic_pl.models.kernels.chunked_mlp`);
+* ``chunked``: ``uniform`` with both MLPs after their first layers run over blocks of 4096 rows (under the
+  1 MiB of a "large" operand, below) and recomputed in the backward pass (``model.chunk_rows``,
+  :func:`graphmatic_pl.models.kernels.chunked_mlp`); its FLOPs count the recomputation;
 * ``autocast_bf16``: ``onednn`` with the whole step under ``torch.autocast(bfloat16)``, which is what
   Lightning's ``trainer.precision=bf16-mixed`` does;
 * ``default``: the setting every config trains with on this machine: ``configs/defaults.yaml``'s model section
@@ -79,7 +80,7 @@ VARIANTS = {
     "compiled": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": True, "fused": True,
                  "keep_memory": True, "autocast": False},
     "chunked": {"path": "uniform", "gemm": "aten", "message_precision": "32", "compile": False, "fused": True,
-                "keep_memory": True, "autocast": False, "chunk_rows": 8192},
+                "keep_memory": True, "autocast": False, "chunk_rows": 4096},
     "autocast_bf16": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": False,
                       "fused": True, "keep_memory": True, "autocast": True},
     "default": None,  # what the configs train with (defaults.yaml), filled in by the child

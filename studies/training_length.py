@@ -32,9 +32,10 @@ PAPER_TABLE = Path(__file__).resolve().parents[1] / "graphmatic_pl" / "paper" / 
 CPU_RECORDS = Path(__file__).resolve().parents[1] / "docs" / "results" / "cpu"
 
 
-def epoch_losses(version: Path, tag: str = "early_stop/loss_epoch") -> list[float]:
+def epoch_losses(version: Path, tag: str = "early_stop/loss") -> list[float]:
     """The early-stop loss of every epoch of a fit, from its TensorBoard events (the last value per epoch: a
-    resumed fit logs an epoch again)."""
+    resumed fit logs an epoch again). Lightning 2.6 logs a value logged on epochs only under its own name and one
+    logged on steps and epochs as ``<name>_epoch``; both are looked for."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     by_epoch: dict[int, float] = {}
@@ -42,7 +43,7 @@ def epoch_losses(version: Path, tag: str = "early_stop/loss_epoch") -> list[floa
         acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
         acc.Reload()
         tags = acc.Tags()["scalars"]
-        name = tag if tag in tags else tag.removesuffix("_epoch")
+        name = tag if tag in tags else f"{tag}_epoch"
         if name not in tags or "epoch" not in tags:
             continue
         epochs = {e.step: int(e.value) for e in acc.Scalars("epoch")}

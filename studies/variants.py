@@ -7,9 +7,11 @@ Variants (config options of the same layer and module, ``docs/models.md``):
 * ``feedback``: ``ours-rg-n-6-fb``, the pose error of theta_ref on every node, and the residual target;
 * ``feedback-3``: the same with three feedback rounds (shared weights), ``--model.rounds=3``;
 * ``feedback-3-fk``: that with the forward-kinematics loss beside the angle loss (``--model.pose_loss=1``);
+* ``feedback-5``: five feedback rounds; ``feedback-3-messages-3``: three feedback rounds of three message rounds;
 * ``messages-3`` (``-unshared``): the paper's row with three rounds of message passing (one layer shared by the
-  rounds, or one layer per round);
-* ``de-*``: DE-N-6-4-35 as the paper's, with the (sin, cos) target, with the FK loss beside it or alone;
+  rounds, or one layer per round); ``residual-messages-3``: the same on the residual target;
+* ``de-*``: DE-N-6-4-35 as the paper's, with the (sin, cos) target, with the FK loss beside it or alone, and alone
+  with three message rounds;
 * ``rg3-*``, ``de3-*``: the same ideas on RG-N-3-2-32 and DE-F-3-2-32.
 
 Each is fitted at the given scale (one-cycle over ``--epochs``), its best checkpoint tested on the validation and

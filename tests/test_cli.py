@@ -183,7 +183,7 @@ def test_the_data_tells_the_model_whether_its_graphs_carry_feedback(trained, cap
     feedback graphs' wider nodes, with no model setting but the rounds."""
     tmp, _ = trained
     args = ["fit", *tiny(tmp, "--data.feedback=true", "--model.target=residual", "--model.rounds=2",
-                         "--trainer.fast_dev_run=true", "--trainer.logger.init_args.name=feedback")]
+                         "--trainer.fast_dev_run=true", "--test_after_fit=false")]
     code, line = run_main(args, capsys)
     assert code in (0, None), line
 

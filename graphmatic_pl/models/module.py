@@ -1,4 +1,5 @@
-"""The GraphMatic LightningModule: one :class:`GraphMaticConv` predicting every joint angle."""
+"""The GraphMatic LightningModule: a :class:`GraphMaticConv` predicting every joint angle (the paper's single layer,
+or our rounds of it)."""
 
 from __future__ import annotations
 
@@ -134,7 +135,8 @@ def one_cycle(optimizer: Optimizer, *, total_steps: int) -> OneCycleThenHold:
 
 
 class GraphMaticModule(L.LightningModule):
-    """GraphMatic inverse kinematics: MSE on theta, an optimizer at the rate ``max_lr``, and a schedule.
+    """GraphMatic inverse kinematics: the angle loss (MSE of the target) and, ours, a forward-kinematics loss; an
+    optimizer at the rate ``max_lr``, and a schedule.
 
     Args:
         node_channels: node feature size; linked from the data (7 for DE, 8 for RG).
@@ -166,7 +168,8 @@ class GraphMaticModule(L.LightningModule):
             (:data:`graphmatic_pl.models.conv.GEMMS`; default: ``"onednn"``).
         chunk_rows: run the fast path's MLPs in float32 over blocks of this many rows, recomputing each block's
             activations in the backward pass instead of keeping them (:func:`graphmatic_pl.models.kernels.chunked_mlp`;
-            the same function; ``docs/performance.md`` measures it) (default: ``None``, whole tensors).
+            the same function; ``docs/performance.md`` measures it); not used where phi_e runs in bfloat16
+            (``message_precision``) or under autocast (default: ``None``, whole tensors).
         target: what the layer outputs and the loss compares (:data:`TARGETS`): ``"angle"``, theta itself (the
             paper's); ``"residual"`` (ours, RG only), the residual ``wrap(theta - theta_ref)`` in [-pi, pi), the
             angle being ``theta_ref + residual``; ``"sincos"`` (ours), ``(sin theta, cos theta)`` (two outputs per
@@ -178,7 +181,9 @@ class GraphMaticModule(L.LightningModule):
             (:func:`graphmatic_pl.data.features.next_round`), a learned iterative solver; the loss is the last
             round's (default: 1, the paper's single pass).
         feedback: whether the graphs' nodes carry the pose error of theta_ref (``data.feedback``, linked from the
-            data by the command line), which every feedback round replaces (default: ``False``).
+            data by the command line and read from a checkpoint's data settings by ``LearnedIK``), which every
+            feedback round replaces; built by hand, it must say what the graphs are: the module cannot tell the
+            feedback columns from others by their number (default: ``False``).
         message_rounds: rounds of message passing within one pass (ours), so that a node hears about links beyond
             its neighbours: every round's layer takes the node features and the last round's node state
             (``state_channels`` numbers, zero before the first round) and outputs the target and the new state;
@@ -381,9 +386,9 @@ class GraphMaticModule(L.LightningModule):
         pred = self.decode(output, last)
         loss, parts = self.loss(output, pred, batch, last)
         if len(parts) > 1:
-            for name, value in parts.items():
+            for name, value in parts.items():  # synced across ranks as the total is
                 self.log(f"{stage}/{name}", value, on_step=False, on_epoch=True, batch_size=batch.num_graphs,
-                         sync_dist=True)
+                         sync_dist=stage != "train")
         metric = self.r2[f"{stage}_r2"]
         metric.update(pred.detach(), batch.y)
         on_step = stage == "train"

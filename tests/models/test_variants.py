@@ -48,7 +48,25 @@ def test_fk_loss_is_the_closed_form_pose_error_of_the_angles():
     torch.testing.assert_close(loss, ((p_small - p).square().sum(-1) + angle.square()).mean(), rtol=1e-4, atol=1e-12)
 
 
-def test_fk_loss_has_finite_gradients_at_zero_error_and_trains_the_model_alone():
+def test_the_fk_loss_alone_trains_a_model_towards_the_poses():
+    fam, _, theta, pose, dh = dof3_targets(256)
+    batch = graph_batch(dh, pose, length=fam, mode="de", theta=theta, **SETTINGS)
+    torch.manual_seed(0)
+    module = GraphMaticModule(node_channels=batch.x.shape[-1], edge_channels=4, hidden_units=16, target="sincos",
+                              angle_loss=0.0, pose_loss=1.0, message_precision="32")
+    optimizer = torch.optim.Adam(module.parameters(), lr=0.01)
+    losses = []
+    for _ in range(60):
+        optimizer.zero_grad()
+        output, last = module.rounds_output(batch)
+        loss, _ = module.loss(output, module.decode(output, last), batch, last)
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss))
+    assert losses[-1] < 0.5 * losses[0]
+
+
+def test_fk_loss_has_finite_gradients_at_zero_error_and_weighs_its_parts():
     fam, _, theta, pose, dh = dof3_targets(32)
     batch = graph_batch(dh, pose, length=fam, mode="de", theta=theta, **SETTINGS)
     exact = theta.reshape(-1).clone().requires_grad_(True)
