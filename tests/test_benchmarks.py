@@ -36,6 +36,14 @@ def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
     peak = result["gemm_bf16_gflops" if precision == "bf16" else "gemm_fp32_gflops"]
     assert result[f"{name}_peak_share"] == result[f"{name}_gflops"] / peak
     assert result[f"{name}_speedup"] == result[f"{name}_graphs_per_s"] / result[f"{name}_eager_graphs_per_s"]
+    # the memory roofline: the large operands' bytes per step over the step's time, against the measured bandwidth
+    assert result["memory_copy_gbs"] > 0 and result["memory_add_gbs"] > 0
+    for variant in ("eager", "default"):
+        key = f"{name}_{variant}"
+        assert result[f"{key}_bytes_per_step"] >= result[f"{key}_large_bytes_per_step"] >= 0
+        gbs = result[f"{key}_large_bytes_per_step"] / (result[f"{key}_step_ms"] / 1000) / 1e9
+        assert result[f"{key}_large_gbs"] == pytest.approx(gbs)
+        assert result[f"{key}_bandwidth_share"] == pytest.approx(gbs / result["memory_add_gbs"])
     # The eager setting counts the products of PyG's per-edge propagate; the fast path's split first layer
     # computes fewer of them for the same function.
     assert result[f"{name}_default_flops_per_step"] < result[f"{name}_eager_flops_per_step"]
@@ -54,3 +62,13 @@ def test_train_benchmark_steps_the_modules_own_optimizer_and_schedule():
         assert step.optimizer.defaults["lr"] == 0.002 and step.optimizer.defaults["weight_decay"] == 0.01
         # defaults.yaml's one-cycle over 200 epochs of 3 steps
         assert type(step.scheduler) is OneCycleThenHold and step.scheduler.total_steps == 600
+
+
+def test_operand_bytes_counts_inputs_and_outputs_and_the_large_ones_apart():
+    import torch
+
+    small, large = torch.ones(10), torch.ones(1000)
+    with train.OperandBytes(large=1000) as moved:
+        torch.add(small, small)  # 3 x 40 bytes
+        torch.mul(large, 2.0)  # 2 x 4000 bytes (the scalar is no tensor)
+    assert moved.total == 3 * 40 + 2 * 4000 and moved.large == 2 * 4000
