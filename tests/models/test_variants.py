@@ -62,7 +62,7 @@ def test_the_fk_loss_alone_trains_a_model_towards_the_poses():
         loss, _ = module.loss(output, module.decode(output, last), batch, last)
         loss.backward()
         optimizer.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     assert losses[-1] < 0.5 * losses[0]
 
 
