@@ -125,15 +125,12 @@ def reference_feedback(theta_ref: Tensor, dh: Mapping[str, Tensor], pose: Tensor
         (B, 6) ``[p - p_ref, log(R R_ref^T)]`` in ``pose``'s dtype, computed in float64 (metres, radians, base
         frame; :func:`graphmatic_pl.kinematics.jacobian.pose_error`).
     """
-    from pytorch_kinematics.transforms import quaternion_to_matrix
-
     from graphmatic_pl.kinematics.jacobian import dh_kinematics, pose_error
+    from graphmatic_pl.kinematics.pose import quat_to_matrix
 
     rows = {k: torch.as_tensor(dh[k], dtype=torch.float64, device=pose.device) for k in DH_FIELDS}
     position, rotation, _ = dh_kinematics(theta_ref.double(), **rows)
-    quat = pose[:, 6:10].double()
-    target = quaternion_to_matrix(quat / quat.norm(dim=-1, keepdim=True))
-    error, _, _ = pose_error(position, rotation, pose[:, :3].double(), target)
+    error, _, _ = pose_error(position, rotation, pose[:, :3].double(), quat_to_matrix(pose[:, 6:10].double()))
     return error.to(pose.dtype)
 
 

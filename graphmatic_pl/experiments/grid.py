@@ -23,8 +23,7 @@ from graphmatic_pl.experiments.runner import Experiment, run_experiment
 from graphmatic_pl.paper import table1
 
 __all__ = ["SCALES", "SPLITS", "rows", "OURS", "all_rows", "resolve_rows", "row_experiment", "run_row", "read_records",
-           "record_path",
-           "rescore_baselines", "FIGURE_ROWS", "FIGURES"]
+           "record_path", "rescore_baselines", "FIGURE_ROWS", "FIGURES"]
 
 #: Rows whose extrapolation analysis (``analyze``) is copied next to the report and shown in it.
 FIGURE_ROWS = ("RG-N-3-2-32", "RG-N-6-4-35", "DE-N-6-4-35")

@@ -28,7 +28,7 @@ from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness
 from graphmatic_pl.ik.refine import refine as dls_refine
 from graphmatic_pl.kinematics.family import DHTable, Family, load_family
-from graphmatic_pl.kinematics.pose import pose_from_matrix, rpy_to_matrix
+from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
 from graphmatic_pl.models.module import GraphMaticModule
 
 __all__ = ["LearnedIK", "solve", "target_frames", "DEFAULT_REFINE"]
@@ -52,16 +52,13 @@ def target_frames(poses: Tensor) -> tuple[Tensor, Tensor]:
     Returns:
         ``(position, rotation)``: (B, 3) and (B, 3, 3); a 10-wide pose's rotation is taken from its quaternion.
     """
-    from pytorch_kinematics.transforms import quaternion_to_matrix
-
     poses = torch.as_tensor(poses)
     if poses.dim() == 3 and poses.shape[1:] == (4, 4):
         return poses[:, :3, 3].double(), poses[:, :3, :3].double()
     pose = stored_pose(poses.double()) if poses.dim() == 2 and poses.shape[1] != 6 else poses.double()
     if pose.dim() == 2 and pose.shape[1] == 6:
         return pose[:, :3], rpy_to_matrix(pose[:, 3:6])
-    quat = pose[:, 6:10]
-    return pose[:, :3], quaternion_to_matrix(quat / quat.norm(dim=-1, keepdim=True))
+    return pose[:, :3], quat_to_matrix(pose[:, 6:10])
 
 
 def _model_poses(poses: Tensor) -> Tensor:

@@ -12,10 +12,11 @@ from pytorch_kinematics.transforms import (
     euler_angles_to_matrix,
     matrix_to_euler_angles,
     matrix_to_quaternion,
+    quaternion_to_matrix,
     standardize_quaternion,
 )
 
-__all__ = ["matrix_to_rpy", "rpy_to_matrix", "matrix_to_quat", "pose_from_matrix"]
+__all__ = ["matrix_to_rpy", "rpy_to_matrix", "matrix_to_quat", "quat_to_matrix", "pose_from_matrix"]
 
 
 def matrix_to_rpy(rot: torch.Tensor) -> torch.Tensor:
@@ -42,6 +43,12 @@ def matrix_to_quat(rot: torch.Tensor) -> torch.Tensor:
     """Unit quaternions (w, x, y, z), w >= 0, of rotation matrices of shape (..., 3, 3)."""
     q = standardize_quaternion(matrix_to_quaternion(rot))
     return q / q.norm(dim=-1, keepdim=True)
+
+
+def quat_to_matrix(quat: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) of quaternions (..., 4) (w, x, y, z), normalised first (a stored float32
+    quaternion is a unit one to rounding only)."""
+    return quaternion_to_matrix(quat / quat.norm(dim=-1, keepdim=True))
 
 
 def pose_from_matrix(transform: torch.Tensor) -> torch.Tensor:

@@ -34,8 +34,8 @@ from torch import Tensor
 
 __all__ = ["onednn_linear", "chunked_mlp", "CHUNK_ROWS", "keep_freed_memory"]
 
-#: Rows of a block of :func:`chunked_mlp`: 8192 rows of 35 float32 numbers are 1.1 MiB, a layer's block and the
-#: next stay within the caches of the CPUs measured (``docs/performance.md``).
+#: Rows of a block of :func:`chunked_mlp` when none is given: 8192 rows of 35 float32 numbers are 1.1 MiB (the
+#: training benchmark's ``chunked`` setting uses 4096, under its 1 MiB line; ``docs/performance.md``).
 CHUNK_ROWS = 8192
 
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)

@@ -71,9 +71,8 @@ def fk_loss(theta: Tensor, batch: Batch) -> Tensor:
     graphs of ``|p - p_t|² + |R - R_t|_F² / 2`` (m² and rad²: ``|R - R_t|_F² = 4 (1 - cos angle)``, the squared
     geodesic angle to second order), ``p, R`` the pose of ``theta`` on each graph's own D-H chain (``batch.dh``),
     ``p_t, R_t`` its target (``batch.pose``, the rotation from the quaternion), computed in ``theta``'s dtype."""
-    from pytorch_kinematics.transforms import quaternion_to_matrix
-
     from graphmatic_pl.kinematics.jacobian import dh_pose
+    from graphmatic_pl.kinematics.pose import quat_to_matrix
 
     dh = getattr(batch, "dh", None)
     if dh is None:
@@ -82,8 +81,7 @@ def fk_loss(theta: Tensor, batch: Batch) -> Tensor:
     size, n = dh.shape[:2]
     rows = dh.to(theta.dtype).unbind(-1)
     position, rotation = dh_pose(theta.reshape(size, n), *rows)
-    quat = batch.pose[:, 6:10].to(theta.dtype)
-    target = quaternion_to_matrix(quat / quat.norm(dim=-1, keepdim=True))
+    target = quat_to_matrix(batch.pose[:, 6:10].to(theta.dtype))
     return ((position - batch.pose[:, :3].to(theta.dtype)).square().sum(-1)
             + 0.5 * (rotation - target).square().sum((-1, -2))).mean()
 
@@ -347,16 +345,15 @@ class GraphMaticModule(L.LightningModule):
             self.set_message_precision(batch.x.device)  # resolved for the device the model runs on
         layers = self.layers()
         if len(layers) == 1:
-            return self._layer(0, batch.x, batch)
+            return self._layer(layers[0], batch.x, batch)
         state = batch.x.new_zeros(batch.x.shape[0], self.hparams.state_channels)
-        for k in range(len(layers)):
-            out = self._layer(k, torch.cat([batch.x, state], dim=-1), batch)
+        for conv in layers:
+            out = self._layer(conv, torch.cat([batch.x, state], dim=-1), batch)
             state = out[:, self.out_channels:]
         return out[:, :self.out_channels]
 
-    def _layer(self, k: int, x: Tensor, batch: Batch) -> Tensor:
-        """Message round ``k``'s layer on node features ``x`` (total nodes, F) of ``batch``'s graphs."""
-        conv = self.layers()[k]
+    def _layer(self, conv: GraphMaticConv, x: Tensor, batch: Batch) -> Tensor:
+        """One message round's layer on node features ``x`` (total nodes, F) of ``batch``'s graphs."""
         template = getattr(batch, "edge_template", None)
         if template is None:
             return conv(x, batch.edge_index, batch.edge_attr)
