@@ -46,8 +46,9 @@ def matrix_to_quat(rot: torch.Tensor) -> torch.Tensor:
 
 
 def quat_to_matrix(quat: torch.Tensor) -> torch.Tensor:
-    """Rotation matrices (..., 3, 3) of quaternions (..., 4) (w, x, y, z), normalised first (a stored float32
-    quaternion is a unit one to rounding only)."""
+    """Rotation matrices (..., 3, 3) of quaternions (..., 4) (w, x, y, z) of any length, the one conversion of
+    the package's targets. Normalised first as the three copies it replaces were; pytorch_kinematics 0.10's
+    ``quaternion_to_matrix`` scales by ``2 / |q|²`` itself, so the result is the same either way."""
     return quaternion_to_matrix(quat / quat.norm(dim=-1, keepdim=True))
 
 

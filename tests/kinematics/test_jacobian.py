@@ -142,3 +142,13 @@ def test_rotation_log_keeps_every_digit_from_154_degrees_to_pi():
     vector = axis * (math.pi - gap)[:, None]
     got, _ = rotation_log(rodrigues(vector))
     assert (got - vector).norm(dim=-1).max() <= 5e-14  # 1e-15 here; the skew-based vector alone: 1.6e-13
+
+
+def test_quat_to_matrix_normalises_a_quaternion_first():
+    from graphmatic_pl.kinematics.pose import matrix_to_quat, quat_to_matrix, rpy_to_matrix
+
+    rot = rpy_to_matrix(torch.tensor([[0.3, -0.4, 1.2], [2.0, 0.1, -2.5]], dtype=torch.float64))
+    quat = matrix_to_quat(rot)
+    torch.testing.assert_close(quat_to_matrix(quat), rot, atol=1e-12, rtol=0)
+    torch.testing.assert_close(quat_to_matrix(3.0 * quat), rot, atol=1e-12, rtol=0)  # any length, one rotation
+    # (pytorch_kinematics' conversion handles the length too: this guards the contract, not our division)
