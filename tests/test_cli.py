@@ -217,6 +217,7 @@ def test_bad_inputs(trained, capsys, tmp_path):
         (["fit", *tiny(tmp, "--model.rounds=2")], "model.rounds 2: each round after the first replaces the feedback"),
         (["fit", *tiny(tmp, "--model.angle_loss=0")], "model.angle_loss 0.0, model.pose_loss 0.0: expected weights"),
         (["fit", *tiny(tmp, "--model.message_rounds=0")], "model.message_rounds 0: expected >= 1"),
+        (["fit", *tiny(tmp, "--model.message_l1=-0.1")], "model.message_l1 -0.1: expected a weight >= 0"),
     ]
     bad_ckpt = tmp_path / "broken.ckpt"
     bad_ckpt.write_bytes(b"not a checkpoint")

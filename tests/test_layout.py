@@ -18,7 +18,7 @@ LAYERS = [
     {"data"},  # sampling, collision, storage, graph features, datasets
     {"models", "metrics"},  # the layer and module; the metrics callback
     {"analyze", "run_folder", "ik"},  # figures of a run; the records of a run folder; the learned IK solver
-    {"experiments"},  # the runner, the paper's grid, its report
+    {"experiments", "symbolic"},  # the runner, the paper's grid, its report; symbolic distillation of a run
     {"cli"},  # the command line, on top
     {"__main__"},
 ]

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from graphmatic_pl.cli import main
-from graphmatic_pl.config_files import bundled_config
+from graphmatic_pl.config_files import bundled_config, config_folder
 from graphmatic_pl.experiments import grid
 
 
@@ -56,10 +56,16 @@ def test_the_report_shows_ours_after_the_papers_rows_without_paper_figures(tmp_p
 
 #: What an ours config may change from its paper's row: our options, nothing of the paper's.
 OURS_KEYS = {"data": {"feedback"}, "model": {"target", "rounds", "angle_loss", "pose_loss", "message_rounds",
-                                                "share_rounds", "state_channels"}}
+                                                "share_rounds", "state_channels", "message_l1"}}
+#: Every bundled ours config, rows of the grid or not (the distillation's L1 configs, the RG-6 variants).
+OURS_CONFIGS = sorted(p.stem for p in config_folder().glob("ours-*.yaml"))
 
 
-@pytest.mark.parametrize("row", grid.OURS)
+def test_every_ours_row_is_a_bundled_ours_config():
+    assert {row.lower() for row in grid.OURS} <= set(OURS_CONFIGS)
+
+
+@pytest.mark.parametrize("row", OURS_CONFIGS)
 def test_every_ours_config_is_its_papers_row_with_our_options_only(row):
     mode, connectivity, dof = row.split("-")[1:4]
     paper_row = f"{mode}-{connectivity}-{dof}-{'2-32' if dof == '3' else '4-35'}".lower()

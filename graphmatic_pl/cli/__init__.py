@@ -32,7 +32,8 @@ SUBCOMMANDS: dict[str, str] = {
     "reproduce": "graphmatic_pl.cli.reproduce",
     "analyze": "graphmatic_pl.cli.analyze",
     "solve": "graphmatic_pl.cli.solve",
-    # To come, one module each, registered here: "distill", "family".
+    "distill": "graphmatic_pl.cli.distill",
+    # To come, one module each, registered here: "family".
 }
 
 

@@ -85,8 +85,24 @@ def _latest_run_arguments(args: list[str]) -> list[str]:
     return [args[0], "--config", str(run / "config.yaml"), f"--ckpt_path={ckpt}", *args[1:]]
 
 
+def _distilled_arguments(args: list[str]) -> list[str]:
+    """``--config`` and ``--ckpt_path`` of the run a ``--distilled`` file was distilled from, where not given."""
+    from graphmatic_pl.symbolic.distill import load_distilled
+
+    ckpt = load_distilled(_option(args, "--distilled"))[1]
+    extra = []
+    if not any(a in ("--config", "-c") or a.startswith("--config=") for a in args):
+        extra += ["--config", str(ckpt.parent.parent / "config.yaml")]
+    if _option(args, "--ckpt_path") is None:
+        extra.append(f"--ckpt_path={ckpt}")
+    print(f"{args[0]}: the distilled layer of {ckpt} in place of its MLPs", flush=True)
+    return [args[0], *extra, *args[1:]]
+
+
 def _rewrite(argv: Sequence[str]) -> list[str]:
     out, args = [], list(argv)
+    if args and args[0] in _EVALUATE and _option(args, "--distilled") is not None:
+        args = _distilled_arguments(args)
     if args and args[0] == "test" and _option(args, "--verbose") is None:
         args.insert(1, "--verbose=false")  # PoseMetrics prints the split's table; Lightning's repeats its keys
     if (args and args[0] in _EVALUATE and _option(args, "--ckpt_path") is None
@@ -182,12 +198,26 @@ class GraphMaticCLI(LightningCLI):
         parser.link_arguments("data.feedback", "model.feedback", apply_on="parse")
         parser.add_argument("--test_after_fit", type=bool, default=False,
                             help="After fit, test the best checkpoint on data.test_split.")
+        parser.add_argument("--distilled", type=str | None, default=None,
+                            help="validate, test, predict: a distilled.json (written by distill); its expressions "
+                                 "replace the model's phi_e and phi_v, the run is named <run>-distilled.")
 
     def before_instantiate_classes(self) -> None:
         config = self.config[self.subcommand]
+        if config.get("distilled") and self.subcommand not in _EVALUATE:
+            raise UserInputError(f"--distilled: {self.subcommand} trains the MLPs; a distilled layer is for "
+                                 "validate, test and predict")
         init_args = _logger_init_args(config)
         if init_args is not None:
-            init_args["name"] = run_name(config)
+            name = run_name(config)
+            init_args["name"] = f"{name}-distilled" if config.get("distilled") and name else name
+
+    def _use_distilled(self) -> None:
+        path = self.config[self.subcommand].get("distilled")
+        if path:
+            from graphmatic_pl.symbolic.distill import load_distilled, symbolic_conv
+
+            self.model.use_symbolic(symbolic_conv(load_distilled(path)[0]))
 
     def _run_folders(self, config) -> tuple[Path, list[Path]]:
         """The folder of this config's runs and the fits' folders in it."""
@@ -315,12 +345,15 @@ class GraphMaticCLI(LightningCLI):
 
     def before_validate(self) -> None:
         self._keep_out_of_fit_folders()
+        self._use_distilled()
 
     def before_test(self) -> None:
         self._keep_out_of_fit_folders()
+        self._use_distilled()
 
     def before_predict(self) -> None:
         self._keep_out_of_fit_folders()
+        self._use_distilled()
 
 
 def cli_main(args: ArgsType = None) -> GraphMaticCLI:

@@ -170,6 +170,10 @@ class GraphMaticDataModule(L.LightningDataModule):
         keys = ("theta", "pose", "config_id", *(("theta_ref",) if self.hparams.mode == "rg" else ()))
         return {k: store[k][index] for k in keys}
 
+    def split_indices(self, split: str) -> torch.Tensor:
+        """The indices of a split's samples in :meth:`graphs` (after :meth:`setup`)."""
+        return self._indices[split]
+
     def graphs(self, split: str) -> ManipulatorGraphs:
         """The stored graphs a split is drawn from (``early_stop`` draws from ``train``)."""
         return self._graphs[split]

@@ -120,6 +120,9 @@ class GraphMaticConv(MessagePassing):
         self.gemm = "aten"
         #: rows per block of the fast path's MLPs in float32 (``None``: whole tensors); see forward_uniform.
         self.chunk_rows: int | None = None
+        #: keep the mean absolute message of the last forward in :attr:`message_norm` (an L1 penalty on messages)
+        self.keep_message_norm = False
+        self.message_norm: Tensor | None = None
         self.phi_e = _mlp(2 * node_channels + edge_channels, message_channels, hidden_layers, hidden_units)
         self.phi_v = _mlp(node_channels + message_channels, out_channels, hidden_layers, hidden_units)
 
@@ -137,7 +140,10 @@ class GraphMaticConv(MessagePassing):
 
     def message(self, x_i: Tensor, x_j: Tensor, edge_attr: Tensor) -> Tensor:
         # x_j: sender (paper's v_i), x_i: receiver (paper's v_j) for flow="source_to_target".
-        return self.phi_e(torch.cat([x_j, x_i, edge_attr], dim=-1))
+        messages = self.phi_e(torch.cat([x_j, x_i, edge_attr], dim=-1))
+        if self.keep_message_norm:
+            self.message_norm = messages.abs().mean()
+        return messages
 
     def update(self, aggr_out: Tensor, x: Tensor) -> Tensor:
         return self.phi_v(torch.cat([x, aggr_out], dim=-1))
@@ -177,6 +183,8 @@ class GraphMaticConv(MessagePassing):
         with torch.autocast(x.device.type, dtype=self.message_dtype or torch.float32,
                             enabled=self.message_dtype is not None):
             messages = self._messages_uniform(nodes, edges, sender, receiver, linear).to(nodes.dtype)
+        if self.keep_message_norm:
+            self.message_norm = messages.abs().mean()
         aggregated = messages.new_zeros(nodes.shape[0], nodes.shape[1], self.message_channels)
         aggregated = aggregated.index_add_(0, receiver, messages)
         v = self.phi_v.lins[0]

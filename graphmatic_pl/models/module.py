@@ -190,6 +190,9 @@ class GraphMaticModule(L.LightningModule):
             per round (default: ``True``).
         state_channels: size of the node state passed between message rounds (default: 8).
         angle_loss: weight of the MSE of the target (the paper's loss, see ``target``) (default: 1.0).
+        message_l1: weight of an L1 penalty on the messages (ours, for symbolic distillation, after Cranmer et
+            al. 2020, who use 1e-2): the mean absolute value of phi_e's outputs over every edge and component of the
+            batch, so that few message components carry the information (default: 0.0, off).
         pose_loss: weight of the forward-kinematics loss (ours): per graph the squared position error (m²) of
             FK(theta_pred) on the graph's own D-H chain plus half the squared Frobenius distance of its rotation to
             the target's (rad², the squared geodesic angle for small errors; smooth where the angle is not), so
@@ -223,6 +226,7 @@ class GraphMaticModule(L.LightningModule):
         state_channels: int = 8,
         angle_loss: float = 1.0,
         pose_loss: float = 0.0,
+        message_l1: float = 0.0,
     ) -> None:
         super().__init__()
         if message_precision not in MESSAGE_PRECISIONS:
@@ -245,6 +249,8 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.message_rounds {message_rounds}: expected >= 1")
         if state_channels < 1:
             raise UserInputError(f"model.state_channels {state_channels}: expected >= 1")
+        if message_l1 < 0:
+            raise UserInputError(f"model.message_l1 {message_l1}: expected a weight >= 0")
         if angle_loss < 0 or pose_loss < 0 or angle_loss + pose_loss == 0:
             raise UserInputError(f"model.angle_loss {angle_loss}, model.pose_loss {pose_loss}: expected weights >= 0, "
                                  "not both 0")
@@ -271,9 +277,21 @@ class GraphMaticModule(L.LightningModule):
         for conv in self.layers():
             conv.gemm = gemm
             conv.chunk_rows = chunk_rows
+            conv.keep_message_norm = message_l1 > 0
         # ModuleDict keys may not shadow Module attributes such as `train`, hence the suffix.
         self.r2 = torch.nn.ModuleDict({f"{stage}_r2": R2Score() for stage in ("train", "early_stop", "test")})
         self._uniform: dict[int, Any] = {}
+        #: a distilled layer evaluated in place of ``conv`` (:meth:`use_symbolic`); ``None``: the MLPs
+        self.symbolic: torch.nn.Module | None = None
+
+    def use_symbolic(self, conv: torch.nn.Module | None) -> None:
+        """Evaluate ``conv`` (a :class:`graphmatic_pl.symbolic.conv.SymbolicConv`, which has no parameters, so the
+        state dict and checkpoints are unchanged) in place of the MLP layer in every feedback round; ``None``
+        restores the MLPs."""
+        if conv is not None and self.hparams.message_rounds != 1:
+            raise UserInputError(f"model.message_rounds {self.hparams.message_rounds}: a distilled layer replaces "
+                                 "the single layer of one message round")
+        self.symbolic = conv
 
     def layers(self) -> list[GraphMaticConv]:
         """The layer of each message round, in order (``conv`` every round when they share weights)."""
@@ -355,13 +373,14 @@ class GraphMaticModule(L.LightningModule):
     def _layer(self, conv: GraphMaticConv, x: Tensor, batch: Batch) -> Tensor:
         """One message round's layer on node features ``x`` (total nodes, F) of ``batch``'s graphs."""
         template = getattr(batch, "edge_template", None)
+        conv = self.symbolic if self.symbolic is not None else conv
         if template is None:
             return conv(x, batch.edge_index, batch.edge_attr)
         if id(conv) not in self._uniform:
             # Static shapes: one graph per batch size (full, last and evaluation batches, a handful); inductor
             # fails on the oneDNN products with symbolic sizes (torch 2.13).
-            self._uniform[id(conv)] = (torch.compile(conv.forward_uniform, dynamic=False) if self.hparams.compile
-                                       else conv.forward_uniform)
+            self._uniform[id(conv)] = (torch.compile(conv.forward_uniform, dynamic=False)
+                                       if self.hparams.compile and conv is not self.symbolic else conv.forward_uniform)
         size = batch.num_graphs
         x = x.reshape(size, -1, x.shape[-1])
         edge_attr = batch.edge_attr.reshape(size, template.shape[1], -1)
@@ -369,12 +388,17 @@ class GraphMaticModule(L.LightningModule):
 
     def loss(self, output: Tensor, pred: Tensor, batch: Batch, last: Batch) -> tuple[Tensor, dict[str, Tensor]]:
         """The training objective of a step and its parts: ``angle_loss`` times the MSE of the output against the
-        encoded angles plus ``pose_loss`` times the forward-kinematics loss of the predicted angles."""
+        encoded angles plus ``pose_loss`` times the forward-kinematics loss of the predicted angles plus
+        ``message_l1`` times the mean absolute message."""
         parts = {}
         if self.hparams.angle_loss:
             parts["angle_loss"] = F.mse_loss(output, self.encode(batch.y, last))
         if self.hparams.pose_loss:
             parts["pose_loss"] = fk_loss(pred, batch)
+        if self.hparams.message_l1 and self.symbolic is None:
+            # the last layer call's messages: the last message round of the last feedback round, the one with
+            # gradients
+            parts["message_l1"] = self.layers()[-1].message_norm
         total = sum(getattr(self.hparams, name) * value for name, value in parts.items())
         return total, parts
 

@@ -134,3 +134,25 @@ def test_a_node_hears_of_joints_as_far_as_its_rounds_reach(family_datasets):
             changes[rounds] = (module(batch) - module(moved)).reshape(8, 6)[:, 0].abs().max().item()
     # no path: bit for bit the same; a path: the state's signal, small at initialisation but far above rounding
     assert changes[1] == 0 and changes[2] == 0 and changes[3] > 1e-12
+
+
+def test_the_message_l1_penalty_is_the_mean_absolute_message_on_both_paths():
+    fam, _, theta, pose, dh = dof3_targets(32)
+    batch = graph_batch(dh, pose, torch.full_like(theta, 0.1), length=fam, mode="rg", theta=theta, **SETTINGS)
+    torch.manual_seed(0)
+    module = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=16, message_precision="32",
+                              message_l1=0.5)
+    with torch.no_grad():
+        by_hand = module.conv.edge_messages(batch.x, batch.edge_index, batch.edge_attr).abs().mean()
+        mse = torch.nn.functional.mse_loss(module.output(batch), batch.y[:, None])
+    for graphs in (batch, batch.clone()):  # the fast path (edge_template), then PyG's propagate
+        if graphs is not batch:
+            del graphs.edge_template
+        output, last = module.rounds_output(graphs)
+        total, parts = module.loss(output, module.decode(output, last), graphs, last)
+        torch.testing.assert_close(parts["message_l1"], by_hand, rtol=1e-5, atol=1e-7)
+        torch.testing.assert_close(total, mse + 0.5 * by_hand, rtol=1e-5, atol=1e-7)
+    total.backward()
+    assert module.conv.phi_e.lins[0].weight.grad.abs().sum() > 0
+    with pytest.raises(UserInputError, match="model.message_l1 -1"):
+        GraphMaticModule(message_l1=-1)

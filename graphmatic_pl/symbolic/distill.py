@@ -1,0 +1,296 @@
+"""Distil a trained GraphMatic layer into expressions: record phi_e and phi_v, fit them per edge and node type,
+keep one formula each, and write ``distilled.json`` and ``distilled.md`` into the run folder.
+
+Following Cranmer et al. 2020 ("Discovering Symbolic Models from Deep Learning with Inductive Biases"): the
+message components of largest variance are fitted (the others are held at their mean), phi_v is fitted on the
+MLP's own aggregated messages, and each formula is picked from its Pareto front by the largest drop of log error
+per unit of complexity, here among the formulas whose R² against the MLP reaches a floor
+(:func:`graphmatic_pl.symbolic.regress.select`).
+
+The formulas are fitted on the early-stop split (held-out samples of the training configurations) and scored on
+the validation split (other configurations within the family's ranges) and the extrapolation configuration.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.symbolic import expressions
+from graphmatic_pl.symbolic.conv import SymbolicConv
+from graphmatic_pl.symbolic.record import Records, record, varying_columns
+from graphmatic_pl.symbolic.regress import evaluate, pareto_front, r2_score, require, select
+
+__all__ = ["distill", "load_run", "load_distilled", "symbolic_conv", "write", "DISTILLED", "FORMAT"]
+
+#: File names written into the run folder.
+DISTILLED = "distilled.json"
+REPORT = "distilled.md"
+FORMAT = 1
+#: Splits the formulas are scored on, beside the one they are fitted on.
+HELD_OUT = ("validation", "extrapolation")
+
+
+def load_run(folder: str | os.PathLike):
+    """The trained model, its data module (any split) and its checkpoint, from a fit's folder.
+
+    Raises:
+        UserInputError: the folder does not exist or holds no checkpoint.
+    """
+    from graphmatic_pl.ik.solver import LearnedIK
+    from graphmatic_pl.run_folder import best_checkpoint
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserInputError(f"run folder '{folder}' does not exist")
+    if not any((folder / "checkpoints").glob("*.ckpt")):
+        raise UserInputError(f"run folder '{folder}' holds no checkpoint (expected {folder}/checkpoints/*.ckpt, "
+                             "written by fit)")
+    ckpt = best_checkpoint(folder)
+    model = LearnedIK.from_checkpoint(ckpt)
+    data = torch.load(ckpt, map_location="cpu", weights_only=True)["datamodule_hyper_parameters"]
+    return model, dict(data), ckpt
+
+
+def _batch(data: dict, split: str, samples: int, seed: int):
+    """A batch of at most ``samples`` graphs drawn at random from ``split`` (the data generated if missing)."""
+    from graphmatic_pl.data.datamodule import GraphMaticDataModule
+
+    known = inspect.signature(GraphMaticDataModule).parameters  # a checkpoint also records LightningCLI's keys
+    args = {k: v for k, v in data.items() if k in known}
+    module = GraphMaticDataModule(**{**args, "test_split": split if split != "early_stop" else "extrapolation"})
+    module.prepare_data()
+    module.setup("test")
+    indices = module.split_indices(split)
+    generator = torch.Generator().manual_seed(seed)
+    pick = indices[torch.randperm(len(indices), generator=generator)[:samples]].sort().values
+    return module.graphs(split).batch(pick)
+
+
+def _rows(values: torch.Tensor, limit: int, seed: int) -> np.ndarray:
+    """At most ``limit`` rows of ``values`` (rows, ...), drawn at random, as float64 numpy."""
+    if values.shape[0] > limit:
+        generator = torch.Generator().manual_seed(seed)
+        values = values[torch.randperm(values.shape[0], generator=generator)[:limit]]
+    return values.numpy()
+
+
+def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], held: dict[str, tuple], *,
+         library: str, time_limit: float, seed: int, rows: int, rule: str, r2_floor: float,
+         offset: int | None = None) -> dict[str, Any]:
+    """One formula for ``y ~ f(X[:, keep])``, with its front and its R² on the held-out splits.
+
+    With ``offset`` (a column of ``X``), the formula fitted and scored is the correction ``y - X[:, offset]``, and
+    the expression kept is that column's name plus it: RG's phi_v outputs theta_ref plus a small correction, and
+    theta_ref alone already has R² 0.997 against it, so only the correction's R² says what was distilled.
+    """
+    shift = X[:, offset] if offset is not None else torch.zeros_like(y)
+    table = _rows(torch.cat([X[:, keep], (y - shift)[:, None]], dim=1), rows, seed)
+    used = [names[k] for k in keep]
+    front = pareto_front(table[:, :-1], table[:, -1], used, library=library, time_limit=time_limit, seed=seed)
+    chosen = select(front, rule=rule, r2_floor=r2_floor)
+    text = chosen.text if offset is None else f"{names[offset]} + ({chosen.text})"
+    expr = expressions.parse(text, names)
+    entry = {"expression": text, "latex": expressions.latex(expr), "complexity": chosen.complexity,
+             "inputs": used, "r2_fit": chosen.r2,
+             "front": [{"expression": c.text, "complexity": c.complexity, "r2_fit": c.r2} for c in front]}
+    if offset is not None:
+        entry["fitted"] = f"{text} - {names[offset]}: the correction"
+    for split, (hx, hy) in held.items():
+        hshift = hx[:, offset] if offset is not None else torch.zeros_like(hy)
+        entry[f"r2_{split}"] = r2_score((hy - hshift).numpy(), evaluate(chosen.text, used, hx[:, keep].numpy()))
+    return entry
+
+
+def distill(folder: str | os.PathLike, *, library: str = "operon", components: int | None = None,
+            time_limit: float = 10.0, samples: int = 2000, rows: int = 4000, seed: int = 0, rule: str = "knee",
+            r2_floor: float = 0.99, progress: bool = True) -> dict[str, Any]:
+    """Distil the layer of the fit in ``folder``; returns what :func:`write` writes.
+
+    Args:
+        folder: a fit's run folder (``checkpoints/`` and ``config.yaml``).
+        library: ``operon`` or ``gplearn`` (:data:`graphmatic_pl.symbolic.regress.LIBRARIES`).
+        components: how many message components to fit, those of largest variance (default: all).
+        time_limit: seconds of search per formula.
+        samples: graphs recorded per split.
+        rows: rows a search fits on (drawn from the recorded ones).
+        seed: seed of the draws and the searches.
+        rule, r2_floor: how a formula is picked from its front (:func:`graphmatic_pl.symbolic.regress.select`).
+        progress: show a progress bar.
+    """
+    require(library)
+    model, data, ckpt = load_run(folder)
+    module, settings = model.module, model.settings
+    start = time.monotonic()
+    fit = record(module, _batch(data, "early_stop", samples, seed), settings)
+    held = {split: record(module, _batch(data, split, samples, seed), settings) for split in HELD_OUT
+            if split != "validation" or data.get("validation_samples", 1)}
+    size = fit.messages.shape[-1]
+    variance = fit.messages.reshape(-1, size).var(0)
+    order = torch.argsort(variance, descending=True).tolist()
+    count = size if components is None else components
+    if not 1 <= count <= size:
+        raise UserInputError(f"--components {components}: expected 1 to {size} (the message size)")
+    chosen = sorted(order[:count])
+    share = (variance / variance.sum().clamp_min(1e-300)).tolist()
+    options = {"library": library, "time_limit": time_limit, "seed": seed, "rows": rows, "rule": rule,
+               "r2_floor": r2_floor}
+    edges_n, nodes_n = fit.template.shape[1], fit.node_inputs.shape[1]
+    jobs = edges_n * count + nodes_n * fit.outputs.shape[-1]
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=jobs, desc="distill", unit="formula", disable=not progress)
+    edges = []
+    for k, (s, r) in enumerate(fit.template.t().tolist()):
+        names = fit.edge_names[k]
+        keep = varying_columns(fit.edge_inputs[:, k], names)
+        entry = {"sender": s + 1, "receiver": r + 1, "components": []}
+        for c in range(size):
+            if c in chosen:
+                held_k = {split: (h.edge_inputs[:, k], h.messages[:, k, c]) for split, h in held.items()}
+                formula = _fit(fit.edge_inputs[:, k], fit.messages[:, k, c], names, keep, held_k, **options)
+                bar.update()
+            else:
+                formula = {"expression": repr(float(fit.messages[:, k, c].mean())), "held_constant": True}
+            entry["components"].append({"component": c + 1, **formula})
+        edges.append(entry)
+    reference = settings["mode"] == "rg" and module.hparams.target == "angle"
+
+    def offset(j: int) -> int | None:  # RG's angle: phi_v refines theta_ref, the last node feature
+        return fit.node_names[j].index(f"theta_ref{j + 1}") if reference else None
+
+    nodes = []
+    message_columns = {len(fit.node_names[0]) - size + c: c for c in range(size)}
+    for j in range(nodes_n):
+        names = fit.node_names[j]
+        keep = [i for i in varying_columns(fit.node_inputs[:, j], names)
+                if i not in message_columns or message_columns[i] in chosen]
+        entry = {"joint": j + 1, "outputs": []}
+        for o in range(fit.outputs.shape[-1]):
+            held_j = {split: (h.node_inputs[:, j], h.outputs[:, j, o]) for split, h in held.items()}
+            entry["outputs"].append({"channel": o + 1, **_fit(fit.node_inputs[:, j], fit.outputs[:, j, o], names,
+                                                               keep, held_j, offset=offset(j), **options)})
+            bar.update()
+        nodes.append(entry)
+    bar.close()
+    result = {
+        "format": FORMAT,
+        "checkpoint": os.path.relpath(ckpt, folder),
+        "settings": settings,
+        "target": module.hparams.target,
+        "options": {**options, "components": count, "samples": samples},
+        "seconds": time.monotonic() - start,
+        "message_variance_share": share,
+        "fitted_components": [c + 1 for c in chosen],
+        "template": fit.template.tolist(),
+        "edge_names": fit.edge_names,
+        "node_names": fit.node_names,
+        "edges": edges,
+        "nodes": nodes,
+    }
+    conv = symbolic_conv(result)
+    result["layer_r2"] = {split: _layer_r2(conv, h, reference) for split, h in held.items()}
+    return result
+
+
+def _layer_r2(conv: SymbolicConv, records: Records, reference: bool) -> float:
+    """R² of the distilled layer's output against the MLP layer's on recorded graphs (every channel pooled; of the
+    correction to theta_ref where phi_v refines it)."""
+    size = records.node_inputs.shape[-1] - records.messages.shape[-1]
+    x = records.node_inputs[..., :size]
+    edge_attr = records.edge_inputs[..., 2 * size:]
+    out = conv.forward_uniform(x, edge_attr, records.template)
+    target = records.outputs
+    if reference:
+        out, target = out - x[..., -1:], target - x[..., -1:]
+    return r2_score(target.reshape(-1).numpy(), out.reshape(-1).numpy())
+
+
+def symbolic_conv(distilled: dict[str, Any]) -> SymbolicConv:
+    """The :class:`SymbolicConv` of a distillation (what :func:`distill` returns, or :func:`load_distilled` reads)."""
+    messages = [[c["expression"] for c in edge["components"]] for edge in distilled["edges"]]
+    outputs = [[o["expression"] for o in node["outputs"]] for node in distilled["nodes"]]
+    return SymbolicConv(torch.tensor(distilled["template"]), distilled["edge_names"], distilled["node_names"],
+                        messages, outputs)
+
+
+def load_distilled(path: str | os.PathLike) -> tuple[dict[str, Any], Path]:
+    """A ``distilled.json`` and the checkpoint it was distilled from.
+
+    Raises:
+        UserInputError: the file is missing, not JSON, not a distillation, or its checkpoint is gone.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise UserInputError(f"--distilled '{path}' does not exist")
+    try:
+        distilled = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise UserInputError(f"--distilled '{path}' is not JSON") from None
+    keys = {"format", "checkpoint", "template", "edges", "nodes", "edge_names", "node_names"}
+    if not isinstance(distilled, dict) or not keys <= set(distilled) or distilled["format"] != FORMAT:
+        raise UserInputError(f"--distilled '{path}' is not a distillation written by distill (format {FORMAT})")
+    ckpt = path.parent / distilled["checkpoint"]
+    if not ckpt.is_file():
+        raise UserInputError(f"--distilled '{path}': its checkpoint {ckpt} does not exist")
+    try:
+        symbolic_conv(distilled)
+    except ValueError as err:
+        raise UserInputError(f"--distilled '{path}': {err}") from None
+    return distilled, ckpt
+
+
+def _fmt(value: float | None) -> str:
+    return "–" if value is None or not math.isfinite(value) else f"{value:.4f}"
+
+
+def report(distilled: dict[str, Any]) -> str:
+    """``distilled.md``: every formula with its complexity and R² against the MLP."""
+    options = distilled["options"]
+    held = [s for s in HELD_OUT if f"r2_{s}" in next(iter(distilled["nodes"]))["outputs"][0]]
+    lines = [
+        "# Distilled GraphMatic layer",
+        "",
+        f"Library {options['library']}, {options['time_limit']} s per formula, {options['rows']} rows, "
+        f"seed {options['seed']}, selection {options['rule']} (R² floor {options['r2_floor']}); message components "
+        f"fitted: {', '.join(map(str, distilled['fitted_components']))} (variance shares "
+        + ", ".join(f"{s:.3f}" for s in distilled["message_variance_share"]) + "); the others held at their mean.",
+        "",
+        "R² of each formula against the MLP it replaces, on the split it was fitted on (early stop) and on "
+        + ", ".join(held) + "; the whole distilled layer against the MLP layer: "
+        + ", ".join(f"{s} {_fmt(v)}" for s, v in distilled["layer_r2"].items()) + ".",
+        "",
+        "| function | output | formula | complexity | R² fit | " + " | ".join(f"R² {s}" for s in held) + " |",
+        "|---|---|---|---|---|" + "---|" * len(held),
+    ]
+    for edge in distilled["edges"]:
+        for c in edge["components"]:
+            if c.get("held_constant"):
+                continue
+            lines.append(f"| phi_e {edge['sender']}->{edge['receiver']} | m{c['component']} | `{c['expression']}` | "
+                         f"{c['complexity']} | {_fmt(c['r2_fit'])} | "
+                         + " | ".join(_fmt(c.get(f"r2_{s}")) for s in held) + " |")
+    for node in distilled["nodes"]:
+        for o in node["outputs"]:
+            lines.append(f"| phi_v {node['joint']} | out{o['channel']} | `{o['expression']}` | {o['complexity']} | "
+                         f"{_fmt(o['r2_fit'])} | " + " | ".join(_fmt(o.get(f"r2_{s}")) for s in held) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write(distilled: dict[str, Any], folder: str | os.PathLike) -> Path:
+    """Write ``distilled.json`` and ``distilled.md`` into ``folder``, each whole or not at all."""
+    folder = Path(folder)
+    for name, text in ((DISTILLED, json.dumps(distilled, indent=1)), (REPORT, report(distilled))):
+        tmp = folder / f".{name}.tmp"
+        tmp.write_text(text)
+        tmp.replace(folder / name)
+    return folder / DISTILLED

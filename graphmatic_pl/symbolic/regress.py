@@ -1,0 +1,199 @@
+"""Symbolic regression backends behind one call: a Pareto front of formulas for ``y ~ f(X)``.
+
+* ``operon`` (:mod:`pyoperon`, Operon's C++ genetic programming with nonlinear least squares on the constants,
+  NSGA-II on accuracy and length: its front is the library's own);
+* ``gplearn`` (:mod:`gplearn`, pure Python; with a protected ``atan2`` primitive, which Operon lacks; its front
+  is the best program of each length in the last generation).
+
+Both are the optional extra ``symbolic`` (``pip install -e ".[symbolic]"``); :func:`require` says so in one
+line when one is missing. Every formula comes back as text in the variables' names, parsed and scored by the
+same evaluation (:func:`graphmatic_pl.symbolic.expressions.to_torch`) whatever the library, so the figures of
+two libraries compare.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.symbolic import expressions
+
+__all__ = ["LIBRARIES", "Candidate", "require", "pareto_front", "select", "r2_score"]
+
+#: library name -> the module it needs
+LIBRARIES = {"operon": "pyoperon", "gplearn": "gplearn"}
+#: Operon's primitives: no log, sqrt or exp, whose domains break an expression outside its fit range
+OPERON_SYMBOLS = "add,sub,mul,div,square,sin,cos,atan,constant,variable"
+
+
+@dataclass
+class Candidate:
+    """One formula of a front: its text (variables by name), its tree's node count and its R² on the fit data."""
+
+    text: str
+    complexity: int
+    r2: float
+    mse: float
+
+
+def require(library: str) -> None:
+    """Refuse an unknown or missing library in one line (naming the extra that installs it)."""
+    if library not in LIBRARIES:
+        raise UserInputError(f"--library '{library}': expected one of {', '.join(LIBRARIES)}")
+    if importlib.util.find_spec(LIBRARIES[library]) is None or importlib.util.find_spec("sympy") is None:
+        raise UserInputError(f"--library {library}: {LIBRARIES[library]} (or sympy) is not installed; install the "
+                             "extra: pip install -e \".[symbolic]\"")
+
+
+def r2_score(y: np.ndarray, pred: np.ndarray) -> float:
+    """R² of ``pred`` against ``y`` (1 - SSE / SST; ``-inf`` for a non-finite prediction; 1 or 0 for a constant
+    ``y``, matched or not)."""
+    if not np.all(np.isfinite(pred)):
+        return -math.inf
+    sse = float(np.sum((y - pred) ** 2))
+    sst = float(np.sum((y - y.mean()) ** 2))
+    if sst == 0.0:
+        return 1.0 if sse <= 1e-24 * max(1, len(y)) else 0.0
+    return 1.0 - sse / sst
+
+
+def evaluate(text: str, names: list[str], X: np.ndarray) -> np.ndarray:
+    """The formula ``text`` on the rows of ``X`` (columns ``names``), float64."""
+    expr = expressions.parse(text, names)
+    return expressions.to_torch(expr, names)(torch.as_tensor(X, dtype=torch.float64)).numpy()
+
+
+def _score(text: str, names: list[str], X: np.ndarray, y: np.ndarray) -> Candidate | None:
+    try:
+        expr = expressions.parse(text, names)
+        pred = expressions.to_torch(expr, names)(torch.as_tensor(X, dtype=torch.float64)).numpy()
+    except (ValueError, TypeError, RuntimeError):
+        return None
+    r2 = r2_score(y, pred)
+    mse = float(np.mean((y - pred) ** 2)) if math.isfinite(r2) else math.inf
+    return Candidate(str(expr), expressions.complexity(expr), r2, mse)
+
+
+def _operon(X, y, names, time_limit, seed, max_length):
+    from pyoperon.sklearn import SymbolicRegressor
+
+    regressor = SymbolicRegressor(allowed_symbols=OPERON_SYMBOLS, objectives=["r2", "length"], max_length=max_length,
+                                  population_size=500, generations=1_000_000, max_evaluations=10 ** 9,
+                                  max_time=max(1, int(time_limit)), n_threads=1, random_state=seed)
+    regressor.fit(X, y)
+    return [regressor.get_model_string(p["tree"], 8, names=names) for p in regressor.pareto_front_]
+
+
+def _gplearn_atan2():
+    from gplearn.functions import make_function
+
+    return make_function(function=lambda a, b: np.arctan2(a, b), name="atan2", arity=2)
+
+
+#: gplearn's program text -> sympy: its protected operations read as the plain ones (the score is recomputed on
+#: the plain ones, so where protection mattered it shows).
+_GPLEARN_TEXT = {"add": "({} + {})", "sub": "({} - {})", "mul": "({} * {})", "div": "({} / {})", "sin": "sin({})",
+                 "cos": "cos({})", "atan2": "atan2({}, {})", "neg": "(-{})", "sqrt": "sqrt(Abs({}))"}
+
+
+def _gplearn_text(program, names) -> str:
+    """Infix text of a gplearn program (its prefix list of functions, variable indices and constants)."""
+    stack = []
+    for node in reversed(program.program):
+        if isinstance(node, (int, np.integer)):
+            stack.append(names[int(node)])
+        elif isinstance(node, (float, np.floating)):
+            stack.append(repr(float(node)))
+        else:
+            args = [stack.pop() for _ in range(node.arity)]
+            stack.append(_GPLEARN_TEXT[node.name].format(*args))
+    return stack[0]
+
+
+def _gplearn(X, y, names, time_limit, seed, max_length):
+    from gplearn.genetic import SymbolicRegressor
+
+    regressor = SymbolicRegressor(population_size=1000, generations=1, function_set=("add", "sub", "mul", "div",
+                                  "sin", "cos", "neg", _gplearn_atan2()), parsimony_coefficient=0.001,
+                                  const_range=(-2.0, 2.0), init_depth=(2, 5), random_state=seed, warm_start=True,
+                                  n_jobs=1)
+    start = time.monotonic()
+    generations = 0
+    while time.monotonic() - start < time_limit or generations == 0:
+        generations += 1
+        regressor.set_params(generations=generations)
+        regressor.fit(X, y)
+    best: dict[int, object] = {}
+    for program in regressor._programs[-1]:
+        if program is None or program.length_ > max_length:
+            continue
+        held = best.get(program.length_)
+        if held is None or program.raw_fitness_ < held.raw_fitness_:
+            best[program.length_] = program
+    best.setdefault(regressor._program.length_, regressor._program)
+    return [_gplearn_text(program, names) for program in best.values()]
+
+
+def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str = "operon",
+                 time_limit: float = 10.0, seed: int = 0, max_length: int = 40) -> list[Candidate]:
+    """The non-dominated formulas (complexity against error on ``X, y``) one search finds, simplest first.
+
+    Args:
+        X: (rows, k) inputs, columns ``names`` (names a sympy symbol can carry).
+        y: (rows,) the values to fit.
+        library: a key of :data:`LIBRARIES`.
+        time_limit: seconds of search.
+        seed: the search's seed.
+        max_length: the largest tree the search may build.
+    """
+    require(library)
+    X, y = np.ascontiguousarray(X, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64)
+    if X.shape[1] == 0 or np.ptp(y) == 0.0:
+        texts = [repr(float(y.mean()))]
+    else:
+        search = _operon if library == "operon" else _gplearn
+        texts = search(X, y, list(names), time_limit, seed, max_length) + [repr(float(y.mean()))]
+    scored = [c for c in (_score(t, list(names), X, y) for t in texts) if c is not None and math.isfinite(c.r2)]
+    scored.sort(key=lambda c: (c.complexity, c.mse))
+    front, best = [], math.inf
+    for candidate in scored:
+        if candidate.mse < best:
+            front.append(candidate)
+            best = candidate.mse
+    return front
+
+
+def select(front: list[Candidate], *, r2_floor: float = 0.99, rule: str = "knee") -> Candidate:
+    """The formula kept from a front (simplest first).
+
+    ``knee``: Cranmer et al.'s criterion, the largest drop of log error per unit of complexity from the previous
+    formula of the front, among the formulas whose fit R² reaches ``r2_floor`` (and the simplest of those if it is
+    the first); the most accurate formula when none reaches it. ``accurate``: the most accurate formula.
+    """
+    if not front:
+        raise ValueError("select: an empty front")
+    accurate = min(front, key=lambda c: c.mse)
+    if rule == "accurate":
+        return accurate
+    if rule != "knee":
+        raise UserInputError(f"selection rule '{rule}': expected knee or accurate")
+    eligible = [k for k, c in enumerate(front) if c.r2 >= r2_floor]
+    if not eligible:
+        return accurate
+    # The drop of each eligible formula is measured from the formula before it on the front, eligible or not.
+    return front[max(eligible, key=lambda k: (_drop(front, k), -k))]
+
+
+def _drop(front: list[Candidate], k: int) -> float:
+    """Cranmer et al.'s score of formula ``k`` of a front: -d log(MSE) / d complexity from formula ``k - 1``."""
+    if k == 0:
+        return math.inf
+    tiny = 1e-300
+    return -(math.log(front[k].mse + tiny) - math.log(front[k - 1].mse + tiny)) / max(
+        1, front[k].complexity - front[k - 1].complexity)

@@ -1,0 +1,195 @@
+"""Symbolic distillation of trained GraphMatic layers (issue 13): how faithful are the expressions, and does the
+distilled model still solve IK?
+
+For each row: fit it (``studies/_runs.py``, resumable) or take an existing run folder (``--run NAME=FOLDER``),
+``distill`` it (``python -m graphmatic_pl distill``, skipped when its ``distilled.json`` holds the same options),
+then ``test --distilled`` on the validation and extrapolation splits. Prints and writes (``--out``) the tables of
+``docs/symbolic.md``: per row the formulas' R² against their MLPs (how many reach 0.99, the lowest, the median
+complexity), the whole distilled layer's R², and the position and geodesic errors of the distilled model beside
+the MLP model and the baseline.
+
+The analytic control (``--control``): symbolic regression run directly on closed-form 3-DOF IK data (the first
+joint, theta_1 = atan2(y, x) on the arm's first branch, from the target position), with the same library and
+budget, so that a failure of the search and a failure of the GNN's representation can be told apart; whether the
+expression found is theta_1's (SRBench's test: constants rounded to 3 decimals, the difference a constant).
+
+    python studies/symbolic.py --samples 50000 --epochs 20 --rows rg-n-3 rg-n-3-l1 --time-limit 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+try:
+    from studies._runs import add_scale_arguments, fit_and_test, scale_overrides
+except ImportError:  # run as a script
+    from _runs import add_scale_arguments, fit_and_test, scale_overrides
+
+ROWS = {
+    "rg-n-3": "rg-n-3-2-32", "rg-f-3": "rg-f-3-2-32", "de-f-3": "de-f-3-2-32",
+    "rg-n-3-l1": "ours-rg-n-3-l1", "rg-f-3-l1": "ours-rg-f-3-l1", "de-f-3-l1": "ours-de-f-3-l1",
+    "rg-n-6": "rg-n-6-4-35", "rg-n-6-fb3": "ours-rg-n-6-fb3",
+}
+SPLITS = ("validation", "extrapolation")
+
+
+def _python() -> list[str]:
+    return [sys.executable, "-m", "graphmatic_pl"]
+
+
+def distilled(run: Path, options: dict) -> dict:
+    """The run's distillation with ``options``, made if missing or made with other options."""
+    path = run / "distilled.json"
+    if path.is_file():
+        held = json.loads(path.read_text())
+        if {k: held["options"].get(k) for k in ("library", "time_limit", "rows", "samples", "components")} == {
+                "library": options["library"], "time_limit": options["time_limit"], "rows": options["rows"],
+                "samples": options["samples"], "components": held["options"]["components"]
+                if options["components"] is None else options["components"]}:
+            return held
+    args = [*_python(), "distill", str(run), "--library", options["library"], "--time-limit",
+            str(options["time_limit"]), "--rows", str(options["rows"]), "--samples", str(options["samples"])]
+    if options["components"] is not None:
+        args += ["--components", str(options["components"])]
+    subprocess.run(args, check=True, stdout=subprocess.DEVNULL)
+    return json.loads(path.read_text())
+
+
+def distilled_test(run: Path, split: str, out: Path) -> dict:
+    """``test --distilled`` of the run on ``split``: its metrics (run only when missing)."""
+    base = out / run.parent.name
+    found = sorted(base.glob(f"*/distilled-{split}/metrics.json"))
+    if not found:
+        args = [*_python(), "test", "--distilled", str(run / "distilled.json"), "--split", split,
+                "--trainer.enable_progress_bar=false", f"--trainer.logger.init_args.save_dir={base}",
+                f"--trainer.logger.init_args.version=distilled-{split}"]
+        subprocess.run(args, check=True, stdout=subprocess.DEVNULL)
+        found = sorted(base.glob(f"*/distilled-{split}/metrics.json"))
+    return json.loads(found[-1].read_text())[split]
+
+
+def formula_summary(result: dict) -> dict:
+    """How the formulas of a distillation score against their MLPs."""
+    formulas = [c for e in result["edges"] for c in e["components"] if not c.get("held_constant")]
+    formulas += [o for n in result["nodes"] for o in n["outputs"]]
+    held = [f"r2_{s}" for s in SPLITS if f"r2_{s}" in formulas[0]]
+    scores = [min(f[k] for k in held) for f in formulas]
+    complexity = sorted(f["complexity"] for f in formulas)
+    phi_v = [min(o[k] for k in held) for n in result["nodes"] for o in n["outputs"]]
+    return {"formulas": len(formulas), "reach_0.99": sum(s >= 0.99 for s in scores), "lowest_r2": min(scores),
+            "phi_v_lowest_r2": min(phi_v), "median_complexity": complexity[len(complexity) // 2],
+            "layer_r2": result["layer_r2"], "fitted_components": result["fitted_components"],
+            "seconds": result["seconds"]}
+
+
+def control(time_limit: float, library: str, rows: int = 4000, seed: int = 0) -> dict:
+    """Symbolic regression of theta_1 from the target position on closed-form 3-DOF data (the first branch)."""
+    import numpy as np
+    import sympy as sp
+
+    from graphmatic_pl.symbolic import expressions
+    from graphmatic_pl.symbolic.regress import pareto_front, select
+
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(-math.pi, math.pi, size=(4 * rows, 3))
+    a2, a3, d1 = 0.45, 0.35, 0.5  # a dof3-like arm: theta_1 about z, two links in the vertical plane
+    reach = a2 * np.cos(theta[:, 1]) + a3 * np.cos(theta[:, 1] + theta[:, 2])
+    keep = reach > 0.05  # the first branch: the wrist in front of the base axis, so theta_1 = atan2(y, x)
+    theta, reach = theta[keep][:rows], reach[keep][:rows]
+    x, y = reach * np.cos(theta[:, 0]), reach * np.sin(theta[:, 0])
+    z = d1 + a2 * np.sin(theta[:, 1]) + a3 * np.sin(theta[:, 1] + theta[:, 2])
+    X = np.stack([x, y, z], axis=1)
+    front = pareto_front(X, theta[:, 0], ["x", "y", "z"], library=library, time_limit=time_limit, seed=seed)
+    chosen = select(front)
+    names = ["x", "y", "z"]
+    expr = expressions.round_constants(expressions.parse(chosen.text, names))
+    truth = sp.atan2(sp.Symbol("y", real=True), sp.Symbol("x", real=True))
+    difference = sp.simplify(expr - truth)
+    return {"library": library, "time_limit": time_limit, "expression": str(expr), "r2": chosen.r2,
+            "complexity": chosen.complexity, "recovered": bool(difference.is_number),
+            "difference": str(difference)}
+
+
+def table(results: list[dict]) -> str:
+    lines = ["| row | formulas | R² >= 0.99 | lowest R² | lowest phi_v R² | median complexity | layer R² (val., extr.) "
+             "| split | position cm: MLP / distilled / baseline | geodesic deg: MLP / distilled / baseline |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        s = r["formulas"]
+        for split in SPLITS:
+            mlp, sym = r["mlp"][split], r["distilled"][split]
+            lines.append(
+                f"| {r['name']} | {s['formulas']} | {s['reach_0.99']} | {s['lowest_r2']:.3f} | "
+                f"{s['phi_v_lowest_r2']:.3f} | {s['median_complexity']} | "
+                + ", ".join(f"{v:.4f}" for v in s["layer_r2"].values())
+                + f" | {split} | {mlp['pos_err_cm_mean']:.2f} / {sym['pos_err_cm_mean']:.2f} / "
+                f"{mlp['baseline_pos_err_cm_mean']:.2f} | {mlp['geo_err_deg_mean']:.2f} / "
+                f"{sym['geo_err_deg_mean']:.2f} / {mlp['baseline_geo_err_deg_mean']:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_scale_arguments(parser, samples=50_000, epochs=20)
+    parser.add_argument("--rows", nargs="*", default=["rg-n-3", "rg-f-3", "de-f-3"], choices=list(ROWS))
+    parser.add_argument("--run", nargs="*", default=[], metavar="NAME=FOLDER",
+                        help="existing fits to distil as well (a run folder with checkpoints/ and config.yaml)")
+    parser.add_argument("--library", default="operon")
+    parser.add_argument("--time-limit", type=float, default=10.0)
+    parser.add_argument("--components", type=int, default=None)
+    parser.add_argument("--distill-samples", type=int, default=2000)
+    parser.add_argument("--distill-rows", type=int, default=4000)
+    parser.add_argument("--control", action="store_true", help="run the analytic control too")
+    parser.add_argument("--runs", type=Path, default=Path("runs/studies"))
+    parser.add_argument("--out", type=Path, default=Path("docs/benchmarks/symbolic.json"))
+    args = parser.parse_args(argv)
+    options = {"library": args.library, "time_limit": args.time_limit, "rows": args.distill_rows,
+               "samples": args.distill_samples, "components": args.components}
+    results = json.loads(args.out.read_text()) if args.out.is_file() else {"rows": {}, "control": None}
+    runs = {}
+    for name in args.rows:
+        record = fit_and_test("symbolic", f"{name}-s{args.samples}-e{args.epochs}", ROWS[name],
+                              [*scale_overrides(args.samples, args.epochs), "--model.message_precision=32"],
+                              SPLITS, runs=args.runs)
+        runs[f"{name}-s{args.samples}-e{args.epochs}"] = (args.runs / "symbolic" / record["name"] / "version_0",
+                                                          {s: record[s] for s in SPLITS})
+    for spec in args.run:
+        name, _, folder = spec.partition("=")
+        folder = Path(folder)
+        mlp = {}
+        for split in SPLITS:  # the MLP's own figures: the tests beside the fit, as the runner lays them out
+            found = sorted(folder.parent.glob(f"test_{split}/**/metrics.json"))
+            if found:
+                mlp[split] = json.loads(found[-1].read_text())[split]
+        runs[name] = (folder, mlp)
+    for name, (folder, mlp) in runs.items():
+        result = distilled(folder, options)
+        out = args.runs / "symbolic-tests"
+        row = {"name": name, "run": str(folder), "options": result["options"], "formulas": formula_summary(result),
+               "mlp": mlp, "distilled": {split: distilled_test(folder, split, out) for split in SPLITS}}
+        results["rows"][name] = row
+        print(table([row]), file=sys.stderr, flush=True)
+    if args.control:
+        results["control"] = [control(args.time_limit, library) for library in ("operon", "gplearn")]
+    from graphmatic_pl.experiments.runner import environment
+
+    results["environment"] = environment()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1))
+    print(table([r for r in results["rows"].values() if all(s in r["mlp"] for s in SPLITS)]))
+    if results["control"]:
+        for c in results["control"]:
+            print(f"control ({c['library']}, {c['time_limit']} s): {c['expression']}  R² {c['r2']:.5f}  "
+                  f"recovered {c['recovered']}")
+    return results
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    main(sys.argv[1:])

@@ -1,0 +1,118 @@
+"""``distill`` and ``test --distilled`` from the command line: a small run distilled in seconds, the distilled model
+tested as any model, and the bad inputs as one line each."""
+
+import importlib.util
+import json
+import shutil
+import sys
+
+import pytest
+
+from graphmatic_pl.cli import main
+from graphmatic_pl.data.features import edge_template
+from graphmatic_pl.run_folder import best_checkpoint
+from graphmatic_pl.symbolic.record import edge_feature_names, node_feature_names
+
+pytest.importorskip("sympy")
+
+
+@pytest.fixture(autouse=True)
+def plain_argv(monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["graphmatic_pl"])
+
+
+def run_main(args, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(args)
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    return info.value.code, err[-1] if err else "", captured.out
+
+
+@pytest.fixture
+def run(rg_fit, tmp_path):
+    """A copy of the tiny RG fit, so that what a test writes into it stays its own."""
+    folder = tmp_path / "quickstart" / "version_0"
+    shutil.copytree(rg_fit, folder)
+    return folder
+
+
+def reference_only(run):
+    """A distillation by hand whose phi_v returns theta_ref and whose messages are 0: the baseline's model."""
+    template = edge_template(3, "neighbour")
+    names = {"mode": "rg", "orientation": "rpy", "feedback": False}
+    distilled = {
+        "format": 1, "checkpoint": str(best_checkpoint(run).relative_to(run)), "template": template.tolist(),
+        "edge_names": [node_feature_names(s, **names) + node_feature_names(r, **names)
+                       + edge_feature_names(s, r, "pair") for s, r in template.t().tolist()],
+        "node_names": [node_feature_names(j, **names) + [f"m{c + 1}" for c in range(6)] for j in range(3)],
+        "edges": [{"components": [{"expression": "0"} for _ in range(6)]} for _ in range(4)],
+        "nodes": [{"outputs": [{"expression": f"theta_ref{j + 1}"}]} for j in range(3)],
+    }
+    path = run / "distilled.json"
+    path.write_text(json.dumps(distilled))
+    return path
+
+
+def test_the_distilled_model_is_tested_as_any_model(run, tmp_path, capsys):
+    path = reference_only(run)
+    out = tmp_path / "tests"
+    code, line, printed = run_main(["test", "--distilled", str(path), "--split", "extrapolation",
+                                    f"--trainer.logger.init_args.save_dir={out}",
+                                    "--trainer.enable_progress_bar=false"], capsys)
+    assert code in (0, None), line
+    assert "the distilled layer of" in printed
+    folder = out / "quickstart-distilled" / "version_0"
+    metrics = json.loads((folder / "metrics.json").read_text())["extrapolation"]
+    assert (folder / "predictions.parquet").is_file()
+    # theta = theta_ref exactly: the baseline's figures, to the last digit
+    assert metrics["pos_err_cm_mean"] == pytest.approx(metrics["baseline_pos_err_cm_mean"], rel=1e-6)
+    assert metrics["loss"] == pytest.approx(metrics["baseline_loss"], rel=1e-6)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pyoperon") is None, reason="the symbolic extra is not installed")
+def test_distill_writes_its_formulas_and_they_replace_the_mlps(run, tmp_path, capsys):
+    args = ["distill", str(run), "--time-limit", "1", "--samples", "40", "--rows", "100", "--components", "1"]
+    code, line, printed = run_main(args, capsys)
+    assert code in (0, None), line
+    distilled = json.loads((run / "distilled.json").read_text())
+    assert (run / "distilled.md").is_file() and "| phi_v 3 | out1 |" in (run / "distilled.md").read_text()
+    assert len(distilled["fitted_components"]) == 1 and len(distilled["edges"]) == 4 and len(distilled["nodes"]) == 3
+    fitted = [c for e in distilled["edges"] for c in e["components"] if not c.get("held_constant")]
+    assert len(fitted) == 4 and all({"expression", "latex", "complexity", "r2_fit", "r2_validation",
+                                     "r2_extrapolation", "front"} <= set(c) for c in fitted)
+    # RG's phi_v: theta_ref plus a fitted correction
+    assert all(n["outputs"][0]["expression"].startswith(f"theta_ref{n['joint']} + (") for n in distilled["nodes"])
+    assert set(distilled["layer_r2"]) == {"validation", "extrapolation"}
+    code, line, _ = run_main(["test", "--distilled", str(run / "distilled.json"), "--split", "validation",
+                              f"--trainer.logger.init_args.save_dir={tmp_path / 'tests'}",
+                              "--trainer.enable_progress_bar=false"], capsys)
+    assert code in (0, None), line
+
+
+def test_bad_inputs(run, tmp_path, capsys, monkeypatch):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    not_json = tmp_path / "distilled.json"
+    not_json.write_text("{ no")
+    foreign = tmp_path / "other.json"
+    foreign.write_text(json.dumps({"format": 1}))
+    cases = [
+        (["distill", str(tmp_path / "missing")], "run folder"),
+        (["distill", str(empty)], "holds no checkpoint (expected"),
+        (["distill", str(run), "--library", "pysr"], "--library 'pysr': expected one of operon, gplearn"),
+        (["distill", str(run), "--time-limit", "0"], "--time-limit must be > 0"),
+        (["test", "--distilled", str(tmp_path / "none.json")], "does not exist"),
+        (["test", "--distilled", str(not_json)], "is not JSON"),
+        (["test", "--distilled", str(foreign)], "is not a distillation written by distill"),
+        (["fit", "--config", "quickstart", "--distilled", str(reference_only(run))], "--distilled: fit trains"),
+    ]
+    for args, fragment in cases:
+        code, line, _ = run_main(args, capsys)
+        assert code == 2, (args, line)
+        assert fragment in line, (fragment, line)
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None if name == "gplearn" else real(name))
+    code, line, _ = run_main(["distill", str(run), "--library", "gplearn"], capsys)
+    assert code == 2 and 'install the extra: pip install -e ".[symbolic]"' in line
+    assert not (run / "distilled.md").exists()  # nothing half-written
