@@ -13,7 +13,7 @@ joint, theta_1 = atan2(y, x) on the arm's first branch, from the target position
 budget, so that a failure of the search and a failure of the GNN's representation can be told apart; whether the
 expression found is theta_1's (SRBench's test: constants rounded to 3 decimals, the difference a constant).
 
-    python studies/symbolic.py --samples 50000 --epochs 20 --rows rg-n-3 rg-n-3-l1 --time-limit 10
+    python studies/symbolic.py --samples 20000 --epochs 60 --rows rg-n-3-l1 rg-f-3 de-f-3 --time-limit 10
 """
 
 from __future__ import annotations
@@ -136,7 +136,8 @@ def table(results: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_scale_arguments(parser, samples=50_000, epochs=20)
+    add_scale_arguments(parser, samples=20_000, epochs=60)
+    parser.add_argument("--batch-size", type=int, default=1000, help="graphs per training batch")
     parser.add_argument("--rows", nargs="*", default=["rg-n-3", "rg-f-3", "de-f-3"], choices=list(ROWS))
     parser.add_argument("--run", nargs="*", default=[], metavar="NAME=FOLDER",
                         help="existing fits to distil as well (a run folder with checkpoints/ and config.yaml)")
@@ -155,7 +156,8 @@ def main(argv: list[str] | None = None) -> dict:
     runs = {}
     for name in args.rows:
         record = fit_and_test("symbolic", f"{name}-s{args.samples}-e{args.epochs}", ROWS[name],
-                              [*scale_overrides(args.samples, args.epochs), "--model.message_precision=32"],
+                              [*scale_overrides(args.samples, args.epochs), f"--data.batch_size={args.batch_size}",
+                               "--model.message_precision=32"],
                               SPLITS, runs=args.runs)
         runs[f"{name}-s{args.samples}-e{args.epochs}"] = (args.runs / "symbolic" / record["name"] / "version_0",
                                                           {s: record[s] for s in SPLITS})

@@ -77,12 +77,15 @@ class LearnedIK:
         family: the manipulator family it was trained on: which D-H parameter is each joint's link length, and
             the joint limits.
         mode, connectivity, edge_features, orientation, feedback: the data settings it was trained with.
+        data: every data setting of its fit (the data module's hyperparameters, as a checkpoint records them), when
+            known (default: ``None``).
     """
 
     def __init__(self, module: GraphMaticModule, family: Family, *, mode: str, connectivity: str,
-                 edge_features: str, orientation: str, feedback: bool = False) -> None:
+                 edge_features: str, orientation: str, feedback: bool = False, data: dict | None = None) -> None:
         self.module = module
         self.family = family
+        self.data = data
         self.settings = {"mode": mode, "connectivity": connectivity, "edge_features": edge_features,
                          "orientation": orientation, "feedback": bool(feedback)}
 
@@ -118,7 +121,7 @@ class LearnedIK:
                                  f"({str(err).splitlines()[0]})") from None
         module.to(map_location).eval()
         family = load_family(data["family"])
-        return cls(module, family, **{k: data[k] for k in GRAPH_SETTINGS if k != "family"})
+        return cls(module, family, **{k: data[k] for k in GRAPH_SETTINGS if k != "family"}, data=data)
 
     @property
     def dof(self) -> int:

@@ -57,8 +57,7 @@ def load_run(folder: str | os.PathLike):
                              "written by fit)")
     ckpt = best_checkpoint(folder)
     model = LearnedIK.from_checkpoint(ckpt)
-    data = torch.load(ckpt, map_location="cpu", weights_only=True)["datamodule_hyper_parameters"]
-    return model, dict(data), ckpt
+    return model, dict(model.data), ckpt
 
 
 def _batch(data: dict, split: str, samples: int, seed: int):
