@@ -34,7 +34,7 @@ except ImportError:  # run as a script
 ROWS = {
     "rg-n-3": "rg-n-3-2-32", "rg-f-3": "rg-f-3-2-32", "de-f-3": "de-f-3-2-32",
     "rg-n-3-l1": "ours-rg-n-3-l1", "rg-f-3-l1": "ours-rg-f-3-l1", "de-f-3-l1": "ours-de-f-3-l1",
-    "rg-n-6": "rg-n-6-4-35", "rg-n-6-fb3": "ours-rg-n-6-fb3",
+    "rg-n-3-fb3": "ours-rg-n-3-fb3", "rg-n-6": "rg-n-6-4-35", "rg-n-6-fb3": "ours-rg-n-6-fb3",
 }
 SPLITS = ("validation", "extrapolation")
 
@@ -183,6 +183,10 @@ def main(argv: list[str] | None = None) -> dict:
 
     results["environment"] = environment()
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    if args.out.is_file():  # another invocation may have written rows meanwhile: keep them
+        held = json.loads(args.out.read_text())
+        results["rows"] = {**held["rows"], **results["rows"]}
+        results["control"] = results["control"] or held.get("control")
     args.out.write_text(json.dumps(results, indent=1))
     print(table([r for r in results["rows"].values() if all(s in r["mlp"] for s in SPLITS)]))
     if results["control"]:

@@ -30,3 +30,25 @@ def test_capacity_counts_the_parameters_of_both_mlps():
     for units, layers, node in ((35, 4, 8), (17, 2, 7), (70, 8, 8)):
         module = GraphMaticModule(node_channels=node, edge_channels=4, hidden_units=units, hidden_layers=layers)
         assert capacity.parameters(units, layers, node) == sum(p.numel() for p in module.conv.parameters())
+
+
+def test_the_symbolic_study_summarises_formulas_by_their_worst_held_out_r2():
+    from studies import symbolic
+
+    formula = {"complexity": 5, "r2_validation": 0.995, "r2_extrapolation": 0.97}
+    result = {"edges": [{"components": [formula, {"expression": "0.1", "held_constant": True},
+                                        {**formula, "complexity": 9, "r2_extrapolation": 0.999}]}],
+              "nodes": [{"outputs": [{**formula, "complexity": 3, "r2_validation": 0.5}]}],
+              "layer_r2": {"validation": 0.9, "extrapolation": 0.8}, "fitted_components": [1, 3], "seconds": 1.0}
+    summary = symbolic.formula_summary(result)
+    assert summary["formulas"] == 3 and summary["reach_0.99"] == 1  # the constant is not a formula
+    assert summary["lowest_r2"] == 0.5 and summary["phi_v_lowest_r2"] == 0.5
+    assert summary["median_complexity"] == 5
+
+
+def test_the_analytic_control_finds_theta_1_with_atan2():
+    pytest.importorskip("gplearn")
+    from studies import symbolic
+
+    found = symbolic.control(time_limit=3.0, library="gplearn", rows=500)
+    assert found["recovered"] and found["r2"] > 0.9999, found
