@@ -35,6 +35,8 @@ __all__ = ["distill", "load_run", "load_distilled", "symbolic_conv", "write", "D
 #: File names written into the run folder.
 DISTILLED = "distilled.json"
 REPORT = "distilled.md"
+#: The formulas found so far by an unfinished distillation (removed once distilled.json is written).
+PROGRESS = ".distill-progress.json"
 FORMAT = 1
 #: Splits the formulas are scored on, beside the one they are fitted on.
 HELD_OUT = ("validation", "extrapolation")
@@ -127,6 +129,7 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         progress: show a progress bar.
     """
     require(library)
+    folder = Path(folder)
     model, data, ckpt = load_run(folder)
     module, settings = model.module, model.settings
     start = time.monotonic()
@@ -147,6 +150,27 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     jobs = edges_n * count + nodes_n * fit.outputs.shape[-1]
     from tqdm.auto import tqdm
 
+    # A formula takes seconds to minutes and a distillation hundreds of them: each is kept as it is found, so that a
+    # rerun with the same options resumes where an interrupted one stopped.
+    key = {**options, "components": count, "samples": samples, "checkpoint": ckpt.name}
+    partial = folder / PROGRESS
+    done = {}
+    if partial.is_file():
+        try:
+            held_progress = json.loads(partial.read_text())
+            done = held_progress["formulas"] if held_progress.get("key") == key else {}
+        except (json.JSONDecodeError, KeyError, TypeError):
+            done = {}
+
+    def fitted(name: str, *args, **kwargs) -> dict:
+        if name not in done:
+            done[name] = _fit(*args, **kwargs, **options)
+            tmp = folder / f".{PROGRESS}.tmp"
+            tmp.write_text(json.dumps({"key": key, "formulas": done}))
+            tmp.replace(partial)
+        bar.update()
+        return done[name]
+
     bar = tqdm(total=jobs, desc="distill", unit="formula", disable=not progress)
     edges = []
     for k, (s, r) in enumerate(fit.template.t().tolist()):
@@ -156,8 +180,7 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         for c in range(size):
             if c in chosen:
                 held_k = {split: (h.edge_inputs[:, k], h.messages[:, k, c]) for split, h in held.items()}
-                formula = _fit(fit.edge_inputs[:, k], fit.messages[:, k, c], names, keep, held_k, **options)
-                bar.update()
+                formula = fitted(f"edge{k}-m{c}", fit.edge_inputs[:, k], fit.messages[:, k, c], names, keep, held_k)
             else:
                 formula = {"expression": repr(float(fit.messages[:, k, c].mean())), "held_constant": True}
             entry["components"].append({"component": c + 1, **formula})
@@ -176,9 +199,9 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         entry = {"joint": j + 1, "outputs": []}
         for o in range(fit.outputs.shape[-1]):
             held_j = {split: (h.node_inputs[:, j], h.outputs[:, j, o]) for split, h in held.items()}
-            entry["outputs"].append({"channel": o + 1, **_fit(fit.node_inputs[:, j], fit.outputs[:, j, o], names,
-                                                               keep, held_j, offset=offset(j), **options)})
-            bar.update()
+            formula = fitted(f"node{j}-out{o}", fit.node_inputs[:, j], fit.outputs[:, j, o], names, keep, held_j,
+                             offset=offset(j))
+            entry["outputs"].append({"channel": o + 1, **formula})
         nodes.append(entry)
     bar.close()
     result = {
@@ -292,4 +315,5 @@ def write(distilled: dict[str, Any], folder: str | os.PathLike) -> Path:
         tmp = folder / f".{name}.tmp"
         tmp.write_text(text)
         tmp.replace(folder / name)
+    (folder / PROGRESS).unlink(missing_ok=True)
     return folder / DISTILLED

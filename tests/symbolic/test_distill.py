@@ -116,3 +116,32 @@ def test_bad_inputs(run, tmp_path, capsys, monkeypatch):
     code, line, _ = run_main(["distill", str(run), "--library", "gplearn"], capsys)
     assert code == 2 and 'install the extra: pip install -e ".[symbolic]"' in line
     assert not (run / "distilled.md").exists()  # nothing half-written
+
+
+def test_an_interrupted_distillation_resumes_with_the_formulas_it_found(run, monkeypatch):
+    from graphmatic_pl.symbolic import distill as module
+
+    calls, interrupt = [], True
+
+    class Interrupted(Exception):
+        pass
+
+    def fake_fit(X, y, names, keep, held, offset=None, **options):
+        calls.append(names[0])
+        if len(calls) == 3 and interrupt:
+            raise Interrupted
+        return {"expression": "0", "complexity": 1, "r2_fit": 1.0, "front": []}
+
+    monkeypatch.setattr(module, "_fit", fake_fit)
+    monkeypatch.setattr(module, "require", lambda library: None)
+    with pytest.raises(Interrupted):
+        module.distill(run, components=1, samples=20, progress=False)
+    assert len(json.loads((run / module.PROGRESS).read_text())["formulas"]) == 2
+    result = module.distill(run, components=1, samples=20, progress=False)
+    assert len(calls) == 3 + (4 + 3 - 2)  # 4 edge types x 1 component + 3 joints, two of them found before
+    module.write(result, run)
+    assert not (run / module.PROGRESS).exists() and (run / "distilled.json").is_file()
+    calls.clear()
+    interrupt = False
+    module.distill(run, components=1, samples=20, seed=1, progress=False)  # other options: everything again
+    assert len(calls) == 7
