@@ -48,10 +48,11 @@ def distilled(run: Path, options: dict) -> dict:
     path = run / "distilled.json"
     if path.is_file():
         held = json.loads(path.read_text())
-        if {k: held["options"].get(k) for k in ("library", "time_limit", "rows", "samples", "components")} == {
-                "library": options["library"], "time_limit": options["time_limit"], "rows": options["rows"],
-                "samples": options["samples"], "components": held["options"]["components"]
-                if options["components"] is None else options["components"]}:
+        from graphmatic_pl.symbolic.distill import CANDIDATES
+
+        wanted = {**options, "candidates": CANDIDATES, "components": held["options"]["components"]
+                  if options["components"] is None else options["components"]}
+        if {k: held["options"].get(k) for k in wanted} == wanted:
             return held
     args = [*_python(), "distill", str(run), "--library", options["library"], "--time-limit",
             str(options["time_limit"]), "--rows", str(options["rows"]), "--samples", str(options["samples"])]

@@ -38,6 +38,8 @@ REPORT = "distilled.md"
 #: The formulas found so far by an unfinished distillation (removed once distilled.json is written).
 PROGRESS = ".distill-progress.json"
 FORMAT = 1
+#: What joins the library's front (recorded, so that a distillation made before is redone, not reused).
+CANDIDATES = "library + linear path + mean"
 #: Splits the formulas are scored on, beside the one they are fitted on.
 HELD_OUT = ("validation", "extrapolation")
 
@@ -86,7 +88,7 @@ def _rows(values: torch.Tensor, limit: int, seed: int) -> np.ndarray:
 
 
 def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], held: dict[str, tuple], *,
-         library: str, time_limit: float, seed: int, rows: int, rule: str, r2_floor: float,
+         library: str, time_limit: float, seed: int, rows: int, rule: str, r2_floor: float, candidates: str = "",
          offset: int | None = None) -> dict[str, Any]:
     """One formula for ``y ~ f(X[:, keep])``, with its front and its R² on the held-out splits.
 
@@ -145,7 +147,7 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     chosen = sorted(order[:count])
     share = (variance / variance.sum().clamp_min(1e-300)).tolist()
     options = {"library": library, "time_limit": time_limit, "seed": seed, "rows": rows, "rule": rule,
-               "r2_floor": r2_floor}
+               "r2_floor": r2_floor, "candidates": CANDIDATES}
     edges_n, nodes_n = fit.template.shape[1], fit.node_inputs.shape[1]
     jobs = edges_n * count + nodes_n * fit.outputs.shape[-1]
     from tqdm.auto import tqdm

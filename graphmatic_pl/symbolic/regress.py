@@ -140,9 +140,39 @@ def _gplearn(X, y, names, time_limit, seed, max_length):
     return [_gplearn_text(program, names) for program in best.values()]
 
 
+def linear_path(X: np.ndarray, y: np.ndarray, names: list[str], steps: int | None = None) -> list[str]:
+    """Least-squares linear formulas of 1, 2, ... variables, each adding the variable that lowers the error most
+    (forward stepwise selection), as text.
+
+    They join every front: genetic programming finds a sum of many weighted inputs slowly (Operon in 10 s reaches
+    R² 0.67 where the least-squares line of the same 13 inputs reaches 0.92, on RG-F-3's phi_v; ``docs/symbolic.md``),
+    and a linear formula is as explainable as any.
+    """
+    rows, k = X.shape
+    steps = min(k, steps or k)
+    chosen: list[int] = []
+    texts = []
+    for _ in range(steps):
+        best = None
+        for j in range(k):
+            if j in chosen:
+                continue
+            A = np.c_[X[:, chosen + [j]], np.ones(rows)]
+            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+            sse = float(np.sum((A @ coef - y) ** 2))
+            if best is None or sse < best[0]:
+                best = (sse, j, coef)
+        _, j, coef = best
+        chosen.append(j)
+        terms = [f"({float(c)!r})*{names[v]}" for c, v in zip(coef[:-1], chosen)]
+        texts.append(" + ".join([*terms, f"({float(coef[-1])!r})"]))
+    return texts
+
+
 def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str = "operon",
                  time_limit: float = 10.0, seed: int = 0, max_length: int = 40) -> list[Candidate]:
-    """The non-dominated formulas (complexity against error on ``X, y``) one search finds, simplest first.
+    """The non-dominated formulas (complexity against error on ``X, y``) of one search, with the least-squares linear
+    formulas of :func:`linear_path` and the mean, simplest first.
 
     Args:
         X: (rows, k) inputs, columns ``names`` (names a sympy symbol can carry).
@@ -158,7 +188,8 @@ def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str
         texts = [repr(float(y.mean()))]
     else:
         search = _operon if library == "operon" else _gplearn
-        texts = search(X, y, list(names), time_limit, seed, max_length) + [repr(float(y.mean()))]
+        texts = [*search(X, y, list(names), time_limit, seed, max_length), *linear_path(X, y, list(names)),
+                 repr(float(y.mean()))]
     scored = [c for c in (_score(t, list(names), X, y) for t in texts) if c is not None and math.isfinite(c.r2)]
     scored.sort(key=lambda c: (c.complexity, c.mse))
     front, best = [], math.inf

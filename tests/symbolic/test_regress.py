@@ -86,3 +86,14 @@ def test_gplearn_programs_read_as_infix():
     program = _Program.__new__(_Program)
     program.program = [_function_map["add"], _function_map["mul"], 0, 1.5, regress._gplearn_atan2(), 1, 0]
     assert regress._gplearn_text(program, ["x", "y"]) == "((x * 1.5) + atan2(y, x))"
+
+
+def test_the_linear_path_adds_the_variable_that_lowers_the_error_most():
+    pytest.importorskip("sympy")
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(200, 3))
+    y = 3.0 * X[:, 2] - X[:, 0] + 0.5
+    first, second, third = regress.linear_path(X, y, ["a", "b", "c"])
+    assert "c" in first and "a" not in first  # c explains most
+    assert np.allclose(regress.evaluate(second, ["a", "b", "c"], X), y, atol=1e-12)  # then a: exact
+    assert "b" in third
