@@ -39,7 +39,7 @@ REPORT = "distilled.md"
 PROGRESS = ".distill-progress.json"
 FORMAT = 1
 #: What joins the library's front (recorded, so that a distillation made before is redone, not reused).
-CANDIDATES = "library + linear path + mean"
+CANDIDATES = "library + linear path + sparse feature library (20 terms) + mean"
 #: Splits the formulas are scored on, beside the one they are fitted on.
 HELD_OUT = ("validation", "extrapolation")
 

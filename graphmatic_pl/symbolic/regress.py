@@ -169,10 +169,59 @@ def linear_path(X: np.ndarray, y: np.ndarray, names: list[str], steps: int | Non
     return texts
 
 
+#: Inputs that are angles (radians): their sine and cosine join :func:`library_path`'s features.
+ANGLE_PREFIXES = ("roll", "pitch", "yaw", "theta_ref")
+
+
+def _features(X: np.ndarray, names: list[str]) -> tuple[np.ndarray, list[str]]:
+    """The sparse-regression library of inputs ``X``: every input, the sine and cosine of every angle input, and every
+    product of two of these (squares included)."""
+    columns, labels = [X[:, k] for k in range(X.shape[1])], list(names)
+    for k, name in enumerate(names):
+        if name.startswith(ANGLE_PREFIXES):
+            columns += [np.sin(X[:, k]), np.cos(X[:, k])]
+            labels += [f"sin({name})", f"cos({name})"]
+    base = len(columns)
+    for a in range(base):
+        for b in range(a, base):
+            columns.append(columns[a] * columns[b])
+            labels.append(f"{labels[a]}*{labels[b]}")
+    return np.stack(columns, axis=1), labels
+
+
+def library_path(X: np.ndarray, y: np.ndarray, names: list[str], steps: int = 20) -> list[str]:
+    """Sparse least-squares formulas over a library of features (:func:`_features`: inputs, sines and cosines of the
+    angles, products of two), of 1 .. ``steps`` terms, each step adding the feature most correlated with the residual
+    and refitting all coefficients (orthogonal matching pursuit; SINDy's idea, Brunton et al. 2016), as text.
+
+    On RG-N-3 with feedback, phi_v's correction of joint 2 is R² 0.9997 with 5 such terms, where Operon in 10 s
+    reaches 0.29 (``docs/symbolic.md``).
+    """
+    F, labels = _features(X, names)
+    scale = F.std(0)
+    usable = scale > 1e-12 * np.maximum(1.0, np.abs(F).max(0))
+    centred = (F - F.mean(0)) / np.where(usable, scale, 1.0)
+    chosen: list[int] = []
+    texts = []
+    residual = y - y.mean()
+    for _ in range(min(steps, int(usable.sum()))):
+        score = np.abs(centred.T @ residual)
+        score[~usable] = -1.0
+        score[chosen] = -1.0
+        chosen.append(int(np.argmax(score)))
+        A = np.c_[F[:, chosen], np.ones(len(y))]
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        residual = y - A @ coef
+        terms = [f"({float(c)!r})*{labels[j]}" for c, j in zip(coef[:-1], chosen)]
+        texts.append(" + ".join([*terms, f"({float(coef[-1])!r})"]))
+    return texts
+
+
 def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str = "operon",
                  time_limit: float = 10.0, seed: int = 0, max_length: int = 40) -> list[Candidate]:
     """The non-dominated formulas (complexity against error on ``X, y``) of one search, with the least-squares linear
-    formulas of :func:`linear_path` and the mean, simplest first.
+    formulas of :func:`linear_path`, the sparse library formulas of :func:`library_path` and the mean, simplest
+    first.
 
     Args:
         X: (rows, k) inputs, columns ``names`` (names a sympy symbol can carry).
@@ -189,7 +238,7 @@ def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str
     else:
         search = _operon if library == "operon" else _gplearn
         texts = [*search(X, y, list(names), time_limit, seed, max_length), *linear_path(X, y, list(names)),
-                 repr(float(y.mean()))]
+                 *library_path(X, y, list(names)), repr(float(y.mean()))]
     scored = [c for c in (_score(t, list(names), X, y) for t in texts) if c is not None and math.isfinite(c.r2)]
     scored.sort(key=lambda c: (c.complexity, c.mse))
     front, best = [], math.inf

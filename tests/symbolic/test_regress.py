@@ -97,3 +97,13 @@ def test_the_linear_path_adds_the_variable_that_lowers_the_error_most():
     assert "c" in first and "a" not in first  # c explains most
     assert np.allclose(regress.evaluate(second, ["a", "b", "c"], X), y, atol=1e-12)  # then a: exact
     assert "b" in third
+
+
+def test_the_library_path_finds_a_sparse_law_of_products_and_sines():
+    pytest.importorskip("sympy")
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, size=(400, 3))  # u, v, yaw
+    y = 0.7 * X[:, 0] * X[:, 1] - 2.0 * np.sin(X[:, 2]) + 0.1
+    path = regress.library_path(X, y, ["u", "v", "yaw"], steps=4)
+    assert np.allclose(regress.evaluate(path[1], ["u", "v", "yaw"], X), y, atol=1e-10)  # two terms: exact
+    assert "u*v" in path[1] and "sin(yaw)" in path[1]
