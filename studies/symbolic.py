@@ -22,6 +22,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -65,8 +66,11 @@ def distilled(run: Path, options: dict) -> dict:
 def distilled_test(run: Path, split: str, out: Path) -> dict:
     """``test --distilled`` of the run on ``split``: its metrics (run only when missing)."""
     base = out / run.parent.name
-    found = sorted(base.glob(f"*/distilled-{split}/metrics.json"))
-    if not found:
+    made = (run / "distilled.json").stat().st_mtime
+    found = [f for f in sorted(base.glob(f"*/distilled-{split}/metrics.json")) if f.stat().st_mtime > made]
+    if not found:  # none, or of an earlier distillation
+        for stale in base.glob(f"*/distilled-{split}"):
+            shutil.rmtree(stale)
         args = [*_python(), "test", "--distilled", str(run / "distilled.json"), "--split", split,
                 "--trainer.enable_progress_bar=false", f"--trainer.logger.init_args.save_dir={base}",
                 f"--trainer.logger.init_args.version=distilled-{split}"]
