@@ -130,20 +130,20 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         rule, r2_floor: how a formula is picked from its front (:func:`graphmatic_pl.symbolic.regress.select`).
         progress: show a progress bar.
     """
-    require(library)
     folder = Path(folder)
     model, data, ckpt = load_run(folder)
+    require(library)
     module, settings = model.module, model.settings
+    size = module.hparams.message_size
+    count = size if components is None else components
+    if not 1 <= count <= size:
+        raise UserInputError(f"--components {components}: expected 1 to {size} (the message size)")
     start = time.monotonic()
     fit = record(module, _batch(data, "early_stop", samples, seed), settings)
     held = {split: record(module, _batch(data, split, samples, seed), settings) for split in HELD_OUT
             if split != "validation" or data.get("validation_samples", 1)}
-    size = fit.messages.shape[-1]
     variance = fit.messages.reshape(-1, size).var(0)
     order = torch.argsort(variance, descending=True).tolist()
-    count = size if components is None else components
-    if not 1 <= count <= size:
-        raise UserInputError(f"--components {components}: expected 1 to {size} (the message size)")
     chosen = sorted(order[:count])
     share = (variance / variance.sum().clamp_min(1e-300)).tolist()
     options = {"library": library, "time_limit": time_limit, "seed": seed, "rows": rows, "rule": rule,

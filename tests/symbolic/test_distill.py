@@ -107,6 +107,8 @@ def test_bad_inputs(run, tmp_path, capsys, monkeypatch):
         (["test", "--distilled", str(foreign)], "is not a distillation written by distill"),
         (["fit", "--config", "quickstart", "--distilled", str(reference_only(run))], "--distilled: fit trains"),
     ]
+    if importlib.util.find_spec("pyoperon") is not None:  # else the missing library is what is said first
+        cases.append((["distill", str(run), "--components", "7"], "--components 7: expected 1 to 6 (the message size)"))
     for args, fragment in cases:
         code, line, _ = run_main(args, capsys)
         assert code == 2, (args, line)
