@@ -47,9 +47,9 @@ def test_unknown_and_missing_libraries_are_one_line(monkeypatch):
 
 
 def test_a_constant_target_needs_no_search():
+    pytest.importorskip("pyoperon")
     X = np.random.default_rng(0).normal(size=(50, 2))
-    front = regress.pareto_front(X, np.full(50, 0.5), ["a", "b"], library="gplearn" if importlib.util.find_spec(
-        "gplearn") else "operon", time_limit=0.1) if importlib.util.find_spec("sympy") else pytest.skip("sympy")
+    front = regress.pareto_front(X, np.full(50, 0.5), ["a", "b"], library="operon", time_limit=0.1)
     assert [c.text for c in front] == ["0.500000000000000"] and front[0].r2 == 1.0
 
 
