@@ -79,6 +79,31 @@ def distilled_test(run: Path, split: str, out: Path) -> dict:
     return json.loads(found[-1].read_text())[split]
 
 
+def formulas(result: dict) -> list[dict]:
+    """Every fitted formula of a distillation: what it replaces, its complexity, its R² on each split, its text."""
+    out = []
+    for edge in result["edges"]:
+        for c in edge["components"]:
+            if not c.get("held_constant"):
+                out.append({"function": f"phi_e {edge['sender']}->{edge['receiver']}", "output": f"m{c['component']}",
+                            **{k: c[k] for k in c if k.startswith("r2_") or k in ("complexity", "expression")}})
+    for node in result["nodes"]:
+        for o in node["outputs"]:
+            out.append({"function": f"phi_v {node['joint']}", "output": f"out{o['channel']}",
+                        **{k: o[k] for k in o if k.startswith("r2_") or k in ("complexity", "expression")}})
+    return out
+
+
+def formula_table(row: dict) -> str:
+    """The formulas of one row: R² against the MLP per split and complexity (the texts are in the JSON)."""
+    lines = ["| function | output | complexity | R² fit | R² validation | R² extrapolation |",
+             "|---|---|---|---|---|---|"]
+    for f in row["formula_list"]:
+        lines.append(f"| {f['function']} | {f['output']} | {f['complexity']} | {f['r2_fit']:.4f} | "
+                     f"{f.get('r2_validation', float('nan')):.4f} | {f.get('r2_extrapolation', float('nan')):.4f} |")
+    return "\n".join(lines)
+
+
 def formula_summary(result: dict) -> dict:
     """How the formulas of a distillation score against their MLPs."""
     formulas = [c for e in result["edges"] for c in e["components"] if not c.get("held_constant")]
@@ -123,8 +148,9 @@ def control(time_limit: float, library: str, rows: int = 4000, seed: int = 0) ->
 
 def table(results: list[dict]) -> str:
     lines = ["| row | formulas | R² >= 0.99 | lowest R² | lowest phi_v R² | median complexity | layer R² (val., extr.) "
-             "| split | position cm: MLP / distilled / baseline | geodesic deg: MLP / distilled / baseline |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| split | joint R²: MLP / distilled / baseline | position cm: MLP / distilled / baseline "
+             "| geodesic deg: MLP / distilled / baseline |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         s = r["formulas"]
         for split in SPLITS:
@@ -133,7 +159,8 @@ def table(results: list[dict]) -> str:
                 f"| {r['name']} | {s['formulas']} | {s['reach_0.99']} | {s['lowest_r2']:.3f} | "
                 f"{s['phi_v_lowest_r2']:.3f} | {s['median_complexity']} | "
                 + ", ".join(f"{v:.4f}" for v in s["layer_r2"].values())
-                + f" | {split} | {mlp['pos_err_cm_mean']:.2f} / {sym['pos_err_cm_mean']:.2f} / "
+                + f" | {split} | {mlp['r2']:.4f} / {sym['r2']:.4f} / {mlp['baseline_r2']:.4f} "
+                f"| {mlp['pos_err_cm_mean']:.2f} / {sym['pos_err_cm_mean']:.2f} / "
                 f"{mlp['baseline_pos_err_cm_mean']:.2f} | {mlp['geo_err_deg_mean']:.2f} / "
                 f"{sym['geo_err_deg_mean']:.2f} / {mlp['baseline_geo_err_deg_mean']:.2f} |")
     return "\n".join(lines)
@@ -179,6 +206,7 @@ def main(argv: list[str] | None = None) -> dict:
         result = distilled(folder, options)
         out = args.runs / "symbolic-tests"
         row = {"name": name, "run": str(folder), "options": result["options"], "formulas": formula_summary(result),
+               "formula_list": formulas(result),
                "mlp": mlp, "distilled": {split: distilled_test(folder, split, out) for split in SPLITS}}
         results["rows"][name] = row
         print(table([row]), file=sys.stderr, flush=True)
