@@ -41,6 +41,9 @@ def test_the_report_shows_ours_after_the_papers_rows_without_paper_figures(tmp_p
     folder.mkdir(parents=True)
     for row in ("OURS-RG-N-6-FB3", "RG-N-6-4-35"):
         (folder / f"{row.lower()}.json").write_text(json.dumps(record(row)))
+    running = record("OURS-DE-N-6-FK")  # its tests still running in another reproduce
+    del running["splits"]["extrapolation"]
+    (folder / "ours-de-n-6-fk.json").write_text(json.dumps(running))
     with pytest.raises(SystemExit) as info:
         main(["reproduce", "--report-only", "--records", str(tmp_path / "records"), "--results",
               str(tmp_path / "r.md")])
@@ -50,6 +53,7 @@ def test_the_report_shows_ours_after_the_papers_rows_without_paper_figures(tmp_p
     assert ours in report and "| RG-N-6-4-35 | 0.5000 | 0.0082 |" in report
     assert report.index("| RG-N-6-4-35 | 0.5000") < report.index(ours)
     assert "OURS-RG-N-6-FB3: ours, not rows of the paper" in report
+    assert "Not reported yet, their tests unfinished: OURS-DE-N-6-FK." in report and "| OURS-DE-N-6-FK |" not in report
     # the paper's reading of its rows counts the paper's rows only
     assert "| RG, 5-6 DOF | 1 |" in report
 
