@@ -85,13 +85,17 @@ def _latest_run_arguments(args: list[str]) -> list[str]:
     return [args[0], "--config", str(run / "config.yaml"), f"--ckpt_path={ckpt}", *args[1:]]
 
 
+def _has_config(args: Sequence[str]) -> bool:
+    return any(a in ("--config", "-c") or a.startswith("--config=") for a in args)
+
+
 def _distilled_arguments(args: list[str]) -> list[str]:
     """``--config`` and ``--ckpt_path`` of the run a ``--distilled`` file was distilled from, where not given."""
     from graphmatic_pl.symbolic.distill import load_distilled
 
     ckpt = load_distilled(_option(args, "--distilled"))[1]
     extra = []
-    if not any(a in ("--config", "-c") or a.startswith("--config=") for a in args):
+    if not _has_config(args):
         extra += ["--config", str(ckpt.parent.parent / "config.yaml")]
     if _option(args, "--ckpt_path") is None:
         extra.append(f"--ckpt_path={ckpt}")
@@ -106,7 +110,7 @@ def _rewrite(argv: Sequence[str]) -> list[str]:
     if args and args[0] == "test" and _option(args, "--verbose") is None:
         args.insert(1, "--verbose=false")  # PoseMetrics prints the split's table; Lightning's repeats its keys
     if (args and args[0] in _EVALUATE and _option(args, "--ckpt_path") is None
-            and not any(a in ("--config", "-c") or a.startswith("--config=") for a in args)
+            and not _has_config(args)
             and not any(a in ("-h", "--help", "--print_config") or a.startswith("--print_config") for a in args)):
         args = _latest_run_arguments(args)
     i = 0
@@ -215,9 +219,9 @@ class GraphMaticCLI(LightningCLI):
     def _use_distilled(self) -> None:
         path = self.config[self.subcommand].get("distilled")
         if path:
-            from graphmatic_pl.symbolic.distill import load_distilled, symbolic_conv
+            from graphmatic_pl.symbolic.distill import distilled_layer
 
-            self.model.use_symbolic(symbolic_conv(load_distilled(path)[0]))
+            self.model.use_symbolic(distilled_layer(path))
 
     def _run_folders(self, config) -> tuple[Path, list[Path]]:
         """The folder of this config's runs and the fits' folders in it."""

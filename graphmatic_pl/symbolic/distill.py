@@ -30,7 +30,7 @@ from graphmatic_pl.symbolic.conv import SymbolicConv
 from graphmatic_pl.symbolic.record import Records, record, varying_columns
 from graphmatic_pl.symbolic.regress import evaluate, pareto_front, r2_score, require, select
 
-__all__ = ["distill", "load_run", "load_distilled", "symbolic_conv", "write", "DISTILLED", "FORMAT"]
+__all__ = ["distill", "load_run", "load_distilled", "distilled_layer", "symbolic_conv", "write", "DISTILLED", "FORMAT"]
 
 #: File names written into the run folder.
 DISTILLED = "distilled.json"
@@ -248,7 +248,8 @@ def symbolic_conv(distilled: dict[str, Any]) -> SymbolicConv:
 
 
 def load_distilled(path: str | os.PathLike) -> tuple[dict[str, Any], Path]:
-    """A ``distilled.json`` and the checkpoint it was distilled from.
+    """A ``distilled.json`` and the checkpoint it was distilled from (the formulas are parsed by
+    :func:`distilled_layer`).
 
     Raises:
         UserInputError: the file is missing, not JSON, not a distillation, or its checkpoint is gone.
@@ -266,11 +267,20 @@ def load_distilled(path: str | os.PathLike) -> tuple[dict[str, Any], Path]:
     ckpt = path.parent / distilled["checkpoint"]
     if not ckpt.is_file():
         raise UserInputError(f"--distilled '{path}': its checkpoint {ckpt} does not exist")
+    return distilled, ckpt
+
+
+def distilled_layer(path: str | os.PathLike) -> SymbolicConv:
+    """The :class:`SymbolicConv` of a ``distilled.json`` (its formulas parsed once, here).
+
+    Raises:
+        UserInputError: as :func:`load_distilled`, or a formula that does not parse or names an unknown input.
+    """
+    distilled, _ = load_distilled(path)
     try:
-        symbolic_conv(distilled)
+        return symbolic_conv(distilled)
     except ValueError as err:
         raise UserInputError(f"--distilled '{path}': {err}") from None
-    return distilled, ckpt
 
 
 def _fmt(value: float | None) -> str:

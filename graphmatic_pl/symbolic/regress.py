@@ -65,14 +65,17 @@ def r2_score(y: np.ndarray, pred: np.ndarray) -> float:
 
 def evaluate(text: str, names: list[str], X: np.ndarray) -> np.ndarray:
     """The formula ``text`` on the rows of ``X`` (columns ``names``), float64."""
-    expr = expressions.parse(text, names)
+    return _evaluate(expressions.parse(text, names), names, X)
+
+
+def _evaluate(expr, names: list[str], X: np.ndarray) -> np.ndarray:
     return expressions.to_torch(expr, names)(torch.as_tensor(X, dtype=torch.float64)).numpy()
 
 
 def _score(text: str, names: list[str], X: np.ndarray, y: np.ndarray) -> Candidate | None:
     try:
         expr = expressions.parse(text, names)
-        pred = expressions.to_torch(expr, names)(torch.as_tensor(X, dtype=torch.float64)).numpy()
+        pred = _evaluate(expr, names, X)
     except (ValueError, TypeError, RuntimeError):
         return None
     r2 = r2_score(y, pred)
