@@ -130,9 +130,8 @@ class TrainStep:
         """Run one step on ``batch``; the loss before the step."""
         self.optimizer.zero_grad(set_to_none=True)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.autocast):
-            output, last = self.module.rounds_output(batch)
-            output = output.float()
-            loss, _ = self.module.loss(output, self.module.decode(output, last), batch, last)
+            loss, _, _ = self.module.objective(batch)
+            loss = loss.float()
         loss.backward()
         self.optimizer.step()
         self.scheduler.step()

@@ -53,7 +53,7 @@ __all__ = [
     "EDGE_FEATURES", "DEFAULT_EDGE_FEATURES", "DH_FIELDS", "edge_template", "node_feature_count",
     "orientation_features", "stored_pose", "link_lengths", "edge_table", "node_features", "batch_topology",
     "uniform_batch", "graph_batch", "check_settings", "dh_rows", "reference_feedback", "FEEDBACK_SIZE",
-    "check_feedback", "next_round",
+    "check_feedback", "next_round", "feedback_error",
 ]
 
 Mode = Literal["de", "rg"]
@@ -463,3 +463,16 @@ def next_round(batch: Batch, theta: Tensor) -> Batch:
     out.x = x.reshape(size * n, -1)
     out.theta_ref = out.x.select(1, -1)
     return out
+
+
+def feedback_error(batch: Batch) -> Tensor:
+    """The pose error of each graph's theta_ref as its feedback columns hold it: (B,) ``|p - p_ref|² + angle²``
+    (m² plus rad², ``angle`` the geodesic angle between target and reference rotation, the norm of the feedback's
+    rotation vector), in the node features' dtype.
+
+    Graphs built with ``feedback`` (:func:`graph_batch`, :func:`next_round`); every node of a graph carries the
+    same feedback, so node 0's is read.
+    """
+    size = batch.num_graphs
+    x = batch.x.reshape(size, -1, batch.x.shape[-1])
+    return x[:, 0, -1 - FEEDBACK_SIZE:-1].square().sum(-1)

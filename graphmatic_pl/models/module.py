@@ -9,7 +9,6 @@ from typing import Any, Literal, Protocol
 
 import lightning as L
 import torch
-import torch.nn.functional as F
 from lightning.pytorch.trainer.states import TrainerFn
 from torch import Tensor
 from torch.optim import Optimizer
@@ -19,20 +18,20 @@ from torchmetrics.regression import R2Score
 
 from graphmatic_pl._compat import callable_builds as _builds
 from graphmatic_pl._compat import cpu_has_native_bf16
-from graphmatic_pl.data.features import next_round
+from graphmatic_pl.data.features import feedback_error, next_round
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
+from graphmatic_pl.models.losses import LOSS_WEIGHTS, objective
+from graphmatic_pl.models.targets import output_encoding
 
-__all__ = ["GraphMaticModule", "TARGETS", "fk_loss", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory",
-           "adamw",
-           "one_cycle", "cpu_has_native_bf16"]
+__all__ = ["GraphMaticModule", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory", "adamw", "one_cycle",
+           "cpu_has_native_bf16", "ROUND_LOSSES"]
 
 
 #: Values of ``model.message_precision``.
 MESSAGE_PRECISIONS = ("auto", "32", "bf16")
-#: What the layer is trained to output per joint (``model.target``): the paper's angle; ours, without a jump at
-#: 0 / 2 pi: the wrapped residual theta - theta_ref (RG), or (sin theta, cos theta).
-TARGETS = ("angle", "residual", "sincos")
+#: Values of ``model.round_loss``: which feedback rounds the loss scores.
+ROUND_LOSSES = ("every", "last")
 #: What a ``ReduceLROnPlateau`` watches unless it names its own ``monitor``: the loss of the early-stop split.
 PLATEAU_MONITOR = "early_stop/loss"
 
@@ -57,33 +56,6 @@ class LRSchedulerFactory(Protocol):
     """
 
     def __call__(self, optimizer: Optimizer, /, *, total_steps: int = ...) -> LRScheduler: ...
-
-
-def _theta_ref(batch: Batch) -> Tensor:
-    reference = getattr(batch, "theta_ref", None)
-    if reference is None:
-        raise UserInputError("model.target 'residual' refines theta_ref: it needs data.mode rg")
-    return reference
-
-
-def fk_loss(theta: Tensor, batch: Batch) -> Tensor:
-    """The forward-kinematics loss of joint angles ``theta`` (total nodes,) on ``batch``'s graphs: the mean over
-    graphs of ``|p - p_t|² + |R - R_t|_F² / 2`` (m² and rad²: ``|R - R_t|_F² = 4 (1 - cos angle)``, the squared
-    geodesic angle to second order), ``p, R`` the pose of ``theta`` on each graph's own D-H chain (``batch.dh``),
-    ``p_t, R_t`` its target (``batch.pose``, the rotation from the quaternion), computed in ``theta``'s dtype."""
-    from graphmatic_pl.kinematics.jacobian import dh_pose
-    from graphmatic_pl.kinematics.pose import quat_to_matrix
-
-    dh = getattr(batch, "dh", None)
-    if dh is None:
-        raise UserInputError("model.pose_loss evaluates each graph's chain: its batches need the D-H rows (graphs "
-                             "of a dataset or of graph_batch carry them)")
-    size, n = dh.shape[:2]
-    rows = dh.to(theta.dtype).unbind(-1)
-    position, rotation = dh_pose(theta.reshape(size, n), *rows)
-    target = quat_to_matrix(batch.pose[:, 6:10].to(theta.dtype))
-    return ((position - batch.pose[:, :3].to(theta.dtype)).square().sum(-1)
-            + 0.5 * (rotation - target).square().sum((-1, -2))).mean()
 
 
 class OneCycleThenHold(OneCycleLR):
@@ -168,7 +140,7 @@ class GraphMaticModule(L.LightningModule):
             activations in the backward pass instead of keeping them (:func:`graphmatic_pl.models.kernels.chunked_mlp`;
             the same function; ``docs/performance.md`` measures it); not used where phi_e runs in bfloat16
             (``message_precision``) or under autocast (default: ``None``, whole tensors).
-        target: what the layer outputs and the loss compares (:data:`TARGETS`): ``"angle"``, theta itself (the
+        target: what the layer outputs and the loss compares (:data:`graphmatic_pl.models.targets.TARGETS`): ``"angle"``, theta itself (the
             paper's); ``"residual"`` (ours, RG only), the residual ``wrap(theta - theta_ref)`` in [-pi, pi), the
             angle being ``theta_ref + residual``; ``"sincos"`` (ours), ``(sin theta, cos theta)`` (two outputs per
             node), the angle being their ``atan2`` in [0, 2 pi). The MSE is on the output; ``forward``, the metrics
@@ -176,8 +148,17 @@ class GraphMaticModule(L.LightningModule):
         rounds: feedback rounds (ours; graphs built with ``data.feedback``): round 1 is the layer on the data's
             graphs; every further round applies the same layer (shared weights) to the graphs rebuilt with the last
             round's angles as theta_ref and their pose error as the feedback
-            (:func:`graphmatic_pl.data.features.next_round`), a learned iterative solver; the loss is the last
-            round's (default: 1, the paper's single pass).
+            (:func:`graphmatic_pl.data.features.next_round`), a learned iterative solver; the loss scores the rounds
+            ``round_loss`` says (default: 1, the paper's single pass).
+        round_loss: ``"every"``: the loss is the mean of every feedback round's loss, so that each round learns to
+            improve on the one before it; ``"last"``: the last round's alone, the earlier ones without gradients
+            (default: ``"every"``).
+        accept_if_better: at inference (eval mode: validation, test, predict, the solver), a round's angles replace
+            the previous ones (theta_ref before the first round) only where their pose error
+            (:func:`graphmatic_pl.data.features.feedback_error`, from the FK each feedback round computes) is
+            smaller, graph by graph: a round never makes a graph's answer worse, and with it no prediction is worse
+            than theta_ref in that measure. Needs ``feedback``; training is not guarded (default: ``None``: on with
+            ``feedback``, off without).
         feedback: whether the graphs' nodes carry the pose error of theta_ref (``data.feedback``, linked from the
             data by the command line and read from a checkpoint's data settings by ``LearnedIK``), which every
             feedback round replaces; built by hand, it must say what the graphs are: the module cannot tell the
@@ -221,6 +202,8 @@ class GraphMaticModule(L.LightningModule):
         target: Literal["angle", "residual", "sincos"] = "angle",
         rounds: int = 1,
         feedback: bool = False,
+        round_loss: Literal["every", "last"] = "every",
+        accept_if_better: bool | None = None,
         message_rounds: int = 1,
         share_rounds: bool = True,
         state_channels: int = 8,
@@ -238,13 +221,17 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.max_lr {max_lr}: expected a learning rate > 0")
         if gemm not in GEMMS:
             raise UserInputError(f"model.gemm '{gemm}': expected one of {', '.join(GEMMS)}")
-        if target not in TARGETS:
-            raise UserInputError(f"model.target '{target}': expected one of {', '.join(TARGETS)}")
+        self.encoding = output_encoding(target)
         if rounds < 1:
             raise UserInputError(f"model.rounds {rounds}: expected >= 1")
         if rounds > 1 and not feedback:
             raise UserInputError(f"model.rounds {rounds}: each round after the first replaces the feedback of the "
                                  "graphs: it needs graphs with feedback (data.feedback true)")
+        if round_loss not in ROUND_LOSSES:
+            raise UserInputError(f"model.round_loss '{round_loss}': expected one of {', '.join(ROUND_LOSSES)}")
+        if accept_if_better and not feedback:
+            raise UserInputError("model.accept_if_better true compares each round's pose error with the one before, "
+                                 "which the feedback holds: it needs graphs with feedback (data.feedback true)")
         if message_rounds < 1:
             raise UserInputError(f"model.message_rounds {message_rounds}: expected >= 1")
         if state_channels < 1:
@@ -259,7 +246,7 @@ class GraphMaticModule(L.LightningModule):
         self.save_hyperparameters()
         self.optimizer = optimizer
         self.lr_scheduler = lr_scheduler
-        self.out_channels = 2 if target == "sincos" else 1
+        self.out_channels = self.encoding.channels
         state = state_channels if message_rounds > 1 else 0
 
         def layer() -> GraphMaticConv:
@@ -321,41 +308,68 @@ class GraphMaticModule(L.LightningModule):
         checkpoint["message_precision_used"] = "bf16" if self.conv.message_dtype == torch.bfloat16 else "32"
 
     def forward(self, batch: Batch) -> Tensor:
-        """Predicted joint angles, shape (total nodes,), radians (of the last round)."""
-        output, batch = self.rounds_output(batch)
-        return self.decode(output, batch)
+        """Predicted joint angles, shape (total nodes,), radians: the last round's, or at inference with
+        :attr:`accept_if_better` the best round's of each graph (theta_ref where no round improved on it)."""
+        return self.rounds(batch)[1]
 
-    def rounds_output(self, batch: Batch) -> tuple[Tensor, Batch]:
-        """The last round's output and the batch it was computed on (``batch`` itself with one round)."""
-        rounds = self.hparams.rounds
-        # Only the last round's output reaches the loss, and each round's reference is detached
-        # (next_round): the earlier rounds need no autograd graph.
-        with torch.set_grad_enabled(torch.is_grad_enabled() and rounds == 1):
-            output = self.output(batch)
-        for k in range(1, rounds):
-            with torch.set_grad_enabled(torch.is_grad_enabled() and k == rounds - 1):
-                batch = next_round(batch, self.decode(output, batch))
-                output = self.output(batch)
-        return output, batch
+    @property
+    def accept_if_better(self) -> bool:
+        """Whether inference keeps a round's angles only where they lower the pose error (``accept_if_better``,
+        resolved: ``None`` is ``feedback``)."""
+        accept = self.hparams.accept_if_better
+        return bool(self.hparams.feedback if accept is None else accept)
+
+    def rounds(self, batch: Batch) -> tuple[list[tuple[Tensor, Tensor, Batch]], Tensor]:
+        """Every feedback round on ``batch``: the rounds the loss scores and the predicted angles.
+
+        Round 1 runs on ``batch``; each later round on :func:`~graphmatic_pl.data.features.next_round`'s graphs of
+        the angles before it. In training every round follows the round before it. At inference with
+        :attr:`accept_if_better`, a graph's angles of a round are accepted only where their pose error
+        (:func:`~graphmatic_pl.data.features.feedback_error`, from the next round's FK) is below that of the
+        angles accepted before (theta_ref's at first); the next round starts from the accepted angles, so a
+        rejected graph's round is not taken further.
+
+        Returns:
+            ``(scored, theta)``: per round the loss scores (every round, or the last with ``round_loss: last``)
+            ``(output, angles, graphs)`` (the layer's output (total nodes, channels), its decoded angles (total
+            nodes,), the graphs it ran on), and the predicted angles (total nodes,).
+        """
+        count = self.hparams.rounds
+        every = self.hparams.round_loss == "every"
+        grad = torch.is_grad_enabled()
+        guard = not self.training and self.accept_if_better
+        scored, graphs = [], batch
+        if guard:
+            best, best_error = batch.theta_ref, feedback_error(batch)
+        for k in range(count):
+            # Each round's reference is detached (next_round): a round's gradients stop at its own input.
+            with torch.set_grad_enabled(grad and (every or k == count - 1)):
+                output = self.output(graphs)
+                theta = self.decode(output, graphs)
+            scored.append((output, theta, graphs))
+            if not guard:
+                if k < count - 1:
+                    graphs = next_round(graphs, theta)
+                continue
+            following = next_round(graphs, theta)
+            error = feedback_error(following)
+            better = error < best_error
+            nodes = better.repeat_interleave(theta.shape[0] // better.shape[0])
+            best, best_error = torch.where(nodes, theta, best), torch.where(better, error, best_error)
+            if k < count - 1:
+                following.x = torch.where(nodes[:, None], following.x, graphs.x)
+                following.theta_ref = following.x.select(1, -1)
+                graphs = following
+        return (scored if every else scored[-1:]), (best if guard else theta)
 
     def decode(self, output: Tensor, batch: Batch) -> Tensor:
-        """Joint angles (total nodes,) from the layer's output (total nodes, 1 or 2), by ``target``."""
-        target = self.hparams.target
-        if target == "angle":
-            return output[:, 0]
-        if target == "residual":
-            return _theta_ref(batch) + output[:, 0]
-        return torch.remainder(torch.atan2(output[:, 0], output[:, 1]), 2 * math.pi)
+        """Joint angles (total nodes,) from the layer's output (total nodes, 1 or 2), by ``target``
+        (:mod:`graphmatic_pl.models.targets`)."""
+        return self.encoding.decode(output, batch)
 
     def encode(self, theta: Tensor, batch: Batch) -> Tensor:
         """What the layer is trained to output for joint angles ``theta`` (total nodes,): (total nodes, 1 or 2)."""
-        target = self.hparams.target
-        if target == "angle":
-            return theta[:, None]
-        if target == "residual":
-            residual = theta - _theta_ref(batch)
-            return (torch.remainder(residual + math.pi, 2 * math.pi) - math.pi)[:, None]
-        return torch.stack([torch.sin(theta), torch.cos(theta)], dim=-1)
+        return self.encoding.encode(theta, batch)
 
     def output(self, batch: Batch) -> Tensor:
         """The layer's output, shape (total nodes, 1 or 2): what the loss compares (see ``target``)."""
@@ -386,26 +400,18 @@ class GraphMaticModule(L.LightningModule):
         edge_attr = batch.edge_attr.reshape(size, template.shape[1], -1)
         return self._uniform[id(conv)](x, edge_attr, template).reshape(size * x.shape[1], -1)
 
-    def loss(self, output: Tensor, pred: Tensor, batch: Batch, last: Batch) -> tuple[Tensor, dict[str, Tensor]]:
-        """The training objective of a step and its parts: ``angle_loss`` times the MSE of the output against the
-        encoded angles plus ``pose_loss`` times the forward-kinematics loss of the predicted angles plus
-        ``message_l1`` times the mean absolute message."""
-        parts = {}
-        if self.hparams.angle_loss:
-            parts["angle_loss"] = F.mse_loss(output, self.encode(batch.y, last))
-        if self.hparams.pose_loss:
-            parts["pose_loss"] = fk_loss(pred, batch)
-        if self.hparams.message_l1 and self.symbolic is None:
-            # the last layer call's messages: the last message round of the last feedback round, the one with
-            # gradients
-            parts["message_l1"] = self.layers()[-1].message_norm
-        total = sum(getattr(self.hparams, name) * value for name, value in parts.items())
-        return total, parts
+    def objective(self, batch: Batch) -> tuple[Tensor, dict[str, Tensor], Tensor]:
+        """The step's objective on ``batch`` (:func:`graphmatic_pl.models.losses.objective` over the rounds
+        :meth:`rounds` scores), its unweighted parts, and the predicted angles (total nodes,)."""
+        scored, pred = self.rounds(batch)
+        weights = {name: getattr(self.hparams, name) for name in LOSS_WEIGHTS}
+        # the last layer call's messages: the last message round of the last feedback round
+        norm = self.layers()[-1].message_norm if self.hparams.message_l1 and self.symbolic is None else None
+        total, parts = objective(scored, batch, weights, self.encoding, norm)
+        return total, parts, pred
 
     def _step(self, batch: Batch, stage: str) -> tuple[Tensor, Tensor]:
-        output, last = self.rounds_output(batch)
-        pred = self.decode(output, last)
-        loss, parts = self.loss(output, pred, batch, last)
+        loss, parts, pred = self.objective(batch)
         if len(parts) > 1:
             for name, value in parts.items():  # synced across ranks as the total is
                 self.log(f"{stage}/{name}", value, on_step=False, on_epoch=True, batch_size=batch.num_graphs,

@@ -72,9 +72,11 @@ def test_k_rounds_equal_k_single_rounds_applied_in_turn(family_datasets):
     index = torch.arange(0, len(graphs), 5)
     torch.manual_seed(0)
     three = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, hidden_units=8,
-                             target="residual", rounds=3, feedback=True, message_precision="32").eval()
+                             target="residual", rounds=3, feedback=True, message_precision="32",
+                             accept_if_better=False).eval()
     one = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, hidden_units=8,
-                           target="residual", rounds=1, feedback=True, message_precision="32").eval()
+                           target="residual", rounds=1, feedback=True, message_precision="32",
+                           accept_if_better=False).eval()
     one.load_state_dict(three.state_dict())
     tables = graphs.chain_tables()
     rows = {k: tables[k][graphs.store["config_row"][index]] for k in ("a", "d", "alpha", "theta_off")}
@@ -97,21 +99,116 @@ def test_rounds_need_feedback_graphs_and_at_least_one_round():
         GraphMaticModule(rounds=0)
 
 
-def test_only_the_last_round_is_differentiated_and_its_gradients_are_those_of_all_rounds_recorded(family_datasets):
+def _recorded_rounds(module, batch, count):
+    """Every round's output and graphs, each with its autograd graph, by hand: the layer, then next_round."""
     from graphmatic_pl.data.features import next_round
+
+    outputs, graphs = [module.output(batch)], [batch]
+    for _ in range(count - 1):
+        graphs.append(next_round(graphs[-1], module.decode(outputs[-1], graphs[-1])))
+        outputs.append(module.output(graphs[-1]))
+    return outputs, graphs
+
+
+def _rounds_module(graphs, rounds=3, **kwargs):
+    torch.manual_seed(0)
+    return GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, hidden_units=8,
+                            target="residual", rounds=rounds, feedback=True, message_precision="32", **kwargs)
+
+
+def test_the_loss_scores_every_round_and_its_gradients_are_those_of_the_rounds_recorded(family_datasets):
     from graphmatic_pl.data.graphs import ManipulatorGraphs
 
     graphs = ManipulatorGraphs(family_datasets["dof6"], "train", mode="rg", feedback=True)
     batch = graphs.batch(torch.arange(0, len(graphs), 4))
-    torch.manual_seed(0)
-    module = GraphMaticModule(node_channels=graphs.num_node_features, edge_channels=4, hidden_units=8,
-                              target="residual", rounds=3, feedback=True, message_precision="32")
-    output, last = module.rounds_output(batch)
+    module = _rounds_module(graphs)
+    loss, parts, _ = module.objective(batch)
+    outputs, rounds = _recorded_rounds(module, batch, 3)
+    # the mean over the rounds of each round's MSE against the residual of that round's theta_ref, by hand
+    wrapped = [(torch.remainder(batch.y - g.theta_ref + math.pi, 2 * math.pi) - math.pi)[:, None] for g in rounds]
+    by_hand = sum(torch.nn.functional.mse_loss(o, w) for o, w in zip(outputs, wrapped)) / 3
+    torch.testing.assert_close(loss, by_hand, rtol=1e-6, atol=0)
+    params = list(module.conv.parameters())
+    for got, expected in zip(torch.autograd.grad(loss, params), torch.autograd.grad(by_hand, params)):
+        torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-9)
+    # each round contributes: the loss of the last round alone differs
+    last = _rounds_module(graphs, round_loss="last")
+    last_loss, _, _ = last.objective(batch)
+    torch.testing.assert_close(last_loss, torch.nn.functional.mse_loss(outputs[-1], wrapped[-1]), rtol=1e-6, atol=0)
+    assert abs(last_loss.detach().item() - loss.detach().item()) > 1e-6
+
+
+def test_with_round_loss_last_only_the_last_round_is_differentiated(family_datasets):
+    from graphmatic_pl.data.graphs import ManipulatorGraphs
+
+    graphs = ManipulatorGraphs(family_datasets["dof6"], "train", mode="rg", feedback=True)
+    batch = graphs.batch(torch.arange(0, len(graphs), 4))
+    module = _rounds_module(graphs, round_loss="last")
+    scored, _ = module.rounds(batch)
+    assert len(scored) == 1
+    output = scored[0][0]
     grads = torch.autograd.grad(output.square().sum(), list(module.conv.parameters()))
-    recorded, current = module.output(batch), batch  # every round with its autograd graph
-    for _ in range(2):
-        current = next_round(current, module.decode(recorded, current))
-        recorded = module.output(current)
-    torch.testing.assert_close(output, recorded, rtol=0, atol=0)
-    for got, expected in zip(grads, torch.autograd.grad(recorded.square().sum(), list(module.conv.parameters()))):
+    outputs, _ = _recorded_rounds(module, batch, 3)
+    torch.testing.assert_close(output, outputs[-1], rtol=0, atol=0)
+    for got, expected in zip(grads, torch.autograd.grad(outputs[-1].square().sum(), list(module.conv.parameters()))):
         torch.testing.assert_close(got, expected, rtol=0, atol=0)
+    with pytest.raises(UserInputError, match="model.round_loss 'first'"):
+        GraphMaticModule(round_loss="first")
+
+
+def _scripted(module, steps):
+    """Make ``module.output`` return, call by call, the residuals ``steps[k]`` (total nodes,) of round k."""
+    calls = iter(steps)
+    module.output = lambda graphs: next(calls)[:, None].to(graphs.x.dtype)
+
+
+def _pose_error(theta, graphs, index):
+    """|p - p_t|² + angle² of angles (graphs, n) on the graphs' own chains, by the D-H chain and a geodesic angle."""
+    from graphmatic_pl.data.features import reference_feedback
+
+    tables = graphs.chain_tables()
+    rows = {k: tables[k][graphs.store["config_row"][index]] for k in ("a", "d", "alpha", "theta_off")}
+    return reference_feedback(theta.double(), rows, graphs.store["pose"][index].double()).square().sum(-1)
+
+
+def test_inference_accepts_a_round_only_where_it_lowers_the_pose_error(family_datasets):
+    """Scripted rounds: graph 0 is solved by round 1 and pushed off by round 2; graph 1 pushed off by round 1 and
+    solved by round 2; graph 2 pushed off by every round. The guarded answers: the truth, the truth, theta_ref."""
+    from graphmatic_pl.data.graphs import ManipulatorGraphs
+
+    graphs = ManipulatorGraphs(family_datasets["dof6"], "train", mode="rg", feedback=True)
+    index = torch.tensor([0, 5, 9])
+    batch = graphs.batch(index)
+    truth, ref = batch.y.reshape(3, 6).double(), batch.theta_ref.reshape(3, 6).double()
+    module = _rounds_module(graphs, rounds=2).eval()
+    solve, off = truth - ref, torch.full((3, 6), 0.5, dtype=torch.float64)
+    # round 2's residual is against round 2's theta_ref: the accepted angles of round 1
+    accepted_1 = torch.stack([truth[0], ref[1], ref[2]])
+    round_2 = torch.stack([off[0], truth[1] - accepted_1[1], off[2]])
+    _scripted(module, [torch.stack([solve[0], off[1], off[2]]).reshape(-1), round_2.reshape(-1)])
+    with torch.no_grad():
+        theta = module(batch).reshape(3, 6).double()
+    torch.testing.assert_close(theta, torch.stack([truth[0], truth[1], ref[2]]), atol=1e-5, rtol=0)
+    # never worse than theta_ref, by an FK of its own
+    assert (_pose_error(theta, graphs, index) <= _pose_error(ref, graphs, index) + 1e-9).all()
+    # without the guard, the last round's angles as they are
+    module.hparams.accept_if_better = False
+    _scripted(module, [torch.stack([solve[0], off[1], off[2]]).reshape(-1),
+                       torch.stack([off[0], solve[1] - off[1], off[2]]).reshape(-1)])
+    with torch.no_grad():
+        unguarded = module(batch).reshape(3, 6).double()
+    torch.testing.assert_close(unguarded[2], ref[2] + 1.0, atol=1e-5, rtol=0)
+
+
+def test_the_guard_is_off_in_training_and_needs_feedback(family_datasets):
+    from graphmatic_pl.data.graphs import ManipulatorGraphs
+
+    graphs = ManipulatorGraphs(family_datasets["dof6"], "train", mode="rg", feedback=True)
+    batch = graphs.batch(torch.tensor([0]))
+    module = _rounds_module(graphs, rounds=1).train()
+    assert module.accept_if_better  # on by default with feedback, but training is not guarded
+    _scripted(module, [torch.full((6,), 0.5, dtype=torch.float64)])
+    torch.testing.assert_close(module(batch).double(), batch.theta_ref.double() + 0.5, atol=1e-6, rtol=0)
+    assert not GraphMaticModule().accept_if_better
+    with pytest.raises(UserInputError, match="accept_if_better true .* needs graphs with feedback"):
+        GraphMaticModule(accept_if_better=True)

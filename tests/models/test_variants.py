@@ -11,7 +11,8 @@ from graphmatic_pl.data.features import graph_batch
 from graphmatic_pl.data.graphs import ManipulatorGraphs
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics import load_family, matrix_to_quat, matrix_to_rpy
-from graphmatic_pl.models.module import GraphMaticModule, fk_loss
+from graphmatic_pl.models.losses import fk_loss
+from graphmatic_pl.models.module import GraphMaticModule
 from tests.closed_form import dof3_pose
 
 SETTINGS = {"connectivity": "neighbour", "edge_features": "pair", "orientation": "rpy"}
@@ -58,8 +59,7 @@ def test_the_fk_loss_alone_trains_a_model_towards_the_poses():
     losses = []
     for _ in range(60):
         optimizer.zero_grad()
-        output, last = module.rounds_output(batch)
-        loss, _ = module.loss(output, module.decode(output, last), batch, last)
+        loss, _, _ = module.objective(batch)
         loss.backward()
         optimizer.step()
         losses.append(float(loss.detach()))
@@ -75,17 +75,13 @@ def test_fk_loss_has_finite_gradients_at_zero_error_and_weighs_its_parts():
     torch.manual_seed(0)
     module = GraphMaticModule(node_channels=batch.x.shape[-1], edge_channels=4, hidden_units=8, target="sincos",
                               angle_loss=0.0, pose_loss=1.0, message_precision="32")
-    output, last = module.rounds_output(batch)
-    pred = module.decode(output, last)
-    loss, parts = module.loss(output, pred, batch, last)
+    loss, parts, pred = module.objective(batch)
     assert set(parts) == {"pose_loss"}
     torch.testing.assert_close(loss, fk_loss(pred, batch))
     both = GraphMaticModule(node_channels=batch.x.shape[-1], edge_channels=4, hidden_units=8, angle_loss=0.5,
                             pose_loss=2.0, message_precision="32")
-    output, last = both.rounds_output(batch)
-    pred = both.decode(output, last)
-    loss, parts = both.loss(output, pred, batch, last)
-    torch.testing.assert_close(loss, 0.5 * torch.nn.functional.mse_loss(output[:, 0], batch.y)
+    loss, parts, pred = both.objective(batch)
+    torch.testing.assert_close(loss, 0.5 * torch.nn.functional.mse_loss(pred, batch.y)
                                + 2.0 * fk_loss(pred, batch))
 
 
@@ -148,8 +144,7 @@ def test_the_message_l1_penalty_is_the_mean_absolute_message_on_both_paths():
     for graphs in (batch, batch.clone()):  # the fast path (edge_template), then PyG's propagate
         if graphs is not batch:
             del graphs.edge_template
-        output, last = module.rounds_output(graphs)
-        total, parts = module.loss(output, module.decode(output, last), graphs, last)
+        total, parts, _ = module.objective(graphs)
         torch.testing.assert_close(parts["message_l1"], by_hand, rtol=1e-5, atol=1e-7)
         torch.testing.assert_close(total, mse + 0.5 * by_hand, rtol=1e-5, atol=1e-7)
     total.backward()
