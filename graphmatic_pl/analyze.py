@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from graphmatic_pl.errors import UserInputError
-from graphmatic_pl.metrics.callback import PREDICTIONS
+from graphmatic_pl.metrics.report import PREDICTIONS
 
 __all__ = ["analyze", "worst"]
 

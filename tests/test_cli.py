@@ -485,8 +485,12 @@ def test_predictions_recompute_every_figure_of_metrics_json(trained):
                         "p95": np.percentile(values, 95), "max": values.max()}
             for stat, value in expected.items():
                 assert metrics[f"{prefix}{name}_{stat}"] == pytest.approx(value, rel=1e-9, abs=1e-12), (name, stat)
+    # RG: the share of samples the model made worse than theta_ref, per error.
+    for name in ("pos_err_cm", "orn_err_deg", "geo_err_deg"):
+        worse = 100 * (frame[name] > frame[f"baseline_{name}"]).mean()
+        assert metrics[f"{name}_worse_than_ref_pct"] == pytest.approx(worse, rel=1e-12, abs=1e-12), name
     figures = {k for k in metrics if k != "samples"}
-    assert len(figures) == 2 * (4 + 4 * 5)  # nothing in metrics.json that the test above did not recompute
+    assert len(figures) == 2 * (4 + 4 * 5) + 3  # nothing in metrics.json that the test above did not recompute
 
 
 # --- training survives being killed -------------------------------------------------------------------

@@ -184,7 +184,7 @@ def rescore_baselines(record: dict[str, Any], root: str = "data") -> dict[str, A
     baselines do not depend on the model, so a record whose model figures were kept can get the baselines of
     today's measures. Generates the row's dataset if it is missing. Returns the record, updated in place."""
     from graphmatic_pl.data.datamodule import GraphMaticDataModule
-    from graphmatic_pl.metrics.callback import baseline_constants, baseline_metrics
+    from graphmatic_pl.metrics.summaries import baseline_constants, baseline_metrics
 
     settings = {**_data_settings(row_experiment(record["row"], record["scale"])), "root": root}
     # The baselines depend on the data and the mode only (not on connectivity, edges or the model).
