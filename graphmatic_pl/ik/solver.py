@@ -186,7 +186,8 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
         pos_tol: position tolerance, metres (default: 1 mm).
         rot_tol: rotation tolerance, geodesic, radians (default: 0.01).
         restarts: for the targets the learned seed does not take to the tolerances, this many more refinements
-            from random starts in the joint limits (default: 0: the learned seed alone).
+            from random starts in the joint limits (default: 0: the learned seed alone; for an RG model theta_ref
+            is always tried, see below).
         seed: seed of the random starts.
 
     Returns:
@@ -194,6 +195,10 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
         ``pos_err`` (B,) metres, ``rot_err`` (B,) radians, ``converged`` (B,), ``iterations`` (B,) (over all
         attempts), and ``seed``, the learned angles (in the limits). An unconverged target keeps the closest
         angles of its attempts (the larger of its two errors in tolerance units).
+
+    The solver never does worse than what it was given: for an RG model, every target the learned seed does not
+    take to the tolerances is refined from its ``reference`` too, and the closer result is kept, before any random
+    restart.
     """
     if not isinstance(model, LearnedIK):
         model = LearnedIK.from_checkpoint(model)
@@ -210,17 +215,27 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
     limits = model.limits()
     tol = {"max_iterations": refine, "pos_tol": pos_tol, "rot_tol": rot_tol}
     sol = dls_refine(learned, position, rotation, rows, limits, **tol)
-    generator = torch.Generator(device=device).manual_seed(seed)
-    for _ in range(restarts):
+
+    def try_again(starts) -> bool:
+        """Refine the unconverged targets from ``starts(count)`` and keep what is closer; False: none left."""
         todo = (~sol.converged).nonzero().squeeze(1)
         if len(todo) == 0:
-            break
+            return False
         sub_rows = {k: v if v.dim() == 1 else v[todo] for k, v in rows.items()}
-        again = dls_refine(limits.sample(len(todo), generator), position[todo], rotation[todo], sub_rows, limits, **tol)
+        again = dls_refine(starts(todo), position[todo], rotation[todo], sub_rows, limits, **tol)
         sol.iterations[todo] += again.iterations
         closer = closeness(again.pos_err, again.rot_err, pos_tol, rot_tol) < closeness(
             sol.pos_err[todo], sol.rot_err[todo], pos_tol, rot_tol)
         take = todo[closer]
         for name in ("theta", "pos_err", "rot_err", "converged"):
             getattr(sol, name)[take] = getattr(again, name)[closer]
+        return True
+
+    if reference is not None and refine > 0:
+        given = torch.as_tensor(reference).to(device=device, dtype=torch.float64)
+        try_again(lambda todo: given[todo])
+    generator = torch.Generator(device=device).manual_seed(seed)
+    for _ in range(restarts):
+        if not try_again(lambda todo: limits.sample(len(todo), generator)):
+            break
     return sol

@@ -62,7 +62,8 @@ def test_solve_reaches_the_targets_and_reports_its_errors_truthfully(rg_fit):
     assert np.array_equal(sol.converged.numpy(), within)
     assert sol.converged.any()  # a two-epoch model is a poor seed: how often it converges is the benchmark's
     assert ((sol.theta >= 0) & (sol.theta < 2 * math.pi)).all()
-    assert (sol.iterations <= 30).all() and sol.iterations.dtype == torch.long
+    # over both attempts: the learned seed's, then theta_ref's for the targets it did not take there
+    assert (sol.iterations <= 60).all() and sol.iterations.dtype == torch.long
     learned = model.predict(data["pose"], data["dh"], data["theta_ref"])
     torch.testing.assert_close(sol.seed, model.limits().project(learned))
 
@@ -176,3 +177,28 @@ def test_a_checkpoint_keeps_its_family_file(tmp_path):
     family_file.unlink()
     model = LearnedIK.from_checkpoint(best_checkpoint(run))
     assert model.family == Family.from_dict(raw) and model.family.base is not None and model.dof == 6
+
+
+def test_an_rg_solve_never_does_worse_than_refining_the_reference_it_was_given(rg_fit):
+    """A seed pushed 2 rad off: wherever refining theta_ref alone converges, solve converges too, and no target it
+    misses ends farther than refining theta_ref alone leaves it."""
+    from graphmatic_pl.ik.refine import closeness, refine
+
+    model = LearnedIK.from_checkpoint(best_checkpoint(rg_fit))
+    with torch.no_grad():
+        model.module.conv.phi_v.lins[-1].bias += 2.0  # every learned angle 2 rad off
+    data = extrapolation(rg_fit, "rg")
+    sol = solve(model, data["pose"], data["dh"], reference=data["theta_ref"], refine=8)
+    position, rotation = target_frames(data["pose"])
+    alone = refine(data["theta_ref"].double(), position, rotation, data["dh"], model.limits(), max_iterations=8)
+    assert alone.converged.float().mean() > 0.5  # theta_ref is within 10 degrees: 8 steps take most there
+    assert (sol.converged | ~alone.converged).all()
+    missed = ~sol.converged  # no target left farther than theta_ref alone leaves it
+    assert (closeness(sol.pos_err, sol.rot_err, 1e-3, 1e-2)[missed]
+            <= closeness(alone.pos_err, alone.rot_err, 1e-3, 1e-2)[missed] + 1e-12).all()
+    # the learned seed alone does worse: the retry is what saved them
+    seed_only = refine(model.predict(data["pose"], data["dh"], data["theta_ref"]), position, rotation, data["dh"],
+                       model.limits(), max_iterations=8)
+    assert seed_only.converged.sum() < sol.converged.sum()
+    pos_err, _ = closed_form_errors(sol.theta, data["dh"], data["pose"])
+    np.testing.assert_allclose(sol.pos_err.numpy(), pos_err, atol=1e-9)

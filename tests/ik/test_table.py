@@ -44,7 +44,8 @@ def test_solve_writes_angles_that_reach_the_targets(rg_fit, tmp_path, capsys):
     np.testing.assert_allclose(solved["pos_err_mm"], pos_mm, atol=1e-6)
     np.testing.assert_allclose(solved["rot_err_rad"], rot, atol=1e-6)
     assert (solved["converged"] == ((pos_mm <= 1) & (rot <= 0.01 + 1e-9))).all()
-    assert solved["converged"].dtype == bool and (solved["iterations"] <= 40).all()
+    # an RG model's targets the learned seed misses are refined from theta_ref too: up to 2 x 40 iterations
+    assert solved["converged"].dtype == bool and (solved["iterations"] <= 80).all()
     assert not solved["converged"][3] and np.isfinite(solved.loc[3, ["theta_1", "pos_err_mm", "rot_err_rad"]]).all()
     assert solved["pos_err_mm"][3] > 4000
 
