@@ -1,3 +1,5 @@
+# The one CI definition is .ci/run (what the project's CI runs): this workflow runs the same script, so both install
+# the same extras and run the same tests. Lint runs beside it.
 name: ci
 on: [push, pull_request]
 jobs:
@@ -15,6 +17,7 @@ jobs:
       - uses: actions/checkout@v4
       - uses: actions/setup-python@v5
         with: {python-version: "3.11"}
-      - run: pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
-      - run: pip install -e ".[test]"
-      - run: python -m pytest -q
+      # .ci/run pins torch==2.13.0; on a runner without a local CPU wheel, point pip at the CPU index first.
+      - run: bash .ci/run
+        env:
+          PIP_EXTRA_INDEX_URL: https://download.pytorch.org/whl/cpu
