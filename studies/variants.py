@@ -19,15 +19,23 @@ Variants (config options of the same layer and module, ``docs/models.md``):
 Each is fitted at the given scale (one-cycle over ``--epochs``), its best checkpoint tested on the validation and
 extrapolation splits, and a Markdown table printed: test loss against the baseline's (theta = theta_ref for RG,
 the circular mean for DE), position and geodesic errors, and the fit's time. Resumes when rerun
-(``runs/studies/variants/<name>-s<samples>-e<epochs>``); ``--samples 0`` keeps the config's own data size.
+(``runs/studies/variants/<name>-s<samples>-e<epochs>[-seed<k>]``); ``--samples 0`` keeps the config's own data size.
 
-    python studies/variants.py --samples 100000 --epochs 30 --variants paper feedback-3
+``--seeds K`` fits every variant with training seeds 0..K-1 (``seed_everything``: initial weights and data order;
+the dataset is the same) and prints each figure as the mean ± the sample standard deviation over the seeds with
+the seeds' values: a ranking is only as good as its spread. ``--json FILE`` writes every seed's figures, the means
+and spreads, the command and the machine (commit them under ``docs/benchmarks/``).
+
+    python studies/variants.py --samples 20000 --epochs 20 --variants feedback-3 feedback-5 --seeds 3 \
+        --extra=--data.batch_size=1000 --json docs/benchmarks/variants-rg6-feedback.json
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import statistics
 import sys
 from pathlib import Path
 
@@ -90,6 +98,45 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+#: The figures of a seed that :func:`spread` summarises, by (split, key) of the split's metrics.
+FIGURES = ("loss_ratio", "pos_err_cm_mean", "geo_err_deg_mean")
+
+
+def _figure(metrics: dict, key: str) -> float:
+    return metrics["loss"] / metrics["baseline_loss"] if key == "loss_ratio" else metrics[key]
+
+
+def spread(results: list[dict]) -> dict:
+    """Per split and figure of :data:`FIGURES`, over the seeds' results of one variant: ``values`` (seed order),
+    ``mean``, ``std`` (sample standard deviation; 0 for one seed) and ``std_pct`` (of the mean)."""
+    out: dict = {}
+    for split in SPLITS:
+        if not all(split in r for r in results):
+            continue
+        out[split] = {}
+        for key in FIGURES:
+            values = [_figure(r[split], key) for r in results]
+            mean = statistics.fmean(values)
+            std = statistics.stdev(values) if len(values) > 1 else 0.0
+            out[split][key] = {"values": values, "mean": mean, "std": std,
+                               "std_pct": 100 * std / abs(mean) if mean else float("nan")}
+    return out
+
+
+def spread_table(summaries: dict[str, dict], seeds: int) -> str:
+    """The variants' figures over ``seeds`` seeds: mean ± std (the seeds' values)."""
+    def cell(f: dict) -> str:
+        return f"{f['mean']:.3f} ± {f['std']:.3f} ({', '.join(f'{v:.3f}' for v in f['values'])})"
+
+    lines = [f"| variant | split | loss / baseline's | position cm, mean | geodesic deg, mean |  (over {seeds} seeds: "
+             "mean ± std (each seed))", "|---|---|---|---|---|"]
+    for name, summary in summaries.items():
+        for split, figures in summary.items():
+            lines.append(f"| {name} | {split} | {cell(figures['loss_ratio'])} | {cell(figures['pos_err_cm_mean'])} "
+                         f"| {cell(figures['geo_err_deg_mean'])} |")
+    return "\n".join(lines)
+
+
 def from_metrics(specs: list[str]) -> list[dict]:
     """Results of runs made outside this study, from their ``metrics.json`` files:
     ``NAME=FILE[,FILE...]`` (each file's splits merged; fit figures unknown)."""
@@ -111,24 +158,42 @@ def main(argv: list[str] | None = None) -> str:
     parser.add_argument("--extra", nargs="*", default=[], help="more overrides for every variant")
     parser.add_argument("--from-metrics", nargs="+", metavar="NAME=FILE[,FILE]",
                         help="only tabulate runs made elsewhere, from their metrics.json files")
+    parser.add_argument("--seeds", type=int, default=1, help="training seeds 0..K-1 per variant")
+    parser.add_argument("--json", type=Path, default=None, help="write every seed's figures and their spread here")
     args = parser.parse_args(argv)
+    if args.seeds < 1:
+        parser.error(f"--seeds {args.seeds}: expected >= 1")
     if args.from_metrics:
         out = table(from_metrics(args.from_metrics))
         print(out)
         return out
-    results = []
+    results, by_variant = [], {}
     for name in args.variants:
         config, overrides = VARIANTS[name]
         scale = scale_overrides(args.samples, args.epochs)
         if not args.samples:  # the config's own data size
             scale = [o for o in scale if not o.startswith("--data.samples_per_config")]
-        result = fit_and_test("variants", f"{name}-s{args.samples}-e{args.epochs}", config,
-                              [*scale, "--model.message_precision=32", *overrides, *args.extra], SPLITS,
-                              runs=args.runs)
-        results.append({**result, "name": name})
-        print(table(results[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
+        for seed in range(args.seeds):
+            # seed 0 is the configs' own seed_everything: its run folder keeps the name it had before --seeds
+            suffix, seeding = (f"-seed{seed}", [f"--seed_everything={seed}"]) if seed else ("", [])
+            result = fit_and_test("variants", f"{name}-s{args.samples}-e{args.epochs}{suffix}", config,
+                                  [*scale, "--model.message_precision=32", *overrides, *args.extra, *seeding],
+                                  SPLITS, runs=args.runs)
+            results.append({**result, "name": name if args.seeds == 1 else f"{name} (seed {seed})", "seed": seed})
+            by_variant.setdefault(name, []).append(results[-1])
+            print(table(results[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
     out = table(results)
+    summaries = {name: spread(runs) for name, runs in by_variant.items()}
+    if args.seeds > 1:
+        out += "\n\n" + spread_table(summaries, args.seeds)
     print(out)
+    if args.json is not None:
+        from graphmatic_pl.data.storage import write_json
+        from graphmatic_pl.experiments.runner import environment
+
+        write_json({"command": shlex.join(["python", "studies/variants.py", *(argv or [])]),
+                    "environment": environment(), "seeds": args.seeds, "runs": results, "spread": summaries},
+                   args.json)
     return out
 
 
