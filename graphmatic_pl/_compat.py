@@ -18,6 +18,8 @@ __all__ = [
     "DataBatch",
     "set_num_graphs",
     "cpu_has_native_bf16",
+    "cpu_has_avx512",
+    "cpu_gemm",
     "callable_builds",
     "checkpoint_callback_state",
     "is_user_config_error",
@@ -59,6 +61,24 @@ def cpu_has_native_bf16() -> bool:
     """
     return bool(torch.backends.mkldnn.is_available()
                 and (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()))
+
+
+def cpu_has_avx512() -> bool:
+    """Whether ATen runs its AVX-512 kernels on this CPU: ``torch.backends.cpu.get_cpu_capability()`` (public; the
+    CPU's flags as cpuinfo reads them, capped by the ``ATEN_CPU_CAPABILITY`` environment variable) is ``AVX512``.
+    An AVX2-only CPU (or one capped to AVX2) answers ``False``."""
+    return torch.backends.cpu.get_cpu_capability().upper().startswith("AVX512")
+
+
+def cpu_gemm() -> str:
+    """What ``model.gemm="auto"`` computes the fast path's float32 products with on this CPU: ``"onednn"`` where
+    AVX-512 runs (:func:`cpu_has_avx512`) and oneDNN is built in, ``"aten"`` (``F.linear``: MKL) elsewhere.
+
+    The rule is what was measured (``docs/performance.md``, "Which products"): on an AVX-512 AMD EPYC oneDNN's
+    narrow products (150,000 x 35 x 35) run at 1.7x MKL's and the training step gains 1.35x from them; on an
+    AVX2-only AMD EPYC the oneDNN path moved 2.7x the bytes and lost to eager (0.92x and 0.83x).
+    """
+    return "onednn" if torch.backends.mkldnn.is_available() and cpu_has_avx512() else "aten"
 
 
 # --- jsonargparse (written against 4.54.0) -------------------------------------------------------------------

@@ -17,7 +17,7 @@ from torch_geometric.data import Batch
 from torchmetrics.regression import R2Score
 
 from graphmatic_pl._compat import callable_builds as _builds
-from graphmatic_pl._compat import cpu_has_native_bf16
+from graphmatic_pl._compat import cpu_gemm, cpu_has_native_bf16
 from graphmatic_pl.data.features import feedback_error, next_round
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
@@ -134,8 +134,10 @@ class GraphMaticModule(L.LightningModule):
             bfloat16 products (AVX-512 BF16 or AMX, :func:`cpu_has_native_bf16`) and ``"32"`` elsewhere, GPUs
             included, where it is not measured yet (default: ``"auto"``; ``docs/training.md`` compares the
             learned models, ``docs/performance.md`` the speed).
-        gemm: ``"onednn"`` or ``"aten"``: what computes the fast path's float32 products
-            (:data:`graphmatic_pl.models.conv.GEMMS`; default: ``"onednn"``).
+        gemm: ``"auto"``, ``"onednn"`` or ``"aten"``: what computes the fast path's float32 products
+            (:data:`graphmatic_pl.models.conv.GEMMS`); ``"auto"`` is oneDNN on a CPU with AVX-512 and ATen (MKL)
+            elsewhere, as measured (:func:`graphmatic_pl._compat.cpu_gemm`, ``docs/performance.md``) (default:
+            ``"auto"``).
         chunk_rows: run the fast path's MLPs in float32 over blocks of this many rows, recomputing each block's
             activations in the backward pass instead of keeping them (:func:`graphmatic_pl.models.kernels.chunked_mlp`;
             the same function; ``docs/performance.md`` measures it); not used where phi_e runs in bfloat16
@@ -197,7 +199,7 @@ class GraphMaticModule(L.LightningModule):
         lr_scheduler: LRSchedulerFactory | None = one_cycle,
         compile: bool = False,
         message_precision: Literal["auto", "32", "bf16"] = "auto",
-        gemm: Literal["onednn", "aten"] = "onednn",
+        gemm: Literal["auto", "onednn", "aten"] = "auto",
         chunk_rows: int | None = None,
         target: Literal["angle", "residual", "sincos"] = "angle",
         rounds: int = 1,
@@ -219,8 +221,8 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.schedule_epochs {schedule_epochs}: expected >= 1 or null")
         if max_lr <= 0:
             raise UserInputError(f"model.max_lr {max_lr}: expected a learning rate > 0")
-        if gemm not in GEMMS:
-            raise UserInputError(f"model.gemm '{gemm}': expected one of {', '.join(GEMMS)}")
+        if gemm != "auto" and gemm not in GEMMS:
+            raise UserInputError(f"model.gemm '{gemm}': expected one of auto, {', '.join(GEMMS)}")
         self.encoding = output_encoding(target)
         if rounds < 1:
             raise UserInputError(f"model.rounds {rounds}: expected >= 1")
@@ -262,7 +264,7 @@ class GraphMaticModule(L.LightningModule):
         if chunk_rows is not None and chunk_rows < 1:
             raise UserInputError(f"model.chunk_rows {chunk_rows}: expected >= 1 or null")
         for conv in self.layers():
-            conv.gemm = gemm
+            conv.gemm = cpu_gemm() if gemm == "auto" else gemm
             conv.chunk_rows = chunk_rows
             conv.keep_message_norm = message_l1 > 0
         # ModuleDict keys may not shadow Module attributes such as `train`, hence the suffix.
