@@ -1,7 +1,7 @@
 """The paper's analysis of the 5 % worst samples of a run (``python -m graphmatic_pl analyze RUN_FOLDER``).
 
-From the run's ``predictions.parquet`` (written by ``test`` or ``predict``) it draws, as the paper's
-Section V-C does:
+From an evaluation's ``predictions.parquet`` (written by ``test`` or ``predict`` into
+``<fit>/eval/<command>-<split>/``) it draws, as the paper's Section V-C does:
 
 * ``worst_position_hist.png`` / ``worst_orientation_hist.png``: histograms of the position errors of the
   5 % samples with the largest position error, and of the orientation errors (the paper's Euler measure,
@@ -14,8 +14,11 @@ Section V-C does:
 * ``euler_vs_geodesic.png``: the Euler and the geodesic error of every sample against theta_2 + theta_3
   (distance to the nearest n pi) and against the target pitch.
 
-The PNG files go into the run folder, the same figures into its TensorBoard events (tag ``analysis/...``),
-and the figures' numbers into ``analysis.json``.
+The folder given holds the ``predictions.parquet`` (``analyze FOLDER`` also takes a fit's folder with one
+evaluation that has predictions: :func:`graphmatic_pl.run_folder.predictions_folder`). The PNG files, the same
+figures as TensorBoard events (tag ``analysis/...``) and the figures' numbers (``analysis.json``) go into
+``analysis/`` of the folder whose ``predictions.parquet`` was read: never among a fit's own files
+(:mod:`graphmatic_pl.run_folder`).
 """
 
 from __future__ import annotations
@@ -28,8 +31,10 @@ import numpy as np
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.metrics.report import PREDICTIONS
 
-__all__ = ["analyze", "worst"]
+__all__ = ["analyze", "worst", "ANALYSIS"]
 
+#: The subfolder of the analysed folder that the figures go into (one of ``graphmatic_pl.run_folder.DERIVED``).
+ANALYSIS = "analysis"
 
 
 def worst(values: np.ndarray, share: float = 0.05) -> np.ndarray:
@@ -49,10 +54,10 @@ def _read(folder: Path):
 
     path = folder / PREDICTIONS
     if not folder.is_dir():
-        raise UserInputError(f"analyze: '{folder}' is not a folder; expected a run folder with {PREDICTIONS}")
+        raise UserInputError(f"analyze: '{folder}' is not a folder; expected an evaluation's folder with {PREDICTIONS}")
     if not path.is_file():
-        raise UserInputError(f"analyze: '{folder}' has no {PREDICTIONS}; run 'test' (or 'predict') first, "
-                             "which writes it to its run folder")
+        raise UserInputError(f"analyze: '{folder}' has no {PREDICTIONS}; run 'test' (or 'predict') first, which "
+                             "writes it to <fit>/eval/<command>-<split>/")
     try:
         frame = pd.read_parquet(path)
     except Exception as err:  # pyarrow raises several kinds for a damaged file
@@ -69,13 +74,15 @@ def _read(folder: Path):
 
 
 def analyze(folder: Path, every: int = 1, share: float = 0.05, tensorboard: bool = True) -> dict[str, Any]:
-    """Draw the figures of the module docstring for the run folder ``folder``; returns their numbers."""
+    """Draw the figures of the module docstring for the ``predictions.parquet`` in ``folder``, into its
+    ``analysis/``; returns their numbers, with ``folder``, where they were written."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    frame = _read(folder)
+    frame = _read(Path(folder))
+    folder = Path(folder) / ANALYSIS
     dof = sum(1 for c in frame.columns if c.startswith("theta_true_"))
     pos, orn, geo = (frame[c].to_numpy() for c in ("pos_err_cm", "orn_err_deg", "geo_err_deg"))
     worst_pos, worst_orn = worst(pos, share), worst(orn, share)
@@ -164,6 +171,7 @@ def analyze(folder: Path, every: int = 1, share: float = 0.05, tensorboard: bool
                                     "max_geodesic_deg": float(geo[high].max()) if high.any() else None,
                                     "min_abs_pitch_deg": float(pitch[high].min()) if high.any() else None}
 
+    folder.mkdir(exist_ok=True)
     for name, fig in figures.items():
         fig.tight_layout()
         fig.savefig(folder / f"{name}.png", dpi=120)
@@ -180,4 +188,4 @@ def analyze(folder: Path, every: int = 1, share: float = 0.05, tensorboard: bool
     from graphmatic_pl.data.storage import write_json
 
     write_json(summary, folder / "analysis.json")
-    return summary
+    return {**summary, "folder": str(folder)}

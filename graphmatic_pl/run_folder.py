@@ -12,7 +12,26 @@ the latest of its start and its resumes, a time the fit itself wrote, not the ti
 modification time is that of the last improvement of the loss). Folders from before these records exist
 rank below every recorded fit, among themselves by their newest checkpoint file.
 
-A folder is a *fit's folder* when it has a ``run.json`` or a checkpoint; an evaluation never writes into one.
+A folder is a *fit's folder* when it has a ``run.json`` or a checkpoint.
+
+**What a fit wrote belongs to the fit.** Its ``config.yaml``, ``hparams.yaml``, ``run.json``, TensorBoard events
+and ``checkpoints/`` are written by ``fit`` alone (a resume in place included) and by no other command. Whatever
+a later command derives from a fit goes into a subfolder of the fit's folder named after what made it
+(:data:`DERIVED`), created when first needed:
+
+* ``eval/<command>-<split>/``: ``test``, ``validate`` and ``predict`` of one of the fit's checkpoints, the test
+  after ``fit`` (``--test_after_fit``) included: the evaluation's ``metrics.json``, ``predictions.parquet``,
+  ``config.yaml``, ``hparams.yaml`` and events (``eval/test-extrapolation/``; ``-distilled`` appended under
+  ``--distilled``: ``eval/test-extrapolation-distilled/``), whatever the logger's ``save_dir``, ``name`` and
+  ``version`` say. A later evaluation of the same command and split replaces it.
+* ``distilled/``: ``distill``'s ``distilled.json``, ``distilled.md`` and its progress file.
+* ``analysis/``: ``analyze``'s figures, ``analysis.json`` and events, in the folder whose ``predictions.parquet``
+  it read (``eval/test-extrapolation/analysis/``; ``analysis/`` of the fit's folder itself only for a fit of an
+  earlier release, which kept its test's ``predictions.parquet`` beside its own files).
+
+An evaluation of a checkpoint that is no fit's (a file outside a fit's ``checkpoints/``) writes where its logger
+says, and nothing may write into the part of a fit's folder outside :data:`DERIVED` (:func:`fit_owning`):
+``test``, ``validate`` and ``predict`` refuse such a logger folder, ``solve`` such an ``--output``.
 """
 
 from __future__ import annotations
@@ -28,12 +47,20 @@ import torch
 
 from graphmatic_pl._compat import checkpoint_callback_state
 from graphmatic_pl.data.storage import write_json
+from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.metrics.report import PREDICTIONS
 
-__all__ = ["RECORD", "record_fit_start", "fit_record", "is_fit_folder", "checkpoints", "best_checkpoint",
-           "most_recent_fit", "why_most_recent", "version_number"]
+__all__ = ["RECORD", "EVALUATIONS", "DISTILLATION", "ANALYSIS", "DERIVED", "record_fit_start", "fit_record",
+           "is_fit_folder", "checkpoints", "best_checkpoint", "most_recent_fit", "why_most_recent", "version_number",
+           "evaluation_folder", "fit_of_checkpoint", "fit_owning", "evaluation_file", "predictions_folder"]
 
 RECORD = "run.json"
 LAST = "last.ckpt"
+#: The subfolders of a fit's folder that later commands write into (see the module docstring).
+EVALUATIONS = "eval"
+DISTILLATION = "distilled"
+ANALYSIS = "analysis"  # graphmatic_pl.analyze.ANALYSIS (a room beside this one: not imported)
+DERIVED = (EVALUATIONS, DISTILLATION, ANALYSIS)
 
 
 def _now() -> str:
@@ -155,3 +182,62 @@ def why_most_recent(folder: Path) -> str:
                 f"{newest.name}, written {_utc(datetime.fromtimestamp(newest.stat().st_mtime, UTC))}")
     moment, kind = max(_launches(record))
     return f"most recent fit: {kind} {_utc(moment)}"
+
+
+def evaluation_folder(fit: Path, command: str, split: str, distilled: bool = False) -> Path:
+    """Where ``command`` (``test``, ``validate``, ``predict``) of a checkpoint of the fit in ``fit`` writes:
+    ``<fit>/eval/<command>-<split>`` (``-distilled`` appended for a distilled layer)."""
+    return Path(fit) / EVALUATIONS / f"{command}-{split}{'-distilled' if distilled else ''}"
+
+
+def fit_of_checkpoint(ckpt: str | Path) -> Path | None:
+    """The fit's folder a checkpoint file belongs to (``<fit>/checkpoints/*.ckpt``), or ``None`` for a file that
+    is no fit's."""
+    path = Path(ckpt)
+    folder = path.parent.parent
+    return folder if path.parent.name == "checkpoints" and is_fit_folder(folder) else None
+
+
+def fit_owning(path: str | Path) -> Path | None:
+    """The fit's folder whose own part holds ``path`` (the folder itself, or anything in it outside its
+    :data:`DERIVED` subfolders), or ``None`` where writing ``path`` cannot touch what a fit wrote."""
+    target = Path(path).resolve()
+    for folder in (target, *target.parents):
+        if is_fit_folder(folder):
+            inside = target.relative_to(folder).parts
+            if not inside or inside[0] not in DERIVED:
+                return folder
+            return None  # within a derived subfolder: no fit further up owns it either
+    return None
+
+
+def evaluation_file(fit: Path, name: str, split: str = "extrapolation", command: str = "test") -> Path:
+    """A file of an evaluation of the fit in ``fit`` (``metrics.json``, ``predictions.parquet``):
+    ``<fit>/eval/<command>-<split>/<name>``, or, where only that exists, the same file of a fit of an earlier
+    release, whose after-fit test wrote it into the fit's folder itself."""
+    path = evaluation_folder(fit, command, split) / name
+    old = Path(fit) / name
+    return old if not path.is_file() and old.is_file() else path
+
+
+def predictions_folder(folder: Path) -> Path:
+    """The folder whose ``predictions.parquet`` ``analyze FOLDER`` reads: ``folder`` where it holds one, else, for a
+    fit's folder, its one evaluation that does (``<fit>/eval/*/predictions.parquet``).
+
+    Raises:
+        UserInputError: ``folder`` is not a folder, or holds no predictions, or is a fit's folder with several
+            evaluations that do (it names them).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserInputError(f"analyze: '{folder}' is not a folder; expected an evaluation's folder with {PREDICTIONS}")
+    if (folder / PREDICTIONS).is_file():
+        return folder
+    found = sorted(p.parent for p in (folder / EVALUATIONS).glob(f"*/{PREDICTIONS}")) if is_fit_folder(folder) else []
+    if len(found) == 1:
+        return found[0]
+    if found:
+        raise UserInputError(f"analyze: '{folder}' is a fit's folder with {len(found)} evaluations; pass one of "
+                             + ", ".join(f"'{f}'" for f in found))
+    raise UserInputError(f"analyze: '{folder}' has no {PREDICTIONS}; run 'test' (or 'predict') first, which writes "
+                         f"it to <fit>/{EVALUATIONS}/<command>-<split>/")

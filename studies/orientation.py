@@ -24,6 +24,7 @@ except ImportError:  # run as a script
     from _runs import add_scale_arguments, fit_and_test, scale_overrides
 
 from graphmatic_pl.analyze import analyze
+from graphmatic_pl.run_folder import evaluation_folder
 
 
 def near_n_pi_deg(frame: pd.DataFrame) -> np.ndarray:
@@ -43,7 +44,8 @@ def main(argv: list[str] | None = None) -> None:
         overrides = [f"--data.orientation={orientation}", *scale_overrides(args.samples, args.epochs)]
         result = fit_and_test("orientation", f"rg-n-3-2-32-{orientation}", "rg-n-3-2-32", overrides,
                               ("extrapolation",))
-        folder = Path("runs/studies/orientation") / f"rg-n-3-2-32-{orientation}" / "test_extrapolation"
+        folder = evaluation_folder(Path("runs/studies/orientation") / f"rg-n-3-2-32-{orientation}" / "version_0",
+                                   "test", "extrapolation")
         summary = analyze(folder)
         frame = pd.read_parquet(folder / "predictions.parquet")
         near = near_n_pi_deg(frame) < args.band

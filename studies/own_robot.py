@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+from graphmatic_pl.run_folder import evaluation_file
+
 REPO = Path(__file__).resolve().parents[1]
 URDF = REPO / "tests" / "kinematics" / "robots" / "ur5_ros.urdf"
 
@@ -72,7 +74,7 @@ def main(argv: list[str] | None = None) -> str:
     steps = [
         ("from-urdf", folder / "arm.yaml", ["family", "from-urdf", str(URDF), "--base", "base_link", "--tip", "tool0",
                                            "--scale", "0.8", "1.2", "--name", "my_ur5", "-o", "arm.yaml"]),
-        ("fit", folder / "runs" / "quickstart-ur5" / "version_0" / "metrics.json",
+        ("fit", evaluation_file(folder / "runs" / "quickstart-ur5" / "version_0", "metrics.json"),
          ["fit", "--config", "quickstart-ur5.yaml", "--data.family", "arm.yaml", "--trainer.enable_progress_bar=false"]
          + (["--ckpt_path", "last"] if (folder / "runs" / "quickstart-ur5").is_dir() else [])),
     ]
@@ -83,7 +85,7 @@ def main(argv: list[str] | None = None) -> str:
     run = folder / "runs" / "quickstart-ur5" / "version_0"
     targets = folder / "targets_robot_frame.parquet"
     if not targets.is_file():
-        robot_targets(run / "predictions.parquet", folder / "arm.yaml", targets)
+        robot_targets(evaluation_file(run, "predictions.parquet"), folder / "arm.yaml", targets)
     for name, output, command in [
         ("solve", folder / "solutions.parquet", ["solve", "--ckpt_path", str(run), "--frame", "robot", "--input",
                                                  targets.name, "--output", "solutions.parquet"]),
@@ -94,7 +96,7 @@ def main(argv: list[str] | None = None) -> str:
             timings.write_text(json.dumps(seconds))
     import pandas as pd
 
-    metrics = json.loads((run / "metrics.json").read_text())
+    metrics = json.loads(evaluation_file(run, "metrics.json").read_text())
     solved = pd.read_parquet(folder / "solutions.parquet")
     ext = metrics["extrapolation"]
     result = {

@@ -22,7 +22,6 @@ import argparse
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -44,9 +43,17 @@ def _python() -> list[str]:
     return [sys.executable, "-m", "graphmatic_pl"]
 
 
+def distillation(run: Path) -> Path:
+    """The run's ``distilled.json``: in its ``distilled/``, or, distilled before that, in the run folder itself."""
+    from graphmatic_pl.symbolic.distill import DISTILLED, output_folder
+
+    path = output_folder(run) / DISTILLED
+    return run / DISTILLED if not path.is_file() and (run / DISTILLED).is_file() else path
+
+
 def distilled(run: Path, options: dict) -> dict:
     """The run's distillation with ``options``, made if missing or made with other options."""
-    path = run / "distilled.json"
+    path = distillation(run)
     if path.is_file():
         held = json.loads(path.read_text())
         from graphmatic_pl.symbolic.distill import CANDIDATES
@@ -60,23 +67,20 @@ def distilled(run: Path, options: dict) -> dict:
     if options["components"] is not None:
         args += ["--components", str(options["components"])]
     subprocess.run(args, check=True, stdout=subprocess.DEVNULL)
-    return json.loads(path.read_text())
+    return json.loads(distillation(run).read_text())
 
 
-def distilled_test(run: Path, split: str, out: Path) -> dict:
-    """``test --distilled`` of the run on ``split``: its metrics (run only when missing)."""
-    base = out / run.parent.name
-    made = (run / "distilled.json").stat().st_mtime
-    found = [f for f in sorted(base.glob(f"*/distilled-{split}/metrics.json")) if f.stat().st_mtime > made]
-    if not found:  # none, or of an earlier distillation
-        for stale in base.glob(f"*/distilled-{split}"):
-            shutil.rmtree(stale)
-        args = [*_python(), "test", "--distilled", str(run / "distilled.json"), "--split", split,
-                "--trainer.enable_progress_bar=false", f"--trainer.logger.init_args.save_dir={base}",
-                f"--trainer.logger.init_args.version=distilled-{split}"]
+def distilled_test(run: Path, split: str) -> dict:
+    """``test --distilled`` of the run on ``split``: its metrics (run only when missing, or older than the
+    distillation), from the fit's ``eval/test-<split>-distilled/``."""
+    from graphmatic_pl.run_folder import evaluation_folder
+
+    path = distillation(run)
+    metrics = evaluation_folder(run, "test", split, distilled=True) / "metrics.json"
+    if not metrics.is_file() or metrics.stat().st_mtime <= path.stat().st_mtime:  # none, or of an earlier one
+        args = [*_python(), "test", "--distilled", str(path), "--split", split, "--trainer.enable_progress_bar=false"]
         subprocess.run(args, check=True, stdout=subprocess.DEVNULL)
-        found = sorted(base.glob(f"*/distilled-{split}/metrics.json"))
-    return json.loads(found[-1].read_text())[split]
+    return json.loads(metrics.read_text())[split]
 
 
 def formulas(result: dict) -> list[dict]:
@@ -193,21 +197,24 @@ def main(argv: list[str] | None = None) -> dict:
                               SPLITS, runs=args.runs)
         runs[f"{name}-s{args.samples}-e{args.epochs}"] = (args.runs / "symbolic" / record["name"] / "version_0",
                                                           {s: record[s] for s in SPLITS})
+    from graphmatic_pl.run_folder import evaluation_file
+
     for spec in args.run:
         name, _, folder = spec.partition("=")
         folder = Path(folder)
         mlp = {}
-        for split in SPLITS:  # the MLP's own figures: the tests beside the fit, as the runner lays them out
-            found = sorted(folder.parent.glob(f"test_{split}/**/metrics.json"))
-            if found:
-                mlp[split] = json.loads(found[-1].read_text())[split]
+        for split in SPLITS:  # the MLP's own figures: the fit's tests (eval/test-<split>/, or the runner's earlier
+            # test_<split>/ beside the fit)
+            found = [evaluation_file(folder, "metrics.json", split)]
+            found = [f for f in found if f.is_file()] or sorted(folder.parent.glob(f"test_{split}/**/metrics.json"))
+            if found and split in (held := json.loads(found[-1].read_text())):
+                mlp[split] = held[split]
         runs[name] = (folder, mlp)
     for name, (folder, mlp) in runs.items():
         result = distilled(folder, options)
-        out = args.runs / "symbolic-tests"
         row = {"name": name, "run": str(folder), "options": result["options"], "formulas": formula_summary(result),
                "formula_list": formulas(result),
-               "mlp": mlp, "distilled": {split: distilled_test(folder, split, out) for split in SPLITS}}
+               "mlp": mlp, "distilled": {split: distilled_test(folder, split) for split in SPLITS}}
         results["rows"][name] = row
         print(table([row]), file=sys.stderr, flush=True)
     if args.control:

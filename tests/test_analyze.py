@@ -46,14 +46,15 @@ def test_figures_and_their_numbers(run_folder):
     assert summary["euler_over_60"] == {"samples": 100, "max_geodesic_deg": 5.0, "min_abs_pitch_deg": 89.0}
     for name in ("worst_position_hist", "worst_orientation_hist", "worst_positions", "worst_orientation_theta23",
                  "euler_vs_geodesic"):
-        assert (run_folder / f"{name}.png").stat().st_size > 1000
-    assert json.loads((run_folder / "analysis.json").read_text())["samples"] == 2000
+        assert (run_folder / "analysis" / f"{name}.png").stat().st_size > 1000
+    assert json.loads((run_folder / "analysis" / "analysis.json").read_text())["samples"] == 2000
+    assert summary["folder"] == str(run_folder / "analysis")
     # Every one of the 5 % worst (100 of 2000) is drawn, not every 100th (which would leave one point).
     assert set(summary["worst_positions_plotted"].values()) == {100}
     assert set(analyze(run_folder, every=100)["worst_positions_plotted"].values()) == {1}
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    events = list(run_folder.glob("events.out.tfevents.*"))
+    events = list((run_folder / "analysis").glob("events.out.tfevents.*"))
     acc = EventAccumulator(str(events[0]))
     acc.Reload()
     assert "analysis/worst_orientation_theta23" in acc.Tags()["images"]

@@ -61,7 +61,9 @@ def test_fit_writes_checkpoints_logs_and_tests_after_fit(trained):
     assert (run / "checkpoints" / "last.ckpt").is_file()
     assert list((run / "checkpoints").glob("best-epoch=*.ckpt"))
     assert list(run.glob("events.out.tfevents.*")) and (run / "config.yaml").is_file()
-    metrics = json.loads((run / "metrics.json").read_text())["extrapolation"]
+    # The test after the fit writes into the fit's eval/test-<split>/, not among the fit's own files.
+    assert not (run / "metrics.json").exists() and not (run / "predictions.parquet").exists()
+    metrics = json.loads((run / "eval" / "test-extrapolation" / "metrics.json").read_text())["extrapolation"]
     assert metrics["samples"] == 300
     for name in ("pos_err_cm", "orn_err_deg", "geo_err_deg"):
         assert {f"{name}_{s}" for s in ("mean", "std", "median", "p95", "max")} <= set(metrics)
@@ -117,7 +119,8 @@ def test_test_on_each_split(trained, capsys):
         out = capsys.readouterr().out
         assert f"{split}: {samples} samples" in out and "pos_err_cm" in out and "baseline" in out
         assert "Test metric" not in out
-        results = json.loads((tmp / "runs" / name / "version_0" / "metrics.json").read_text())
+        assert not (tmp / "runs" / name).exists()  # the fit's eval/, whatever the logger's name
+        results = json.loads((run / "eval" / f"test-{split}" / "metrics.json").read_text())
         assert list(results) == [split] and results[split]["samples"] == samples
 
 
@@ -240,14 +243,14 @@ def test_ddp_runs_the_same_config_and_reports_whole_split_metrics(trained):
                                                   "--trainer.logger.init_args.name=single")],
                             capture_output=True, text=True, timeout=600)
     assert single.returncode == 0, single.stderr[-3000:]
+    one = json.loads((run / "eval" / "test-validation" / "metrics.json").read_text())["validation"]
     # 61 samples in batches of 16 (16, 16, 16, 13) over 2 ranks: uneven shares, and the distributed sampler
     # repeats a batch to even out the count; the metrics must still be those of the 61 samples.
     multi = subprocess.run([*base, "test", *tiny(tmp, f"--ckpt_path={ckpt}", "--split=validation", *uneven,
                                                  "--trainer.logger.init_args.name=multi", *ddp)],
                            capture_output=True, text=True, timeout=600)
     assert multi.returncode == 0, multi.stderr[-3000:]
-    one = json.loads((tmp / "runs" / "single" / "version_0" / "metrics.json").read_text())["validation"]
-    two = json.loads((tmp / "runs" / "multi" / "version_0" / "metrics.json").read_text())["validation"]
+    two = json.loads((run / "eval" / "test-validation" / "metrics.json").read_text())["validation"]
     assert one["samples"] == two["samples"] == 61
     assert one.keys() == two.keys()
     for key in one:
@@ -277,7 +280,7 @@ def test_fit_learns_and_beats_its_baseline(tmp_path):
                 scalars[tag] = [e.value for e in acc.Scalars(tag)]
     for tag, values in scalars.items():
         assert len(values) == 30 and values[-1] < 0.5 * values[0], (tag, values)
-    metrics = json.loads((run / "metrics.json").read_text())["validation"]
+    metrics = json.loads((run / "eval" / "test-validation" / "metrics.json").read_text())["validation"]
     # The best constant explains next to nothing under its own measure; the model most of the variance.
     assert abs(metrics["baseline_r2"]) < 0.1 and abs(metrics["baseline_r2_wrapped"]) < 0.2
     assert metrics["r2"] > 0.5 and metrics["r2_wrapped"] > 0.5
@@ -301,13 +304,14 @@ def test_bare_test_uses_the_best_checkpoint_of_the_last_fit(tmp_path, monkeypatc
     cli_main(["test", "--split", "extrapolation"])
     out = capsys.readouterr().out
     assert f"using checkpoint runs/quickstart/version_0/checkpoints/{best[0].name}" in out
-    bare = json.loads((tmp_path / "runs" / "quickstart" / "version_1" / "metrics.json").read_text())
+    tested = tmp_path / "runs" / "quickstart" / "version_0" / "eval" / "test-extrapolation" / "metrics.json"
+    bare = json.loads(tested.read_text())
     cli_main(["test", *settings, f"--ckpt_path={best[0]}", "--split=extrapolation"])
-    explicit = json.loads((tmp_path / "runs" / "quickstart" / "version_2" / "metrics.json").read_text())
-    assert bare == explicit
+    assert json.loads(tested.read_text()) == bare
     cli_main(["test", *settings, "--split=extrapolation"])  # the config given, no checkpoint: the same one
     assert f"using checkpoint runs/quickstart/version_0/checkpoints/{best[0].name}" in capsys.readouterr().out
-    assert json.loads((tmp_path / "runs" / "quickstart" / "version_3" / "metrics.json").read_text()) == bare
+    assert json.loads(tested.read_text()) == bare
+    assert not (tmp_path / "runs" / "quickstart" / "version_1").exists()  # no folder beside the fit
 
 
 def test_no_checkpoint_to_find_is_one_line_and_generates_nothing(tmp_path, monkeypatch, capsys):
@@ -321,6 +325,15 @@ def test_no_checkpoint_to_find_is_one_line_and_generates_nothing(tmp_path, monke
 
 def _files(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _fit_files_kept(before: dict[str, bytes], after: dict[str, bytes]) -> bool:
+    """Whether ``after`` keeps every file of ``before`` outside ``eval/`` as it was, and differs under ``eval/``
+    only (an earlier evaluation of the same command and split is replaced)."""
+    def fits(files):
+        return {k: v for k, v in files.items() if not k.startswith("eval/")}
+
+    return fits(after) == fits(before)
 
 
 def _saved_version(config: Path, version) -> None:
@@ -348,8 +361,10 @@ def test_an_evaluation_never_writes_into_a_fits_folder(trained, fit_copy, subcom
     cli_main([subcommand, *tiny(tmp, f"--ckpt_path={fit / 'checkpoints' / 'last.ckpt'}", "--split=validation",
                                 f"--trainer.logger.init_args.save_dir={root}",
                                 f"--trainer.logger.init_args.version={version}")])
-    assert _files(fit) == before
-    assert (root / "quickstart" / "version_1" / "config.yaml").is_file()  # a new version beside it
+    assert _fit_files_kept(before, _files(fit))
+    split = "early_stop" if subcommand == "validate" else "validation"
+    assert (fit / "eval" / f"{subcommand}-{split}" / "config.yaml").is_file()  # the fit's eval/, whatever the version
+    assert not (root / "quickstart" / "version_1").exists()
 
 
 def test_a_bare_test_writes_beside_a_fit_whose_config_names_its_version(fit_copy):
@@ -357,8 +372,8 @@ def test_a_bare_test_writes_beside_a_fit_whose_config_names_its_version(fit_copy
     _saved_version(fit / "config.yaml", 0)  # an integer; the resumed fit of the kill test saves "version_0"
     before = _files(fit)
     cli_main(["test", "--split", "validation", f"--trainer.logger.init_args.save_dir={root}"])
-    assert _files(fit) == before
-    assert (root / "quickstart" / "version_1" / "metrics.json").is_file()
+    assert _fit_files_kept(before, _files(fit))
+    assert (fit / "eval" / "test-validation" / "metrics.json").is_file()
 
 
 @pytest.mark.parametrize("where", ["save_dir inside the fit", "no logger, root dir the fit"])
@@ -367,11 +382,13 @@ def test_an_evaluation_that_would_write_inside_a_fits_folder_is_refused(trained,
     tmp, _ = trained
     root, fit = fit_copy
     monkeypatch.chdir(tmp_path)
+    # A checkpoint that is no fit's (a fit's own goes to its eval/ whatever the logger says): the logger decides.
+    foreign = tmp_path / "foreign.ckpt"
+    shutil.copy(fit / "checkpoints" / "last.ckpt", foreign)
     before = _files(fit)
     into = ([f"--trainer.logger.init_args.save_dir={fit}"] if where.startswith("save_dir")
             else ["--trainer.logger=false", f"--trainer.default_root_dir={fit}"])
-    code, line, _ = run_main(["test", *tiny(tmp, f"--ckpt_path={fit / 'checkpoints' / 'last.ckpt'}",
-                                         "--split=validation", *into)], capsys)
+    code, line, _ = run_main(["test", *tiny(tmp, f"--ckpt_path={foreign}", "--split=validation", *into)], capsys)
     assert code == 2 and line.startswith(f"error: test: it would write into {fit}, the folder of a fit"), line
     assert _files(fit) == before
 
@@ -409,15 +426,15 @@ def test_predict_writes_the_splits_predictions(trained, capsys):
     tmp, run = trained
     cli_main(["predict", *tiny(tmp, f"--ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "--split=validation",
                                "--trainer.logger.init_args.name=predict")])
-    frame = pd.read_parquet(tmp / "runs" / "predict" / "version_0" / "predictions.parquet")
+    frame = pd.read_parquet(run / "eval" / "predict-validation" / "predictions.parquet")
     assert len(frame) == 60 and sorted(frame["sample"]) == list(range(60))
 
 
 def test_predictions_recompute_every_figure_of_metrics_json(trained):
     """metrics.json follows from predictions.parquet alone, recomputed here with numpy."""
     _, run = trained
-    frame = pd.read_parquet(run / "predictions.parquet")
-    metrics = json.loads((run / "metrics.json").read_text())["extrapolation"]
+    frame = pd.read_parquet(run / "eval" / "test-extrapolation" / "predictions.parquet")
+    metrics = json.loads((run / "eval" / "test-extrapolation" / "metrics.json").read_text())["extrapolation"]
     n = 3
     columns = ["sample", "config_id", "reach_m"]
     for i in range(1, n + 1):
@@ -517,8 +534,10 @@ def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path, monkeypat
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "resuming" in resumed.stdout
     assert not (tmp_path / "runs" / "killed" / "version_1").exists()  # resumed in its own folder
-    one = json.loads((tmp_path / "runs" / "whole" / "version_0" / "metrics.json").read_text())
-    two = json.loads((tmp_path / "runs" / "killed" / "version_0" / "metrics.json").read_text())
+    one = json.loads((tmp_path / "runs" / "whole" / "version_0" / "eval" / "test-extrapolation" / "metrics.json")
+                     .read_text())
+    two = json.loads((tmp_path / "runs" / "killed" / "version_0" / "eval" / "test-extrapolation" / "metrics.json")
+                     .read_text())
     assert one == two
     states = [torch.load(tmp_path / "runs" / name / "version_0" / "checkpoints" / "last.ckpt", weights_only=False)
               for name in ("whole", "killed")]
@@ -531,7 +550,7 @@ def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path, monkeypat
     assert record["resumed"][0]["command"].endswith("--ckpt_path=last")
     resumed_at = datetime.fromisoformat(record["resumed"][0]["at"])
     assert datetime.fromisoformat(record["started"]) < resumed_at
-    # The resumed run saved its folder's version in its config.yaml; a bare test still writes beside it. The
+    # The resumed run saved its folder's version in its config.yaml; a bare test still writes into its eval/. The
     # most recent fit is the one resumed last.
     monkeypatch.chdir(tmp_path)
     saved = (tmp_path / "runs" / "killed" / "version_0" / "config.yaml").read_text()
@@ -539,5 +558,6 @@ def test_fit_killed_and_resumed_ends_as_an_uninterrupted_fit(tmp_path, monkeypat
     capsys.readouterr()
     cli_main(["test", "--split", "validation", f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"])
     assert f"most recent fit: resumed {resumed_at:%Y-%m-%d %H:%M:%S} UTC" in capsys.readouterr().out
-    assert (tmp_path / "runs" / "killed" / "version_1" / "metrics.json").is_file()
+    assert (tmp_path / "runs" / "killed" / "version_0" / "eval" / "test-validation" / "metrics.json").is_file()
+    assert not (tmp_path / "runs" / "killed" / "version_1").exists()
     assert (tmp_path / "runs" / "killed" / "version_0" / "config.yaml").read_text() == saved

@@ -1,5 +1,6 @@
 """``python -m graphmatic_pl distill RUN_FOLDER``: symbolic expressions of a trained layer's phi_e and phi_v
-(:mod:`graphmatic_pl.symbolic.distill`); ``test --distilled RUN_FOLDER/distilled.json`` then tests them."""
+(:mod:`graphmatic_pl.symbolic.distill`), written into ``RUN_FOLDER/distilled/``; ``test --distilled
+RUN_FOLDER/distilled/distilled.json`` then tests them."""
 
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ def _parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="python -m graphmatic_pl distill",
                            description="Fit symbolic expressions to a trained layer's edge model phi_e (the message "
                                        "components of largest variance, per edge type) and node model phi_v (per "
-                                       "joint); write distilled.json and distilled.md into the run folder.",
+                                       "joint); write distilled.json and distilled.md into the run folder's "
+                                       "distilled/.",
                            formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("run_folder", type=Path, help="a fit's run folder (checkpoints/, config.yaml)")
     parser.add_argument("--library", default="operon", help="symbolic regression library: operon or gplearn")
@@ -45,6 +47,6 @@ def main(argv: Sequence[str]) -> int:
     result = distill(args.run_folder, library=args.library, components=args.components, time_limit=args.time_limit,
                      samples=args.samples, rows=args.rows, seed=args.seed, rule=args.select, r2_floor=args.r2_floor)
     path = write(result, args.run_folder)
-    print((args.run_folder / REPORT).read_text())
-    print(f"distill: wrote {path} and {args.run_folder / REPORT} ({result['seconds']:.0f} s)")
+    print((path.parent / REPORT).read_text())
+    print(f"distill: wrote {path} and {path.parent / REPORT} ({result['seconds']:.0f} s)")
     return 0

@@ -2,7 +2,8 @@
 
 ``--ckpt_path`` is a checkpoint file or a fit's run folder (its best checkpoint); left out, the best checkpoint
 of the most recent fit under ``--runs`` (``runs/``), as ``test`` finds it. The input's columns are those of
-:mod:`graphmatic_pl.ik.table`; the output is written only when every row is solved.
+:mod:`graphmatic_pl.ik.table`; the output is written only when every row is solved, and never into the part of a
+fit's folder that holds what the fit wrote (:func:`graphmatic_pl.run_folder.fit_owning`).
 """
 
 from __future__ import annotations
@@ -97,6 +98,12 @@ def main(argv: Sequence[str]) -> int:
         raise UserInputError(f"--output '{args.output}' is the input file; name another")
     if not args.output.parent.is_dir():
         raise UserInputError(f"--output '{args.output}': folder '{args.output.parent}' does not exist")
+    from graphmatic_pl.run_folder import EVALUATIONS, fit_owning
+
+    owner = fit_owning(args.output)
+    if owner is not None:  # what a fit wrote is the fit's alone (graphmatic_pl.run_folder)
+        raise UserInputError(f"--output '{args.output}' is in the folder of the fit '{owner}', which holds only what "
+                             f"the fit wrote; name a file outside it (or under its {EVALUATIONS}/)")
     import torch
 
     try:

@@ -9,8 +9,10 @@
   fit (the one launched last, by its ``run.json``): of the given config, or, without ``--config``, under
   ``runs/``, whose saved ``config.yaml`` then supplies every setting. They print which checkpoint they use
   and why that run.
-* An evaluation never writes into a fit's folder, whatever the logger's ``version``: it gets a new version
-  beside it.
+* An evaluation of a fit's checkpoint, the test after ``fit`` included, writes into ``<fit>/eval/<command>-<split>/``
+  (``-distilled`` appended under ``--distilled``), whatever the logger's ``save_dir``, ``name`` and ``version``;
+  nothing but the fit writes the fit's own files (the rule: :mod:`graphmatic_pl.run_folder`). Of a checkpoint that
+  is no fit's, it writes where the logger says, which may not be a fit's own part.
 * ``fit --ckpt_path .../version_k/checkpoints/last.ckpt`` resumes that run in its own folder
   (``version_k``); ``fit --ckpt_path last`` is short for the ``last.ckpt`` of the config's most recent fit.
 * Only the package's own table is printed after a test, not Lightning's (``verbose=False``).
@@ -24,15 +26,18 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from lightning.pytorch.cli import ArgsType, LightningCLI
+from lightning.pytorch.cli import ArgsType, LightningCLI, instantiate_class
 
 from graphmatic_pl.config_files import DEFAULTS, bundled_config, config_folder
 from graphmatic_pl.data.datamodule import GRAPH_SETTINGS, LEGACY_SETTINGS, GraphMaticDataModule
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.module import GraphMaticModule
 from graphmatic_pl.run_folder import (
+    EVALUATIONS,
     best_checkpoint,
-    fit_record,
+    evaluation_folder,
+    fit_of_checkpoint,
+    fit_owning,
     is_fit_folder,
     most_recent_fit,
     record_fit_start,
@@ -143,6 +148,19 @@ def _same(key: str, saved, current) -> bool:
         return False
 
 
+def _split(subcommand: str, config) -> str:
+    """The split an evaluation runs on: ``validate`` the early-stop split, ``test`` and ``predict`` data.test_split."""
+    return "early_stop" if subcommand == "validate" else str(config.data.test_split)
+
+
+def _logger_into(logger, folder: Path):
+    """A new instance of a configured logger (``class_path``, ``init_args``) that logs into ``folder``."""
+    init_args = logger.get("init_args")
+    init_args = init_args.as_dict() if hasattr(init_args, "as_dict") else dict(init_args or {})
+    init_args.update(save_dir=str(folder.parent.parent), name=folder.parent.name, version=folder.name)
+    return instantiate_class((), {"class_path": logger["class_path"], "init_args": init_args})
+
+
 def _logger_init_args(config):
     logger = config.trainer.get("logger")
     if logger is None or isinstance(logger, bool):
@@ -178,14 +196,9 @@ def _effective_sampling(data) -> str | None:
         return None
 
 
-def _version_folder(version: int | str) -> str:
-    """The folder name Lightning's TensorBoard and CSV loggers give a ``version``: ``0`` -> ``version_0``."""
-    return version if isinstance(version, str) else f"version_{version}"
-
-
 class GraphMaticCLI(LightningCLI):
     """LightningCLI with GraphMatic's links, config lookup, checkpoint lookup and checks, run records,
-    resuming in the run's own folder, evaluations kept out of fits' folders, and ``--test_after_fit``.
+    resuming in the run's own folder, evaluations in their fit's ``eval/``, and ``--test_after_fit``.
 
     Args:
         command: the command line to record in a fit's ``run.json`` (default: none).
@@ -194,6 +207,7 @@ class GraphMaticCLI(LightningCLI):
 
     def __init__(self, *args: Any, command: Sequence[str] = (), **kwargs: Any) -> None:
         self.command = list(command)  # LightningCLI runs the subcommand inside __init__: set it first
+        self._evaluation: Path | None = None  # the folder of an evaluation of a fit's checkpoint
         super().__init__(*args, **kwargs)
 
     def add_arguments_to_parser(self, parser) -> None:
@@ -212,7 +226,12 @@ class GraphMaticCLI(LightningCLI):
             raise UserInputError(f"--distilled: {self.subcommand} trains the MLPs; a distilled layer is for "
                                  "validate, test and predict")
         init_args = _logger_init_args(config)
-        if init_args is not None:
+        if init_args is not None and self._evaluation is not None:
+            # An evaluation of a fit's checkpoint: into the fit's eval/<command>-<split>/ (_resolve_checkpoint).
+            folder = self._evaluation
+            init_args["save_dir"], init_args["name"], init_args["version"] = (str(folder.parent.parent),
+                                                                               folder.parent.name, folder.name)
+        elif init_args is not None:
             name = run_name(config)
             init_args["name"] = f"{name}-distilled" if config.get("distilled") and name else name
 
@@ -264,14 +283,18 @@ class GraphMaticCLI(LightningCLI):
                     and path.parent.name == "checkpoints" and path.parent.parent.parent.resolve() == base.resolve()):
                 init_args["version"] = path.parent.parent.name
                 print(f"fit: resuming {path} in {path.parent.parent}", flush=True)
-        elif subcommand in _EVALUATE and init_args is not None and init_args.get("version") is not None:
-            # An evaluation never writes into a fit's folder, however its version is spelled (0, "version_0";
-            # a resumed fit saves its version in its config.yaml, which a bare `test` then reads): it gets a
-            # new version beside it.
-            folder = self._run_folders(config)[0] / _version_folder(init_args["version"])
-            if is_fit_folder(folder):
-                init_args["version"] = None
-                print(f"{subcommand}: {folder} is a fit's folder; writing to a new version beside it", flush=True)
+        elif subcommand in _EVALUATE and config.get("ckpt_path") not in (None, *_NAMED):
+            # An evaluation of a fit's checkpoint goes into that fit's eval/<command>-<split>/, whatever the
+            # logger's save_dir, name and version (a resumed fit saves its version in its config.yaml, which a
+            # bare `test` then reads): never among the fit's own files, never in a folder of its own elsewhere.
+            fit = fit_of_checkpoint(config.ckpt_path)
+            if fit is not None:
+                folder = evaluation_folder(fit, subcommand, _split(subcommand, config),
+                                           distilled=bool(config.get("distilled")))
+                self._evaluation = folder  # the logger is pointed there in before_instantiate_classes
+                if init_args is None:
+                    config.trainer.default_root_dir = str(folder)
+                print(f"{subcommand}: writing to {folder}", flush=True)
 
     def _check_checkpoint(self, config) -> None:
         """Refuse, before anything is built, a checkpoint that is missing, unreadable, or trained on other data
@@ -329,23 +352,39 @@ class GraphMaticCLI(LightningCLI):
             record_fit_start(Path(log_dir), self.command, None if ckpt in (None, *_NAMED) else ckpt)
 
     def after_fit(self) -> None:
-        if self.config[self.subcommand].get("test_after_fit"):
-            monitored = [c for c in self.trainer.checkpoint_callbacks if getattr(c, "monitor", None)]
-            best = monitored[0].best_model_path if monitored else ""
+        config = self.config[self.subcommand]
+        if not config.get("test_after_fit"):
+            return
+        monitored = [c for c in self.trainer.checkpoint_callbacks if getattr(c, "monitor", None)]
+        best = monitored[0].best_model_path if monitored else ""
+        # Into the fit's eval/test-<split>/, as a later `test` of its checkpoint: a logger of its own there (the
+        # fit's would append to the fit's events and rewrite its hparams.yaml), or, without a logger, that root.
+        trainer, loggers, root = self.trainer, self.trainer.loggers, self.trainer._default_root_dir
+        folder = evaluation_folder(Path(trainer.log_dir), "test", self.datamodule.hparams.test_split)
+        logger = config.trainer.get("logger")
+        if loggers and logger is not None and not isinstance(logger, bool):
+            trainer.loggers = [_logger_into(one, folder) for one in (logger if isinstance(logger, list) else [logger])]
+        else:
+            trainer._default_root_dir = str(folder)  # Lightning 2.6: what Trainer.log_dir returns without loggers
+        print(f"test: writing to {folder}", flush=True)
+        try:
             # verbose=False: PoseMetrics prints the split's table; Lightning's would repeat its keys.
-            self.trainer.test(self.model, datamodule=self.datamodule, ckpt_path=best or None, verbose=False)
+            trainer.test(self.model, datamodule=self.datamodule, ckpt_path=best or None, verbose=False)
+        finally:
+            trainer.loggers, trainer._default_root_dir = loggers, root
 
     def _keep_out_of_fit_folders(self) -> None:
-        """Refuse an evaluation whose log folder is, or is inside, a fit's folder (``_resolve_checkpoint``
-        moves the logger's version; this catches the rest: ``save_dir`` inside a run, no logger and
-        ``default_root_dir`` a run)."""
+        """Refuse an evaluation whose log folder is, or is inside, a fit's own part (``_resolve_checkpoint``
+        sends that of a fit's checkpoint to the fit's ``eval/``; this catches the rest, a checkpoint that is no
+        fit's: ``save_dir`` inside a run, no logger and ``default_root_dir`` a run)."""
         if not self.trainer.is_global_zero:
             return
-        target = Path(self.trainer.log_dir or Path.cwd()).resolve()
-        for folder in (target, *target.parents):
-            if (folder == target and is_fit_folder(folder)) or fit_record(folder) is not None:
-                raise UserInputError(f"{self.subcommand}: it would write into {folder}, the folder of a fit; pass "
-                                     "another --trainer.logger.init_args.save_dir (or version)")
+        target = Path(self.trainer.log_dir or Path.cwd())
+        folder = fit_owning(target)
+        if folder is not None:
+            raise UserInputError(f"{self.subcommand}: it would write into {folder}, the folder of a fit; pass "
+                                 f"another --trainer.logger.init_args.save_dir (or version), outside it or under "
+                                 f"its {EVALUATIONS}/")
 
     def before_validate(self) -> None:
         self._keep_out_of_fit_folders()

@@ -141,13 +141,19 @@ def export_figures(row: str, scale: str, runs: Path, results: Path) -> list[Path
 
     from graphmatic_pl.analyze import analyze
 
-    source = runs / scale / row.lower() / "test_extrapolation"
-    if not (source / "analysis.json").is_file():
+    from graphmatic_pl.analyze import ANALYSIS
+    from graphmatic_pl.run_folder import evaluation_folder
+
+    source = evaluation_folder(runs / scale / row.lower() / "version_0", "test", "extrapolation")
+    if not source.is_dir() and (runs / scale / row.lower() / "test_extrapolation").is_dir():
+        source = runs / scale / row.lower() / "test_extrapolation"  # a row tested before tests went into eval/
+    figures = source / ANALYSIS
+    if not (figures / "analysis.json").is_file():
         analyze(source)
     target = results.parent / "figures" / scale / row.lower()
     target.mkdir(parents=True, exist_ok=True)
-    return [Path(shutil.copy2(source / f"{name}.png", target / f"{name}.png")) for name in FIGURES
-            if (source / f"{name}.png").is_file()]
+    return [Path(shutil.copy2(figures / f"{name}.png", target / f"{name}.png")) for name in FIGURES
+            if (figures / f"{name}.png").is_file()]
 
 
 def read_records(records: Path) -> list[dict[str, Any]]:

@@ -182,7 +182,8 @@ def write_results(records: Path, path: Path) -> None:
         shown = [r for r in mine if (path.parent / "figures" / scale / r["row"].lower()).is_dir()]
         if shown:
             lines += ["### The 5 % worst samples of the extrapolation configuration", "",
-                      "`python -m graphmatic_pl analyze runs/reproduce/<scale>/<row>/test_extrapolation` "
+                      "`python -m graphmatic_pl analyze "
+                      "runs/reproduce/<scale>/<row>/version_0/eval/test-extrapolation` "
                       "(`docs/analysis.md` explains the 3-DOF orientation outliers).", ""]
             for r in shown:
                 folder = path.parent / "figures" / scale / r["row"].lower()

@@ -2,11 +2,11 @@
 
 An :class:`Experiment` is a ``fit`` of one or more configs (the first names the run, later ones are overlays)
 with command-line overrides, followed by a ``test`` of its best checkpoint on each split asked for, all as
-subprocesses of the ordinary command line. The fit goes to ``<folder>/version_0``, each test to
-``<folder>/test_<split>`` beside it (never into the fit's folder). What is done is kept in a record (a
-``dict`` saved as JSON after every stage); running the same experiment again skips what the record holds,
-resumes a killed fit from its ``last.ckpt`` (which holds the last finished epoch) and runs only the missing
-tests. Every figure in the record says how it was obtained.
+subprocesses of the ordinary command line. The fit goes to ``<folder>/version_0``, each test into its
+``version_0/eval/test-<split>/`` (never among the fit's own files: :mod:`graphmatic_pl.run_folder`). What is
+done is kept in a record (a ``dict`` saved as JSON after every stage); running the same experiment again skips
+what the record holds, resumes a killed fit from its ``last.ckpt`` (which holds the last finished epoch) and
+runs only the missing tests. Every figure in the record says how it was obtained.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from graphmatic_pl._compat import checkpoint_callback_state
 from graphmatic_pl.data.datamodule import SPLITS
 from graphmatic_pl.data.storage import write_json
 from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.run_folder import evaluation_folder
 
 __all__ = ["Experiment", "run_experiment", "fit_summary", "environment", "command_line", "cpu_model"]
 
@@ -166,7 +167,8 @@ def run_experiment(experiment: Experiment, folder: Path, record: dict[str, Any] 
 
     Args:
         experiment: what to run.
-        folder: the run's folder: ``version_0/`` (the fit), ``test_<split>/`` (the tests), ``log.txt``.
+        folder: the run's folder: ``version_0/`` (the fit, its tests in ``version_0/eval/test-<split>/``),
+            ``log.txt``.
         record: the record of an earlier call (default: ``folder/record.json`` if it exists).
         save: called with the record after every stage (default: write ``folder/record.json``).
 
@@ -217,10 +219,10 @@ def run_experiment(experiment: Experiment, folder: Path, record: dict[str, Any] 
     for split in experiment.splits:
         if split in splits:
             continue
-        test = ["test", *args, *logger, f"--trainer.logger.init_args.version=test_{split}", f"--ckpt_path={best}",
-                f"--split={split}"]
+        # A test of the fit's checkpoint writes into the fit's eval/test-<split>/ (graphmatic_pl.run_folder).
+        test = ["test", *args, f"--ckpt_path={best}", f"--split={split}"]
         seconds = _run(test, log)
-        metrics = json.loads((folder / f"test_{split}" / "metrics.json").read_text())[split]
+        metrics = json.loads((evaluation_folder(version, "test", split) / "metrics.json").read_text())[split]
         splits[split] = {**metrics, "test_seconds": seconds,
                          "command": command_line(["test", *shown,
                                                   f"--ckpt_path=<run>/version_0/checkpoints/{best.name}",

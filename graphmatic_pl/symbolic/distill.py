@@ -1,5 +1,6 @@
 """Distil a trained GraphMatic layer into expressions: record phi_e and phi_v, fit them per edge and node type,
-keep one formula each, and write ``distilled.json`` and ``distilled.md`` into the run folder.
+keep one formula each, and write ``distilled.json`` and ``distilled.md`` into the fit's ``distilled/`` (never
+among the fit's own files: :mod:`graphmatic_pl.run_folder`).
 
 Following Cranmer et al. 2020 ("Discovering Symbolic Models from Deep Learning with Inductive Biases"): the
 message components of largest variance are fitted (the others are held at their mean), phi_v is fitted on the
@@ -30,9 +31,10 @@ from graphmatic_pl.symbolic.conv import SymbolicConv
 from graphmatic_pl.symbolic.record import Records, record, varying_columns
 from graphmatic_pl.symbolic.regress import evaluate, pareto_front, r2_score, require, select
 
-__all__ = ["distill", "load_run", "load_distilled", "distilled_layer", "symbolic_conv", "write", "DISTILLED", "FORMAT"]
+__all__ = ["distill", "load_run", "load_distilled", "distilled_layer", "symbolic_conv", "write", "output_folder",
+           "DISTILLED", "FORMAT"]
 
-#: File names written into the run folder.
+#: File names written into the fit's distilled/ (:func:`output_folder`).
 DISTILLED = "distilled.json"
 REPORT = "distilled.md"
 #: The formulas found so far by an unfinished distillation (removed once distilled.json is written).
@@ -42,6 +44,13 @@ FORMAT = 1
 CANDIDATES = "library + linear path + sparse feature library (20 terms) + mean"
 #: Splits the formulas are scored on, beside the one they are fitted on.
 HELD_OUT = ("validation", "extrapolation")
+
+
+def output_folder(run: str | os.PathLike) -> Path:
+    """Where the distillation of the fit in ``run`` goes: ``<run>/distilled/``."""
+    from graphmatic_pl.run_folder import DISTILLATION
+
+    return Path(run) / DISTILLATION
 
 
 def load_run(folder: str | os.PathLike):
@@ -155,7 +164,8 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     # A formula takes seconds to minutes and a distillation hundreds of them: each is kept as it is found, so that a
     # rerun with the same options resumes where an interrupted one stopped.
     key = {**options, "components": count, "samples": samples, "checkpoint": ckpt.name}
-    partial = folder / PROGRESS
+    out = output_folder(folder)
+    partial = out / PROGRESS
     done = {}
     if partial.is_file():
         try:
@@ -167,7 +177,8 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     def fitted(name: str, *args, **kwargs) -> dict:
         if name not in done:
             done[name] = _fit(*args, **kwargs, **options)
-            tmp = folder / f".{PROGRESS}.tmp"
+            out.mkdir(exist_ok=True)
+            tmp = out / f".{PROGRESS}.tmp"
             tmp.write_text(json.dumps({"key": key, "formulas": done}))
             tmp.replace(partial)
         bar.update()
@@ -208,7 +219,7 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     bar.close()
     result = {
         "format": FORMAT,
-        "checkpoint": os.path.relpath(ckpt, folder),
+        "checkpoint": os.path.relpath(ckpt, out),  # relative to distilled.json
         "settings": settings,
         "target": module.hparams.target,
         "options": {**options, "components": count, "samples": samples},
@@ -264,7 +275,7 @@ def load_distilled(path: str | os.PathLike) -> tuple[dict[str, Any], Path]:
     keys = {"format", "checkpoint", "template", "edges", "nodes", "edge_names", "node_names"}
     if not isinstance(distilled, dict) or not keys <= set(distilled) or distilled["format"] != FORMAT:
         raise UserInputError(f"--distilled '{path}' is not a distillation written by distill (format {FORMAT})")
-    ckpt = path.parent / distilled["checkpoint"]
+    ckpt = Path(os.path.normpath(path.parent / distilled["checkpoint"]))
     if not ckpt.is_file():
         raise UserInputError(f"--distilled '{path}': its checkpoint {ckpt} does not exist")
     return distilled, ckpt
@@ -320,9 +331,11 @@ def report(distilled: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(distilled: dict[str, Any], folder: str | os.PathLike) -> Path:
-    """Write ``distilled.json`` and ``distilled.md`` into ``folder``, each whole or not at all."""
-    folder = Path(folder)
+def write(distilled: dict[str, Any], run: str | os.PathLike) -> Path:
+    """Write ``distilled.json`` and ``distilled.md`` of the fit in ``run`` into its ``distilled/``
+    (:func:`output_folder`), each whole or not at all; returns the path of ``distilled.json``."""
+    folder = output_folder(run)
+    folder.mkdir(exist_ok=True)
     for name, text in ((DISTILLED, json.dumps(distilled, indent=1)), (REPORT, report(distilled))):
         tmp = folder / f".{name}.tmp"
         tmp.write_text(text)

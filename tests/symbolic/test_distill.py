@@ -54,7 +54,7 @@ def test_the_distilled_model_is_tested_as_any_model(run, tmp_path, capsys):
                                     "--trainer.enable_progress_bar=false"], capsys)
     assert code in (0, None), line
     assert "the distilled layer of" in printed
-    folder = out / "quickstart-distilled" / "version_0"
+    folder = run / "eval" / "test-extrapolation-distilled"  # the fit's eval/, whatever the logger's save_dir
     metrics = json.loads((folder / "metrics.json").read_text())["extrapolation"]
     assert (folder / "predictions.parquet").is_file()
     # theta = theta_ref exactly: the baseline's figures, to the last digit
@@ -67,8 +67,9 @@ def test_distill_writes_its_formulas_and_they_replace_the_mlps(run, tmp_path, ca
     args = ["distill", str(run), "--time-limit", "1", "--samples", "40", "--rows", "100", "--components", "1"]
     code, line, printed = run_main(args, capsys)
     assert code in (0, None), line
-    distilled = json.loads((run / "distilled.json").read_text())
-    assert (run / "distilled.md").is_file() and "| phi_v 3 | out1 |" in (run / "distilled.md").read_text()
+    distilled = json.loads((run / "distilled" / "distilled.json").read_text())
+    report = run / "distilled" / "distilled.md"
+    assert report.is_file() and "| phi_v 3 | out1 |" in report.read_text()
     assert len(distilled["fitted_components"]) == 1 and len(distilled["edges"]) == 4 and len(distilled["nodes"]) == 3
     fitted = [c for e in distilled["edges"] for c in e["components"] if not c.get("held_constant")]
     assert len(fitted) == 4 and all({"expression", "latex", "complexity", "r2_fit", "r2_validation",
@@ -76,7 +77,7 @@ def test_distill_writes_its_formulas_and_they_replace_the_mlps(run, tmp_path, ca
     # RG's phi_v: theta_ref plus a fitted correction
     assert all(n["outputs"][0]["expression"].startswith(f"theta_ref{n['joint']} + (") for n in distilled["nodes"])
     assert set(distilled["layer_r2"]) == {"validation", "extrapolation"}
-    code, line, _ = run_main(["test", "--distilled", str(run / "distilled.json"), "--split", "validation",
+    code, line, _ = run_main(["test", "--distilled", str(run / "distilled" / "distilled.json"), "--split", "validation",
                               f"--trainer.logger.init_args.save_dir={tmp_path / 'tests'}",
                               "--trainer.enable_progress_bar=false"], capsys)
     assert code in (0, None), line
@@ -109,7 +110,7 @@ def test_bad_inputs(run, tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name: None if name == "gplearn" else real(name))
     code, line, _ = run_main(["distill", str(run), "--library", "gplearn"], capsys)
     assert code == 2 and 'install the extra: pip install -e ".[symbolic]"' in line
-    assert not (run / "distilled.md").exists()  # nothing half-written
+    assert not (run / "distilled" / "distilled.md").exists()  # nothing half-written
 
 
 def test_an_interrupted_distillation_resumes_with_the_formulas_it_found(run, monkeypatch):
@@ -130,11 +131,12 @@ def test_an_interrupted_distillation_resumes_with_the_formulas_it_found(run, mon
     monkeypatch.setattr(module, "require", lambda library: None)
     with pytest.raises(Interrupted):
         module.distill(run, components=1, samples=20, progress=False)
-    assert len(json.loads((run / module.PROGRESS).read_text())["formulas"]) == 2
+    assert len(json.loads((module.output_folder(run) / module.PROGRESS).read_text())["formulas"]) == 2
     result = module.distill(run, components=1, samples=20, progress=False)
     assert len(calls) == 3 + (4 + 3 - 2)  # 4 edge types x 1 component + 3 joints, two of them found before
     module.write(result, run)
-    assert not (run / module.PROGRESS).exists() and (run / "distilled.json").is_file()
+    out = module.output_folder(run)
+    assert not (out / module.PROGRESS).exists() and (out / "distilled.json").is_file()
     calls.clear()
     interrupt = False
     module.distill(run, components=1, samples=20, seed=1, progress=False)  # other options: everything again
