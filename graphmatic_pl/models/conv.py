@@ -1,6 +1,6 @@
 """The GraphMatic message-passing layer (edge model ``phi_e``, sum aggregation, node model ``phi_v``)."""
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -11,7 +11,7 @@ from torch_geometric.typing import Adj
 
 from graphmatic_pl.models.kernels import chunked_mlp, onednn_linear
 
-__all__ = ["GraphMaticConv"]
+__all__ = ["GraphMaticConv", "GEMMS", "graph_columns"]
 
 
 def _mlp(in_channels: int, out_channels: int, hidden_layers: int, hidden_units: int) -> MLP:
@@ -44,6 +44,35 @@ def _mlp_after_first(mlp: MLP, h: Tensor, linear: Callable = F.linear, chunk_row
 
 #: Products of the fast path: ``F.linear`` (ATen: MKL's sgemm for float32 on CPU) or oneDNN.
 GEMMS = {"aten": F.linear, "onednn": onednn_linear}
+
+#: A set of columns: a slice where they are consecutive (a view, no copy), else their indices.
+Columns = slice | Tensor
+
+
+def graph_columns(x: Tensor) -> Tensor:
+    """``(F,)`` bool: which node columns of a dense batch ``x`` ``(B, n, F)`` hold the same number on every node of
+    each graph (every node's row against its graph's first; a NaN or an infinity never counts).
+
+    The sum of ``|x[:, k] - x[:, 0]|`` over graphs and nodes ``k``, by one matrix-vector product (ATen's boolean
+    reductions over a short last dimension take three times as long): zero exactly where every difference is
+    zero (the difference of two distinct finite floats is never zero)."""
+    if x.shape[1] < 2:
+        return torch.ones(x.shape[-1], dtype=torch.bool, device=x.device)
+    differences = (x[:, 1:] - x[:, :1]).abs_().reshape(-1, x.shape[-1])
+    return differences.new_ones(1).expand(differences.shape[0]) @ differences == 0
+
+
+def _as_columns(columns: list[int], device: torch.device) -> Columns:
+    if not columns:
+        return slice(0, 0)
+    if columns == list(range(columns[0], columns[0] + len(columns))):
+        return slice(columns[0], columns[0] + len(columns))
+    return torch.tensor(columns, dtype=torch.long, device=device)
+
+
+def _take(t: Tensor, columns: Columns) -> Tensor:
+    """The ``columns`` of ``t``'s last dimension."""
+    return t[..., columns] if isinstance(columns, slice) else t.index_select(-1, columns)
 
 
 class GraphMaticConv(MessagePassing):
@@ -120,6 +149,9 @@ class GraphMaticConv(MessagePassing):
         self.gemm = "aten"
         #: rows per block of the fast path's MLPs in float32 (``None``: whole tensors); see forward_uniform.
         self.chunk_rows: int | None = None
+        #: compute the first layers' part of the per-graph node columns once per graph (off by default: measured
+        #: slower on the CPU of docs/performance.md); see forward_uniform.
+        self.graph_terms = False
         #: keep the mean absolute message of the last forward in :attr:`message_norm` (an L1 penalty on messages)
         self.keep_message_norm = False
         self.message_norm: Tensor | None = None
@@ -148,7 +180,8 @@ class GraphMaticConv(MessagePassing):
     def update(self, aggr_out: Tensor, x: Tensor) -> Tensor:
         return self.phi_v(torch.cat([x, aggr_out], dim=-1))
 
-    def forward_uniform(self, x: Tensor, edge_attr: Tensor, template: Tensor) -> Tensor:
+    def forward_uniform(self, x: Tensor, edge_attr: Tensor, template: Tensor,
+                        graph_columns: Sequence[int] | None = None) -> Tensor:
         r"""The same function as :meth:`forward` for a batch of graphs that all have one topology.
 
         The batch is dense: ``B`` graphs of ``n`` nodes whose edges are ``template`` (one graph's
@@ -156,8 +189,25 @@ class GraphMaticConv(MessagePassing):
         gathering a node's rows for its edges and summing an edge's messages into its receiver move
         contiguous ``B x F`` blocks. phi_e's first layer is split into its sender, receiver and edge
         blocks, :math:`W [v_i \Vert v_j \Vert e_{ij}] = W_s v_i + W_r v_j + W_e e_{ij}`, so the node
-        blocks are computed once per node, not once per edge. The tests check it against
-        :meth:`forward` (PyG's ``propagate``).
+        blocks are computed once per node, not once per edge.
+
+        **Per-graph columns.** Node columns that hold the same number on every node of a graph (the target
+        pose ``x, y, z, <orientation>`` and the feedback columns of :func:`graphmatic_pl.data.features.node_features`)
+        contribute :math:`(W_{s,P} + W_{r,P})\, p` to every edge of the graph and :math:`W_{v,P}\, p` to every
+        node: those are computed once per graph (``B`` rows) and broadcast, and only the other columns
+        (theta_off, theta_ref) are projected per node. Which columns qualify is read off the batch itself, by
+        one comparison of every node's row with its graph's first (``x[:, k] == x[:, 0]``, columnwise over the
+        whole batch; :func:`graph_columns`): a column counts only where it holds on every graph of the batch,
+        so the layer computes the same function whatever the columns hold, whatever the data's layout. A
+        caller that knows the layout passes ``graph_columns`` instead; it is checked the same way and a column
+        that differs across the nodes of some graph raises ``ValueError``. Found only with :attr:`graph_terms`
+        on (off by default: on the 2-core AVX-512 EPYC of ``docs/performance.md`` the split measured slower than
+        the per-node products, whose rows are already ``n``, not ``E``, per graph: the finding costs a pass over
+        ``x`` and the products left have 2 inputs); never used (the per-node computation instead) when ``x``
+        requires a gradient (the per-graph term would put the gradient of a graph's pose on its first node
+        only) or under ``torch.compile``.
+
+        The tests check it against :meth:`forward` (PyG's ``propagate``), values and gradients.
 
         :attr:`gemm` picks the products (:data:`GEMMS`); :attr:`chunk_rows` runs both MLPs after their
         first layers over blocks of rows that stay in the caches, recomputed in the backward pass
@@ -171,6 +221,8 @@ class GraphMaticConv(MessagePassing):
             x: node features, shape ``(B, n, F_v)``.
             edge_attr: edge features, shape ``(B, E, F_e)``, in ``template``'s edge order.
             template: ``(2, E)`` sender and receiver of every edge of one graph (node indices in ``0..n-1``).
+            graph_columns: node columns that are the same on every node of each graph, checked (default:
+                ``None``: found in ``x`` with :attr:`graph_terms` on, none with it off; ``[]``: none).
 
         Returns:
             ``(B, n, out_channels)``.
@@ -178,32 +230,72 @@ class GraphMaticConv(MessagePassing):
         sender, receiver = (template[0], template[1]) if self.flow == "source_to_target" else (template[1],
                                                                                                 template[0])
         linear = GEMMS[self.gemm]
-        nodes = x.transpose(0, 1).contiguous()  # (n, B, F_v)
+        split = self._split_columns(x, graph_columns)
         edges = edge_attr.transpose(0, 1).contiguous()  # (E, B, F_e)
+        if split is None:
+            nodes, pose = x.transpose(0, 1).contiguous(), None  # (n, B, F_v)
+        else:
+            nodes, pose = _take(x, split[1]).transpose(0, 1).contiguous(), _take(x[:, 0], split[0])
         with torch.autocast(x.device.type, dtype=self.message_dtype or torch.float32,
                             enabled=self.message_dtype is not None):
-            messages = self._messages_uniform(nodes, edges, sender, receiver, linear).to(nodes.dtype)
+            messages = self._messages_uniform(nodes, edges, sender, receiver, linear, pose, split).to(x.dtype)
         if self.keep_message_norm:
             self.message_norm = messages.abs().mean()
-        aggregated = messages.new_zeros(nodes.shape[0], nodes.shape[1], self.message_channels)
+        aggregated = messages.new_zeros(x.shape[1], x.shape[0], self.message_channels)
         aggregated = aggregated.index_add_(0, receiver, messages)
         v = self.phi_v.lins[0]
-        out = _mlp_after_first(self.phi_v, linear(torch.cat([nodes, aggregated], dim=-1), v.weight, v.bias), linear,
-                               self._chunk_rows())
+        if split is None:
+            h = linear(torch.cat([nodes, aggregated], dim=-1), v.weight, v.bias)
+        else:
+            w_nodes, w_messages = v.weight.split([self.node_channels, self.message_channels], dim=1)
+            w = torch.cat([_take(w_nodes, split[1]), w_messages], dim=1)
+            h = linear(torch.cat([nodes, aggregated], dim=-1) if nodes.shape[-1] else aggregated, w)
+            h += linear(pose, _take(w_nodes, split[0]), v.bias)  # once per graph, broadcast over the nodes
+        out = _mlp_after_first(self.phi_v, h, linear, self._chunk_rows())
         return out.transpose(0, 1)
+
+    def _split_columns(self, x: Tensor, columns: Sequence[int] | None) -> tuple[Columns, Columns] | None:
+        """``(per-graph columns, per-node columns)`` of ``x`` (``(B, n, F)``) for :meth:`forward_uniform`, or
+        ``None`` for the per-node computation; ``columns`` given are checked and used, else found in ``x`` if
+        :attr:`graph_terms` is on."""
+        if columns is not None:
+            columns = sorted({int(c) for c in columns})
+            same = graph_columns(x)
+            if columns and not bool(same[columns].all()):
+                raise ValueError(f"graph_columns {columns}: not the same on every node of each graph of the batch "
+                                 f"(the columns that are: {same.nonzero().flatten().tolist()})")
+        elif self.graph_terms:
+            columns = graph_columns(x).nonzero().flatten().tolist()
+        if not columns or x.requires_grad or torch.compiler.is_compiling() or x.shape[1] < 2:
+            return None
+        others = [c for c in range(x.shape[-1]) if c not in set(columns)]
+        return _as_columns(columns, x.device), _as_columns(others, x.device)
 
     def _chunk_rows(self) -> int | None:
         return self.chunk_rows if self.message_dtype is None else None
 
-    def _messages_uniform(self, nodes: Tensor, edges: Tensor, sender: Tensor, receiver: Tensor,
-                          linear: Callable) -> Tensor:
-        """phi_e of every edge, node-major: ``(E, B, message_channels)`` from nodes ``(n, B, F_v)`` and edges
-        ``(E, B, F_e)``, with the first layer split into its sender, receiver and edge blocks."""
+    def _messages_uniform(self, nodes: Tensor, edges: Tensor, sender: Tensor, receiver: Tensor, linear: Callable,
+                          pose: Tensor | None = None, split: tuple[Columns, Columns] | None = None) -> Tensor:
+        """phi_e of every edge, node-major: ``(E, B, message_channels)`` from nodes ``(n, B, F)`` and edges
+        ``(E, B, F_e)``, with the first layer split into its sender, receiver and edge blocks; with ``split``,
+        ``nodes`` hold the per-node columns only and ``pose`` ``(B, P)`` the per-graph ones (see
+        :meth:`forward_uniform`)."""
         first = self.phi_e.lins[0]
         w_sender, w_receiver, w_edge = first.weight.split([self.node_channels, self.node_channels,
                                                            self.edge_channels], dim=1)
-        h = (linear(nodes, w_sender).index_select(0, sender) + linear(nodes, w_receiver, first.bias)
-             .index_select(0, receiver) + linear(edges, w_edge))
+        if split is None:
+            h = (linear(nodes, w_sender).index_select(0, sender) + linear(nodes, w_receiver, first.bias)
+                 .index_select(0, receiver) + linear(edges, w_edge))
+            return _mlp_after_first(self.phi_e, h, linear, self._chunk_rows())
+        # every edge has one sender and one receiver of its own graph: the pose's part of both, once per graph
+        graph = linear(pose, _take(w_sender, split[0]) + _take(w_receiver, split[0]), first.bias)  # (B, H)
+        if nodes.shape[-1]:
+            # added to the receivers' projections (n rows, not E): each edge gets it once, through its receiver
+            receivers = linear(nodes, _take(w_receiver, split[1])) + graph
+            h = (linear(nodes, _take(w_sender, split[1])).index_select(0, sender)
+                 + receivers.index_select(0, receiver) + linear(edges, w_edge))
+        else:
+            h = linear(edges, w_edge) + graph
         return _mlp_after_first(self.phi_e, h, linear, self._chunk_rows())
 
     def edge_messages(self, x: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:

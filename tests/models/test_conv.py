@@ -357,3 +357,84 @@ def test_forward_uniform_has_the_gradients_of_propagate(edges, gemm, chunk_rows)
         grads.append({k: p.grad.clone() for k, p in layer.named_parameters()})
     for key in grads[0]:
         torch.testing.assert_close(grads[0][key], grads[1][key], rtol=1e-4, atol=1e-5, msg=key)
+
+
+# --- per-graph node columns (the pose, the same on every node of a graph) ----------------------------------
+
+def _uniform_batch_with_graph_columns(edges, columns, graphs=7, node_channels=8, edge_channels=4):
+    """Float64 graphs whose node ``columns`` hold one number per graph (as the pose does in the datasets)."""
+    x = torch.randn(graphs, 4, node_channels, dtype=torch.float64)
+    x[:, :, columns] = x[:, :1, columns]
+    edge_attr = torch.randn(graphs, len(edges), edge_channels, dtype=torch.float64)
+    return x, edge_attr, _edge_index(edges)
+
+
+@pytest.mark.parametrize("gemm", ["aten", "onednn"])
+@pytest.mark.parametrize("columns", [[0, 1, 2, 3, 4, 5], [0, 1, 2, 5, 6, 7], [], list(range(8))],
+                         ids=["leading", "scattered", "none", "all"])
+@pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["neighbour", "full"])
+def test_forward_uniform_with_per_graph_terms_is_propagate(edges, columns, gemm):
+    """The per-graph first-layer terms (found in the batch, or given) compute PyG's propagate: values and every
+    weight's gradient, float64; leading (the pose), scattered (pose and feedback around theta_off), none, all."""
+    from graphmatic_pl.models.conv import graph_columns
+
+    layer = GraphMaticConv(8, 4, hidden_layers=3, hidden_units=16).double()
+    layer.gemm = gemm
+    x, edge_attr, template = _uniform_batch_with_graph_columns(edges, columns)
+    assert graph_columns(x).nonzero().flatten().tolist() == columns
+    batch = Batch.from_data_list([Data(x=x[k], edge_index=template, edge_attr=edge_attr[k]) for k in range(len(x))])
+    results = []
+    for run in ("found", "given", "propagate"):
+        layer.graph_terms = run == "found"
+        layer.zero_grad()
+        if run == "propagate":
+            out = layer(batch.x, batch.edge_index, batch.edge_attr)
+        else:
+            out = layer.forward_uniform(x, edge_attr, template, graph_columns=columns if run == "given" else None)
+        out = out.reshape(-1)
+        (out.sin() ** 2).sum().backward()
+        results.append((out.detach(), {k: p.grad.clone() for k, p in layer.named_parameters()}))
+    for out, grads in results[:2]:
+        torch.testing.assert_close(out, results[2][0], rtol=1e-12, atol=1e-12)
+        for key, grad in grads.items():
+            torch.testing.assert_close(grad, results[2][1][key], rtol=1e-10, atol=1e-12, msg=key)
+
+
+def test_per_graph_columns_that_differ_across_nodes_are_refused():
+    """Columns given as per-graph that are not (the pose differs on one node of one graph) raise, and are not found."""
+    from graphmatic_pl.models.conv import graph_columns
+
+    layer = GraphMaticConv(8, 4, hidden_layers=2, hidden_units=8).double()
+    x, edge_attr, template = _uniform_batch_with_graph_columns(FULL_EDGES, [0, 1, 2, 3, 4, 5])
+    layer.forward_uniform(x, edge_attr, template, graph_columns=range(6))
+    x[3, 2, 4] += 1e-9
+    with pytest.raises(ValueError, match="graph_columns"):
+        layer.forward_uniform(x, edge_attr, template, graph_columns=range(6))
+    assert graph_columns(x).nonzero().flatten().tolist() == [0, 1, 2, 3, 5]
+    layer.graph_terms = True  # found, the perturbed column is not one: still propagate's values
+    batch = Batch.from_data_list([Data(x=x[k], edge_index=template, edge_attr=edge_attr[k]) for k in range(len(x))])
+    torch.testing.assert_close(layer.forward_uniform(x, edge_attr, template).reshape(-1),
+                               layer(batch.x, batch.edge_index, batch.edge_attr).reshape(-1), rtol=1e-12, atol=1e-12)
+    x[0, 1, 0] = float("nan")
+    x[:, :, 1] = float("inf")
+    assert graph_columns(x).nonzero().flatten().tolist() == [2, 3, 5]
+
+
+@pytest.mark.parametrize(("mode", "orientation", "feedback"), [("rg", "rpy", False), ("de", "quaternion", False),
+                                                               ("rg", "matrix", True)])
+def test_graph_columns_of_the_datasets_layout(mode, orientation, feedback):
+    """In the node features the package builds, the pose (and the feedback) are the per-graph columns, theta_off and
+    theta_ref are not (a D-H table with distinct offsets; references drawn per joint)."""
+    from graphmatic_pl.data.features import FEEDBACK_SIZE, ORIENTATIONS, node_features
+    from graphmatic_pl.models.conv import graph_columns
+
+    size, n = 50, 4
+    pose = torch.randn(size, 10, dtype=torch.float64)
+    pose[:, 6:10] = torch.nn.functional.normalize(pose[:, 6:10], dim=-1)
+    theta_off = torch.tensor([0.0, 1.5, -1.5, 0.3], dtype=torch.float64).expand(size, n)
+    theta_ref = torch.rand(size, n, dtype=torch.float64) if mode == "rg" else None
+    error = torch.randn(size, FEEDBACK_SIZE, dtype=torch.float64) if feedback else None
+    x = node_features(pose, theta_off, theta_ref, orientation=orientation, feedback=error)
+    k = 3 + ORIENTATIONS[orientation]
+    expected = list(range(k)) + (list(range(k + 1, k + 1 + FEEDBACK_SIZE)) if feedback else [])
+    assert graph_columns(x).nonzero().flatten().tolist() == expected
