@@ -408,12 +408,13 @@ def _with(name: str, **changes):
     return Family.from_dict(raw)
 
 
-@pytest.mark.parametrize("name", ROBOTS)
-def test_backends_agree_on_the_robots(name):
-    # each robot as bundled, then with a radius per link and a tilted, raised base (the ground plane moves)
+def _robot_tallies(name: str, samples: int) -> list[np.ndarray]:
+    """Both backends decide alike on ``samples`` postures of each of 2 link-length draws of the robot as bundled,
+    then with a radius per link and a tilted, raised base (the ground plane moves); FCL's outcome counts of each."""
     radii = {"joints": [{**row, "radius": 0.02 + 0.01 * (i % 3)}
                         for i, row in enumerate(load_family(name).to_dict()["joints"])],
              "base": {"xyz": [0.05, 0.0, 0.1], "rpy": [0.2, -0.1, 0.3]}}
+    tallies = []
     for family in (load_family(name), _with(name, **radii)):
         rng = np.random.default_rng(7)
         tally = np.zeros(3, dtype=np.int64)
@@ -421,11 +422,26 @@ def test_backends_agree_on_the_robots(name):
             geo = LinkGeometry.for_family(family, family.dh_table(family.sample_link_lengths(rng)))
             low = np.array([j.theta_range[0] for j in family.joints])
             high = np.array([j.theta_range[1] for j in family.joints])
-            theta = rng.uniform(low, high, (800, family.dof))
+            theta = rng.uniform(low, high, (samples, family.dof))
             fast, reference, near = _decisions(geo, theta, _robot_margins)
             np.testing.assert_array_equal(fast[~near], reference[~near])
             assert near.sum() <= 2
             tally += np.bincount(reference, minlength=3)
+        tallies.append(tally)
+    return tallies
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_backends_agree_on_the_robots(name):
+    # 100 postures a draw here (python-fcl takes about 1 ms a posture); the slow test below checks 800 a draw
+    # and that every outcome occurs among them
+    _robot_tallies(name, 100)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ROBOTS)
+def test_backends_agree_on_the_robots_in_every_outcome(name):
+    for tally in _robot_tallies(name, 800):
         # free and ground outcomes on every robot; self-collisions where the limits let the links meet (the
         # iiwa's +-120 degree elbow and the PUMA's wrist keep its capsules apart in these samples)
         assert tally[FREE] > 20 and tally[GROUND] > 20, (name, tally.tolist())
