@@ -18,6 +18,38 @@ from graphmatic_pl.kinematics import load_family
 _RESOLVED: dict[str, dict] = {}
 
 
+@pytest.fixture(scope="session", autouse=True)
+def one_cli_parser():
+    """Every in-process ``GraphMaticCLI`` of a pytest run reuses one parser (per parser setting): building it
+    (LightningCLI's ``setup_parser``, the signatures of Trainer, model and data for four subcommands) is most of a
+    ``--print_config``'s time, and one parser parses any number of command lines. Everything else a command does
+    (parsing, checks, instantiation, the run) is as ``python -m graphmatic_pl`` does it; subprocesses build their
+    own. tests/test_configs.py checks that a reused parser parses as a new one."""
+    from graphmatic_pl.cli.trainer import GraphMaticCLI
+
+    build = GraphMaticCLI.setup_parser
+    built: dict[str, tuple] = {}
+
+    def setup_parser(self, add_subcommands, main_kwargs, subparser_kwargs):
+        key = repr((type(self), self.model_class, self.datamodule_class, self.trainer_class, self.trainer_defaults,
+                    self.seed_everything_default, self.auto_configure_optimizers, add_subcommands, main_kwargs,
+                    subparser_kwargs))
+        if key not in built:
+            build(self, add_subcommands, main_kwargs, subparser_kwargs)
+            built[key] = (self.parser, getattr(self, "_subcommand_method_arguments", None),
+                          getattr(self, "_subcommand_parsers", None))
+        self.parser, arguments, parsers = built[key]
+        if arguments is not None:
+            self._subcommand_method_arguments, self._subcommand_parsers = arguments, parsers
+        for parser in (self.parser, *(parsers or {}).values()):
+            if hasattr(parser, "print_config"):  # left by a --print_config whose parse failed
+                del parser.print_config
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(GraphMaticCLI, "setup_parser", setup_parser)
+        yield
+
+
 def resolved_config(name: str, capsys=None) -> dict:
     """The whole config of a bundled config name as ``fit --print_config`` resolves it (cached)."""
     if name not in _RESOLVED:

@@ -90,6 +90,28 @@ def _print_config(capsys, *args: str) -> dict:
     return yaml.safe_load(capsys.readouterr().out)
 
 
+def test_a_reused_parser_parses_as_a_new_one(capsys, monkeypatch):
+    """conftest's one_cli_parser: the one parser every in-process command of a test run reuses gives what a new
+    one gives, after other command lines and after one it refused."""
+    from lightning.pytorch.cli import LightningCLI
+
+    from graphmatic_pl.cli.trainer import GraphMaticCLI, cli_main
+
+    monkeypatch.setattr(sys, "argv", ["graphmatic_pl"])
+    lines = [("--config", "rg-n-5"), ("--config", "quickstart", "--data.mode=de", "--model.hidden_units=8"),
+             ("--config", "rg-n-3-2-32", "--model.lr_scheduler=null", "--config", "paper-schedule.yaml"),
+             ("--config", "de-f-6-4-35",)]
+    reused = [_print_config(capsys, *line) for line in lines]
+    with pytest.raises(Exception, match='Parser key "data.batch_size"'):
+        cli_main(["fit", "--config", "quickstart", "--data.batch_size=many", "--print_config"])
+    capsys.readouterr()
+    again = [_print_config(capsys, *line) for line in reversed(lines)][::-1]
+    monkeypatch.setattr(GraphMaticCLI, "setup_parser", LightningCLI.setup_parser)  # a new parser each
+    new = [_print_config(capsys, *line) for line in lines]
+    assert reused == again == new
+    assert len({yaml.safe_dump(c) for c in new}) == len(lines)
+
+
 ONE_CYCLE = "graphmatic_pl.models.module.OneCycleThenHold"
 
 
