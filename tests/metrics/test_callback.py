@@ -182,6 +182,24 @@ def test_early_stop_metrics_follow_the_schedule(tiny_data):
     assert off.epochs == []
 
 
+def _grid_minimum(theta: torch.Tensor, step_deg: float = 0.001, coarse_deg: float = 0.1) -> torch.Tensor:
+    """Per column, the point of the ``step_deg`` grid on [0, 360) deg with the least sum of squared wrapped
+    differences: the whole grid's argmin, searched only near the points of a ``coarse_deg`` grid that can lie
+    next to it. The cost changes by at most 2 n pi per radian (n angles, each |wrap| <= pi), so the fine grid's
+    best point, within a coarse step h of a coarse point, gives that point a cost at most 2 n pi h above the
+    least coarse cost; the fine points within h of every such coarse point hold it."""
+    n, per, turn = theta.shape[0], round(coarse_deg / step_deg), round(360 / step_deg)
+    coarse = torch.deg2rad(torch.arange(0, turn, per, dtype=torch.float64) * step_deg)
+    best = []
+    for j in range(theta.shape[1]):
+        cost = (wrap_angle(theta[:, j:j + 1] - coarse) ** 2).sum(0)
+        near = torch.nonzero(cost <= cost.min() + 2 * n * math.pi * math.radians(coarse_deg)).flatten()
+        index = (near[:, None] * per + torch.arange(-per, per + 1)).flatten().remainder(turn).unique()
+        fine = torch.deg2rad(index.double() * step_deg)
+        best.append(fine[(wrap_angle(theta[:, j:j + 1] - fine) ** 2).sum(0).argmin()])
+    return torch.stack(best)
+
+
 def test_test_writes_predictions_and_merges_metrics(tiny_data, tmp_path):
     callback = PoseMetrics()
     trainer, model, data = tiny_trainer(tiny_data, callback, max_epochs=1, mode="de")
@@ -199,10 +217,8 @@ def test_test_writes_predictions_and_merges_metrics(tiny_data, tmp_path):
     train = data.graphs("train").store["theta"][data._indices["train"]].double()
     np.testing.assert_allclose(frame[[f"theta_baseline_{i}" for i in (1, 2, 3)]].to_numpy(),
                                train.mean(0).expand(120, -1).numpy(), atol=1e-12)
-    grid = torch.deg2rad(torch.arange(0, 360, 0.001, dtype=torch.float64))
-    cost = torch.stack([(wrap_angle(train[:, j:j + 1] - grid) ** 2).sum(0) for j in range(3)])
     found = frame[[f"theta_baseline_wrapped_{i}" for i in (1, 2, 3)]].to_numpy()[0]
-    np.testing.assert_allclose(found, grid[cost.argmin(1)].numpy(), atol=math.radians(0.002))
+    np.testing.assert_allclose(found, _grid_minimum(train).numpy(), atol=math.radians(0.002))
     (folder / "metrics.json").write_text("{not json")
     trainer.test(model, datamodule=data, verbose=False)
     assert list(json.loads((folder / "metrics.json").read_text())) == ["extrapolation"]  # damaged: replaced
