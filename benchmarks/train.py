@@ -16,8 +16,15 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
   :func:`graphmatic_pl.models.kernels.chunked_mlp`); its FLOPs count the recomputation;
 * ``autocast_bf16``: ``onednn`` with the whole step under ``torch.autocast(bfloat16)``, which is what
   Lightning's ``trainer.precision=bf16-mixed`` does;
+* ``graph_terms``: ``default`` with the first layers' per-graph terms (the pose once per graph,
+  :attr:`GraphMaticConv.graph_terms`);
+* ``reference``: a plain eager PyTorch implementation of the same layer written here, outside the package
+  (:class:`EagerReference`: ``cat([x_sender, x_receiver, e]) -> MLP -> index_add -> cat -> MLP`` of
+  ``torch.nn.Linear``), torch's ``AdamW`` at its defaults (for-loop) and ``OneCycleLR``, glibc's ``malloc``:
+  what a user writing the paper's layer by hand would run;
 * ``default``: the setting every config trains with on this machine: ``configs/defaults.yaml``'s model section
-  on ``GraphMaticModule``'s defaults (``message_precision="auto"`` resolved as training on this CPU resolves it).
+  on ``GraphMaticModule``'s defaults (``message_precision="auto"`` and ``gemm="auto"`` resolved as training on this
+  CPU resolves them).
 
 Every setting builds its module from ``configs/defaults.yaml``'s model section, as ``fit`` does, with the
 setting's options over it (AdamW's ``fused`` among them), and its optimizer and one-cycle schedule by the
@@ -38,8 +45,10 @@ by the GEMM peak of the setting's dtype (float32, or bfloat16 for ``onednn_bf16`
 of square products of 1024-4096 (``torch.matmul``), ``gemm_fp32_onednn_gflops`` the same float32 products
 by oneDNN, ``gemm_*_narrow_gflops`` the 150,000 x 35 x 35 product of a 6-DOF F hidden layer.
 
-Keys: ``<name>_<setting>_graphs_per_s``, ``_gflops``, ``_peak_share``, ``_step_ms``; ``<name>_graphs_per_s``,
-``<name>_gflops`` and ``<name>_peak_share`` (the default setting) and ``<name>_speedup`` (default over eager).
+Keys: ``<name>_<setting>_graphs_per_s``, ``_gflops``, ``_peak_share``, ``_step_ms``, ``_cpu_ms`` (the process's CPU
+time a step, all threads: less sensitive than the wall time to other jobs on a loaded machine);
+``<name>_graphs_per_s``, ``<name>_gflops`` and ``<name>_peak_share`` (the default setting), ``<name>_speedup``
+(default over eager) and ``<name>_speedup_reference`` (default over the plain eager reference).
 
     python benchmarks/train.py --json train.json
     python benchmarks/train.py --models rg_f_6_4_35 rg_n_3_2_32 --variants eager default --json t.json
@@ -83,6 +92,8 @@ VARIANTS = {
                 "keep_memory": True, "autocast": False, "chunk_rows": 4096},
     "autocast_bf16": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": False,
                       "fused": True, "keep_memory": True, "autocast": True},
+    "graph_terms": {"graph_terms": True},  # the default's settings and these, filled in by the child
+    "reference": {"path": "reference", "keep_memory": False, "compile": False, "autocast": False},
     "default": None,  # what the configs train with (defaults.yaml), filled in by the child
 }
 BF16 = ("onednn_bf16", "autocast_bf16")
@@ -105,14 +116,14 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
     torch.set_num_threads(spec["threads"])
     model = _parse(spec["model"])
     settings = spec["settings"]
-    if settings is None:  # what the configs train with
+    if settings is None or "path" not in settings:  # what the configs train with (and options over it)
         default = _common.configured_module()
-        # "auto" precision resolved as training on this CPU resolves it
-        settings = {"path": "uniform", "gemm": default.hparams.gemm,
+        # "auto" precision and products resolved as training on this CPU resolves them
+        settings = {"path": "uniform", "gemm": default.conv.gemm,
                     "message_precision": default.set_message_precision(torch.device("cpu")),
                     "compile": default.hparams.compile,
                     "fused": bool(_common.default_model_config()["optimizer"]["init_args"].get("fused")),
-                    "keep_memory": True, "autocast": False}
+                    "keep_memory": True, "autocast": False, **(settings or {})}
     if settings["keep_memory"]:
         keep_freed_memory()
     dataset = ManipulatorGraphs(spec["folder"], "train", mode=model["mode"], connectivity=model["connectivity"])
@@ -120,13 +131,18 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
 
     loader = fast_loader(dataset, batch_size=spec["batch_size"], shuffle=True, seed=spec["seed"], drop_last=True)
 
-    def make_step(compile: bool) -> _common.TrainStep:
+    def make_step(compile: bool) -> _common.TrainStep | ReferenceStep:
         torch.manual_seed(spec["seed"])
+        if settings["path"] == "reference":
+            return ReferenceStep(EagerReference(dataset.num_node_features, dataset.num_edge_features,
+                                                model["layers"], model["units"]), steps_per_epoch=len(loader))
         module = _common.configured_module(
             node_channels=dataset.num_node_features, edge_channels=dataset.num_edge_features,
             hidden_layers=model["layers"], hidden_units=model["units"], gemm=settings["gemm"],
             message_precision=settings["message_precision"], compile=compile, optimizer_fused=settings["fused"],
             chunk_rows=settings.get("chunk_rows"))
+        for conv in module.layers():
+            conv.graph_terms = bool(settings.get("graph_terms"))
         return _common.TrainStep(module, steps_per_epoch=len(loader), autocast=settings["autocast"])
 
     def batches():
@@ -134,7 +150,7 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
         while True:
             loader.sampler.set_epoch(epoch)
             for batch in loader:
-                if settings["path"] == "propagate":
+                if settings["path"] in ("propagate", "reference"):
                     del batch.edge_template  # PyG's propagate on the edge list, as before the fast path
                 yield batch
             epoch += 1
@@ -153,15 +169,61 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
         step(next(source))
     warmup = time.perf_counter() - start
     graphs = 0
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(spec["steps"]):
         batch = next(source)
         step(batch)
         graphs += batch.num_graphs
-    seconds = time.perf_counter() - start
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
     return {"graphs_per_s": graphs / seconds, "step_ms": 1000 * seconds / spec["steps"],
+            "cpu_ms": 1000 * cpu / spec["steps"],
             "flops_per_step": flops, "gflops": flops * spec["steps"] / seconds / 1e9, "warmup_s": warmup,
             "bytes_per_step": moved.total, "large_bytes_per_step": moved.large, "settings": settings}
+
+
+class EagerReference(torch.nn.Module):
+    """The GraphMatic layer as a user would write it in plain eager PyTorch, outside the package: phi_e on
+    ``cat([x_sender, x_receiver, e])`` of every edge, the messages summed into their receivers by ``index_add_``,
+    phi_v on ``cat([x, aggregated])``; phi_e and phi_v ``Linear -> ReLU -> ... -> Linear`` of ``torch.nn``, the
+    paper's sizes (``layers`` hidden layers of ``units``, messages of 6, one output)."""
+
+    def __init__(self, node_channels: int, edge_channels: int, layers: int, units: int, messages: int = 6) -> None:
+        super().__init__()
+
+        def mlp(inputs: int, outputs: int) -> torch.nn.Sequential:
+            sizes = [inputs] + [units] * layers
+            blocks: list[torch.nn.Module] = []
+            for a, b in zip(sizes[:-1], sizes[1:]):
+                blocks += [torch.nn.Linear(a, b), torch.nn.ReLU()]
+            return torch.nn.Sequential(*blocks, torch.nn.Linear(units, outputs))
+
+        self.phi_e = mlp(2 * node_channels + edge_channels, messages)
+        self.phi_v = mlp(node_channels + messages, 1)
+
+    def forward(self, x: torch.Tensor, edge_index: torch.Tensor, edge_attr: torch.Tensor) -> torch.Tensor:
+        sender, receiver = edge_index
+        messages = self.phi_e(torch.cat([x[sender], x[receiver], edge_attr], dim=-1))
+        aggregated = torch.zeros(x.shape[0], messages.shape[1], dtype=x.dtype).index_add_(0, receiver, messages)
+        return self.phi_v(torch.cat([x, aggregated], dim=-1))[:, 0]
+
+
+class ReferenceStep:
+    """A training step of :class:`EagerReference`: forward, MSE on the angles, backward, torch's ``AdamW`` (for-loop,
+    weight decay 0.01, the rate of ``configs/defaults.yaml``) and a ``OneCycleLR`` step."""
+
+    def __init__(self, model: EagerReference, steps_per_epoch: int) -> None:
+        self.model = model.train()
+        self.optimizer = torch.optim.AdamW(model.parameters(), lr=0.002, weight_decay=0.01)
+        self.scheduler = torch.optim.lr_scheduler.OneCycleLR(self.optimizer, max_lr=0.002,
+                                                             total_steps=200 * steps_per_epoch)
+
+    def __call__(self, batch: Any) -> float:
+        self.optimizer.zero_grad(set_to_none=True)
+        loss = torch.nn.functional.mse_loss(self.model(batch.x, batch.edge_index, batch.edge_attr), batch.y)
+        loss.backward()
+        self.optimizer.step()
+        self.scheduler.step()
+        return float(loss.detach())
 
 
 class OperandBytes(TorchDispatchMode):
@@ -306,12 +368,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         rate = statistics.median(v["graphs_per_s"] for v in values)
         gflops = statistics.median(v["gflops"] for v in values)
         settings = values[0]["settings"]
-        bf16 = variant in BF16 or (variant == "default" and settings["message_precision"] == "bf16")
+        bf16 = variant in BF16 or (variant in ("default", "graph_terms") and settings["message_precision"] == "bf16")
         peak = result["gemm_bf16_gflops" if bf16 else "gemm_fp32_gflops"]
         result[f"{name}_{variant}_graphs_per_s"] = rate
         result[f"{name}_{variant}_gflops"] = gflops
         result[f"{name}_{variant}_peak_share"] = gflops / peak
         result[f"{name}_{variant}_step_ms"] = statistics.median(v["step_ms"] for v in values)
+        result[f"{name}_{variant}_cpu_ms"] = statistics.median(v["cpu_ms"] for v in values)
         details[f"{name}_{variant}_flops_per_step"] = values[0]["flops_per_step"]
         # the memory roofline: bytes a step moves against what the measured bandwidth moves in its time
         result[f"{name}_{variant}_bytes_per_step"] = values[0]["bytes_per_step"]
@@ -329,6 +392,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for name in args.models:
         if (name, "default") in runs and (name, "eager") in runs:
             result[f"{name}_speedup"] = result[f"{name}_default_graphs_per_s"] / result[f"{name}_eager_graphs_per_s"]
+        if (name, "default") in runs and (name, "reference") in runs:
+            result[f"{name}_speedup_reference"] = (result[f"{name}_default_graphs_per_s"]
+                                                   / result[f"{name}_reference_graphs_per_s"])
     result.update({"batch_size": args.batch_size, "steps": args.steps, "warmup": args.warmup,
                    "repeats": args.repeats, "samples_per_config": args.samples_per_config, "seed": args.seed,
                    "torch_threads_requested": args.threads, **details, **_common.context()})
@@ -337,16 +403,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
           f"{result['gemm_fp32_onednn_gflops']:.0f}), bfloat16 {result['gemm_bf16_gflops']:.0f} GFLOP/s")
     print(f"memory: copy {result['memory_copy_gbs']:.1f} GB/s, a + b -> c {result['memory_add_gbs']:.1f} GB/s")
     print(f"{'model':<14}{'setting':<15}{'graphs/s':>12}{'GFLOP/s':>10}{'of peak':>9}{'ms/step':>9}"
-          f"{'MB >=1MiB':>11}{'GB/s':>7}{'of bw':>7}")
+          f"{'MB >=1MiB':>11}{'GB/s':>7}{'of bw':>7}{'cpu ms':>8}")
     for name in args.models:
         for variant in args.variants:
             key = f"{name}_{variant}"
             print(f"{name:<14}{variant:<15}{result[key + '_graphs_per_s']:>12,.0f}{result[key + '_gflops']:>10.1f}"
                   f"{100 * result[key + '_peak_share']:>8.1f}%{result[key + '_step_ms']:>9.1f}"
                   f"{result[key + '_large_bytes_per_step'] / 1e6:>11.0f}{result[key + '_large_gbs']:>7.1f}"
-                  f"{100 * result[key + '_bandwidth_share']:>6.0f}%")
+                  f"{100 * result[key + '_bandwidth_share']:>6.0f}%{result[key + '_cpu_ms']:>8.1f}")
         if f"{name}_speedup" in result:
             print(f"{name:<14}{'speedup':<15}{result[name + '_speedup']:>11.2f}x")
+        if f"{name}_speedup_reference" in result:
+            print(f"{name:<14}{'vs reference':<15}{result[name + '_speedup_reference']:>11.2f}x")
     return result
 
 

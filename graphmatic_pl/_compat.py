@@ -57,9 +57,11 @@ def cpu_has_native_bf16() -> bool:
     """Whether this CPU computes bfloat16 products natively: AVX-512 BF16 or AMX tiles.
 
     torch exposes its cpuinfo probes only as private functions of ``torch.cpu``; elsewhere bfloat16 is
-    emulated, so ``message_precision="auto"`` uses bfloat16 only where this is true.
+    emulated, so ``message_precision="auto"`` uses bfloat16 only where this is true. Both imply AVX-512: where ATen
+    is capped below it (``ATEN_CPU_CAPABILITY=avx2``, :func:`cpu_has_avx512`) this answers ``False`` too, so that
+    capping the ISA emulates an AVX2-only CPU's choices.
     """
-    return bool(torch.backends.mkldnn.is_available()
+    return bool(torch.backends.mkldnn.is_available() and cpu_has_avx512()
                 and (torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()))
 
 

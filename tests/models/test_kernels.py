@@ -65,3 +65,20 @@ def test_keep_freed_memory_keeps_a_freed_block_in_the_heap():
         out = subprocess.run([sys.executable, "-c", _RSS_AFTER_FREE, mode], capture_output=True, text=True, check=True)
         grown[mode] = float(out.stdout.strip().splitlines()[-1])
     assert grown["default"] < 16 and grown["keep"] > 48, grown
+
+
+@pytest.mark.parametrize(("capability", "gemm", "bf16"), [("AVX512", "onednn", None), ("AVX2", "aten", False),
+                                                           ("DEFAULT", "aten", False)])
+def test_gemm_auto_is_onednn_where_avx512_runs_and_aten_elsewhere(monkeypatch, capability, gemm, bf16):
+    """The rule of docs/performance.md, keyed on the ISA ATen dispatches: an AVX2-only CPU (or one capped to AVX2 by
+    ATEN_CPU_CAPABILITY) trains with ATen's products and float32 messages; a given gemm is kept."""
+    from graphmatic_pl import _compat
+    from graphmatic_pl.models.module import GraphMaticModule
+
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
+    assert _compat.cpu_gemm() == (gemm if torch.backends.mkldnn.is_available() else "aten")
+    if bf16 is not None:
+        assert _compat.cpu_has_native_bf16() is bf16
+    assert GraphMaticModule(hidden_units=8).conv.gemm == _compat.cpu_gemm()
+    assert GraphMaticModule(hidden_units=8, gemm="onednn").conv.gemm == "onednn"
+    assert GraphMaticModule(hidden_units=8, gemm="aten").conv.gemm == "aten"
