@@ -14,6 +14,7 @@ import yaml
 
 from graphmatic_pl.cli import main
 from graphmatic_pl.experiments import grid, runner
+from graphmatic_pl.experiments.runner import command_line
 
 # Whole fits in subprocesses: the full suite only (bash .ci/run, or -m slow).
 pytestmark = pytest.mark.slow
@@ -63,6 +64,10 @@ def test_a_row_is_fitted_tested_recorded_reported_and_not_run_again(tiny_scale, 
     report = (tmp / "r.md").read_text()
     assert "| RG-N-3-2-32 |" in report and "0.9997" in report  # our row beside the paper's R²
     assert "reproduce --scale tiny --only RG-N-3-2-32" in report
+    # the record keeps the command that ran (here a whole --only run with its paths), and how to rerun the row
+    assert record["command"] == command_line(["reproduce", *args])
+    assert record["rerun"] == "python -m graphmatic_pl reproduce --scale tiny --only RG-N-3-2-32"
+    assert f"- RG-N-3-2-32 ran as `{record['command']}`" in report
     t = record["splits"]["extrapolation"]
     beats = int(t["pos_err_cm_mean"] < t["baseline_pos_err_cm_mean"])
     assert (f"| RG, 3 DOF | 1 | {t['r2']:.4f} | 0.9997 | {t['loss'] / t['baseline_loss']:.3f} "
@@ -91,7 +96,15 @@ def test_only_replaces_that_rows_record_and_the_report_is_built_from_the_records
     assert json.loads(other.read_text()) == fake  # untouched
     report = (tmp / "r.md").read_text()
     assert "| DE-N-3-2-22 † |" in report and "| RG-N-3-2-32 |" in report
-    assert "| 7 | early stopping | 3 | 1.0 min ‡ |" in report and "- ‡ typed in a test" in report
+    assert "| 7 | early stopping | 3 | 1.0 min ‡ |" in report and "- ‡ DE-N-3-2-22: typed in a test" in report
+    # a measured time with a note added by hand is shown with its note, row by row
+    fake["provenance"] = "measured"
+    fake["fit"]["seconds_how"] = "measured: the wall time of the fit command; a CI run shared the cores (by hand)"
+    other.write_text(json.dumps(fake))
+    code, out = run(["--scale", "tiny", "--report-only", *paths(tmp)], capsys)
+    report = (tmp / "r.md").read_text()
+    assert code == 0 and "| 1.0 min ‡ |" in report
+    assert "- ‡ DE-N-3-2-22: measured: the wall time of the fit command; a CI run shared the cores" in report
     # Without runs: the report is rebuilt from the records alone, to the same text.
     import shutil
 

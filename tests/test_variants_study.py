@@ -25,7 +25,7 @@ def test_the_spread_is_the_mean_and_sample_std_of_the_seeds():
     pos = summary["extrapolation"]["pos_err_cm_mean"]
     assert pos["values"] == [3.0, 3.0, 6.0]
     assert pos["mean"] == pytest.approx(4.0)
-    assert pos["std"] == pytest.approx(math.sqrt(((1 + 1 + 4) / 2)))  # sample std: n - 1 = 2
+    assert pos["std"] == pytest.approx(math.sqrt((1 + 1 + 4) / 2))  # sample std: n - 1 = 2
     assert pos["std_pct"] == pytest.approx(100 * math.sqrt(3) / 4)
     assert summary["validation"]["loss_ratio"]["mean"] == pytest.approx(0.5)  # 1.0 / 2.0
     assert summary["validation"]["geo_err_deg_mean"]["std"] == 0.0

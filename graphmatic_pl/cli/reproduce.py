@@ -46,6 +46,7 @@ def main(argv: Sequence[str]) -> int:
     from graphmatic_pl.data.storage import write_json
     from graphmatic_pl.experiments import grid
     from graphmatic_pl.experiments.report import write_results
+    from graphmatic_pl.experiments.runner import command_line
 
     args = _parser().parse_args(list(argv[1:]))
     from graphmatic_pl.models.kernels import keep_freed_memory
@@ -70,7 +71,7 @@ def main(argv: Sequence[str]) -> int:
         for k, row in enumerate(picked, 1):
             start = time.perf_counter()
             print(f"[{k}/{len(picked)}] {row} ({args.scale})", flush=True)
-            record = grid.run_row(row, args.scale, args.runs, args.records)
+            record = grid.run_row(row, args.scale, args.runs, args.records, command=command_line(list(argv)))
             if row in grid.FIGURE_ROWS:
                 grid.export_figures(row, args.scale, args.runs, args.results)
             write_results(args.records, args.results)

@@ -33,8 +33,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="Parquet file: a_i, d_i, alpha_i, theta_off_i, x, y, z, roll, pitch, yaw or qw, qx, qy, "
                              "qz, and theta_ref_i for an RG model")
     parser.add_argument("--output", required=True, type=Path, help="Parquet file to write")
-    parser.add_argument("--refine", type=int, default=30, help="refinement iterations at most per target (0: the "
-                        "model alone)")
+    parser.add_argument("--refine", type=int, default=30, help="refinement iterations at most per attempt (0: the "
+                        "model alone); an RG model's targets the learned seed misses are refined from theta_ref too")
     parser.add_argument("--restarts", type=int, default=0, help="refinements from random starts for the targets the "
                         "learned seed does not solve")
     parser.add_argument("--pos-tol", type=float, default=1e-3, help="position tolerance, metres")

@@ -41,9 +41,9 @@ SCALES: dict[str, dict[str, Any]] = {
         "about": "3-DOF rows at the paper's data size (500,000 samples per configuration) with the one-cycle "
                  "schedule over 20 epochs (14,400 steps, the step count of the schedule study's best horizon); "
                  "5- and 6-DOF rows at 100,000 samples per configuration (1/10 and 1/20 of the paper's) over 30 "
-                 "epochs; phi_e in float32; everything else as the bundled configs, so that the grid runs in "
-                 "under 3 hours on 2 CPU cores (overlays `configs/scales/cpu-dof3.yaml`, `cpu-dof5.yaml`, "
-                 "`cpu-dof6.yaml`)",
+                 "epochs; phi_e in float32; everything else as the bundled configs, so that the paper's 20 rows take "
+                 "about 3 hours on 2 CPU cores (3.06 h, the sum of their records' fit and test times) (overlays "
+                 "`configs/scales/cpu-dof3.yaml`, `cpu-dof5.yaml`, `cpu-dof6.yaml`)",
         "overlays": {"dof3": "scales/cpu-dof3.yaml", "dof5": "scales/cpu-dof5.yaml", "dof6": "scales/cpu-dof6.yaml"},
     },
 }
@@ -101,9 +101,13 @@ def record_path(records: Path, scale: str, row: str) -> Path:
     return records / scale / f"{row.lower()}.json"
 
 
-def run_row(row: str, scale: str, runs: Path, records: Path, extra: Sequence[str] = ()) -> dict[str, Any]:
+def run_row(row: str, scale: str, runs: Path, records: Path, extra: Sequence[str] = (),
+            command: str | None = None) -> dict[str, Any]:
     """Fit and test one row (or finish what an earlier run left); returns its record, also written to
     :func:`record_path`.
+
+    The record keeps ``command``, the command that ran (``reproduce`` passes its own command line; default:
+    ``None``, the command that reruns this row alone), and ``rerun``, the command that reruns this row alone.
 
     The record in ``runs`` is the working copy (it survives a kill); the committed one is replaced by it after
     every stage, so a row rerun with ``--only`` replaces that row's record and no other.
@@ -112,8 +116,8 @@ def run_row(row: str, scale: str, runs: Path, records: Path, extra: Sequence[str
     committed = record_path(records, scale, row)
     working = folder / "record.json"
     record = json.loads(working.read_text()) if working.is_file() else {}
-    record.update(row=row, scale=scale, provenance="measured",
-                  command=f"python -m graphmatic_pl reproduce --scale {scale} --only {row}")
+    rerun = f"python -m graphmatic_pl reproduce --scale {scale} --only {row}"
+    record.update(row=row, scale=scale, provenance="measured", command=command or rerun, rerun=rerun)
 
     def save(r: dict[str, Any]) -> None:
         folder.mkdir(parents=True, exist_ok=True)
@@ -139,9 +143,7 @@ def export_figures(row: str, scale: str, runs: Path, results: Path) -> list[Path
     the report; returns the copies."""
     import shutil
 
-    from graphmatic_pl.analyze import analyze
-
-    from graphmatic_pl.analyze import ANALYSIS
+    from graphmatic_pl.analyze import ANALYSIS, analyze
     from graphmatic_pl.run_folder import evaluation_folder
 
     source = evaluation_folder(runs / scale / row.lower() / "version_0", "test", "extrapolation")

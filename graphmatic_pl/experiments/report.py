@@ -42,6 +42,10 @@ def _ratio(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None else a / b
 
 
+#: How a fit's time was taken when nothing else is to be said of it (``fit.seconds_how`` of a record).
+PLAIN_TIMING = "measured: the wall time of the fit command"
+
+
 def _mark(record: dict[str, Any]) -> str:
     return "" if record.get("provenance") == "measured" else " †"
 
@@ -164,21 +168,27 @@ def write_results(records: Path, path: Path) -> None:
         lines += ["### Runs", "", "\"epochs run\" counts the epochs trained; \"ended by\" says what ended the fit: "
                   "early stopping (10 epochs without improvement of the early-stop loss) or the one-cycle horizon / "
                   "`trainer.max_epochs`.", "",
-                  "| row | command | configs and overrides as run | epochs run | ended by | best epoch (from 0) "
-                  "| fit wall time "
+                  "| row | rerun alone with | configs and overrides as run | epochs run | ended by "
+                  "| best epoch (from 0) | fit wall time "
                   "| tests wall time | CPU |", "|---|---|---|---|---|---|---|---|---|"]
         for r in mine:
             fit = r["fit"]
             tests = r.get("tests_seconds", sum(s.get("test_seconds", 0.0) for s in r["splits"].values()))
             settings = " ".join([*(f"--config {c}" for c in r.get("configs", [])), *r.get("overrides", [])])
             ended = "early stopping" if fit.get("early_stopped") else "horizon"
-            how = "" if fit.get("seconds_how", "").startswith("measured") else " ‡"
-            lines.append(f"| {r['row']}{_mark(r)} | `{r['command']}` | `{settings}` | {fit.get('epochs_run', '–')} "
+            how = "" if fit.get("seconds_how", PLAIN_TIMING) == PLAIN_TIMING else " ‡"
+            rerun = r.get("rerun", r["command"])
+            lines.append(f"| {r['row']}{_mark(r)} | `{rerun}` | `{settings}` | {fit.get('epochs_run', '–')} "
                          f"| {ended} | {fit.get('best_epoch', '–')} | {fit['seconds'] / 60:.1f} min{how} "
                          f"| {tests / 60:.1f} min | {r.get('environment', {}).get('cpu', '–')} |")
-        notes = sorted({r["fit"].get("seconds_how", "") for r in mine if not r["fit"].get("seconds_how", "").startswith(
-            "measured")} | {r["fit"].get("epochs_how", "") for r in mine if r["fit"].get("epochs_how")})
-        lines += ["", *[f"- ‡ {n}" if not n.startswith("carried-over rows") else f"- {n}" for n in notes if n], ""]
+        # Every fit time that is not one plain measurement says how it was taken, row by row: resumed attempts,
+        # other jobs on the cores (the records' notes added by hand).
+        notes = [f"- ‡ {r['row']}: {r['fit']['seconds_how']}" for r in mine
+                 if r["fit"].get("seconds_how", PLAIN_TIMING) != PLAIN_TIMING]
+        notes += [f"- {n}" for n in sorted({r["fit"]["epochs_how"] for r in mine if r["fit"].get("epochs_how")})]
+        # the command that ran, where it was not the row's rerun command (a record keeps both since issue 21)
+        notes += [f"- {r['row']} ran as `{r['command']}`" for r in mine if r.get("rerun", r["command"]) != r["command"]]
+        lines += ["", *notes, ""]
         shown = [r for r in mine if (path.parent / "figures" / scale / r["row"].lower()).is_dir()]
         if shown:
             lines += ["### The 5 % worst samples of the extrapolation configuration", "",

@@ -142,10 +142,10 @@ class GraphMaticModule(L.LightningModule):
             activations in the backward pass instead of keeping them (:func:`graphmatic_pl.models.kernels.chunked_mlp`;
             the same function; ``docs/performance.md`` measures it); not used where phi_e runs in bfloat16
             (``message_precision``) or under autocast (default: ``None``, whole tensors).
-        target: what the layer outputs and the loss compares (:data:`graphmatic_pl.models.targets.TARGETS`): ``"angle"``, theta itself (the
-            paper's); ``"residual"`` (ours, RG only), the residual ``wrap(theta - theta_ref)`` in [-pi, pi), the
-            angle being ``theta_ref + residual``; ``"sincos"`` (ours), ``(sin theta, cos theta)`` (two outputs per
-            node), the angle being their ``atan2`` in [0, 2 pi). The MSE is on the output; ``forward``, the metrics
+        target: what the layer outputs and the loss compares (:data:`graphmatic_pl.models.targets.TARGETS`):
+            ``"angle"``, theta itself (the paper's); ``"residual"`` (ours, RG only), the residual
+            ``wrap(theta - theta_ref)`` in [-pi, pi), the angle being ``theta_ref + residual``; ``"sincos"``
+            (ours), ``(sin theta, cos theta)`` (two outputs per node), the angle being their ``atan2`` in [0, 2 pi). The MSE is on the output; ``forward``, the metrics
             and the predictions are angles whatever the target (default: ``"angle"``).
         rounds: feedback rounds (ours; graphs built with ``data.feedback``): round 1 is the layer on the data's
             graphs; every further round applies the same layer (shared weights) to the graphs rebuilt with the last
