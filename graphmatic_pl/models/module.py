@@ -145,8 +145,9 @@ class GraphMaticModule(L.LightningModule):
         target: what the layer outputs and the loss compares (:data:`graphmatic_pl.models.targets.TARGETS`):
             ``"angle"``, theta itself (the paper's); ``"residual"`` (ours, RG only), the residual
             ``wrap(theta - theta_ref)`` in [-pi, pi), the angle being ``theta_ref + residual``; ``"sincos"``
-            (ours), ``(sin theta, cos theta)`` (two outputs per node), the angle being their ``atan2`` in [0, 2 pi). The MSE is on the output; ``forward``, the metrics
-            and the predictions are angles whatever the target (default: ``"angle"``).
+            (ours), ``(sin theta, cos theta)`` (two outputs per node), the angle being their ``atan2`` in
+            [0, 2 pi). The MSE is on the output; ``forward``, the metrics and the predictions are angles whatever
+            the target (default: ``"angle"``).
         rounds: feedback rounds (ours; graphs built with ``data.feedback``): round 1 is the layer on the data's
             graphs; every further round applies the same layer (shared weights) to the graphs rebuilt with the last
             round's angles as theta_ref and their pose error as the feedback
