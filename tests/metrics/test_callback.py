@@ -182,22 +182,23 @@ def test_early_stop_metrics_follow_the_schedule(tiny_data):
     assert off.epochs == []
 
 
-def _grid_minimum(theta: torch.Tensor, step_deg: float = 0.001, coarse_deg: float = 0.1) -> torch.Tensor:
-    """Per column, the point of the ``step_deg`` grid on [0, 360) deg with the least sum of squared wrapped
-    differences: the whole grid's argmin, searched only near the points of a ``coarse_deg`` grid that can lie
-    next to it. The cost changes by at most 2 n pi per radian (n angles, each |wrap| <= pi), so the fine grid's
-    best point, within a coarse step h of a coarse point, gives that point a cost at most 2 n pi h above the
-    least coarse cost; the fine points within h of every such coarse point hold it."""
-    n, per, turn = theta.shape[0], round(coarse_deg / step_deg), round(360 / step_deg)
-    coarse = torch.deg2rad(torch.arange(0, turn, per, dtype=torch.float64) * step_deg)
-    best = []
+def _grid_minimum(theta: torch.Tensor, grid: torch.Tensor, every: int = 100) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per column of ``theta`` (n, k), the least sum of squared wrapped differences over the points of ``grid``
+    (even steps, ascending) and its point: the whole grid's minimum, evaluated only where it can be. The cost
+    changes by at most 2 n pi per radian (n angles, each |wrap| <= pi), so the grid's best point, less than a step
+    of the grid of every ``every``-th point above one of those, gives it a cost at most 2 n pi steps above that
+    grid's least cost; the points within ``every`` of each such one hold the best."""
+    n, coarse = theta.shape[0], torch.arange(0, len(grid), every)
+    bound = 2 * n * math.pi * float(grid[every] - grid[0])
+    values, points = [], []
     for j in range(theta.shape[1]):
-        cost = (wrap_angle(theta[:, j:j + 1] - coarse) ** 2).sum(0)
-        near = torch.nonzero(cost <= cost.min() + 2 * n * math.pi * math.radians(coarse_deg)).flatten()
-        index = (near[:, None] * per + torch.arange(-per, per + 1)).flatten().remainder(turn).unique()
-        fine = torch.deg2rad(index.double() * step_deg)
-        best.append(fine[(wrap_angle(theta[:, j:j + 1] - fine) ** 2).sum(0).argmin()])
-    return torch.stack(best)
+        cost = (wrap_angle(theta[:, j:j + 1] - grid[coarse]) ** 2).sum(0)
+        near = coarse[cost <= cost.min() + bound]
+        index = (near[:, None] + torch.arange(-every, every + 1)).flatten().clamp(0, len(grid) - 1).unique()
+        cost = (wrap_angle(theta[:, j:j + 1] - grid[index]) ** 2).sum(0)
+        values.append(cost.min())
+        points.append(grid[index[cost.argmin()]])
+    return torch.stack(values), torch.stack(points)
 
 
 def test_test_writes_predictions_and_merges_metrics(tiny_data, tmp_path):
@@ -218,7 +219,8 @@ def test_test_writes_predictions_and_merges_metrics(tiny_data, tmp_path):
     np.testing.assert_allclose(frame[[f"theta_baseline_{i}" for i in (1, 2, 3)]].to_numpy(),
                                train.mean(0).expand(120, -1).numpy(), atol=1e-12)
     found = frame[[f"theta_baseline_wrapped_{i}" for i in (1, 2, 3)]].to_numpy()[0]
-    np.testing.assert_allclose(found, _grid_minimum(train).numpy(), atol=math.radians(0.002))
+    grid = torch.deg2rad(torch.arange(0, 360, 0.001, dtype=torch.float64))
+    np.testing.assert_allclose(found, _grid_minimum(train, grid)[1].numpy(), atol=math.radians(0.002))
     (folder / "metrics.json").write_text("{not json")
     trainer.test(model, datamodule=data, verbose=False)
     assert list(json.loads((folder / "metrics.json").read_text())) == ["extrapolation"]  # damaged: replaced
@@ -262,10 +264,10 @@ def test_wrapped_mean_is_the_brute_force_minimum(seed):
     theta = torch.remainder(torch.randn(n, 2, generator=g, dtype=torch.float64) * (seed % 4 + 0.3), 2 * math.pi)
     grid = torch.linspace(0, 2 * math.pi, 720_001, dtype=torch.float64)
     found = wrapped_mean(theta)
+    least = _grid_minimum(theta, grid)[0]
     for j in range(2):
-        cost = (wrap_angle(theta[:, j:j + 1] - grid) ** 2).sum(0)
         at = (wrap_angle(theta[:, j] - found[j]) ** 2).sum()
-        assert cost.min() - 1e-9 <= at <= cost.min() + 1e-12  # the grid cannot beat the exact minimum
+        assert least[j] - 1e-9 <= at <= least[j] + 1e-12  # the grid cannot beat the exact minimum
 
 
 def test_angle_measures_by_hand():
