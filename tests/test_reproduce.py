@@ -68,6 +68,10 @@ def test_a_row_is_fitted_tested_recorded_reported_and_not_run_again(tiny_scale, 
     assert record["command"] == command_line(["reproduce", *args])
     assert record["rerun"] == "python -m graphmatic_pl reproduce --scale tiny --only RG-N-3-2-32"
     assert f"- RG-N-3-2-32 ran as `{record['command']}`" in report
+    # the RG row's shares of samples made worse than theta_ref, from its tests' metrics.json
+    worse = [f"{record['splits'][s][f'{e}_worse_than_ref_pct']:.1f} %" for s in ("validation", "extrapolation")
+             for e in ("pos_err_cm", "orn_err_deg", "geo_err_deg")]
+    assert f"| RG-N-3-2-32 | {' | '.join(worse)} |" in report
     t = record["splits"]["extrapolation"]
     beats = int(t["pos_err_cm_mean"] < t["baseline_pos_err_cm_mean"])
     assert (f"| RG, 3 DOF | 1 | {t['r2']:.4f} | 0.9997 | {t['loss'] / t['baseline_loss']:.3f} "

@@ -82,6 +82,29 @@ def _reading(mine: list[dict], one: dict, two: dict) -> list[str]:
     return lines
 
 
+#: The shares of samples an RG model made worse than theta_ref (``metrics.json``, since issue 21), by error.
+WORSE = {"position": "pos_err_cm_worse_than_ref_pct", "Euler": "orn_err_deg_worse_than_ref_pct",
+         "geodesic": "geo_err_deg_worse_than_ref_pct"}
+
+
+def _worse_than_reference(mine: list[dict]) -> list[str]:
+    """The RG rows' shares of samples made worse than theta_ref, on validation and extrapolation."""
+    rg = [r for r in mine if r["row"].removeprefix("OURS-").startswith("RG")]
+    if not rg:
+        return []
+    lines = ["### RG: samples made worse than theta_ref", "",
+             "The share of samples whose error under the model is above theta_ref's own (`metrics.json`'s "
+             "`<error>_worse_than_ref_pct`, `docs/metrics.md`); – where the record predates it (issue 21): those "
+             "rows' predictions are not kept, so it cannot be recomputed from the record.", "",
+             "| row | " + " | ".join(f"{split} {name}" for split in ("val", "test") for name in WORSE) + " |",
+             "|---|" + "---|" * (2 * len(WORSE))]
+    for r in rg:
+        cells = [_fmt(r["splits"][split].get(key), 1) for split in ("validation", "extrapolation")
+                 for key in WORSE.values()]
+        lines.append(f"| {r['row']}{_mark(r)} | " + " | ".join(f"{c} %" if c != "–" else c for c in cells) + " |")
+    return lines
+
+
 def _provenance(mine: list[dict]) -> list[str]:
     carried = [r["row"] for r in mine if r.get("provenance") != "measured"]
     lines = ["### Where the figures come from", "",
@@ -164,6 +187,7 @@ def write_results(records: Path, path: Path) -> None:
             lines += ["", f"{', '.join(ours)}: ours, not rows of the paper (`docs/models.md` says what each changes; "
                       "configs `configs/<row>.yaml`), run at the same scale and scored the same way; the paper has no "
                       "figures for them (–)."]
+        lines += ["", *_worse_than_reference(mine)]
         lines += ["", *_reading([r for r in mine if r["row"] in one], one, two)]
         lines += ["### Runs", "", "\"epochs run\" counts the epochs trained; \"ended by\" says what ended the fit: "
                   "early stopping (10 epochs without improvement of the early-stop loss) or the one-cycle horizon / "
