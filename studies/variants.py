@@ -69,6 +69,11 @@ VARIANTS = {
     # 3 DOF
     "rg3-paper": ("rg-n-3-2-32", []),
     "rg3-feedback-3": ("rg-n-3-2-32", ["--data.feedback=true", "--model.target=residual", "--model.rounds=3"]),
+    # issue 21: the feedback rounds as before it (the last round's loss alone, no guard), and each change alone
+    "rg3-feedback-3-before": ("rg-n-3-2-32", ["--data.feedback=true", "--model.target=residual", "--model.rounds=3",
+                                              "--model.round_loss=last", "--model.accept_if_better=false"]),
+    "rg3-feedback-3-unguarded": ("rg-n-3-2-32", ["--data.feedback=true", "--model.target=residual",
+                                                 "--model.rounds=3", "--model.accept_if_better=false"]),
     "de3-paper": ("de-f-3-2-32", []),
     "de3-sincos": ("de-f-3-2-32", ["--model.target=sincos"]),
     "de3-fk": ("de-f-3-2-32", ["--model.target=sincos", "--model.angle_loss=0", "--model.pose_loss=1"]),
@@ -98,8 +103,10 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
-#: The figures of a seed that :func:`spread` summarises, by (split, key) of the split's metrics.
-FIGURES = ("loss_ratio", "pos_err_cm_mean", "geo_err_deg_mean")
+#: The figures of a seed that :func:`spread` summarises, keys of a split's metrics (``loss_ratio``: its loss over
+#: the baseline's); the shares of samples made worse than theta_ref where an RG run's metrics have them.
+FIGURES = ("loss_ratio", "pos_err_cm_mean", "geo_err_deg_mean", "pos_err_cm_max", "pos_err_cm_worse_than_ref_pct",
+           "geo_err_deg_worse_than_ref_pct")
 
 
 def _figure(metrics: dict, key: str) -> float:
@@ -115,6 +122,8 @@ def spread(results: list[dict]) -> dict:
             continue
         out[split] = {}
         for key in FIGURES:
+            if key != "loss_ratio" and not all(key in r[split] for r in results):
+                continue
             values = [_figure(r[split], key) for r in results]
             mean = statistics.fmean(values)
             std = statistics.stdev(values) if len(values) > 1 else 0.0
@@ -128,12 +137,13 @@ def spread_table(summaries: dict[str, dict], seeds: int) -> str:
     def cell(f: dict) -> str:
         return f"{f['mean']:.3f} ± {f['std']:.3f} ({', '.join(f'{v:.3f}' for v in f['values'])})"
 
-    lines = [f"| variant | split | loss / baseline's | position cm, mean | geodesic deg, mean |  (over {seeds} seeds: "
-             "mean ± std (each seed))", "|---|---|---|---|---|"]
+    keys = [k for k in FIGURES if any(k in figures for summary in summaries.values() for figures in summary.values())]
+    lines = [f"over {seeds} seeds: mean ± sample std (each seed's value)", "",
+             "| variant | split | " + " | ".join(keys) + " |", "|---|---|" + "---|" * len(keys)]
     for name, summary in summaries.items():
         for split, figures in summary.items():
-            lines.append(f"| {name} | {split} | {cell(figures['loss_ratio'])} | {cell(figures['pos_err_cm_mean'])} "
-                         f"| {cell(figures['geo_err_deg_mean'])} |")
+            lines.append(f"| {name} | {split} | " + " | ".join(cell(figures[k]) if k in figures else "–" for k in keys)
+                         + " |")
     return "\n".join(lines)
 
 

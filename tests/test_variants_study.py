@@ -29,10 +29,17 @@ def test_the_spread_is_the_mean_and_sample_std_of_the_seeds():
     assert pos["std_pct"] == pytest.approx(100 * math.sqrt(3) / 4)
     assert summary["validation"]["loss_ratio"]["mean"] == pytest.approx(0.5)  # 1.0 / 2.0
     assert summary["validation"]["geo_err_deg_mean"]["std"] == 0.0
+    shares = [_seed("a", (2.0, 3.0)), _seed("a", (4.0, 3.0))]
+    for share, r in zip((10.0, 30.0), shares):
+        r["extrapolation"]["pos_err_cm_worse_than_ref_pct"] = share
+    worse = variants.spread(shares)["extrapolation"]["pos_err_cm_worse_than_ref_pct"]
+    assert worse["mean"] == pytest.approx(20.0) and worse["std"] == pytest.approx(math.sqrt(200))
+    assert "pos_err_cm_worse_than_ref_pct" not in variants.spread(shares)["validation"]  # only where every seed has it
     one = variants.spread([_seed("a", (2.0, 3.0))])
     assert one["validation"]["pos_err_cm_mean"]["std"] == 0.0
     table = variants.spread_table({"a": summary}, 3)
     assert "| a | extrapolation | 0.750 ± 0.000" in table and "4.000 ± 1.732 (3.000, 3.000, 6.000)" in table
+    assert "pos_err_cm_worse_than_ref_pct" not in table  # not in these metrics: no column
 
 
 def test_seeds_fit_each_variant_once_per_seed_and_write_their_json(tmp_path, monkeypatch):
