@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 import sys
 from pathlib import Path
 
@@ -14,6 +15,14 @@ import yaml
 from graphmatic_pl.cli.trainer import cli_main
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
 from graphmatic_pl.kinematics import load_family
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # Under pytest-xdist (`-n 2`, README) each worker is one of the cores: one torch thread per worker, and per
+    # subprocess fit it starts, instead of two threads each contending for both cores.
+    import torch
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    torch.set_num_threads(1)
 
 _RESOLVED: dict[str, dict] = {}
 

@@ -43,7 +43,7 @@ def paths(tmp):
     return ["--runs", str(tmp / "runs"), "--records", str(tmp / "records"), "--results", str(tmp / "r.md")]
 
 
-def test_a_row_is_fitted_tested_recorded_reported_and_not_run_again(tiny_scale, capsys):
+def test_a_row_is_fitted_tested_recorded_reported_not_run_again_and_only_its_record_replaced(tiny_scale, capsys):
     tmp = tiny_scale
     args = ["--scale", "tiny", "--only", "rg-n-3-2-32", *paths(tmp)]
     code, out = run(args, capsys)
@@ -83,12 +83,9 @@ def test_a_row_is_fitted_tested_recorded_reported_and_not_run_again(tiny_scale, 
     log = (folder / "log.txt").read_text()
     code, out = run(args, capsys)  # finished: nothing runs again
     assert code == 0 and (folder / "log.txt").read_text() == log
-
-
-def test_only_replaces_that_rows_record_and_the_report_is_built_from_the_records(tiny_scale, capsys):
-    tmp = tiny_scale
+    # --only replaces that row's record and no other, and the report is built from the records (on the same run:
+    # one fit serves both checks)
     other = tmp / "records" / "tiny" / "de-n-3-2-22.json"
-    other.parent.mkdir(parents=True)
     fake = {"row": "DE-N-3-2-22", "scale": "tiny", "provenance": "carried over from a test", "command": "c",
             "configs": [], "overrides": [], "fit": {"seconds": 60.0, "seconds_how": "typed in a test",
                                                      "epochs_run": 7, "early_stopped": True, "best_epoch": 3},

@@ -13,6 +13,7 @@ import pytest
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 
 
+@pytest.mark.slow  # a kill test in a subprocess that imports Lightning (about 8 s): the whole suite only
 def test_a_terminated_runner_ends_its_subprocess_before_it_exits(tmp_path):
     """SIGTERM to the runner ends the command it runs (here a stand-in that sleeps), so that no orphaned fit goes
     on writing into the run folder that a rerun resumes in; the runner exits as a terminated process would."""

@@ -62,6 +62,9 @@ def test_the_distilled_model_is_tested_as_any_model(run, tmp_path, capsys):
     assert metrics["loss"] == pytest.approx(metrics["baseline_loss"], rel=1e-6)
 
 
+# A real Operon search end to end (about 13 s): the whole suite only; the fast set runs distill with a stand-in search
+# (tests/test_fit_folder_rule.py) and the searches themselves (tests/symbolic/test_regress.py).
+@pytest.mark.slow
 @pytest.mark.skipif(importlib.util.find_spec("pyoperon") is None, reason="the symbolic extra is not installed")
 def test_distill_writes_its_formulas_and_they_replace_the_mlps(run, tmp_path, capsys):
     args = ["distill", str(run), "--time-limit", "1", "--samples", "40", "--rows", "100", "--components", "1"]
