@@ -13,8 +13,8 @@ import torch
 
 from graphmatic_pl.data.datamodule import GraphMaticDataModule
 from graphmatic_pl.kinematics import DHTable, dh_chain, load_family, pose_from_matrix
-from graphmatic_pl.metrics.angles import angle_mse, angle_r2, wrap_angle, wrapped_mean
 from graphmatic_pl.metrics import PoseMetrics, format_table, forward_poses, pose_metrics
+from graphmatic_pl.metrics.angles import angle_mse, angle_r2, wrap_angle, wrapped_mean
 from graphmatic_pl.models.module import GraphMaticModule
 from tests.closed_form import dof3_pose, elementary_product, rotation_angle_deg, rpy_matrix
 
