@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> str:
         from graphmatic_pl.data.storage import write_json
         from graphmatic_pl.experiments.runner import environment
 
-        write_json({"command": shlex.join(["python", "studies/variants.py", *(argv or [])]),
+        write_json({"command": shlex.join(["python", "studies/variants.py", *(sys.argv[1:] if argv is None else argv)]),
                     "environment": environment(), "seeds": args.seeds, "runs": results, "spread": summaries},
                    args.json)
     return out

@@ -466,8 +466,8 @@ def next_round(batch: Batch, theta: Tensor) -> Batch:
 
 
 def feedback_error(batch: Batch) -> Tensor:
-    """The pose error of each graph's theta_ref as its feedback columns hold it: (B,) ``|p - p_ref|² + angle²``
-    (m² plus rad², ``angle`` the geodesic angle between target and reference rotation, the norm of the feedback's
+    """The pose error of each graph's theta_ref as its feedback columns hold it: (B, 2), ``|p - p_ref|²`` (m²) and
+    ``angle²`` (rad², ``angle`` the geodesic angle between target and reference rotation, the norm of the feedback's
     rotation vector), in the node features' dtype.
 
     Graphs built with ``feedback`` (:func:`graph_batch`, :func:`next_round`); every node of a graph carries the
@@ -475,4 +475,5 @@ def feedback_error(batch: Batch) -> Tensor:
     """
     size = batch.num_graphs
     x = batch.x.reshape(size, -1, batch.x.shape[-1])
-    return x[:, 0, -1 - FEEDBACK_SIZE:-1].square().sum(-1)
+    error = x[:, 0, -1 - FEEDBACK_SIZE:-1].square()
+    return torch.stack([error[:, :3].sum(-1), error[:, 3:].sum(-1)], dim=-1)

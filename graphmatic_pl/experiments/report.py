@@ -95,7 +95,9 @@ def _worse_than_reference(mine: list[dict]) -> list[str]:
     lines = ["### RG: samples made worse than theta_ref", "",
              "The share of samples whose error under the model is above theta_ref's own (`metrics.json`'s "
              "`<error>_worse_than_ref_pct`, `docs/metrics.md`); – where the record predates it (issue 21): those "
-             "rows' predictions are not kept, so it cannot be recomputed from the record.", "",
+             "rows' predictions are not kept, so it cannot be recomputed from the record. Feedback rows (`-FB3`) "
+             "recorded before issue 21 were trained on the last round's loss alone and predict without the "
+             "accept-if-better guard; their `rerun` trains and predicts with both (`docs/models.md`).", "",
              "| row | " + " | ".join(f"{split} {name}" for split in ("val", "test") for name in WORSE) + " |",
              "|---|" + "---|" * (2 * len(WORSE))]
     for r in rg:

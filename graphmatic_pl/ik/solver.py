@@ -29,7 +29,7 @@ from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness
 from graphmatic_pl.ik.refine import refine as dls_refine
 from graphmatic_pl.kinematics.family import DHTable, Family, load_family
 from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
-from graphmatic_pl.models.module import GraphMaticModule
+from graphmatic_pl.models.module import LEGACY_HPARAMS, GraphMaticModule
 
 __all__ = ["LearnedIK", "solve", "target_frames", "DEFAULT_REFINE"]
 
@@ -112,7 +112,8 @@ class LearnedIK:
                                  "hyperparameters)")
         data = {**LEGACY_SETTINGS, **data}
         # Checkpoints written before model.feedback existed: the data's setting is the model's.
-        module_args = {"feedback": bool(data["feedback"]), **{k: hparams[k] for k in _MODEL_ARGS if k in hparams}}
+        module_args = {"feedback": bool(data["feedback"]), **LEGACY_HPARAMS,
+                       **{k: hparams[k] for k in _MODEL_ARGS if k in hparams}}
         module = GraphMaticModule(**module_args)
         try:
             module.load_state_dict(checkpoint["state_dict"])
@@ -196,9 +197,9 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
         attempts), and ``seed``, the learned angles (in the limits). An unconverged target keeps the closest
         angles of its attempts (the larger of its two errors in tolerance units).
 
-    The solver never does worse than what it was given: for an RG model, every target the learned seed does not
-    take to the tolerances is refined from its ``reference`` too, and the closer result is kept, before any random
-    restart.
+    The solver never does worse than what it was given: for an RG model and ``refine > 0``, every target the learned
+    seed does not take to the tolerances is refined from its ``reference`` too (unless the seed is the reference,
+    as where a guarded model kept it), and the closer result is kept, before any random restart.
     """
     if not isinstance(model, LearnedIK):
         model = LearnedIK.from_checkpoint(model)
@@ -216,9 +217,10 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
     tol = {"max_iterations": refine, "pos_tol": pos_tol, "rot_tol": rot_tol}
     sol = dls_refine(learned, position, rotation, rows, limits, **tol)
 
-    def try_again(starts) -> bool:
-        """Refine the unconverged targets from ``starts(count)`` and keep what is closer; False: none left."""
-        todo = (~sol.converged).nonzero().squeeze(1)
+    def try_again(starts, skip: Tensor | None = None) -> bool:
+        """Refine the unconverged targets (but ``skip``) from ``starts(indices)`` and keep what is closer; False: none
+        left."""
+        todo = (~sol.converged & (~skip if skip is not None else True)).nonzero().squeeze(1)
         if len(todo) == 0:
             return False
         sub_rows = {k: v if v.dim() == 1 else v[todo] for k, v in rows.items()}
@@ -233,7 +235,9 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
 
     if reference is not None and refine > 0:
         given = torch.as_tensor(reference).to(device=device, dtype=torch.float64)
-        try_again(lambda todo: given[todo])
+        # the seed already is the reference (to the model's float32) where a guarded model kept theta_ref
+        same = torch.isclose(learned, given, rtol=0, atol=1e-6).all(-1)
+        try_again(lambda todo: given[todo], skip=same)
     generator = torch.Generator(device=device).manual_seed(seed)
     for _ in range(restarts):
         if not try_again(lambda todo: limits.sample(len(todo), generator)):

@@ -25,13 +25,16 @@ from graphmatic_pl.models.losses import LOSS_WEIGHTS, objective
 from graphmatic_pl.models.targets import output_encoding
 
 __all__ = ["GraphMaticModule", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory", "adamw", "one_cycle",
-           "cpu_has_native_bf16", "ROUND_LOSSES"]
+           "cpu_has_native_bf16", "ROUND_LOSSES", "LEGACY_HPARAMS"]
 
 
 #: Values of ``model.message_precision``.
 MESSAGE_PRECISIONS = ("auto", "32", "bf16")
 #: Values of ``model.round_loss``: which feedback rounds the loss scores.
 ROUND_LOSSES = ("every", "last")
+#: What a checkpoint written before these options existed was trained and evaluated with: its model loads with them
+#: (``on_load_checkpoint``, ``LearnedIK.from_checkpoint``), so that it predicts as its records say.
+LEGACY_HPARAMS = {"round_loss": "last", "accept_if_better": False}
 #: What a ``ReduceLROnPlateau`` watches unless it names its own ``monitor``: the loss of the early-stop split.
 PLATEAU_MONITOR = "early_stop/loss"
 
@@ -153,15 +156,19 @@ class GraphMaticModule(L.LightningModule):
             round's angles as theta_ref and their pose error as the feedback
             (:func:`graphmatic_pl.data.features.next_round`), a learned iterative solver; the loss scores the rounds
             ``round_loss`` says (default: 1, the paper's single pass).
-        round_loss: ``"every"``: the loss is the mean of every feedback round's loss, so that each round learns to
-            improve on the one before it; ``"last"``: the last round's alone, the earlier ones without gradients
-            (default: ``"every"``).
+        round_loss: ``"every"``: the training loss is the mean of every feedback round's loss, so that each round
+            learns to improve on the one before it; ``"last"``: the last round's alone, the earlier ones without
+            gradients. Outside training (the early-stop, test and predict losses) the last round's loss is reported
+            either way, so that losses compare across settings (default: ``"every"``; a checkpoint written before
+            the option existed loads with ``"last"``, :data:`LEGACY_HPARAMS`).
         accept_if_better: at inference (eval mode: validation, test, predict, the solver), a round's angles replace
-            the previous ones (theta_ref before the first round) only where their pose error
-            (:func:`graphmatic_pl.data.features.feedback_error`, from the FK each feedback round computes) is
-            smaller, graph by graph: a round never makes a graph's answer worse, and with it no prediction is worse
-            than theta_ref in that measure. Needs ``feedback``; training is not guarded (default: ``None``: on with
-            ``feedback``, off without).
+            the previous ones (theta_ref before the first round) only where neither their position error nor their
+            rotation error (:func:`graphmatic_pl.data.features.feedback_error`, from the FK each feedback round
+            computes) is larger and one of them is smaller, graph by graph: a round never makes a graph's answer
+            worse in either, so no prediction is farther from its target than theta_ref, in position or in
+            geodesic angle (to the feedback's float32 precision). Needs ``feedback``; training is not guarded
+            (default: ``None``: on with ``feedback``, off without; a checkpoint written before the option existed
+            loads with it off, :data:`LEGACY_HPARAMS`).
         feedback: whether the graphs' nodes carry the pose error of theta_ref (``data.feedback``, linked from the
             data by the command line and read from a checkpoint's data settings by ``LearnedIK``), which every
             feedback round replaces; built by hand, it must say what the graphs are: the module cannot tell the
@@ -300,6 +307,12 @@ class GraphMaticModule(L.LightningModule):
         return precision
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
+        # A checkpoint from before round_loss / accept_if_better existed runs as it was trained and recorded.
+        saved = checkpoint.get("hyper_parameters")
+        if isinstance(saved, dict):
+            for name, value in LEGACY_HPARAMS.items():
+                if name not in saved:
+                    self.hparams[name] = value
         # Validate, test and predict restore only the weights: the callbacks' states (early stopping, the
         # checkpoint of the fit's own folder) belong to training, and Lightning warns when it restores a
         # ModelCheckpoint into an evaluation's folder. This hook runs before Lightning restores callbacks.
@@ -329,8 +342,8 @@ class GraphMaticModule(L.LightningModule):
         the angles before it. In training every round follows the round before it. At inference with
         :attr:`accept_if_better`, a graph's angles of a round are accepted only where their pose error
         (:func:`~graphmatic_pl.data.features.feedback_error`, from the next round's FK) is below that of the
-        angles accepted before (theta_ref's at first); the next round starts from the accepted angles, so a
-        rejected graph's round is not taken further.
+        angles accepted before (theta_ref's at first) in neither position nor rotation and below it in one; the next
+        round starts from the accepted angles, so a rejected graph's round is not taken further.
 
         Returns:
             ``(scored, theta)``: per round the loss scores (every round, or the last with ``round_loss: last``)
@@ -338,7 +351,7 @@ class GraphMaticModule(L.LightningModule):
             nodes,), the graphs it ran on), and the predicted angles (total nodes,).
         """
         count = self.hparams.rounds
-        every = self.hparams.round_loss == "every"
+        every = self.hparams.round_loss == "every" and self.training
         grad = torch.is_grad_enabled()
         guard = not self.training and self.accept_if_better
         scored, graphs = [], batch
@@ -356,9 +369,9 @@ class GraphMaticModule(L.LightningModule):
                 continue
             following = next_round(graphs, theta)
             error = feedback_error(following)
-            better = error < best_error
+            better = (error <= best_error).all(-1) & (error < best_error).any(-1)  # no worse in either, better in one
             nodes = better.repeat_interleave(theta.shape[0] // better.shape[0])
-            best, best_error = torch.where(nodes, theta, best), torch.where(better, error, best_error)
+            best, best_error = torch.where(nodes, theta, best), torch.where(better[:, None], error, best_error)
             if k < count - 1:
                 following.x = torch.where(nodes[:, None], following.x, graphs.x)
                 following.theta_ref = following.x.select(1, -1)

@@ -212,3 +212,33 @@ def test_the_guard_is_off_in_training_and_needs_feedback(family_datasets):
     assert not GraphMaticModule().accept_if_better
     with pytest.raises(UserInputError, match="accept_if_better true .* needs graphs with feedback"):
         GraphMaticModule(accept_if_better=True)
+
+
+def test_a_round_is_accepted_only_where_neither_error_grows_and_one_falls(family_datasets, monkeypatch):
+    """The acceptance rule alone, on scripted errors (position², angle²) per graph: graph 0 trades rotation for
+    position at a lower sum (refused: its rotation would be worse), graph 1 improves both (taken), graph 2 changes
+    nothing (refused), graph 3 improves one and keeps the other (taken)."""
+    import graphmatic_pl.models.module as module_file
+    from graphmatic_pl.data.graphs import ManipulatorGraphs
+
+    graphs = ManipulatorGraphs(family_datasets["dof6"], "train", mode="rg", feedback=True)
+    batch = graphs.batch(torch.tensor([0, 1, 2, 3]))
+    errors = iter([torch.ones(4, 2), torch.tensor([[0.5, 1.2], [0.5, 0.5], [1.0, 1.0], [1.0, 0.2]])])
+    monkeypatch.setattr(module_file, "feedback_error", lambda graphs: next(errors))
+    module = _rounds_module(graphs, rounds=1).eval()
+    _scripted(module, [torch.full((24,), 0.25, dtype=torch.float64)])
+    with torch.no_grad():
+        theta = module(batch).reshape(4, 6).double()
+    ref = batch.theta_ref.reshape(4, 6).double()
+    torch.testing.assert_close(theta, ref + torch.tensor([0.0, 0.25, 0.0, 0.25], dtype=torch.float64)[:, None],
+                               atol=1e-6, rtol=0)
+
+
+def test_a_checkpoint_from_before_the_options_runs_as_it_was_trained():
+    module = GraphMaticModule(feedback=True, rounds=3)
+    assert module.hparams.round_loss == "every" and module.accept_if_better
+    module.on_load_checkpoint({"hyper_parameters": {"feedback": True, "rounds": 3}})
+    assert module.hparams.round_loss == "last" and not module.accept_if_better
+    recent = GraphMaticModule(feedback=True, rounds=3)
+    recent.on_load_checkpoint({"hyper_parameters": {"round_loss": "every", "accept_if_better": None}})
+    assert recent.hparams.round_loss == "every" and recent.accept_if_better
