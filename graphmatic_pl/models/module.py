@@ -162,11 +162,11 @@ class GraphMaticModule(L.LightningModule):
             either way, so that losses compare across settings (default: ``"every"``; a checkpoint written before
             the option existed loads with ``"last"``, :data:`LEGACY_HPARAMS`).
         accept_if_better: at inference (eval mode: validation, test, predict, the solver), a round's angles replace
-            the previous ones (theta_ref before the first round) only where neither their position error nor their
-            rotation error (:func:`graphmatic_pl.data.features.feedback_error`, from the FK each feedback round
-            computes) is larger and one of them is smaller, graph by graph: a round never makes a graph's answer
-            worse in either, so no prediction is farther from its target than theta_ref, in position or in
-            geodesic angle (to the feedback's float32 precision). Needs ``feedback``; training is not guarded
+            the previous ones (theta_ref before the first round) only where their pose error ``|dp|² + angle²`` (m²
+            plus rad², as the FK loss weighs them; :func:`graphmatic_pl.data.features.feedback_error`, from the FK
+            each feedback round computes) is smaller, graph by graph: a round never makes a graph's answer worse in
+            that measure, so no prediction is worse than theta_ref in it (one error may still grow where the other
+            falls more; ``docs/models.md`` measures how often). Needs ``feedback``; training is not guarded
             (default: ``None``: on with ``feedback``, off without; a checkpoint written before the option existed
             loads with it off, :data:`LEGACY_HPARAMS`).
         feedback: whether the graphs' nodes carry the pose error of theta_ref (``data.feedback``, linked from the
@@ -342,8 +342,8 @@ class GraphMaticModule(L.LightningModule):
         the angles before it. In training every round follows the round before it. At inference with
         :attr:`accept_if_better`, a graph's angles of a round are accepted only where their pose error
         (:func:`~graphmatic_pl.data.features.feedback_error`, from the next round's FK) is below that of the
-        angles accepted before (theta_ref's at first) in neither position nor rotation and below it in one; the next
-        round starts from the accepted angles, so a rejected graph's round is not taken further.
+        angles accepted before (theta_ref's at first); the next round starts from the accepted angles, so a rejected
+        graph's round is not taken further.
 
         Returns:
             ``(scored, theta)``: per round the loss scores (every round, or the last with ``round_loss: last``)
@@ -369,7 +369,10 @@ class GraphMaticModule(L.LightningModule):
                 continue
             following = next_round(graphs, theta)
             error = feedback_error(following)
-            better = (error <= best_error).all(-1) & (error < best_error).any(-1)  # no worse in either, better in one
+            # The pose error |dp|² + angle², as the FK loss weighs it. Measured against the stricter rule (no worse in
+            # either, better in one: nothing ends worse than theta_ref in either error, but the mean error grows by
+            # a fifth), docs/models.md.
+            better = error.sum(-1) < best_error.sum(-1)
             nodes = better.repeat_interleave(theta.shape[0] // better.shape[0])
             best, best_error = torch.where(nodes, theta, best), torch.where(better[:, None], error, best_error)
             if k < count - 1:

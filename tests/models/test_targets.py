@@ -214,23 +214,23 @@ def test_the_guard_is_off_in_training_and_needs_feedback(family_datasets):
         GraphMaticModule(accept_if_better=True)
 
 
-def test_a_round_is_accepted_only_where_neither_error_grows_and_one_falls(family_datasets, monkeypatch):
+def test_a_round_is_accepted_only_where_its_pose_error_falls(family_datasets, monkeypatch):
     """The acceptance rule alone, on scripted errors (position², angle²) per graph: graph 0 trades rotation for
-    position at a lower sum (refused: its rotation would be worse), graph 1 improves both (taken), graph 2 changes
-    nothing (refused), graph 3 improves one and keeps the other (taken)."""
+    position at a lower sum (taken: the pose error |dp|² + angle² falls), graph 1 improves both (taken), graph 2
+    changes nothing (refused), graph 3 trades at a higher sum (refused)."""
     import graphmatic_pl.models.module as module_file
     from graphmatic_pl.data.graphs import ManipulatorGraphs
 
     graphs = ManipulatorGraphs(family_datasets["dof6"], "train", mode="rg", feedback=True)
     batch = graphs.batch(torch.tensor([0, 1, 2, 3]))
-    errors = iter([torch.ones(4, 2), torch.tensor([[0.5, 1.2], [0.5, 0.5], [1.0, 1.0], [1.0, 0.2]])])
+    errors = iter([torch.ones(4, 2), torch.tensor([[0.5, 1.2], [0.5, 0.5], [1.0, 1.0], [0.2, 1.9]])])
     monkeypatch.setattr(module_file, "feedback_error", lambda graphs: next(errors))
     module = _rounds_module(graphs, rounds=1).eval()
     _scripted(module, [torch.full((24,), 0.25, dtype=torch.float64)])
     with torch.no_grad():
         theta = module(batch).reshape(4, 6).double()
     ref = batch.theta_ref.reshape(4, 6).double()
-    torch.testing.assert_close(theta, ref + torch.tensor([0.0, 0.25, 0.0, 0.25], dtype=torch.float64)[:, None],
+    torch.testing.assert_close(theta, ref + torch.tensor([0.25, 0.25, 0.0, 0.0], dtype=torch.float64)[:, None],
                                atol=1e-6, rtol=0)
 
 
