@@ -153,11 +153,17 @@ def _split(subcommand: str, config) -> str:
     return "early_stop" if subcommand == "validate" else str(config.data.test_split)
 
 
+def _log_location(folder: Path) -> dict[str, str]:
+    """The ``save_dir``, ``name`` and ``version`` that make Lightning's loggers log into ``folder``
+    (``save_dir/name/version``)."""
+    return {"save_dir": str(folder.parent.parent), "name": folder.parent.name, "version": folder.name}
+
+
 def _logger_into(logger, folder: Path):
     """A new instance of a configured logger (``class_path``, ``init_args``) that logs into ``folder``."""
     init_args = logger.get("init_args")
     init_args = init_args.as_dict() if hasattr(init_args, "as_dict") else dict(init_args or {})
-    init_args.update(save_dir=str(folder.parent.parent), name=folder.parent.name, version=folder.name)
+    init_args.update(_log_location(folder))
     return instantiate_class((), {"class_path": logger["class_path"], "init_args": init_args})
 
 
@@ -228,9 +234,8 @@ class GraphMaticCLI(LightningCLI):
         init_args = _logger_init_args(config)
         if init_args is not None and self._evaluation is not None:
             # An evaluation of a fit's checkpoint: into the fit's eval/<command>-<split>/ (_resolve_checkpoint).
-            folder = self._evaluation
-            init_args["save_dir"], init_args["name"], init_args["version"] = (str(folder.parent.parent),
-                                                                               folder.parent.name, folder.name)
+            for key, value in _log_location(self._evaluation).items():  # a jsonargparse Namespace: item by item
+                init_args[key] = value
         elif init_args is not None:
             name = run_name(config)
             init_args["name"] = f"{name}-distilled" if config.get("distilled") and name else name
