@@ -45,6 +45,7 @@ if __package__ in (None, ""):  # run as a script: make the repository root impor
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks._common import context, set_threads, write_json  # noqa: E402
+from benchmarks._solutions import bench_solutions, markdown_solutions  # noqa: E402
 from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule  # noqa: E402
 from graphmatic_pl.data.graphs import ManipulatorGraphs  # noqa: E402
 from graphmatic_pl.ik import LearnedIK, refine, solve, target_frames  # noqa: E402
@@ -269,6 +270,19 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0, help="seed of the target draw and the random starts")
     parser.add_argument("--root", default=None, help="data root (default: the checkpoint's)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    every = parser.add_argument_group("every solution of a pose (benchmarks/_solutions.py)")
+    every.add_argument("--solutions", type=int, nargs="*", default=None, metavar="K",
+                       help="benchmark every solution of a pose at these K (for example 8 16 32 64) instead of one "
+                            "answer per target")
+    every.add_argument("--splits", nargs="+", default=["extrapolation", "validation"],
+                       choices=["extrapolation", "validation"], help="the splits the poses are drawn from")
+    every.add_argument("--solution-targets", type=int, default=200, help="poses per split")
+    every.add_argument("--oracle-starts", type=int, default=1000,
+                       help="random-start refinements per pose of the oracle where EAIK does not apply")
+    every.add_argument("--tenfold", type=int, default=32, help="the K at which dls_random also runs 10 K starts")
+    every.add_argument("--pk-targets", type=int, default=50, help="poses pk_pinv solves (the slowest; 0: none)")
+    every.add_argument("--pk-chunk", type=int, default=25, help="poses per PseudoInverseIK call")
+    every.add_argument("--latency-targets", type=int, default=30, help="single poses timed per method and K")
     return parser
 
 
@@ -293,6 +307,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         gflops = KINEMATICS_FLOPS_PER_JOINT * 6 * largest / (best * 1e-6) / 1e9
         result["kinematics_gflops"] = gflops
         result["kinematics_peak_share"] = gflops / result["gemm_fp64_gflops"]
+    if args.solutions:
+        for label, ckpt in models.items():
+            result.update(bench_solutions(label, ckpt, args))
+        print(markdown_solutions(result, list(models), args.splits, args.solutions))
+        if args.json is not None:
+            write_json(args.json, result)
+        return result
     for label, ckpt in models.items():
         result.update(bench_model(label, ckpt, args))
     _print(result, models)

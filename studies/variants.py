@@ -14,7 +14,9 @@ Variants (config options of the same layer and module, ``docs/models.md``):
 * ``de-*``: DE-N-6-4-35 as the paper's, with the (sin, cos) target, with the FK loss beside it or alone, and alone
   with three message rounds; ``de-fk-70``: ``de-fk`` with 70 hidden units in place of 35;
 * ``rg3-*``, ``de3-*``: the same ideas on RG-N-3-2-32 and DE-F-3-2-32; ``de3-fk-64``: ``de3-fk`` with 64 hidden
-  units in place of 32.
+  units in place of 32;
+* ``ik3-*``, ``ik6-*``: the generative heads of ``ours-ik-3`` and ``ours-ik-6`` (``wta``, ``von-mises``); their
+  multi-solution figures (coverage, distinct solutions) come from ``benchmarks/ik.py`` on these checkpoints.
 
 Each is fitted at the given scale (one-cycle over ``--epochs``), its best checkpoint tested on the validation and
 extrapolation splits, and a Markdown table printed: test loss against the baseline's (theta = theta_ref for RG,
@@ -80,6 +82,12 @@ VARIANTS = {
     "de3-sincos-fk": ("de-f-3-2-32", ["--model.target=sincos", "--model.pose_loss=1"]),
     "de3-fk-64": ("de-f-3-2-32", ["--model.target=sincos", "--model.angle_loss=0", "--model.pose_loss=1",
                                   "--model.hidden_units=64"]),
+    # issue 22: the generative DE heads, every solution of a pose (docs/models.md), at the same data and budget
+    "ik3-wta": ("ours-ik-3", []),
+    "ik3-von-mises": ("ours-ik-3", ["--model.head=von_mises"]),
+    "ik6-wta": ("ours-ik-6", []),
+    "ik6-von-mises": ("ours-ik-6", ["--model.head=von_mises"]),
+    "ik6-ur5-wta": ("ours-ik-6", ["--data.family=ur5"]),
 }
 SPLITS = ("validation", "extrapolation")
 

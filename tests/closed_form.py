@@ -80,3 +80,28 @@ def rodrigues(vector):
     eye = torch.eye(3, dtype=vector.dtype).expand_as(k)
     s, c = torch.sin(angle)[..., None], torch.cos(angle)[..., None]
     return eye + s * k + (1 - c) * (k @ k)
+
+
+def dof3_solutions(position: np.ndarray, rotation: np.ndarray, d1: float, a2: float, a3: float,
+                   tol: float = 1e-6) -> np.ndarray:
+    """Every configuration (S, 3) in [0, 2 pi) of the paper's 3-DOF arm that reaches one pose, by hand.
+
+    The position alone has up to four: the azimuth theta_1 = atan2(y, x) with the signed reach r = +|(x, y)|, or
+    theta_1 + pi with r = -|(x, y)|, and for each the planar two-link elbow up or down (phi_3 = +-acos(...)). The
+    rotation then keeps those whose frame matches it (R = Rz(theta_1) Rx(90 deg) Rz(phi_23) fixes theta_1 by its
+    third column and phi_23 by its first): a reachable 6-D pose of this arm has one solution, generically.
+    """
+    x, y, z = position
+    rho, h = math.hypot(x, y), z - d1
+    out = []
+    for t1, r in ((math.atan2(y, x), rho), (math.atan2(y, x) + math.pi, -rho)):
+        c3 = (r * r + h * h - a2 * a2 - a3 * a3) / (2 * a2 * a3)
+        if abs(c3) > 1 + 1e-12:
+            continue
+        for phi3 in (math.acos(min(1.0, max(-1.0, c3))), -math.acos(min(1.0, max(-1.0, c3)))):
+            phi2 = math.atan2(h, r) - math.atan2(a3 * math.sin(phi3), a2 + a3 * math.cos(phi3))
+            theta = np.array([t1, phi2 - math.pi / 2, phi3]) % (2 * math.pi)
+            p, rot = dof3_pose(theta[None], d1, a2, a3)
+            if np.abs(p[0] - position).max() < tol and np.abs(rot[0] - rotation).max() < tol:
+                out.append(theta)
+    return np.array(out).reshape(-1, 3)

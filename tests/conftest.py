@@ -106,6 +106,13 @@ def de_fit(tmp_path_factory) -> Path:
     return tiny_fit(tmp_path_factory.mktemp("de"), "--data.mode=de")
 
 
+@pytest.fixture(scope="session")
+def ik_fit(tmp_path_factory) -> Path:
+    """A tiny generative DE fit: the winner-takes-all head with 4 hypotheses (model.head, issue 22)."""
+    return tiny_fit(tmp_path_factory.mktemp("ik"), "--data.mode=de", "--model.target=sincos", "--model.head=wta",
+                    "--model.hypotheses=4", "--model.pose_loss=1")
+
+
 def run_main(args: list[str], capsys) -> tuple[int, str, str]:
     """``python -m graphmatic_pl ARGS`` in-process: (exit code, the last line of stderr, stdout)."""
     from graphmatic_pl.cli import main

@@ -37,6 +37,18 @@ def _parser() -> argparse.ArgumentParser:
                         "model alone); an RG model's targets the learned seed misses are refined from theta_ref too")
     parser.add_argument("--restarts", type=int, default=0, help="refinements from random starts for the targets the "
                         "learned seed does not solve")
+    parser.add_argument("--solutions", type=int, default=None, metavar="K",
+                        help="every solution of each target from K learned candidates: the output is long, one row "
+                             "per distinct solution (target, solution, theta_i, pos_err_mm, rot_err_rad, converged); "
+                             "default: one answer per target")
+    parser.add_argument("--near-columns", "--near_columns", dest="near_columns", action="store_true",
+                        help="with --solutions, order each target's solutions by joint distance to its columns "
+                             "near_1 .. near_n (the current joints, radians) instead of by error")
+    parser.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                        help="with --solutions, draw the arm in each distinct solution of one target (--plot-target) "
+                             "in 3-D, to this PNG file")
+    parser.add_argument("--plot-target", "--plot_target", dest="plot_target", type=int, default=0,
+                        help="the input row --plot draws")
     parser.add_argument("--pos-tol", type=float, default=1e-3, help="position tolerance, metres")
     parser.add_argument("--rot-tol", type=float, default=1e-2, help="rotation tolerance (geodesic), radians")
     parser.add_argument("--batch-size", type=int, default=10_000, help="targets solved at once")
@@ -94,6 +106,14 @@ def main(argv: Sequence[str]) -> int:
         parser.error("--refine and --restarts must be >= 0 and --batch-size >= 1")
     if not (args.pos_tol > 0 and args.rot_tol > 0 and math.isfinite(args.pos_tol) and math.isfinite(args.rot_tol)):
         parser.error("--pos-tol and --rot-tol must be finite numbers > 0")
+    if args.solutions is not None and args.solutions < 1:
+        parser.error(f"--solutions {args.solutions}: expected a number of candidates per target >= 1")
+    if (args.near_columns or args.plot is not None) and args.solutions is None:
+        parser.error("--near-columns and --plot work on the solutions of --solutions K: pass --solutions too")
+    if args.plot is not None and args.plot.suffix.lower() != ".png":
+        parser.error(f"--plot '{args.plot}': expected a .png file")
+    if args.plot is not None and not args.plot.parent.is_dir():
+        raise UserInputError(f"--plot '{args.plot}': folder '{args.plot.parent}' does not exist")
     if args.output.resolve() == args.input.resolve():
         raise UserInputError(f"--output '{args.output}' is the input file; name another")
     if not args.output.parent.is_dir():
@@ -121,21 +141,43 @@ def main(argv: Sequence[str]) -> int:
     ckpt = _checkpoint(args.ckpt_path, args.runs)
     table = _read(args.input)
     model = LearnedIK.from_checkpoint(ckpt, map_location=device)
-    check_table(table, model.dof, model.mode, model.family.name, f"--input '{args.input}'")
+    check_table(table, model.dof, model.mode, model.family.name, f"--input '{args.input}'", near=args.near_columns)
+    if args.plot is not None and not 0 <= args.plot_target < table.num_rows:
+        raise UserInputError(f"--plot-target {args.plot_target}: expected an input row, 0 .. {table.num_rows - 1}")
     started = time.perf_counter()
     with tqdm(total=table.num_rows, unit="target", disable=args.quiet, desc="solve") as bar:
         out = solve_table(model, table, refine=args.refine, pos_tol=args.pos_tol, rot_tol=args.rot_tol,
                           restarts=args.restarts,
                           batch_size=args.batch_size, source=f"--input '{args.input}'", progress=bar.update,
-                          frame=args.frame)
+                          frame=args.frame, solutions=args.solutions, near=args.near_columns)
     seconds = time.perf_counter() - started
     write_parquet(out, args.output)
+    if args.plot is not None:
+        from graphmatic_pl.ik.plot import plot_solutions
+
+        plot_solutions(out, table, model.dof, args.plot_target, args.plot, frame=args.frame, family=model.family)
     if not args.quiet:
-        _summary(out, seconds, args)
+        (_summary_solutions if args.solutions is not None else _summary)(out, table.num_rows, seconds, args)
     return 0
 
 
-def _summary(out, seconds: float, args: argparse.Namespace) -> None:
+def _summary_solutions(out, targets: int, seconds: float, args: argparse.Namespace) -> None:
+    import numpy as np
+
+    converged = out.column("converged").to_numpy(zero_copy_only=False)
+    target = out.column("target").to_numpy()
+    solved = np.unique(target[converged])
+    if targets:
+        print(f"{targets} targets in {seconds:.2f} s ({targets / max(seconds, 1e-9):,.0f} per second): "
+              f"{len(solved) / targets:.2%} with at least one solution within {args.pos_tol * 1000:g} mm and "
+              f"{args.rot_tol:g} rad; {converged.sum() / targets:.2f} distinct solutions per target on average "
+              f"(from {args.solutions} candidates each)")
+    if args.plot is not None:
+        print(f"the solutions of target {args.plot_target} drawn in {args.plot}")
+    print(f"written to {args.output}")
+
+
+def _summary(out, targets: int, seconds: float, args: argparse.Namespace) -> None:
     import numpy as np
 
     rows = out.num_rows

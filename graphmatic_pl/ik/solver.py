@@ -27,6 +27,7 @@ from graphmatic_pl.data.features import dh_rows, graph_batch, stored_pose
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness
 from graphmatic_pl.ik.refine import refine as dls_refine
+from graphmatic_pl.ik.solutions import MultiSolution, refine_all
 from graphmatic_pl.kinematics.family import DHTable, Family, load_family
 from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
 from graphmatic_pl.models.module import LEGACY_HPARAMS, GraphMaticModule
@@ -167,11 +168,46 @@ class LearnedIK:
             theta = self.module(batch)
         return theta.reshape(poses.shape[0], -1).double()
 
+    @property
+    def hypotheses(self) -> int:
+        """Configurations one forward pass returns per pose: a multi head's ``hypotheses``, else 1."""
+        head = self.module.head
+        return 1 if head is None else head.hypotheses
+
+    def candidates(self, poses: Tensor, dh: DHTable | Mapping[str, Tensor], count: int,
+                   reference: Tensor | None = None, generator: torch.Generator | None = None) -> Tensor:
+        """``count`` learned configurations per target: (B, count, n) float64 radians, in the joint limits.
+
+        A model with a multi head (``model.head``) gives its candidates (most probable first where it weighs them)
+        and, beyond its ``hypotheses``, draws around them; any other model gives its one answer (an RG model's
+        ``reference`` next to it), then random starts in the joint limits.
+        """
+        size = torch.as_tensor(poses).shape[0]
+        limits = self.limits()
+        if self.module.head is None:
+            learned = self.predict(poses, dh, reference)[:, None]
+            if reference is not None:
+                learned = torch.cat([learned, torch.as_tensor(reference).to(learned)[:, None]], dim=1)
+            learned = learned[:, :count]
+            missing = count - learned.shape[1]
+            if missing:
+                extra = limits.sample(size * missing, generator).reshape(size, missing, self.dof)
+                learned = torch.cat([learned, extra.to(learned)], dim=1)
+            return limits.project(learned)
+        device = self.device
+        batch = graph_batch(dh, _model_poses(poses).to(device), None, length=self.family, **self.settings)
+        with torch.inference_mode():
+            self.module.eval()
+            theta = self.module.candidates(batch, count, generator)
+        return limits.project(theta.double())
+
 
 def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Mapping[str, Tensor],
           reference: Tensor | None = None, refine: int = DEFAULT_REFINE, pos_tol: float = 1e-3,
-          rot_tol: float = 1e-2, restarts: int = 0, seed: int = 0) -> IKSolution:
-    """Joint angles that reach target poses: the model's prediction, refined by damped least squares.
+          rot_tol: float = 1e-2, restarts: int = 0, seed: int = 0, solutions: int | None = None,
+          near: Tensor | None = None) -> IKSolution | MultiSolution:
+    """Joint angles that reach target poses: the model's prediction, refined by damped least squares; with
+    ``solutions``, every distinct solution its candidates reach.
 
     Args:
         model: a :class:`LearnedIK`, or the path of a checkpoint (loaded on every call: load it once with
@@ -189,9 +225,17 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
         restarts: for the targets the learned seed does not take to the tolerances, this many more refinements
             from random starts in the joint limits (default: 0: the learned seed alone; for an RG model theta_ref
             is always tried, see below).
-        seed: seed of the random starts.
+        seed: seed of the random starts (and of a head's draws beyond its hypotheses).
+        solutions: K: refine K learned candidates per target (:meth:`LearnedIK.candidates`) in one batch, plus
+            ``restarts`` random starts per target, and return every distinct converged configuration
+            (:mod:`graphmatic_pl.ik.solutions`) (default: ``None``: one answer per target, as below).
+        near: (B, n) current joints, radians: with ``solutions``, each target's distinct solutions are ordered by
+            joint distance to its row (closest first) instead of by error (default: ``None``).
 
     Returns:
+        With ``solutions``, a :class:`~graphmatic_pl.ik.solutions.MultiSolution`: ``theta`` (B, K + restarts, n),
+        ``pos_err``, ``rot_err``, ``converged`` (B, K + restarts) and ``count`` (B,), distinct solutions first.
+        Without it:
         An :class:`IKSolution` on the model's device: ``theta`` (B, n) radians within the family's joint limits,
         ``pos_err`` (B,) metres, ``rot_err`` (B,) radians, ``converged`` (B,), ``iterations`` (B,) (over all
         attempts), and ``seed``, the learned angles (in the limits). An unconverged target keeps the closest
@@ -211,6 +255,10 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
                          f"{model.dof}")
     if restarts < 0:
         raise ValueError(f"restarts {restarts}: expected >= 0")
+    if solutions is not None:
+        return _solve_all(model, poses, rows, reference, refine, pos_tol, rot_tol, restarts, seed, solutions, near)
+    if near is not None:
+        raise ValueError("near orders the solutions of solutions=K: pass solutions too")
     learned = model.predict(poses, rows, reference)
     position, rotation = target_frames(torch.as_tensor(poses).to(device))
     limits = model.limits()
@@ -243,3 +291,29 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
         if not try_again(lambda todo: limits.sample(len(todo), generator)):
             break
     return sol
+
+
+def _solve_all(model: LearnedIK, poses: Tensor, rows: dict[str, Tensor], reference: Tensor | None, refine: int,
+               pos_tol: float, rot_tol: float, restarts: int, seed: int, solutions: int,
+               near: Tensor | None) -> MultiSolution:
+    """:func:`solve` with ``solutions``: K candidates and ``restarts`` random starts per target, refined in one
+    batch, polished and merged."""
+    if isinstance(solutions, bool) or not isinstance(solutions, int) or solutions < 1:
+        raise ValueError(f"solutions {solutions!r}: expected a number of candidates per target >= 1")
+    device = model.device
+    size = torch.as_tensor(poses).shape[0]
+    if near is not None:
+        near = torch.as_tensor(near)
+        if near.shape != (size, model.dof):
+            raise ValueError(f"near of shape {tuple(near.shape)}: expected ({size}, {model.dof}), the current joints "
+                             "of each target")
+        near = near.to(device=device, dtype=torch.float64)
+    generator = torch.Generator(device=device).manual_seed(seed)
+    limits = model.limits()
+    starts = model.candidates(poses, rows, solutions, reference, generator)
+    if restarts:
+        extra = limits.sample(size * restarts, generator).reshape(size, restarts, model.dof)
+        starts = torch.cat([starts, extra.to(starts)], dim=1)
+    position, rotation = target_frames(torch.as_tensor(poses).to(device))
+    return refine_all(starts, position, rotation, rows, limits, max_iterations=refine, pos_tol=pos_tol,
+                      rot_tol=rot_tol, near=near)

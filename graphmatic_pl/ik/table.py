@@ -15,6 +15,12 @@ An input row holds one target on one arm:
 Other columns are carried over. The output adds ``theta_1 .. theta_n`` (radians, within the family's
 joint limits), ``pos_err_mm``, ``rot_err_rad`` (geodesic), ``converged`` and ``iterations``; an input
 column of one of these names (a dataset file's true ``theta_i``) is kept as ``<name>_input``.
+
+With ``solutions=K`` (every solution of each target, :mod:`graphmatic_pl.ik.solutions`) the output is long: one
+row per distinct converged solution, with ``target`` (the input row's index), ``solution`` (0, 1, ... in the
+solver's order: by distance to ``near_1 .. near_n`` where those columns are read, else by error), ``theta_1 ..
+theta_n``, ``pos_err_mm``, ``rot_err_rad`` and ``converged``, beside the input row's columns; a target without a
+solution has one row, its closest attempt, with ``converged`` false.
 """
 
 from __future__ import annotations
@@ -31,7 +37,8 @@ from graphmatic_pl.kinematics.family import DH_FIELDS
 from graphmatic_pl.kinematics.jacobian import dh_pose
 from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
 
-__all__ = ["input_columns", "output_columns", "check_table", "solve_table", "INPUT_SUFFIX", "FRAMES"]
+__all__ = ["input_columns", "output_columns", "solutions_columns", "check_table", "solve_table", "INPUT_SUFFIX",
+           "FRAMES"]
 
 #: Added to an input column's name where the output has a column of that name.
 INPUT_SUFFIX = "_input"
@@ -55,7 +62,18 @@ def output_columns(dof: int) -> list[str]:
     return [*(f"theta_{i}" for i in range(1, dof + 1)), "pos_err_mm", "rot_err_rad", "converged", "iterations"]
 
 
-def check_table(table: pa.Table, dof: int, mode: str, family: str, source: str) -> list[str]:
+def solutions_columns(dof: int) -> list[str]:
+    """The columns ``solve --solutions`` adds (its output is long: one row per solution)."""
+    return ["target", "solution", *(f"theta_{i}" for i in range(1, dof + 1)), "pos_err_mm", "rot_err_rad",
+            "converged"]
+
+
+def near_columns(dof: int) -> list[str]:
+    """The columns of the joints each target's solutions are ordered by (``solve --near-columns``)."""
+    return [f"near_{i}" for i in range(1, dof + 1)]
+
+
+def check_table(table: pa.Table, dof: int, mode: str, family: str, source: str, near: bool = False) -> list[str]:
     """Refuse a table that cannot be solved, naming what is wrong; returns the pose columns to read.
 
     Raises:
@@ -74,10 +92,12 @@ def check_table(table: pa.Table, dof: int, mode: str, family: str, source: str) 
     if not (has_quaternion or has_rpy):
         raise UserInputError(f"{source}: no orientation: expected the columns roll, pitch, yaw or qw, qx, qy, qz")
     pose = [*_POSITION, *(_RPY if has_rpy else ()), *(_QUATERNION if has_quaternion else ())]
-    required = [*needed["dh"], *pose, *needed.get("theta_ref", [])]
+    required = [*needed["dh"], *pose, *needed.get("theta_ref", []), *(near_columns(dof) if near else ())]
     missing = [c for c in required if c not in names]
     if missing:
         what = " (an RG model needs the reference angles theta_ref_i)" if any("theta_ref" in c for c in missing) else ""
+        if any(c.startswith("near_") for c in missing):
+            what = " (--near-columns orders each target's solutions by its current joints near_i, radians)"
         raise UserInputError(f"{source}: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}{what}")
     for name in required:
         column = table.column(name)
@@ -133,7 +153,8 @@ def _robot_errors(family, theta: torch.Tensor, dh: dict, poses: torch.Tensor, na
 
 def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFINE, pos_tol: float = 1e-3,
                 rot_tol: float = 1e-2, restarts: int = 0, batch_size: int = 10_000, source: str = "input",
-                progress: Callable[[int], None] | None = None, frame: str = "chain") -> pa.Table:
+                progress: Callable[[int], None] | None = None, frame: str = "chain", solutions: int | None = None,
+                near: bool = False) -> pa.Table:
     """Solve every row of a table of targets (the layout of the module docstring).
 
     Args:
@@ -147,12 +168,19 @@ def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFI
         frame: ``"chain"`` or ``"robot"``, the frames of the targets (module docstring). With ``"robot"`` the
             targets are solved as chain-frame ones (the same joint angles reach both) to tolerances tight enough
             for the tool's, and the errors and ``converged`` are the tool's, in the robot frame.
+        solutions: K: every distinct solution from K learned candidates per target, the long output of the
+            module docstring (default: ``None``: one row per target).
+        near: with ``solutions``, order each target's solutions by joint distance to its ``near_i`` columns.
 
     Returns:
         The input columns (renamed ``<name>_input`` where the output has the name) and the output columns.
     """
     if batch_size < 1:
         raise UserInputError(f"batch size {batch_size}: expected >= 1")
+    if solutions is not None and (isinstance(solutions, bool) or not isinstance(solutions, int) or solutions < 1):
+        raise UserInputError(f"solutions {solutions}: expected a number of candidates per target >= 1")
+    if near and solutions is None:
+        raise UserInputError("near columns order the solutions of --solutions K: pass --solutions too")
     if frame not in FRAMES:
         raise UserInputError(f"frame '{frame}': expected one of {', '.join(FRAMES)}")
     robot = frame == "robot" and (model.family.base is not None or model.family.tool is not None)
@@ -164,9 +192,10 @@ def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFI
         chain_pos_tol, chain_rot_tol = pos_tol / 2, min(rot_tol, pos_tol / (2 * reach))
     dof, mode = model.dof, model.mode
     # x, y, z and roll, pitch, yaw and / or qw, qx, qy, qz: the (B, 6), (B, 7) or stored (B, 10) layout
-    pose_names = check_table(table, dof, mode, model.family.name, source)
+    pose_names = check_table(table, dof, mode, model.family.name, source, near=near)
     columns = input_columns(dof, mode)
-    results: dict[str, list[np.ndarray]] = {name: [] for name in output_columns(dof)}
+    added = output_columns(dof) if solutions is None else solutions_columns(dof)
+    results: dict[str, list[np.ndarray]] = {name: [] for name in added}
     device = model.device
     for start in range(0, table.num_rows, batch_size):
         chunk = table.slice(start, batch_size)
@@ -175,6 +204,15 @@ def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFI
         poses = _matrix(chunk, pose_names).to(device)
         targets = _chain_targets(model.family, poses, pose_names) if robot else poses
         reference = _matrix(chunk, columns["theta_ref"]).to(device) if mode == "rg" else None
+        if solutions is not None:
+            current = _matrix(chunk, near_columns(dof)).to(device) if near else None
+            every = solve(model, targets, dh, reference=reference, refine=refine, pos_tol=chain_pos_tol,
+                          rot_tol=chain_rot_tol, restarts=restarts, seed=start, solutions=solutions, near=current)
+            _long_rows(results, every, start, dof, model.family if robot else None, dh, poses, pose_names, pos_tol,
+                       rot_tol)
+            if progress is not None:
+                progress(chunk.num_rows)
+            continue
         solution = solve(model, targets, dh, reference=reference, refine=refine, pos_tol=chain_pos_tol,
                          rot_tol=chain_rot_tol, restarts=restarts, seed=start)
         pos_err, rot_err, converged = solution.pos_err, solution.rot_err, solution.converged
@@ -190,10 +228,38 @@ def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFI
         results["iterations"].append(solution.iterations.cpu().numpy().astype(np.int32))
         if progress is not None:
             progress(chunk.num_rows)
-    added = output_columns(dof)
     carried = table.rename_columns([f"{n}{INPUT_SUFFIX}" if n in added else n for n in table.column_names])
-    types = {"converged": np.bool_, "iterations": np.int32}
+    if solutions is not None:
+        index = np.concatenate(results["target"]) if results["target"] else np.empty(0, dtype=np.int64)
+        carried = carried.take(pa.array(index))
+    types = {"converged": np.bool_, "iterations": np.int32, "target": np.int64, "solution": np.int32}
     for name in added:
         values = np.concatenate(results[name]) if results[name] else np.empty(0, dtype=types.get(name, np.float64))
         carried = carried.append_column(name, pa.array(values))
     return carried
+
+
+def _long_rows(results: dict[str, list[np.ndarray]], every, start: int, dof: int, family, dh: dict,
+               poses: torch.Tensor, pose_names: list[str], pos_tol: float, rot_tol: float) -> None:
+    """Append one row per distinct solution of ``every`` (a :class:`~graphmatic_pl.ik.solutions.MultiSolution` of
+    the chunk starting at input row ``start``), and one closest attempt per target without any; with a robot
+    ``family``, the errors and ``converged`` are the tool's in the robot frame."""
+    size, count, _ = every.theta.shape
+    rows = torch.maximum(every.count, torch.ones_like(every.count))  # a target without a solution: its closest
+    target = torch.arange(size, device=rows.device).repeat_interleave(rows)
+    solution = torch.cat([torch.arange(int(k), device=rows.device) for k in rows]) if size else rows[:0]
+    theta = every.theta[target, solution]
+    pos_err, rot_err, converged = every.pos_err[target, solution], every.rot_err[target, solution], \
+        every.converged[target, solution] & every.distinct[target, solution]
+    if family is not None:
+        rows_dh = {k: v[target] if v.dim() == 2 else v for k, v in dh.items()}
+        pos_err, rot_err = _robot_errors(family, theta, rows_dh, poses[target], pose_names)
+        converged = converged & (pos_err <= pos_tol) & (rot_err <= rot_tol)
+    results["target"].append((target + start).cpu().numpy().astype(np.int64))
+    results["solution"].append(solution.cpu().numpy().astype(np.int32))
+    values = theta.cpu().numpy()
+    for i in range(dof):
+        results[f"theta_{i + 1}"].append(values[:, i])
+    results["pos_err_mm"].append(pos_err.cpu().numpy() * 1000.0)
+    results["rot_err_rad"].append(rot_err.cpu().numpy())
+    results["converged"].append(converged.cpu().numpy())

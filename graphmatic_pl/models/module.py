@@ -21,6 +21,7 @@ from graphmatic_pl._compat import cpu_gemm, cpu_has_native_bf16
 from graphmatic_pl.data.features import feedback_error, next_round
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
+from graphmatic_pl.models.heads import output_head
 from graphmatic_pl.models.losses import LOSS_WEIGHTS, objective
 from graphmatic_pl.models.targets import output_encoding
 
@@ -151,6 +152,13 @@ class GraphMaticModule(L.LightningModule):
             (ours), ``(sin theta, cos theta)`` (two outputs per node), the angle being their ``atan2`` in
             [0, 2 pi). The MSE is on the output; ``forward``, the metrics and the predictions are angles whatever
             the target (default: ``"angle"``).
+        head: how many configurations one pass returns per pose (ours, DE, :mod:`graphmatic_pl.models.heads`):
+            ``"single"``, one (the paper's); ``"wta"``, ``hypotheses`` of them, trained by the relaxed
+            winner-takes-all angle loss; ``"von_mises"``, the means of a ``hypotheses``-component von Mises mixture,
+            trained by its negative log-likelihood (the ``angle_loss`` part). Both need ``target: sincos``; with
+            ``pose_loss`` every candidate's FK loss is averaged in. ``forward`` returns the candidate closest to the
+            target by FK, :meth:`candidates` all of them (default: ``"single"``).
+        hypotheses: candidates per pose of a multi ``head`` (default: 1).
         rounds: feedback rounds (ours; graphs built with ``data.feedback``): round 1 is the layer on the data's
             graphs; every further round applies the same layer (shared weights) to the graphs rebuilt with the last
             round's angles as theta_ref and their pose error as the feedback
@@ -210,6 +218,8 @@ class GraphMaticModule(L.LightningModule):
         gemm: Literal["auto", "onednn", "aten"] = "auto",
         chunk_rows: int | None = None,
         target: Literal["angle", "residual", "sincos"] = "angle",
+        head: Literal["single", "wta", "von_mises"] = "single",
+        hypotheses: int = 1,
         rounds: int = 1,
         feedback: bool = False,
         round_loss: Literal["every", "last"] = "every",
@@ -232,6 +242,12 @@ class GraphMaticModule(L.LightningModule):
         if gemm != "auto" and gemm not in GEMMS:
             raise UserInputError(f"model.gemm '{gemm}': expected one of auto, {', '.join(GEMMS)}")
         self.encoding = output_encoding(target)
+        #: the head returning ``hypotheses`` configurations per graph (:mod:`graphmatic_pl.models.heads`); ``None``:
+        #: the single configuration of ``target``
+        self.head = output_head(head, hypotheses, target)
+        if self.head is not None and (rounds > 1 or feedback):
+            raise UserInputError(f"model.head '{head}' returns configurations without a reference: it takes one round "
+                                 "and no feedback (model.rounds 1, data.feedback false)")
         if rounds < 1:
             raise UserInputError(f"model.rounds {rounds}: expected >= 1")
         if rounds > 1 and not feedback:
@@ -256,7 +272,7 @@ class GraphMaticModule(L.LightningModule):
         self.save_hyperparameters()
         self.optimizer = optimizer
         self.lr_scheduler = lr_scheduler
-        self.out_channels = self.encoding.channels
+        self.out_channels = self.encoding.channels if self.head is None else self.head.channels
         state = state_channels if message_rounds > 1 else 0
 
         def layer() -> GraphMaticConv:
@@ -325,8 +341,27 @@ class GraphMaticModule(L.LightningModule):
 
     def forward(self, batch: Batch) -> Tensor:
         """Predicted joint angles, shape (total nodes,), radians: the last round's, or at inference with
-        :attr:`accept_if_better` the best round's of each graph (theta_ref where no round improved on it)."""
+        :attr:`accept_if_better` the best round's of each graph (theta_ref where no round improved on it); with a
+        multi ``head``, each graph's candidate closest to its target by FK."""
+        if self.head is not None:
+            return self.head.select(self.output(batch), batch).reshape(-1)
         return self.rounds(batch)[1]
+
+    def candidates(self, batch: Batch, count: int | None = None,
+                   generator: torch.Generator | None = None) -> Tensor:
+        """``count`` configurations per graph, (B, count, n) radians: a multi ``head``'s candidates (most probable
+        first where it weighs them), then, beyond its ``hypotheses``, draws around them
+        (:meth:`graphmatic_pl.models.heads.MultiHead.sample`); the single head's one configuration, (B, 1, n).
+
+        Args:
+            batch: the graphs.
+            count: how many (default: ``None``: ``hypotheses``).
+            generator: seeds the draws beyond ``hypotheses``.
+        """
+        if self.head is None:
+            return self(batch).reshape(batch.num_graphs, 1, -1)
+        output = self.output(batch)
+        return self.head.sample(output, batch, count or self.head.hypotheses, generator)
 
     @property
     def accept_if_better(self) -> bool:
@@ -421,11 +456,20 @@ class GraphMaticModule(L.LightningModule):
 
     def objective(self, batch: Batch) -> tuple[Tensor, dict[str, Tensor], Tensor]:
         """The step's objective on ``batch`` (:func:`graphmatic_pl.models.losses.objective` over the rounds
-        :meth:`rounds` scores), its unweighted parts, and the predicted angles (total nodes,)."""
-        scored, pred = self.rounds(batch)
+        :meth:`rounds` scores, or a multi ``head``'s), its unweighted parts, and the predicted angles (total nodes,)."""
         weights = {name: getattr(self.hparams, name) for name in LOSS_WEIGHTS}
         # the last layer call's messages: the last message round of the last feedback round
         norm = self.layers()[-1].message_norm if self.hparams.message_l1 and self.symbolic is None else None
+        if self.head is not None:
+            output = self.output(batch)
+            parts = self.head.objective(output, batch, weights)
+            if weights["message_l1"] and norm is not None:
+                parts["message_l1"] = norm
+            total = sum(weights[name] * value for name, value in parts.items())
+            with torch.no_grad():
+                pred = self.head.select(output, batch).reshape(-1)
+            return total, parts, pred
+        scored, pred = self.rounds(batch)
         total, parts = objective(scored, batch, weights, self.encoding, norm)
         return total, parts, pred
 

@@ -1,0 +1,210 @@
+"""Every solution of a pose: K refined attempts per target, merged into the distinct configurations they reached.
+
+Two results are the same configuration when every joint agrees within ``atol`` (1e-3 rad), modulo 2 pi for a joint
+whose range is a full turn or more (:func:`same_configuration`). Refinement stops at the tolerances (1 mm,
+0.01 rad), where two attempts at one solution may still differ by more than 1e-3 rad; :func:`polish` first takes
+every converged attempt a few damped-least-squares steps further (to tolerances 1e5 times tighter, each accepted step
+lowering the error), so that the merge compares solutions, not where their attempts happened to stop.
+
+Shapes: B targets, K attempts per target, n joints; radians.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness, refine
+
+__all__ = ["MultiSolution", "same_configuration", "full_turn", "distinct", "joint_distance", "polish", "collect",
+           "refine_all", "coverage", "SAME_ATOL"]
+
+#: Joint agreement, radians, within which two results are the same configuration.
+SAME_ATOL = 1e-3
+#: How much tighter than the solve's tolerances :func:`polish` refines converged attempts.
+POLISH_FACTOR = 1e-5
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass
+class MultiSolution:
+    """Every distinct solution found per target, first, then the other attempts.
+
+    Attributes:
+        theta: (B, K, n) joint angles, radians, in the joint limits. Per target, its ``count`` distinct converged
+            solutions come first (ordered by joint distance to ``near`` where it was given, else by error), then its
+            other attempts: repeats of those solutions and unconverged attempts, closest first.
+        pos_err, rot_err: (B, K) position error (metres) and geodesic rotation error (radians) of each.
+        converged: (B, K) whether each is within both tolerances (a repeat of a solution is converged too).
+        count: (B,) distinct converged solutions per target (0: none; row 0 is then the closest attempt).
+        distinct: (B, K) ``arange(K) < count``: the rows that are the distinct solutions.
+        seed: (B, K, n) the start of each row's refinement (the learned candidates for
+            :func:`graphmatic_pl.solve`).
+        iterations: (B,) refinement iterations per target, over all its attempts.
+    """
+
+    theta: Tensor
+    pos_err: Tensor
+    rot_err: Tensor
+    converged: Tensor
+    count: Tensor
+    distinct: Tensor
+    seed: Tensor
+    iterations: Tensor
+
+    def __len__(self) -> int:
+        return self.theta.shape[0]
+
+
+def full_turn(limits: JointLimits) -> Tensor:
+    """(n,) bool: the joints whose range is a full turn or more, whose angles are compared modulo 2 pi."""
+    return (limits.upper - limits.lower) >= _TWO_PI - 1e-6
+
+
+def _difference(a: Tensor, b: Tensor, turn: Tensor) -> Tensor:
+    """``a - b``, wrapped into [-pi, pi) on the joints of ``turn``."""
+    delta = a - b
+    return torch.where(turn, torch.remainder(delta + math.pi, _TWO_PI) - math.pi, delta)
+
+
+def same_configuration(a: Tensor, b: Tensor, turn: Tensor, atol: float = SAME_ATOL) -> Tensor:
+    """Whether configurations ``a`` and ``b`` (..., n; broadcast) are the same: every joint within ``atol``,
+    modulo 2 pi where ``turn`` (n,) holds. Returns the broadcast shape without the last dimension."""
+    return (_difference(a, b, turn).abs() <= atol).all(-1)
+
+
+def joint_distance(a: Tensor, b: Tensor, turn: Tensor) -> Tensor:
+    """Euclidean joint-space distance of ``a`` and ``b`` (..., n), each joint of ``turn`` the shorter way round."""
+    return _difference(a, b, turn).norm(dim=-1)
+
+
+def distinct(theta: Tensor, converged: Tensor, rank: Tensor, turn: Tensor, atol: float = SAME_ATOL) -> Tensor:
+    """Which attempts are distinct solutions: (B, K) bool.
+
+    Attempts are visited by ``rank`` (B, K), smallest first; a converged attempt is kept unless it is the same
+    configuration (:func:`same_configuration`) as one kept before it. So of a group of repeats, the best-ranked
+    stays.
+
+    Args:
+        theta: (B, K, n) attempts.
+        converged: (B, K).
+        rank: (B, K) the visiting order's key (for example the error in tolerance units).
+        turn: (n,) the joints compared modulo 2 pi (:func:`full_turn`).
+        atol: joint agreement, radians.
+    """
+    order = rank.argsort(dim=-1, stable=True)
+    ordered = theta.gather(1, order[:, :, None].expand_as(theta))
+    ok = converged.gather(1, order)
+    kept = torch.zeros_like(ok)
+    for k in range(theta.shape[1]):
+        repeat = (same_configuration(ordered[:, k:k + 1], ordered, turn, atol) & kept).any(-1)
+        kept[:, k] = ok[:, k] & ~repeat
+    out = torch.zeros_like(kept)
+    return out.scatter(1, order, kept)
+
+
+def polish(sol: IKSolution, position: Tensor, rotation: Tensor, dh: Mapping[str, Tensor], limits: JointLimits,
+           pos_tol: float, rot_tol: float, steps: int = 5) -> None:
+    """Take ``sol``'s converged rows up to ``steps`` damped-least-squares steps closer (tolerances times
+    :data:`POLISH_FACTOR`, their ratio kept), in place; a row keeps its new angles only if both errors stay within
+    ``pos_tol`` and ``rot_tol``."""
+    todo = sol.converged.nonzero().squeeze(1)
+    if len(todo) == 0:
+        return
+    rows = {k: v if v.dim() == 1 else v[todo] for k, v in dh.items()}
+    finer = refine(sol.theta[todo], position[todo], rotation[todo], rows, limits, max_iterations=steps,
+                   pos_tol=pos_tol * POLISH_FACTOR, rot_tol=rot_tol * POLISH_FACTOR)
+    ok = (finer.pos_err <= pos_tol) & (finer.rot_err <= rot_tol)
+    take = todo[ok]
+    sol.theta[take], sol.pos_err[take], sol.rot_err[take] = finer.theta[ok], finer.pos_err[ok], finer.rot_err[ok]
+    sol.iterations[take] += finer.iterations[ok]
+
+
+def collect(sol: IKSolution, size: int, count: int, limits: JointLimits, pos_tol: float, rot_tol: float,
+            near: Tensor | None = None, atol: float = SAME_ATOL) -> MultiSolution:
+    """The :class:`MultiSolution` of ``size * count`` attempts (``sol``, target-major: row ``b * count + k`` is
+    attempt ``k`` of target ``b``), merged and ordered.
+
+    Args:
+        sol: the refined attempts.
+        size, count: B targets, K attempts each.
+        limits: the joint limits (which joints are compared modulo 2 pi).
+        pos_tol, rot_tol: the tolerances (the errors' units when ranking).
+        near: (B, n) joints to order each target's distinct solutions by (closest first); ``None``: by error.
+        atol: joint agreement of the merge, radians.
+    """
+    n = sol.theta.shape[-1]
+    theta = sol.theta.reshape(size, count, n)
+    pos, rot = sol.pos_err.reshape(size, count), sol.rot_err.reshape(size, count)
+    converged = sol.converged.reshape(size, count)
+    error = closeness(pos, rot, pos_tol, rot_tol)
+    turn = full_turn(limits.to(theta.dtype, theta.device))
+    keep = distinct(theta, converged, error, turn, atol)
+    # Distinct solutions first (by distance to `near`, else by error), then the other attempts by error.
+    if near is not None:
+        key = joint_distance(theta, near.to(theta)[:, None, :], turn)
+    else:
+        key = error
+    rank = torch.where(keep, key, key.new_tensor(math.inf))
+    rest = torch.where(keep, key.new_tensor(-math.inf), error)
+    # Two stable sorts: by the secondary key, then by the primary (distinct first).
+    first = rest.argsort(dim=-1, stable=True)
+    second = rank.gather(1, first).argsort(dim=-1, stable=True)
+    order = first.gather(1, second)
+
+    def pick(t: Tensor) -> Tensor:
+        index = order if t.dim() == 2 else order[:, :, None].expand_as(t)
+        return t.gather(1, index)
+
+    number = keep.sum(-1)
+    return MultiSolution(theta=pick(theta), pos_err=pick(pos), rot_err=pick(rot), converged=pick(converged),
+                         count=number, distinct=torch.arange(count, device=theta.device) < number[:, None],
+                         seed=pick(sol.seed.reshape(size, count, n)),
+                         iterations=sol.iterations.reshape(size, count).sum(-1))
+
+
+def refine_all(starts: Tensor, position: Tensor, rotation: Tensor, dh: Mapping[str, Tensor], limits: JointLimits, *,
+               max_iterations: int, pos_tol: float = 1e-3, rot_tol: float = 1e-2,
+               near: Tensor | None = None) -> MultiSolution:
+    """Refine K starts per target in one batch, polish the converged ones and merge them: every solution reached.
+
+    Args:
+        starts: (B, K, n) start angles, radians.
+        position, rotation: (B, 3) and (B, 3, 3) targets, base frame.
+        dh: D-H rows ``a, d, alpha, theta_off``, each (n,) or (B, n).
+        limits: the joint limits.
+        max_iterations, pos_tol, rot_tol: as :func:`graphmatic_pl.ik.refine.refine`'s.
+        near: (B, n) joints that order each target's solutions (default: ``None``: by error).
+    """
+    size, count, n = starts.shape
+    position = position.repeat_interleave(count, 0)
+    rotation = rotation.repeat_interleave(count, 0)
+    flat = {k: torch.as_tensor(v).repeat_interleave(count, 0) if torch.as_tensor(v).dim() == 2 else torch.as_tensor(v)
+            for k, v in dh.items()}
+    sol = refine(starts.reshape(size * count, n), position, rotation, flat, limits, max_iterations=max_iterations,
+                 pos_tol=pos_tol, rot_tol=rot_tol)
+    polish(sol, position, rotation, flat, limits, pos_tol, rot_tol)
+    return collect(sol, size, count, limits, pos_tol, rot_tol, near=near)
+
+
+def coverage(found: Tensor, found_mask: Tensor, oracle: Tensor, oracle_mask: Tensor, turn: Tensor,
+             atol: float = SAME_ATOL) -> tuple[Tensor, Tensor]:
+    """How many of a reference set of solutions were found, per target.
+
+    Args:
+        found: (B, K, n) solutions found; ``found_mask`` (B, K) which rows are solutions (``MultiSolution.distinct``).
+        oracle: (B, M, n) the reference solutions (EAIK's exact set, or a union of many refinements);
+            ``oracle_mask`` (B, M) which rows are real.
+        turn: (n,) joints compared modulo 2 pi.
+        atol: joint agreement, radians (:func:`same_configuration`).
+
+    Returns:
+        ``(hit, total)``: (B,) reference solutions matched by some found one, and (B,) reference solutions.
+    """
+    same = same_configuration(oracle[:, :, None, :], found[:, None, :, :], turn, atol)  # (B, M, K)
+    matched = (same & found_mask[:, None, :]).any(-1) & oracle_mask
+    return matched.sum(-1), oracle_mask.sum(-1)

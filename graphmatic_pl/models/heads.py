@@ -1,0 +1,228 @@
+"""Heads that return several joint configurations per target pose (``model.head``): the generative DE model.
+
+A 6-DOF pose has up to 16 IK solutions (median 8 on the paper's ``dof6``); one regressed answer lands between them.
+A head here turns the layer's per-joint output into K candidate configurations per graph, trained so that the K
+spread over the solutions the data holds:
+
+- :class:`HypothesesHead` (``wta``): K hypotheses per joint, ``(sin, cos)`` each, trained with the relaxed
+  winner-takes-all loss of Rupprecht et al. (ICCV 2017, "Learning in an uncertain world"): the hypothesis closest
+  to the true angles takes ``1 - epsilon`` of the angle loss, every other ``epsilon / (K - 1)``, so that no
+  hypothesis is left untrained;
+- :class:`VonMisesHead` (``von_mises``): a mixture of K components on the torus, each a product of one von Mises
+  distribution per joint (mean direction as ``(sin, cos)``, concentration), with per-graph component weights (the
+  mean of the nodes' logits), trained by the negative log-likelihood of the true angles; its component means are
+  its K modes, and it draws any number of samples.
+
+Both take an optional forward-kinematics term: the FK loss of every candidate on each graph's own chain, averaged
+over the K, so that every candidate is pulled onto a solution. ``theta_true`` (``batch.y``) enters the losses
+only, never the inputs. A head is an option of the one module (``model.head``, ``model.hypotheses``), not a copy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+from torch_geometric.data import Batch
+
+from graphmatic_pl.errors import UserInputError
+
+__all__ = ["MultiHead", "HypothesesHead", "VonMisesHead", "HEADS", "output_head", "fk_errors", "wta_weights"]
+
+#: Share of the winner-takes-all angle loss spread over the hypotheses that did not win (Rupprecht et al.).
+WTA_EPSILON = 0.05
+#: The smallest von Mises concentration (a component never becomes wider than about 570 degrees of spread).
+MIN_CONCENTRATION = 0.01
+
+
+def fk_errors(theta: Tensor, batch: Batch) -> Tensor:
+    """Per graph and candidate the FK error of ``theta`` (B, K, n) on each graph's own chain (``batch.dh``) against
+    its target (``batch.pose``): (B, K), ``|p - p_t|² + |R - R_t|_F² / 2`` as
+    :func:`graphmatic_pl.models.losses.fk_loss` weighs it, in ``theta``'s dtype."""
+    from graphmatic_pl.kinematics.jacobian import dh_pose
+    from graphmatic_pl.kinematics.pose import quat_to_matrix
+
+    dh = getattr(batch, "dh", None)
+    if dh is None:
+        raise UserInputError("model.head evaluates each graph's chain: its batches need the D-H rows (graphs of a "
+                             "dataset or of graph_batch carry them)")
+    size, count, n = theta.shape
+    rows = dh.to(theta.dtype).repeat_interleave(count, dim=0).unbind(-1)
+    position, rotation = dh_pose(theta.reshape(size * count, n), *rows)
+    target_position = batch.pose[:, :3].to(theta.dtype).repeat_interleave(count, dim=0)
+    target = quat_to_matrix(batch.pose[:, 6:10].to(theta.dtype)).repeat_interleave(count, dim=0)
+    error = (position - target_position).square().sum(-1) + 0.5 * (rotation - target).square().sum((-1, -2))
+    return error.reshape(size, count)
+
+
+def wta_weights(errors: Tensor, epsilon: float = WTA_EPSILON) -> Tensor:
+    """The relaxed winner-takes-all weights of per-hypothesis losses ``errors`` (B, K): ``1 - epsilon`` for each row's
+    smallest, ``epsilon / (K - 1)`` for the others (1 for a single hypothesis). Constant in the gradient."""
+    count = errors.shape[-1]
+    if count == 1:
+        return torch.ones_like(errors)
+    winner = F.one_hot(errors.detach().argmin(-1), count).to(errors.dtype)
+    return winner * (1 - epsilon) + (1 - winner) * (epsilon / (count - 1))
+
+
+class MultiHead:
+    """K configurations per graph from the layer's output (total nodes, :attr:`channels`).
+
+    Attributes:
+        hypotheses: K, the configurations of one forward pass.
+        channels: the layer's outputs per node.
+    """
+
+    channels_per_hypothesis = 2
+
+    def __init__(self, hypotheses: int) -> None:
+        self.hypotheses = hypotheses
+        self.channels = self.channels_per_hypothesis * hypotheses
+
+    def _split(self, output: Tensor, batch: Batch) -> Tensor:
+        """``output`` as (B, K, n, channels per hypothesis)."""
+        size = batch.num_graphs
+        n = output.shape[0] // size
+        return output.reshape(size, n, self.hypotheses, -1).transpose(1, 2)
+
+    def candidates(self, output: Tensor, batch: Batch) -> tuple[Tensor, Tensor | None]:
+        """The K configurations (B, K, n), radians in [0, 2 pi), and their log-weights (B, K) (``None``: unweighted);
+        a weighted head's are ordered by weight, most probable first."""
+        raise NotImplementedError
+
+    def angle_term(self, output: Tensor, batch: Batch) -> Tensor:
+        """The head's loss against the true angles ``batch.y`` (the ``angle_loss`` part)."""
+        raise NotImplementedError
+
+    def sample(self, output: Tensor, batch: Batch, count: int, generator: torch.Generator | None = None) -> Tensor:
+        """``count`` configurations per graph (B, count, n): the K candidates first, then draws around them."""
+        theta, log_weights = self.candidates(output, batch)
+        if count <= self.hypotheses:
+            return theta[:, :count]
+        extra = count - self.hypotheses
+        size = theta.shape[0]
+        probs = (log_weights.exp() if log_weights is not None
+                 else theta.new_full((size, self.hypotheses), 1 / self.hypotheses))
+        pick = torch.multinomial(probs.float().cpu(), extra, replacement=True, generator=generator).to(theta.device)
+        centre = theta.gather(1, pick[:, :, None].expand(-1, -1, theta.shape[-1]))
+        return torch.cat([theta, centre + self._spread(output, batch, pick, generator)], dim=1)
+
+    def _spread(self, output: Tensor, batch: Batch, pick: Tensor, generator: torch.Generator | None) -> Tensor:
+        """Offsets (B, extra, n) of the draws around the picked candidates ``pick`` (B, extra)."""
+        size, extra = pick.shape
+        n = output.shape[0] // size
+        noise = torch.randn(size, extra, n, generator=generator, dtype=torch.float64,
+                            device=generator.device if generator is not None else "cpu")
+        return (0.2 * noise).to(output.device, output.dtype)
+
+    def select(self, output: Tensor, batch: Batch) -> Tensor:
+        """The candidate of each graph whose pose is closest to the target by FK (no true angles used): (B, n)."""
+        theta, _ = self.candidates(output, batch)
+        best = fk_errors(theta.detach(), batch).argmin(-1)
+        return theta[torch.arange(theta.shape[0], device=theta.device), best]
+
+    def objective(self, output: Tensor, batch: Batch, weights: dict[str, float]) -> dict[str, Tensor]:
+        """The parts of the training objective: ``angle_loss`` (:meth:`angle_term`) and ``pose_loss`` (the FK loss
+        averaged over the K candidates), each computed where its weight is not 0."""
+        parts = {}
+        if weights.get("angle_loss"):
+            parts["angle_loss"] = self.angle_term(output, batch)
+        if weights.get("pose_loss"):
+            parts["pose_loss"] = fk_errors(self.candidates(output, batch)[0], batch).mean()
+        return parts
+
+
+def _direction(pair: Tensor) -> Tensor:
+    """Angles in [0, 2 pi) of ``(sin, cos)`` pairs (..., 2) (the scale does not matter)."""
+    return torch.remainder(torch.atan2(pair[..., 0], pair[..., 1]), 2 * math.pi)
+
+
+class HypothesesHead(MultiHead):
+    """``model.head: wta``: K hypotheses of ``(sin, cos)`` per joint, trained by the relaxed winner-takes-all MSE."""
+
+    def candidates(self, output: Tensor, batch: Batch) -> tuple[Tensor, None]:
+        return _direction(self._split(output, batch)), None
+
+    def angle_term(self, output: Tensor, batch: Batch) -> Tensor:
+        pairs = self._split(output, batch)
+        theta = batch.y.reshape(pairs.shape[0], 1, pairs.shape[2])
+        truth = torch.stack([torch.sin(theta), torch.cos(theta)], dim=-1)
+        errors = (pairs - truth).square().mean((-1, -2))  # (B, K): each hypothesis' MSE, as the single head's
+        return (wta_weights(errors) * errors).sum(-1).mean()
+
+
+class VonMisesHead(MultiHead):
+    """``model.head: von_mises``: a K-component mixture of per-joint von Mises distributions.
+
+    Per node and component the layer outputs a mean direction ``(sin, cos)``, a raw concentration
+    (``kappa = softplus(raw) + 0.01``) and a logit; a graph's component weights are the softmax of its nodes' mean
+    logits."""
+
+    channels_per_hypothesis = 4
+
+    def _parameters(self, output: Tensor, batch: Batch) -> tuple[Tensor, Tensor, Tensor]:
+        """Means (B, K, n), concentrations (B, K, n) and log-weights (B, K)."""
+        parts = self._split(output, batch)
+        mean = _direction(parts[..., :2])
+        kappa = F.softplus(parts[..., 2]) + MIN_CONCENTRATION
+        log_weights = torch.log_softmax(parts[..., 3].mean(-1), dim=-1)
+        return mean, kappa, log_weights
+
+    def candidates(self, output: Tensor, batch: Batch) -> tuple[Tensor, Tensor]:
+        mean, _, log_weights = self._parameters(output, batch)
+        order = log_weights.argsort(-1, descending=True)
+        return mean.gather(1, order[:, :, None].expand_as(mean)), log_weights.gather(1, order)
+
+    def angle_term(self, output: Tensor, batch: Batch) -> Tensor:
+        """The mean negative log-likelihood of the true angles, per joint (nats)."""
+        mean, kappa, log_weights = self._parameters(output, batch)
+        theta = batch.y.reshape(mean.shape[0], 1, mean.shape[2]).to(mean.dtype)
+        # log vM = kappa cos(theta - mu) - log(2 pi I0(kappa)), with I0(k) = i0e(k) e^k for large kappa.
+        log_density = kappa * (torch.cos(theta - mean) - 1) - torch.log(2 * math.pi * torch.special.i0e(kappa))
+        log_likelihood = torch.logsumexp(log_weights + log_density.sum(-1), dim=-1)
+        return -log_likelihood.mean() / mean.shape[2]
+
+    def _spread(self, output: Tensor, batch: Batch, pick: Tensor, generator: torch.Generator | None) -> Tensor:
+        # Draws from the picked components: von Mises around their means, by their own concentrations.
+        mean, kappa, log_weights = self._parameters(output, batch)
+        order = log_weights.argsort(-1, descending=True)
+        kappa = kappa.gather(1, order[:, :, None].expand_as(kappa))
+        chosen = kappa.gather(1, pick[:, :, None].expand(-1, -1, kappa.shape[-1])).double().cpu()
+        # torch.distributions.VonMises takes no generator; its rejection sampler is seeded through the global one.
+        if generator is not None:
+            state = torch.random.get_rng_state()
+            torch.manual_seed(int(torch.randint(2**62, (1,), generator=generator)))
+        try:
+            offset = torch.distributions.VonMises(torch.zeros_like(chosen), chosen).sample()
+        finally:
+            if generator is not None:
+                torch.random.set_rng_state(state)
+        return offset.to(output.device, output.dtype)
+
+
+#: Values of ``model.head`` other than ``single`` (one configuration, the paper's) and their classes.
+HEADS: dict[str, type[MultiHead]] = {"wta": HypothesesHead, "von_mises": VonMisesHead}
+
+
+def output_head(name: str, hypotheses: int, target: str) -> MultiHead | None:
+    """The head named ``name`` with ``hypotheses`` candidates, or ``None`` for ``single``.
+
+    Raises:
+        UserInputError: an unknown name, fewer than one hypothesis, a ``single`` head with more than one, or a
+            multi head on a target that is not ``sincos``.
+    """
+    if name != "single" and name not in HEADS:
+        raise UserInputError(f"model.head '{name}': expected one of single, {', '.join(HEADS)}")
+    if hypotheses < 1:
+        raise UserInputError(f"model.hypotheses {hypotheses}: expected >= 1")
+    if name == "single":
+        if hypotheses != 1:
+            raise UserInputError(f"model.hypotheses {hypotheses}: the single head returns one configuration; set "
+                                 f"model.head to one of {', '.join(HEADS)}")
+        return None
+    if target != "sincos":
+        raise UserInputError(f"model.head '{name}' predicts angles as (sin, cos) pairs: set model.target sincos "
+                             f"(got '{target}')")
+    return HEADS[name](hypotheses)

@@ -1,0 +1,119 @@
+"""The generative heads (model.head): their losses against values worked out apart, candidates, bad settings."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy.stats import vonmises
+from torch_geometric.data import Batch
+
+from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.models.heads import HypothesesHead, VonMisesHead, fk_errors, output_head, wta_weights
+from graphmatic_pl.models.module import GraphMaticModule
+from tests.closed_form import dof3_pose
+
+
+def batch_of(theta: np.ndarray, d1=0.5, a2=0.3, a3=0.2) -> Batch:
+    """B graphs of the 3-DOF arm (no edges needed by the heads): y, pose (x, y, z, rpy, quaternion), dh."""
+    from scipy.spatial.transform import Rotation
+
+    p, r = dof3_pose(theta, d1, a2, a3)
+    q = Rotation.from_matrix(r).as_quat()  # x, y, z, w
+    pose = np.concatenate([p, np.zeros((len(p), 3)), q[:, [3, 0, 1, 2]]], axis=1)
+    dh = np.zeros((len(p), 3, 4))
+    dh[:, :, 0] = [0, a2, a3]
+    dh[:, :, 1] = [d1, 0, 0]
+    dh[:, :, 2] = [math.pi / 2, 0, 0]
+    dh[:, :, 3] = [0, math.pi / 2, 0]
+    batch = Batch(y=torch.tensor(theta.reshape(-1)), pose=torch.tensor(pose), dh=torch.tensor(dh))
+    batch.num_graphs = len(p)
+    return batch
+
+
+def test_relaxed_winner_takes_all_weights():
+    errors = torch.tensor([[0.3, 0.1, 0.5, 0.2], [1.0, 2.0, 3.0, 0.5]])
+    weights = wta_weights(errors, epsilon=0.06)
+    np.testing.assert_allclose(weights.numpy(), [[0.02, 0.94, 0.02, 0.02], [0.02, 0.02, 0.02, 0.94]], rtol=1e-6)
+    assert wta_weights(torch.tensor([[0.7]])).tolist() == [[1.0]]
+
+
+def test_wta_loss_is_the_winners_mse_plus_the_relaxed_rest():
+    theta = np.array([[0.1, 0.2, 0.3], [1.0, 2.0, 3.0]])
+    batch = batch_of(theta)
+    head = HypothesesHead(2)
+    # per node: hypothesis 0 the true (sin, cos), hypothesis 1 the true angle + 0.5 rad
+    rows = theta.reshape(-1)
+    output = torch.tensor(np.stack([np.sin(rows), np.cos(rows), np.sin(rows + 0.5), np.cos(rows + 0.5)], axis=1))
+    # hypothesis 1's MSE per graph: mean over joints and (sin, cos) of the squared chord, 2 (1 - cos 0.5) / 2
+    miss = 1 - math.cos(0.5)
+    expected = 0.05 * miss  # the winner (0) is exact; the other takes epsilon / (K - 1) = 0.05
+    assert head.angle_term(output, batch).item() == pytest.approx(expected, rel=1e-9)
+    theta_k, weights = head.candidates(output, batch)
+    assert weights is None and theta_k.shape == (2, 2, 3)
+    np.testing.assert_allclose(np.cos(theta_k[:, 0].numpy() - theta), 1.0, atol=1e-12)
+    # FK-closest candidate: the exact one; its FK error is zero, the other's is not
+    errors = fk_errors(theta_k, batch)
+    assert errors[:, 0].abs().max() < 1e-20 and (errors[:, 1] > 1e-3).all()
+    np.testing.assert_allclose(np.cos(head.select(output, batch).numpy() - theta), 1.0, atol=1e-12)
+
+
+def test_von_mises_likelihood_matches_scipy():
+    theta = np.array([[0.1, 0.2, 0.3], [1.0, 2.0, 3.0]])
+    batch = batch_of(theta)
+    head = VonMisesHead(2)
+    rng = np.random.default_rng(0)
+    raw = rng.normal(size=(6, 2, 4))  # per node, component: sin, cos, raw kappa, logit
+    output = torch.tensor(raw.reshape(6, 8))
+    mean = np.arctan2(raw[..., 0], raw[..., 1]).reshape(2, 3, 2)
+    kappa = (np.log1p(np.exp(raw[..., 2])) + 0.01).reshape(2, 3, 2)
+    logits = raw[..., 3].reshape(2, 3, 2).mean(1)
+    log_weights = logits - np.log(np.exp(logits).sum(-1, keepdims=True))
+    nll = 0.0
+    for b in range(2):
+        per = [log_weights[b, k] + sum(vonmises.logpdf(theta[b, j], kappa[b, j, k], loc=mean[b, j, k])
+                                       for j in range(3)) for k in range(2)]
+        nll -= np.logaddexp(*per)
+    assert head.angle_term(output, batch).item() == pytest.approx(nll / 2 / 3, rel=1e-9)
+    candidates, weights = head.candidates(output, batch)
+    assert (weights[:, 0] >= weights[:, 1]).all()  # most probable first
+    order = np.argsort(-log_weights, axis=1)
+    for b in range(2):
+        np.testing.assert_allclose(np.cos(candidates[b].numpy() - mean[b].T[order[b]]), 1.0, atol=1e-12)
+
+
+def test_draws_beyond_the_hypotheses_are_seeded_and_keep_the_candidates_first():
+    theta = np.array([[0.1, 0.2, 0.3], [1.0, 2.0, 3.0]])
+    batch = batch_of(theta)
+    for head in (HypothesesHead(3), VonMisesHead(3)):
+        output = torch.randn(6, head.channels, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+        first = head.sample(output, batch, 10, torch.Generator().manual_seed(5))
+        again = head.sample(output, batch, 10, torch.Generator().manual_seed(5))
+        assert first.shape == (2, 10, 3) and torch.equal(first, again)
+        assert torch.equal(first[:, :3], head.candidates(output, batch)[0])
+
+
+def test_bad_head_settings_are_refused():
+    with pytest.raises(UserInputError, match="model.head 'flow': expected one of single, wta, von_mises"):
+        output_head("flow", 4, "sincos")
+    with pytest.raises(UserInputError, match="model.hypotheses 0: expected >= 1"):
+        output_head("wta", 0, "sincos")
+    with pytest.raises(UserInputError, match="set model.target sincos"):
+        GraphMaticModule(head="wta", hypotheses=4, target="angle")
+    with pytest.raises(UserInputError, match="the single head returns one configuration"):
+        GraphMaticModule(hypotheses=4)
+    with pytest.raises(UserInputError, match="it takes one round and no feedback"):
+        GraphMaticModule(node_channels=14, head="wta", hypotheses=4, target="sincos", feedback=True)
+    module = GraphMaticModule(node_channels=7, head="von_mises", hypotheses=5, target="sincos")
+    assert module.conv.out_channels == 20  # 4 numbers per node and component
+
+
+@pytest.mark.parametrize(("name", "family", "hypotheses"), [("ours-ik-3", "dof3", 8), ("ours-ik-6", "dof6", 32)])
+def test_the_recommended_generative_configs_resolve(name, family, hypotheses):
+    from tests.conftest import resolved_config
+
+    config = resolved_config(name)
+    assert config["data"]["family"] == family and config["data"]["mode"] == "de"
+    model = config["model"]
+    assert (model["head"], model["hypotheses"], model["target"]) == ("wta", hypotheses, "sincos")
+    assert model["angle_loss"] > 0 and model["pose_loss"] > 0
