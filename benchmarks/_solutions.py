@@ -26,7 +26,6 @@ larger error in tolerance units), ``solves_per_s`` (poses, all solutions each, b
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -258,7 +257,7 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
         position, rotation = target_frames(targets["pose"])
         pose, dh = targets["pose"], targets["dh"]
 
-        def put(method: str, k: int, values: dict[str, float]) -> None:
+        def put(method: str, k: int, values: dict[str, float], key: str = key) -> None:
             out.update({f"{key}_{method}_k{k}_{name}": v for name, v in values.items()})
 
         for k in args.solutions:
@@ -268,8 +267,10 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
             ms = solve(model, pose, dh, solutions=k, refine=args.refine, seed=args.seed, **tol)
             seconds = time.perf_counter() - started
             put("learned_multi", k, figures(ms, seconds, targets, oracle, turn, **tol, starts=starts))
-            one = lambda b: solve(model, pose[b:b + 1], {n: v[b:b + 1] for n, v in dh.items()}, solutions=k,  # noqa: E731
-                                  refine=args.refine, seed=args.seed, **tol)
+            def one(b: int, pose=pose, dh=dh, k=k) -> MultiSolution:
+                return solve(model, pose[b:b + 1], {n: v[b:b + 1] for n, v in dh.items()}, solutions=k,
+                             refine=args.refine, seed=args.seed, **tol)
+
             put("learned_multi", k, {"latency_ms_median": _latency(one, args.latency_targets)})
 
             for count in (k, *((10 * k,) if k == args.tenfold else ())):
@@ -279,10 +280,12 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
                 seconds = time.perf_counter() - started
                 put("dls_random", count, figures(ms, seconds, targets, oracle, turn, **tol, starts=starts))
                 if count == k:
-                    one = lambda b: refine_all(starts[b:b + 1], position[b:b + 1], rotation[b:b + 1],  # noqa: E731
-                                               {n: v[b:b + 1] for n, v in dh.items()}, limits,
-                                               max_iterations=args.refine, **tol)
-                    put("dls_random", count, {"latency_ms_median": _latency(one, args.latency_targets)})
+                    def random(b: int, starts=starts, position=position, rotation=rotation, dh=dh) -> MultiSolution:
+                        return refine_all(starts[b:b + 1], position[b:b + 1], rotation[b:b + 1],
+                                          {n: v[b:b + 1] for n, v in dh.items()}, limits, max_iterations=args.refine,
+                                          **tol)
+
+                    put("dls_random", count, {"latency_ms_median": _latency(random, args.latency_targets)})
             if args.pk_targets:
                 sub = {**targets, "pose": pose[:args.pk_targets], "rows": targets["rows"][:args.pk_targets],
                        "dh": {n: v[:args.pk_targets] for n, v in dh.items()}}
@@ -319,7 +322,7 @@ def markdown_solutions(result: dict[str, Any], labels, splits, ks) -> str:
                     if f + "success" not in result:
                         continue
 
-                    def get(name: str, spec: str) -> str:
+                    def get(name: str, spec: str, f: str = f) -> str:
                         value = result.get(f + name)
                         return "–" if value is None else format(value, spec)
 

@@ -61,8 +61,8 @@ def plot_solutions(solutions: pa.Table, targets: pa.Table, dof: int, target: int
     colours = plt.get_cmap("tab10")
     for k, (chain, ok) in enumerate(zip(points, converged)):
         label = f"solution {k}: " + ", ".join(f"{np.degrees(t):.0f}" for t in theta[k]) + " deg"
-        axes.plot(*chain.T, marker="o", color=colours(k % 10), lw=2, ms=4, label=label if ok else "closest (not solved)",
-                  ls="-" if ok else "--")
+        axes.plot(*chain.T, marker="o", color=colours(k % 10), lw=2, ms=4,
+                  label=label if ok else "closest (not solved)", ls="-" if ok else "--")
     axes.scatter(*goal, marker="*", s=160, color="black", label="target")
     everything = np.concatenate([points.reshape(-1, 3), goal[None]], axis=0)
     centre, half = everything.mean(0), max(np.ptp(everything, axis=0).max() / 2, 1e-3)

@@ -157,7 +157,8 @@ def test_solve_solutions_writes_one_row_per_distinct_solution_and_a_picture(ik_f
     theta = rows[["theta_1", "theta_2", "theta_3"]].to_numpy()
     p, r = dof3_pose(theta, rows["d_1"].to_numpy(), rows["a_2"].to_numpy(), rows["a_3"].to_numpy())
     assert (np.linalg.norm(p - rows[["x", "y", "z"]].to_numpy(), axis=1) <= 1e-3).all()
-    assert (np.radians(rotation_angle_deg(r, rpy_matrix(rows[["roll", "pitch", "yaw"]].to_numpy()))) <= 0.01 + 1e-9).all()
+    rot = np.radians(rotation_angle_deg(r, rpy_matrix(rows[["roll", "pitch", "yaw"]].to_numpy())))
+    assert (rot <= 0.01 + 1e-9).all()
     assert (tmp_path / "target_0.png").stat().st_size > 10_000
 
 
