@@ -19,9 +19,10 @@ The oracle of coverage is EAIK's set where it exists; elsewhere the union of the
 Every returned solution is scored by an FK written apart from the solver (the batched D-H matrices' product and
 the quaternion geodesic). Keys: ``<label>_<split>_<method>_k<K>_<figure>``, the figures ``success`` (at least one
 solution within the tolerances), ``coverage`` (of the oracle's solutions, pooled over the poses),
-``distinct_mean``, ``best_pos_cm_mean`` and ``best_geo_deg_mean`` (best of the K starts before refinement, by the
-larger error in tolerance units), ``solves_per_s`` (poses, all solutions each, batched) and ``latency_ms_median``
-(all solutions of one pose at a time).
+``distinct_mean``, ``eaik_fk_ok`` (where EAIK applies: the share of the returned solutions within the tolerances
+by EAIK's own forward kinematics), ``best_pos_cm_mean`` and ``best_geo_deg_mean`` (best of the K starts before
+refinement, by the larger error in tolerance units), ``solves_per_s`` (poses, all solutions each, batched) and
+``latency_ms_median`` (all solutions of one pose at a time).
 """
 
 from __future__ import annotations
@@ -164,13 +165,14 @@ def cached_oracle(targets: dict[str, Any], limits: JointLimits, args) -> tuple[t
         return exact[0], exact[1], "eaik"
     name = f"{Path(targets['folder']).name}-{targets['split']}-n{len(targets['pose'])}-seed{args.seed}-" \
            f"starts{args.oracle_starts}.pt"
-    path = ORACLE_FOLDER / name
+    folder = Path(args.oracle_cache) if args.oracle_cache is not None else ORACLE_FOLDER
+    path = folder / name
     if path.is_file():
         saved = torch.load(path, weights_only=True)
         return saved["theta"], saved["mask"], f"random-union ({args.oracle_starts} starts, cached)"
     started = time.perf_counter()
     theta, mask = oracle_random(targets, limits, args.oracle_starts, 100, args.pos_tol, args.rot_tol, args.seed + 1)
-    ORACLE_FOLDER.mkdir(exist_ok=True)
+    folder.mkdir(parents=True, exist_ok=True)
     partial = path.with_suffix(".partial")
     torch.save({"theta": theta, "mask": mask, "seconds": time.perf_counter() - started}, partial)
     partial.replace(path)
@@ -215,6 +217,24 @@ def pk_multi(targets: dict[str, Any], limits: JointLimits, count: int, pos_tol: 
     polish(sol, position.repeat_interleave(count, 0), rotation.repeat_interleave(count, 0), rows, limits, pos_tol,
            rot_tol)
     return collect(sol, size, count, limits, pos_tol, rot_tol), seconds
+
+
+def eaik_fk_share(ms: MultiSolution, targets: dict[str, Any], pos_tol: float, rot_tol: float) -> float:
+    """The share of the distinct solutions within the tolerances by EAIK's own forward kinematics (``fwdKin``)."""
+    from eaik.IK_DH import DhRobot
+
+    position, rotation = target_frames(targets["pose"])
+    dh = {k: v.numpy() for k, v in targets["dh"].items()}
+    good = total = 0
+    for b in range(len(ms)):
+        robot = DhRobot(dh["alpha"][b], dh["a"][b], dh["d"][b])
+        for q in ms.theta[b, :int(ms.count[b])].numpy():
+            pose = robot.fwdKin(q + dh["theta_off"][b])
+            rot = np.arccos(np.clip((np.trace(pose[:3, :3].T @ rotation[b].numpy()) - 1) / 2, -1, 1))
+            good += np.linalg.norm(pose[:3, 3] - position[b].numpy()) <= pos_tol * (1 + 1e-6) and \
+                rot <= rot_tol * (1 + 1e-6)
+            total += 1
+    return good / max(total, 1)
 
 
 def figures(ms: MultiSolution, seconds: float, targets: dict[str, Any], oracle, turn: torch.Tensor, pos_tol: float,
@@ -267,6 +287,8 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
             ms = solve(model, pose, dh, solutions=k, refine=args.refine, seed=args.seed, **tol)
             seconds = time.perf_counter() - started
             put("learned_multi", k, figures(ms, seconds, targets, oracle, turn, **tol, starts=starts))
+            if oracle[2] == "eaik":
+                put("learned_multi", k, {"eaik_fk_ok": eaik_fk_share(ms, targets, **tol)})
             def one(b: int, pose=pose, dh=dh, k=k) -> MultiSolution:
                 return solve(model, pose[b:b + 1], {n: v[b:b + 1] for n, v in dh.items()}, solutions=k,
                              refine=args.refine, seed=args.seed, **tol)

@@ -6,7 +6,10 @@ training), and every method solves all of them:
 
 * ``learned``: the model alone (one forward pass);
 * ``refined``: the model's angles refined by :func:`graphmatic_pl.ik.refine` (:func:`graphmatic_pl.solve`);
-* ``dls_reference`` (RG models): the same refinement from theta_ref, the seed an RG user already has;
+* ``dls_reference`` (RG models): the same refinement from theta_ref, the seed an RG user already has (the data's
+  theta_ref is the true angles within +-10 degrees: "the current joints within 10 degrees", the tracking case);
+* ``dls_reference_30``, ``dls_reference_60`` (RG models): the same refinement from the true angles with uniform
+  noise of +-30 and +-60 degrees per joint, a reference further off;
 * ``dls_random``: the same refinement from random starts, restarting the unconverged targets from new random
   starts until the wall time of ``refined`` is spent (one round at least);
 * ``pk_pinv``: pytorch-kinematics' ``PseudoInverseIK`` with 10 random restarts, batched as its README shows
@@ -54,7 +57,10 @@ from graphmatic_pl.kinematics import DHTable, dh_chain, dh_frames, matrix_to_qua
 from graphmatic_pl.kinematics.jacobian import _kinematics_entrywise, _kinematics_matrices  # noqa: E402
 from graphmatic_pl.metrics.pose_errors import geodesic_error_deg  # noqa: E402
 
-METHODS = ("learned", "refined", "dls_reference", "dls_random", "pk_pinv")
+METHODS = ("learned", "refined", "dls_reference", "dls_reference_30", "dls_reference_60", "dls_random", "pk_pinv")
+#: The start noise of ``dls_reference_<deg>``: the true angles plus uniform noise of +-deg on every joint (the data's
+#: theta_ref is the true angles within +-10 degrees: the current joints of a robot tracking its target).
+REFERENCE_NOISE_DEG = (30, 60)
 #: PseudoInverseIK's settings besides its defaults (max_iterations 50, lr 1.0, lm_damping 0.1): 10 random restarts,
 #: a problem done when one of them converges.
 PK_SETTINGS = {"num_retries": 10, "early_stopping_any_converged": True}
@@ -192,6 +198,13 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
         sol, seconds = timed(lambda: refine(reference, position, rotation, dh, limits, max_iterations=args.refine,
                                             **tol), args.repeats)
         put("dls_reference", summarize(sol.theta, sol.iterations, seconds, targets, **tol))
+        noise = torch.rand(targets["theta"].shape, generator=torch.Generator().manual_seed(args.seed),
+                           dtype=torch.float64) * 2 - 1
+        for degrees in REFERENCE_NOISE_DEG:
+            start = targets["theta"] + torch.deg2rad(torch.tensor(float(degrees))) * noise
+            sol, seconds = timed(lambda start=start: refine(start, position, rotation, dh, limits,
+                                                            max_iterations=args.refine, **tol), args.repeats)
+            put(f"dls_reference_{degrees}", summarize(sol.theta, sol.iterations, seconds, targets, **tol))
     (theta, iterations, rounds), seconds = timed(
         lambda: dls_random(targets, limits, refined_seconds, args.refine, seed=args.seed, **tol), args.repeats)
     put("dls_random", {**summarize(theta, iterations, seconds, targets, **tol), "rounds": rounds})
@@ -279,6 +292,7 @@ def _parser() -> argparse.ArgumentParser:
     every.add_argument("--solution-targets", type=int, default=200, help="poses per split")
     every.add_argument("--oracle-starts", type=int, default=1000,
                        help="random-start refinements per pose of the oracle where EAIK does not apply")
+    every.add_argument("--oracle-cache", default=None, help="folder of the cached oracles (default: benchmarks/oracle)")
     every.add_argument("--tenfold", type=int, default=32, help="the K at which dls_random also runs 10 K starts")
     every.add_argument("--pk-targets", type=int, default=50, help="poses pk_pinv solves (the slowest; 0: none)")
     every.add_argument("--pk-chunk", type=int, default=25, help="poses per PseudoInverseIK call")

@@ -15,7 +15,8 @@ Variants (config options of the same layer and module, ``docs/models.md``):
   with three message rounds; ``de-fk-70``: ``de-fk`` with 70 hidden units in place of 35;
 * ``rg3-*``, ``de3-*``: the same ideas on RG-N-3-2-32 and DE-F-3-2-32; ``de3-fk-64``: ``de3-fk`` with 64 hidden
   units in place of 32;
-* ``ik3-*``, ``ik6-*``: the generative heads of ``ours-ik-3`` and ``ours-ik-6`` (``wta``, ``von-mises``); their
+* ``ik3-*``, ``ik6-*``: the generative heads of ``ours-ik-3`` and ``ours-ik-6`` (``wta``, ``von-mises``, ``flow``;
+  ``ik6-ur5-wta`` on the UR5 family); their
   multi-solution figures (coverage, distinct solutions) come from ``benchmarks/ik.py`` on these checkpoints.
 
 Each is fitted at the given scale (one-cycle over ``--epochs``), its best checkpoint tested on the validation and
@@ -87,6 +88,8 @@ VARIANTS = {
     "ik3-von-mises": ("ours-ik-3", ["--model.head=von_mises"]),
     "ik6-wta": ("ours-ik-6", []),
     "ik6-von-mises": ("ours-ik-6", ["--model.head=von_mises"]),
+    "ik6-flow": ("ours-ik-6", ["--model.head=flow"]),
+    "ik3-flow": ("ours-ik-3", ["--model.head=flow"]),
     "ik6-ur5-wta": ("ours-ik-6", ["--data.family=ur5"]),
 }
 SPLITS = ("validation", "extrapolation")

@@ -219,6 +219,7 @@ class GraphMaticCLI(LightningCLI):
     def add_arguments_to_parser(self, parser) -> None:
         parser.link_arguments("data.num_node_features", "model.node_channels", apply_on="instantiate")
         parser.link_arguments("data.num_edge_features", "model.edge_channels", apply_on="instantiate")
+        parser.link_arguments("data.num_joints", "model.joints", apply_on="instantiate")
         parser.link_arguments("data.feedback", "model.feedback", apply_on="parse")
         parser.add_argument("--test_after_fit", type=bool, default=False,
                             help="After fit, test the best checkpoint on data.test_split.")

@@ -105,6 +105,11 @@ class GraphMaticDataModule(L.LightningDataModule):
     def num_edge_features(self) -> int:
         return EDGE_FEATURES[self.hparams.edge_features]
 
+    @property
+    def num_joints(self) -> int:
+        """Joints of the family's arms (the flow head's dimension)."""
+        return self.spec().family.dof
+
     def spec(self) -> GenerationSpec:
         """The generation request of these data (the family file is read once)."""
         if self._spec is None:

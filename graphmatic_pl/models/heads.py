@@ -11,7 +11,13 @@ spread over the solutions the data holds:
 - :class:`VonMisesHead` (``von_mises``): a mixture of K components on the torus, each a product of one von Mises
   distribution per joint (mean direction as ``(sin, cos)``, concentration), with per-graph component weights (the
   mean of the nodes' logits), trained by the negative log-likelihood of the true angles; its component means are
-  its K modes, and it draws any number of samples.
+  its K modes, and it draws any number of samples;
+- :class:`FlowHead` (``flow``): IKFlow's idea on the torus, a conditional normalizing flow over the n joint angles,
+  zuko's neural circular spline flow (``zuko.flows.NCSF``, Rezende et al. 2020's circular splines, autoregressive),
+  conditioned on the graph's node outputs (``FLOW_CONTEXT`` numbers per joint, concatenated in joint order), trained
+  by the negative log-likelihood of the true angles; its K candidates are K samples. zuko rather than hand-written
+  coupling layers: it is maintained, has the circular splines the torus needs (normflows' and FrEIA's flows are on
+  R^n), and is pure PyTorch.
 
 Both take an optional forward-kinematics term: the FK loss of every candidate on each graph's own chain, averaged
 over the K, so that every candidate is pulled onto a solution. ``theta_true`` (``batch.y``) enters the losses
@@ -29,10 +35,15 @@ from torch_geometric.data import Batch
 
 from graphmatic_pl.errors import UserInputError
 
-__all__ = ["MultiHead", "HypothesesHead", "VonMisesHead", "HEADS", "output_head", "fk_errors", "wta_weights"]
+__all__ = ["MultiHead", "HypothesesHead", "VonMisesHead", "FlowHead", "HEADS", "output_head", "fk_errors",
+           "wta_weights"]
 
 #: Share of the winner-takes-all angle loss spread over the hypotheses that did not win (Rupprecht et al.).
 WTA_EPSILON = 0.05
+#: Context numbers per joint the layer hands the flow head.
+FLOW_CONTEXT = 8
+#: Samples per graph of the flow head's FK loss in training (each an autoregressive pass per joint).
+FLOW_LOSS_SAMPLES = 4
 #: The smallest von Mises concentration (a component never becomes wider than about 570 degrees of spread).
 MIN_CONCENTRATION = 0.01
 
@@ -80,6 +91,10 @@ class MultiHead:
     def __init__(self, hypotheses: int) -> None:
         self.hypotheses = hypotheses
         self.channels = self.channels_per_hypothesis * hypotheses
+
+    def build(self, joints: int | None) -> torch.nn.Module | None:
+        """The head's own parameters for arms of ``joints`` joints, registered by the module (``None``: none)."""
+        return None
 
     def _split(self, output: Tensor, batch: Batch) -> Tensor:
         """``output`` as (B, K, n, channels per hypothesis)."""
@@ -202,8 +217,67 @@ class VonMisesHead(MultiHead):
         return offset.to(output.device, output.dtype)
 
 
+class FlowHead(MultiHead):
+    """``model.head: flow``: a conditional neural circular spline flow over the joint angles (zuko)."""
+
+    def __init__(self, hypotheses: int) -> None:
+        super().__init__(hypotheses)
+        self.channels = FLOW_CONTEXT
+        self.network: torch.nn.Module | None = None
+
+    def build(self, joints: int | None) -> torch.nn.Module:
+        if joints is None:
+            raise UserInputError("model.head 'flow' is a distribution over the joints: it needs model.joints (linked "
+                                 "from the data's family on the command line)")
+        try:
+            import zuko
+        except ImportError:
+            raise UserInputError("model.head 'flow' uses zuko's circular spline flows: pip install "
+                                 "'graphmatic_pl[flow]' (or zuko)") from None
+        self.network = zuko.flows.NCSF(features=joints, context=joints * FLOW_CONTEXT, transforms=3,
+                                       hidden_features=[64, 64])
+        return self.network
+
+    def _flow(self, output: Tensor, batch: Batch):
+        context = output.reshape(batch.num_graphs, -1)
+        return self.network(context.to(next(self.network.parameters()).dtype))
+
+    def _draw(self, output: Tensor, batch: Batch, count: int, generator: torch.Generator | None,
+              grad: bool = False) -> Tensor:
+        flow = self._flow(output, batch)
+        with torch.random.fork_rng(devices=[]):
+            if generator is not None:
+                torch.manual_seed(int(torch.randint(2**62, (1,), generator=generator)))
+            theta = flow.rsample((count,)) if grad else flow.sample((count,))
+        return torch.remainder(theta.transpose(0, 1), 2 * math.pi).to(output.dtype)
+
+    def candidates(self, output: Tensor, batch: Batch) -> tuple[Tensor, None]:
+        # Reproducible: the same graphs give the same K samples (the flow's noise seeded by a fixed generator).
+        return self._draw(output, batch, self.hypotheses, torch.Generator().manual_seed(0)), None
+
+    def sample(self, output: Tensor, batch: Batch, count: int, generator: torch.Generator | None = None) -> Tensor:
+        seeded = generator if generator is not None else torch.Generator().manual_seed(0)
+        return self._draw(output, batch, count, seeded)
+
+    def angle_term(self, output: Tensor, batch: Batch) -> Tensor:
+        """The mean negative log-likelihood of the true angles, per joint (nats), in [-pi, pi)."""
+        flow = self._flow(output, batch)
+        theta = batch.y.reshape(batch.num_graphs, -1).to(next(self.network.parameters()).dtype)
+        theta = torch.remainder(theta + math.pi, 2 * math.pi) - math.pi
+        return -flow.log_prob(theta).mean() / theta.shape[-1]
+
+    def objective(self, output: Tensor, batch: Batch, weights: dict[str, float]) -> dict[str, Tensor]:
+        parts = {}
+        if weights.get("angle_loss"):
+            parts["angle_loss"] = self.angle_term(output, batch)
+        if weights.get("pose_loss"):
+            theta = self._draw(output, batch, FLOW_LOSS_SAMPLES, None, grad=True)
+            parts["pose_loss"] = fk_errors(theta, batch).mean()
+        return parts
+
+
 #: Values of ``model.head`` other than ``single`` (one configuration, the paper's) and their classes.
-HEADS: dict[str, type[MultiHead]] = {"wta": HypothesesHead, "von_mises": VonMisesHead}
+HEADS: dict[str, type[MultiHead]] = {"wta": HypothesesHead, "von_mises": VonMisesHead, "flow": FlowHead}
 
 
 def output_head(name: str, hypotheses: int, target: str) -> MultiHead | None:
@@ -211,7 +285,7 @@ def output_head(name: str, hypotheses: int, target: str) -> MultiHead | None:
 
     Raises:
         UserInputError: an unknown name, fewer than one hypothesis, a ``single`` head with more than one, or a
-            multi head on a target that is not ``sincos``.
+            ``wta`` or ``von_mises`` head on a target that is not ``sincos`` (the flow outputs angles itself).
     """
     if name != "single" and name not in HEADS:
         raise UserInputError(f"model.head '{name}': expected one of single, {', '.join(HEADS)}")
@@ -222,7 +296,7 @@ def output_head(name: str, hypotheses: int, target: str) -> MultiHead | None:
             raise UserInputError(f"model.hypotheses {hypotheses}: the single head returns one configuration; set "
                                  f"model.head to one of {', '.join(HEADS)}")
         return None
-    if target != "sincos":
+    if target != "sincos" and name != "flow":
         raise UserInputError(f"model.head '{name}' predicts angles as (sin, cos) pairs: set model.target sincos "
                              f"(got '{target}')")
     return HEADS[name](hypotheses)

@@ -155,10 +155,14 @@ class GraphMaticModule(L.LightningModule):
         head: how many configurations one pass returns per pose (ours, DE, :mod:`graphmatic_pl.models.heads`):
             ``"single"``, one (the paper's); ``"wta"``, ``hypotheses`` of them, trained by the relaxed
             winner-takes-all angle loss; ``"von_mises"``, the means of a ``hypotheses``-component von Mises mixture,
-            trained by its negative log-likelihood (the ``angle_loss`` part). Both need ``target: sincos``; with
-            ``pose_loss`` every candidate's FK loss is averaged in. ``forward`` returns the candidate closest to the
-            target by FK, :meth:`candidates` all of them (default: ``"single"``).
+            trained by its negative log-likelihood (the ``angle_loss`` part); ``"flow"``, ``hypotheses`` samples of a
+            conditional circular spline flow over the joints (zuko), trained by its negative log-likelihood. All need
+            ``target: sincos``; with ``pose_loss`` every candidate's FK loss is averaged in (4 samples' for the
+            flow). ``forward`` returns the candidate closest to the target by FK, :meth:`candidates` all of them
+            (default: ``"single"``).
         hypotheses: candidates per pose of a multi ``head`` (default: 1).
+        joints: joints of the family's arms, linked from the data (``data.num_joints``); needed by the flow head
+            (default: ``None``).
         rounds: feedback rounds (ours; graphs built with ``data.feedback``): round 1 is the layer on the data's
             graphs; every further round applies the same layer (shared weights) to the graphs rebuilt with the last
             round's angles as theta_ref and their pose error as the feedback
@@ -218,8 +222,9 @@ class GraphMaticModule(L.LightningModule):
         gemm: Literal["auto", "onednn", "aten"] = "auto",
         chunk_rows: int | None = None,
         target: Literal["angle", "residual", "sincos"] = "angle",
-        head: Literal["single", "wta", "von_mises"] = "single",
+        head: Literal["single", "wta", "von_mises", "flow"] = "single",
         hypotheses: int = 1,
+        joints: int | None = None,
         rounds: int = 1,
         feedback: bool = False,
         round_loss: Literal["every", "last"] = "every",
@@ -273,6 +278,8 @@ class GraphMaticModule(L.LightningModule):
         self.optimizer = optimizer
         self.lr_scheduler = lr_scheduler
         self.out_channels = self.encoding.channels if self.head is None else self.head.channels
+        #: a head's own parameters (the flow head's flow), ``None`` for the others
+        self.head_network = self.head.build(joints) if self.head is not None else None
         state = state_channels if message_rounds > 1 else 0
 
         def layer() -> GraphMaticConv:

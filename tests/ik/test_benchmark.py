@@ -17,7 +17,8 @@ def test_the_benchmark_reports_every_method_with_the_issues_keys(rg_fit, de_fit,
                       "--targets", "60", "--repeats", "1", "--latency", "3", "--kinematics-sizes", "1", "300",
                       "--json", str(out)])
     assert json.loads(out.read_text()) == json.loads(json.dumps(result))
-    for label, methods in (("dof3", ik.METHODS), ("dof3_de", [m for m in ik.METHODS if m != "dls_reference"])):
+    de_methods = [m for m in ik.METHODS if not m.startswith("dls_reference")]
+    for label, methods in (("dof3", ik.METHODS), ("dof3_de", de_methods)):
         for method in methods:
             key = f"{label}_{method}"
             for suffix in ("success", "solves_per_s", "pos_err_mm_median", "iterations_mean"):
@@ -30,8 +31,9 @@ def test_the_benchmark_reports_every_method_with_the_issues_keys(rg_fit, de_fit,
         for method in ("refined", "pk_pinv"):
             assert result[f"{label}_{method}_latency_ms_median"] > 0
     assert result["dof3_settings"]["mode"] == "rg" and result["dof3_de_settings"]["mode"] == "de"
-    # from theta_ref (within 10 degrees) the refinement solves every target
+    # from theta_ref (within 10 degrees) the refinement solves every target; further off, fewer
     assert result["dof3_dls_reference_success"] == 1.0
+    assert result["dof3_dls_reference_60_success"] <= result["dof3_dls_reference_30_success"] <= 1.0
     for path in ("matrices", "entrywise"):
         assert result[f"kinematics_{path}_us_per_call_300"] > 0
     assert 0 < result["kinematics_peak_share"] < 1
@@ -48,3 +50,31 @@ def test_the_independent_scoring_agrees_with_the_closed_form(rg_fit):
                                atol=1e-12)
     torch.testing.assert_close(pos_err, sol.pos_err, atol=1e-9, rtol=0)
     torch.testing.assert_close(rot_err, sol.rot_err, atol=1e-6, rtol=0)
+
+
+def test_the_every_solution_benchmark_reports_the_issues_keys(ik_fit, tmp_path):
+    out = tmp_path / "solutions.json"
+    result = ik.main(["--models", f"dof3={best_checkpoint(ik_fit)}", "--solutions", "2", "4", "--tenfold", "2",
+                      "--solution-targets", "12", "--oracle-starts", "40", "--pk-targets", "4", "--pk-chunk", "2",
+                      "--latency-targets", "2", "--kinematics-sizes", "--oracle-cache", str(tmp_path / "oracle"),
+                      "--json", str(out)])
+    assert json.loads(out.read_text()) == json.loads(json.dumps(result))
+    for split in ("extrapolation", "validation"):
+        oracle = result[f"dof3_{split}_oracle"]
+        assert oracle["kind"].startswith("random-union") and oracle["solutions_mean"] == 1.0  # one per 3-DOF pose
+        for method, ks in (("learned_multi", (2, 4)), ("dls_random", (2, 4, 20)), ("pk_pinv", (2, 4))):
+            for k in ks:
+                key = f"dof3_{split}_{method}_k{k}"
+                for figure in ("success", "coverage", "distinct_mean", "solves_per_s"):
+                    assert np.isfinite(result[f"{key}_{figure}"]), (key, figure)
+                assert 0 <= result[f"{key}_coverage"] <= 1 and 0 <= result[f"{key}_success"] <= 1
+                # a 3-DOF pose has one solution: a merge that kept repeats would count more
+                assert result[f"{key}_distinct_mean"] <= 1.0
+        for method in ("learned_multi", "dls_random"):
+            assert result[f"dof3_{split}_{method}_k4_best_pos_cm_mean"] >= 0
+            assert result[f"dof3_{split}_{method}_k4_latency_ms_median"] > 0
+    assert len(list((tmp_path / "oracle").glob("*.pt"))) == 2  # cached: a rerun reads them
+    again = ik.main(["--models", f"dof3={best_checkpoint(ik_fit)}", "--solutions", "2", "--tenfold", "0",
+                     "--solution-targets", "12", "--oracle-starts", "40", "--pk-targets", "0", "--latency-targets",
+                     "1", "--kinematics-sizes", "--oracle-cache", str(tmp_path / "oracle"), "--splits", "validation"])
+    assert again["dof3_validation_oracle"]["kind"].endswith("cached)")

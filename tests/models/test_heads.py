@@ -94,8 +94,8 @@ def test_draws_beyond_the_hypotheses_are_seeded_and_keep_the_candidates_first():
 
 
 def test_bad_head_settings_are_refused():
-    with pytest.raises(UserInputError, match="model.head 'flow': expected one of single, wta, von_mises"):
-        output_head("flow", 4, "sincos")
+    with pytest.raises(UserInputError, match="model.head 'cvae': expected one of single, wta, von_mises, flow"):
+        output_head("cvae", 4, "sincos")
     with pytest.raises(UserInputError, match="model.hypotheses 0: expected >= 1"):
         output_head("wta", 0, "sincos")
     with pytest.raises(UserInputError, match="set model.target sincos"):
@@ -117,3 +117,28 @@ def test_the_recommended_generative_configs_resolve(name, family, hypotheses):
     model = config["model"]
     assert (model["head"], model["hypotheses"], model["target"]) == ("wta", hypotheses, "sincos")
     assert model["angle_loss"] > 0 and model["pose_loss"] > 0
+
+
+def test_the_flow_head_is_a_conditional_density_on_the_torus():
+    pytest.importorskip("zuko")
+    theta = np.array([[0.1, 0.2, 6.0], [1.0, 2.0, 3.0]])
+    batch = batch_of(theta)
+    module = GraphMaticModule(node_channels=7, head="flow", hypotheses=6, target="sincos", joints=3)
+    head = module.head
+    output = torch.randn(6, head.channels, generator=torch.Generator().manual_seed(0))
+    flow = head._flow(output, batch)
+    wrapped = torch.tensor(theta, dtype=torch.float32)
+    wrapped = torch.remainder(wrapped + math.pi, 2 * math.pi) - math.pi
+    assert head.angle_term(output, batch).item() == pytest.approx(-flow.log_prob(wrapped).mean().item() / 3)
+    # a full turn does not change the density: theta and theta - 2 pi score alike
+    batch.y = batch.y - 2 * math.pi
+    assert head.angle_term(output, batch).item() == pytest.approx(-flow.log_prob(wrapped).mean().item() / 3,
+                                                                  rel=1e-5)
+    candidates, _ = head.candidates(output, batch)
+    assert candidates.shape == (2, 6, 3) and ((candidates >= 0) & (candidates < 2 * math.pi)).all()
+    assert torch.equal(candidates, head.candidates(output, batch)[0])  # reproducible
+    parts = head.objective(output.requires_grad_(), batch, {"angle_loss": 1.0, "pose_loss": 1.0})
+    sum(parts.values()).backward()
+    assert output.grad.abs().sum() > 0 and any(p.grad is not None for p in module.head_network.parameters())
+    with pytest.raises(UserInputError, match="it needs model.joints"):
+        GraphMaticModule(node_channels=7, head="flow", hypotheses=6, target="sincos")
