@@ -314,6 +314,12 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
                 sub_oracle = (oracle[0][:args.pk_targets], oracle[1][:args.pk_targets])
                 ms, seconds = pk_multi(sub, limits, k, chunk=args.pk_chunk, seed=args.seed, **tol)
                 put("pk_pinv", k, figures(ms, seconds, sub, sub_oracle, turn, **tol, starts=None))
+                singles = []  # one pose per call: PseudoInverseIK's own solve time (built outside, as above)
+                for b in range(min(args.latency_targets, args.pk_targets)):
+                    one = {**targets, "pose": pose[b:b + 1], "rows": targets["rows"][b:b + 1],
+                           "dh": {n: v[b:b + 1] for n, v in dh.items()}}
+                    singles.append(pk_multi(one, limits, k, chunk=1, seed=args.seed, **tol)[1] * 1000)
+                put("pk_pinv", k, {"latency_ms_median": float(np.median(singles))})
         if oracle[2] == "eaik":
             exact = oracle_eaik(targets)
             out[f"{key}_analytic_solves_per_s"] = 1.0 / exact[2]

@@ -265,7 +265,9 @@ KINEMATICS_FLOPS_PER_JOINT = 62
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--models", nargs="+", required=True, metavar="LABEL=CHECKPOINT",
+    parser.add_argument("--table", nargs="+", type=Path, default=None, metavar="JSON",
+                        help="only print the every-solution table of these results (merged), at --solutions K")
+    parser.add_argument("--models", nargs="+", default=None, metavar="LABEL=CHECKPOINT",
                         help="the models; LABEL prefixes their keys (dof6, dof6_de, ...)")
     parser.add_argument("--targets", type=int, default=10_000, help="targets per model")
     parser.add_argument("--refine", type=int, default=30, help="refinement iterations at most per round")
@@ -289,7 +291,7 @@ def _parser() -> argparse.ArgumentParser:
                             "answer per target")
     every.add_argument("--splits", nargs="+", default=["extrapolation", "validation"],
                        choices=["extrapolation", "validation"], help="the splits the poses are drawn from")
-    every.add_argument("--solution-targets", type=int, default=200, help="poses per split")
+    every.add_argument("--solution-targets", type=int, default=500, help="poses per split")
     every.add_argument("--oracle-starts", type=int, default=1000,
                        help="random-start refinements per pose of the oracle where EAIK does not apply")
     every.add_argument("--oracle-cache", default=None, help="folder of the cached oracles (default: benchmarks/oracle)")
@@ -301,7 +303,20 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.table:
+        import json
+
+        merged: dict[str, Any] = {}
+        for path in args.table:
+            merged.update(json.loads(path.read_text()))
+        labels = sorted({k[:-len("_solutions_settings")] for k in merged if k.endswith("_solutions_settings")})
+        table = markdown_solutions(merged, labels, args.splits, args.solutions or [8, 16, 32, 64])
+        print(table)
+        return {"table": table}
+    if not args.models:
+        parser.error("--models LABEL=CHECKPOINT ... is required (or --table JSON ...)")
     if args.threads is not None:
         set_threads(args.threads)
     models = {}

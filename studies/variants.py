@@ -89,6 +89,8 @@ VARIANTS = {
     "ik6-wta": ("ours-ik-6", []),
     "ik6-von-mises": ("ours-ik-6", ["--model.head=von_mises"]),
     "ik6-flow": ("ours-ik-6", ["--model.head=flow"]),
+    "ik5-wta": ("ours-ik-5", []),
+    "ik6-wta-angle": ("ours-ik-6", ["--model.pose_loss=0"]),
     "ik3-flow": ("ours-ik-3", ["--model.head=flow"]),
     "ik6-ur5-wta": ("ours-ik-6", ["--data.family=ur5"]),
 }

@@ -132,6 +132,11 @@ class MultiHead:
                             device=generator.device if generator is not None else "cpu")
         return (0.2 * noise).to(output.device, output.dtype)
 
+    def preview(self, output: Tensor, batch: Batch) -> Tensor:
+        """What training and validation steps report as the prediction (their R²): :meth:`select`, or a cheaper
+        stand-in where drawing every candidate is costly (the flow's one sample)."""
+        return self.select(output, batch)
+
     def select(self, output: Tensor, batch: Batch) -> Tensor:
         """The candidate of each graph whose pose is closest to the target by FK (no true angles used): (B, n)."""
         theta, _ = self.candidates(output, batch)
@@ -254,6 +259,11 @@ class FlowHead(MultiHead):
     def candidates(self, output: Tensor, batch: Batch) -> tuple[Tensor, None]:
         # Reproducible: the same graphs give the same K samples (the flow's noise seeded by a fixed generator).
         return self._draw(output, batch, self.hypotheses, torch.Generator().manual_seed(0)), None
+
+    def preview(self, output: Tensor, batch: Batch) -> Tensor:
+        # one sample, not the K of select: sampling inverts the autoregressive splines joint by joint, about 6x a
+        # likelihood pass per sample (32 samples of 1000 graphs: 3.0 s on one EPYC core, the likelihood 0.5 s)
+        return self._draw(output, batch, 1, torch.Generator().manual_seed(0))[:, 0]
 
     def sample(self, output: Tensor, batch: Batch, count: int, generator: torch.Generator | None = None) -> Tensor:
         seeded = generator if generator is not None else torch.Generator().manual_seed(0)

@@ -474,7 +474,8 @@ class GraphMaticModule(L.LightningModule):
                 parts["message_l1"] = norm
             total = sum(weights[name] * value for name, value in parts.items())
             with torch.no_grad():
-                pred = self.head.select(output, batch).reshape(-1)
+                fitting = self.training or (self._trainer is not None and self.trainer.validating)
+                pred = (self.head.preview if fitting else self.head.select)(output, batch).reshape(-1)
             return total, parts, pred
         scored, pred = self.rounds(batch)
         total, parts = objective(scored, batch, weights, self.encoding, norm)

@@ -108,7 +108,8 @@ def test_bad_head_settings_are_refused():
     assert module.conv.out_channels == 20  # 4 numbers per node and component
 
 
-@pytest.mark.parametrize(("name", "family", "hypotheses"), [("ours-ik-3", "dof3", 8), ("ours-ik-6", "dof6", 32)])
+@pytest.mark.parametrize(("name", "family", "hypotheses"),
+                         [("ours-ik-3", "dof3", 8), ("ours-ik-5", "dof5", 16), ("ours-ik-6", "dof6", 32)])
 def test_the_recommended_generative_configs_resolve(name, family, hypotheses):
     from tests.conftest import resolved_config
 
