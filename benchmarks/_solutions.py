@@ -19,10 +19,11 @@ The oracle of coverage is EAIK's set where it exists; elsewhere the union of the
 Every returned solution is scored by an FK written apart from the solver (the batched D-H matrices' product and
 the quaternion geodesic). Keys: ``<label>_<split>_<method>_k<K>_<figure>``, the figures ``success`` (at least one
 solution within the tolerances), ``coverage`` (of the oracle's solutions, pooled over the poses),
-``distinct_mean``, ``eaik_fk_ok`` (where EAIK applies: the share of the returned solutions within the tolerances
-by EAIK's own forward kinematics), ``best_pos_cm_mean`` and ``best_geo_deg_mean`` (best of the K starts before
-refinement, by the larger error in tolerance units), ``solves_per_s`` (poses, all solutions each, batched) and
-``latency_ms_median`` (all solutions of one pose at a time).
+``distinct_mean``, ``unmatched_mean`` (distinct solutions that match none of the oracle's), ``eaik_fk_ok`` (where
+EAIK applies: the share of the returned solutions within the tolerances by EAIK's own forward kinematics),
+``best_pos_cm_mean`` and ``best_geo_deg_mean`` (best of the K starts before refinement, by the larger error in
+tolerance units), ``solves_per_s`` (poses, all solutions each, batched) and ``latency_ms_median`` (all solutions of
+one pose at a time).
 """
 
 from __future__ import annotations
@@ -38,7 +39,16 @@ from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule
 from graphmatic_pl.data.graphs import ManipulatorGraphs
 from graphmatic_pl.ik import LearnedIK, solve, target_frames
 from graphmatic_pl.ik.refine import JointLimits, closeness
-from graphmatic_pl.ik.solutions import MultiSolution, collect, coverage, distinct, full_turn, polish, refine_all
+from graphmatic_pl.ik.solutions import (
+    MultiSolution,
+    collect,
+    coverage,
+    distinct,
+    full_turn,
+    polish,
+    refine_all,
+    same_configuration,
+)
 from graphmatic_pl.kinematics import DHTable, dh_chain, matrix_to_quat
 from graphmatic_pl.kinematics.dh import dh_matrices
 from graphmatic_pl.metrics.pose_errors import geodesic_error_deg
@@ -241,9 +251,14 @@ def figures(ms: MultiSolution, seconds: float, targets: dict[str, Any], oracle, 
             rot_tol: float, starts: torch.Tensor | None) -> dict[str, float]:
     ok = verified(ms, targets, pos_tol, rot_tol)
     hit, total = coverage(ms.theta, ok, oracle[0], oracle[1], turn)
+    # found solutions that are none of the oracle's: within the tolerances but not an exact solution (near a
+    # singularity a whole stretch of configurations is within 1 mm and 0.01 rad), or one the oracle missed
+    known = same_configuration(ms.theta[:, :, None, :], oracle[0][:, None, :, :], turn) & oracle[1][:, None, :]
+    extra = ok & ~known.any(-1)
     out = {"success": float((ok.sum(-1) > 0).double().mean()),
            "coverage": float(hit.sum() / total.sum().clamp_min(1)),
            "distinct_mean": float(ok.sum(-1).double().mean()),
+           "unmatched_mean": float(extra.sum(-1).double().mean()),
            "solves_per_s": len(ms) / seconds}
     if starts is not None:
         out.update(best_before(starts, targets, pos_tol, rot_tol))
@@ -334,8 +349,8 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
 
 def markdown_solutions(result: dict[str, Any], labels, splits, ks) -> str:
     """The table of ``docs/performance.md``: one row per model, split, method and K."""
-    lines = ["| model | split | method | K | success | coverage | distinct / pose | best of K before, cm / deg "
-             "| solves/s | latency ms |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| model | split | method | K | success | coverage | distinct / pose (not the oracle's) "
+             "| best of K before, cm / deg | solves/s | latency ms |", "|---|---|---|---|---|---|---|---|---|---|"]
     for label in labels:
         for split in splits:
             key = f"{label}_{split}"
@@ -357,7 +372,8 @@ def markdown_solutions(result: dict[str, Any], labels, splits, ks) -> str:
                     before = (f"{get('best_pos_cm_mean', '.2f')} / {get('best_geo_deg_mean', '.1f')}"
                               if f + "best_pos_cm_mean" in result else "–")
                     lines.append(f"| {label} | {split} | `{method}` | {k} | {get('success', '.1%')} "
-                                 f"| {get('coverage', '.1%')} | {get('distinct_mean', '.2f')} | {before} "
+                                 f"| {get('coverage', '.1%')} | {get('distinct_mean', '.2f')} "
+                                 f"({get('unmatched_mean', '.2f')}) | {before} "
                                  f"| {get('solves_per_s', ',.0f')} | {get('latency_ms_median', '.1f')} |")
             if f"{key}_analytic_solves_per_s" in result:
                 lines.append(f"| {label} | {split} | `analytic` (EAIK) | all | 100% | 100% "

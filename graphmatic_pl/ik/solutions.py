@@ -21,12 +21,17 @@ from torch import Tensor
 from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness, refine
 
 __all__ = ["MultiSolution", "same_configuration", "full_turn", "distinct", "joint_distance", "polish", "collect",
-           "refine_all", "coverage", "SAME_ATOL"]
+           "refine_all", "coverage", "SAME_ATOL", "POLISH_STEPS"]
 
 #: Joint agreement, radians, within which two results are the same configuration.
 SAME_ATOL = 1e-3
 #: How much tighter than the solve's tolerances :func:`polish` refines converged attempts.
 POLISH_FACTOR = 1e-5
+#: Polishing steps at most: a converged attempt usually needs 2-3; near a singularity (a UR5's wrist at theta_5 near
+#: 0 or pi) the error is flat along one direction and it needs many more (measured on 100 UR5 poses x 320 random
+#: starts: attempts at one solution left more than 1e-3 rad apart, 6.3 per pose after 5 steps, 2.0 after 50, at 8 %
+#: more time; docs/solver.md).
+POLISH_STEPS = 50
 _TWO_PI = 2.0 * math.pi
 
 
@@ -108,7 +113,7 @@ def distinct(theta: Tensor, converged: Tensor, rank: Tensor, turn: Tensor, atol:
 
 
 def polish(sol: IKSolution, position: Tensor, rotation: Tensor, dh: Mapping[str, Tensor], limits: JointLimits,
-           pos_tol: float, rot_tol: float, steps: int = 5) -> None:
+           pos_tol: float, rot_tol: float, steps: int = POLISH_STEPS) -> None:
     """Take ``sol``'s converged rows up to ``steps`` damped-least-squares steps closer (tolerances times
     :data:`POLISH_FACTOR`, their ratio kept), in place; a row keeps its new angles only if both errors stay within
     ``pos_tol`` and ``rot_tol``."""

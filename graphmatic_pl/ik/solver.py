@@ -195,7 +195,11 @@ class LearnedIK:
                 learned = torch.cat([learned, extra.to(learned)], dim=1)
             return limits.project(learned)
         device = self.device
-        batch = graph_batch(dh, _model_poses(poses).to(device), None, length=self.family, **self.settings)
+        if (reference is None) != (self.mode == "de"):
+            raise ValueError(f"reference: a {self.mode.upper()} model "
+                             + ("takes none" if self.mode == "de" else "needs theta_ref, (B, n) radians"))
+        given = None if reference is None else torch.as_tensor(reference).to(device)
+        batch = graph_batch(dh, _model_poses(poses).to(device), given, length=self.family, **self.settings)
         with torch.inference_mode():
             self.module.eval()
             theta = self.module.candidates(batch, count, generator)
