@@ -53,12 +53,17 @@ from graphmatic_pl.kinematics import DHTable, dh_chain, matrix_to_quat
 from graphmatic_pl.kinematics.dh import dh_matrices
 from graphmatic_pl.metrics.pose_errors import geodesic_error_deg
 
-__all__ = ["bench_solutions", "markdown_solutions", "SOLUTION_METHODS", "FIGURES"]
+__all__ = ["bench_solutions", "markdown_solutions", "compare_models", "SOLUTION_METHODS", "FIGURES"]
 
 SOLUTION_METHODS = ("learned_multi", "dls_random", "pk_pinv", "analytic")
 FIGURES = ("success", "coverage", "distinct_mean", "best_pos_cm_mean", "best_geo_deg_mean", "solves_per_s",
            "latency_ms_median")
 ORACLE_FOLDER = Path(__file__).resolve().parent / "oracle"
+#: Joint agreement, radians, at which the oracle's union merges and a found solution matches an oracle's: looser
+#: than the solver's 1e-3 (graphmatic_pl.ik.solutions.SAME_ATOL), because near a singular pose attempts at one
+#: solution stay up to a few 1e-3 rad apart after polishing (docs/solver.md), which would split an oracle solution
+#: into copies that a found one matches only one of; distinct solutions of these arms lie far further apart.
+ORACLE_ATOL = 1e-2
 
 
 def load_split(ckpt: Path, split: str, count: int, seed: int, root: str | None) -> dict[str, Any]:
@@ -126,7 +131,8 @@ def oracle_random(targets: dict[str, Any], limits: JointLimits, starts: int, ref
                         targets["dh"], limits, max_iterations=refine_steps, pos_tol=pos_tol, rot_tol=rot_tol)
         every = torch.cat([found, ms.theta], dim=1)
         ok = torch.cat([mask, ms.distinct], dim=1)
-        keep = distinct(every, ok, torch.arange(every.shape[1], dtype=torch.float64).expand(size, -1), turn)
+        keep = distinct(every, ok, torch.arange(every.shape[1], dtype=torch.float64).expand(size, -1), turn,
+                        ORACLE_ATOL)
         width = int(keep.sum(-1).max())
         order = (~keep).to(torch.int8).argsort(dim=-1, stable=True)[:, :width]
         found = every.gather(1, order[:, :, None].expand(-1, -1, n))
@@ -174,7 +180,7 @@ def cached_oracle(targets: dict[str, Any], limits: JointLimits, args) -> tuple[t
     if exact is not None:
         return exact[0], exact[1], "eaik"
     name = f"{Path(targets['folder']).name}-{targets['split']}-n{len(targets['pose'])}-seed{args.seed}-" \
-           f"starts{args.oracle_starts}.pt"
+           f"starts{args.oracle_starts}-atol{ORACLE_ATOL:g}.pt"
     folder = Path(args.oracle_cache) if args.oracle_cache is not None else ORACLE_FOLDER
     path = folder / name
     if path.is_file():
@@ -250,10 +256,11 @@ def eaik_fk_share(ms: MultiSolution, targets: dict[str, Any], pos_tol: float, ro
 def figures(ms: MultiSolution, seconds: float, targets: dict[str, Any], oracle, turn: torch.Tensor, pos_tol: float,
             rot_tol: float, starts: torch.Tensor | None) -> dict[str, float]:
     ok = verified(ms, targets, pos_tol, rot_tol)
-    hit, total = coverage(ms.theta, ok, oracle[0], oracle[1], turn)
+    hit, total = coverage(ms.theta, ok, oracle[0], oracle[1], turn, ORACLE_ATOL)
     # found solutions that are none of the oracle's: within the tolerances but not an exact solution (near a
     # singularity a whole stretch of configurations is within 1 mm and 0.01 rad), or one the oracle missed
-    known = same_configuration(ms.theta[:, :, None, :], oracle[0][:, None, :, :], turn) & oracle[1][:, None, :]
+    known = same_configuration(ms.theta[:, :, None, :], oracle[0][:, None, :, :], turn, ORACLE_ATOL) \
+        & oracle[1][:, None, :]
     extra = ok & ~known.any(-1)
     out = {"success": float((ok.sum(-1) > 0).double().mean()),
            "coverage": float(hit.sum() / total.sum().clamp_min(1)),
@@ -379,4 +386,27 @@ def markdown_solutions(result: dict[str, Any], labels, splits, ks) -> str:
                 lines.append(f"| {label} | {split} | `analytic` (EAIK) | all | 100% | 100% "
                              f"| {oracle['solutions_mean']:.2f} | – | {result[f'{key}_analytic_solves_per_s']:,.0f} "
                              f"| {result[f'{key}_analytic_latency_ms_median']:.3f} |")
+    return "\n".join(lines)
+
+
+def compare_models(result: dict[str, Any], labels, splits, k: int) -> str:
+    """One row per model and split at K: the learned candidates against random starts at K and at 10 K."""
+    lines = [f"| model | split | coverage, learned K={k} | random K={k} | random K={10 * k} | distinct / pose, learned "
+             f"(oracle) | best of {k} before, cm / deg | latency ms, learned / random |",
+             "|---|---|---|---|---|---|---|---|"]
+    for label in labels:
+        for split in splits:
+            key = f"{label}_{split}"
+            learned, random = f"{key}_learned_multi_k{k}_", f"{key}_dls_random_k{k}_"
+            if learned + "coverage" not in result:
+                continue
+            tenfold = result.get(f"{key}_dls_random_k{10 * k}_coverage")
+            oracle = result[f"{key}_oracle"]["solutions_mean"]
+            got = {name: result[learned + name] for name in ("coverage", "distinct_mean", "best_pos_cm_mean",
+                                                              "best_geo_deg_mean", "latency_ms_median")}
+            lines.append(f"| {label} | {split} | {got['coverage']:.1%} | {result[random + 'coverage']:.1%} "
+                         f"| {'–' if tenfold is None else format(tenfold, '.1%')} "
+                         f"| {got['distinct_mean']:.2f} ({oracle:.2f}) "
+                         f"| {got['best_pos_cm_mean']:.1f} / {got['best_geo_deg_mean']:.1f} "
+                         f"| {got['latency_ms_median']:.1f} / {result[random + 'latency_ms_median']:.1f} |")
     return "\n".join(lines)

@@ -48,7 +48,7 @@ if __package__ in (None, ""):  # run as a script: make the repository root impor
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks._common import context, set_threads, write_json  # noqa: E402
-from benchmarks._solutions import bench_solutions, markdown_solutions  # noqa: E402
+from benchmarks._solutions import bench_solutions, compare_models, markdown_solutions  # noqa: E402
 from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule  # noqa: E402
 from graphmatic_pl.data.graphs import ManipulatorGraphs  # noqa: E402
 from graphmatic_pl.ik import LearnedIK, refine, solve, target_frames  # noqa: E402
@@ -267,6 +267,8 @@ def _parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--table", nargs="+", type=Path, default=None, metavar="JSON",
                         help="only print the every-solution table of these results (merged), at --solutions K")
+    parser.add_argument("--compare", type=int, default=None, metavar="K",
+                        help="with --table: one row per model and split at this K, learned against random starts")
     parser.add_argument("--models", nargs="+", default=None, metavar="LABEL=CHECKPOINT",
                         help="the models; LABEL prefixes their keys (dof6, dof6_de, ...)")
     parser.add_argument("--targets", type=int, default=10_000, help="targets per model")
@@ -312,7 +314,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         for path in args.table:
             merged.update(json.loads(path.read_text()))
         labels = sorted({k[:-len("_solutions_settings")] for k in merged if k.endswith("_solutions_settings")})
-        table = markdown_solutions(merged, labels, args.splits, args.solutions or [8, 16, 32, 64])
+        table = (compare_models(merged, labels, args.splits, args.compare) if args.compare
+                 else markdown_solutions(merged, labels, args.splits, args.solutions or [8, 16, 32, 64]))
         print(table)
         return {"table": table}
     if not args.models:

@@ -3,7 +3,7 @@
 # pose"); each is (sin theta, cos theta) per joint, trained by the head's angle loss against the sampled angles
 # (the relaxed winner-takes-all MSE, or a von Mises mixture's likelihood) plus every candidate's forward-kinematics
 # loss on its graph's own chain. `solve --solutions K` refines the K candidates and returns the distinct
-# solutions. Sized for a 2-core CPU (about 15 minutes).
+# solutions. Sized for a 2-core CPU (11 minutes on one core of a 2-core AMD EPYC, docs/models.md).
 test_after_fit: true
 trainer:
   max_epochs: 30

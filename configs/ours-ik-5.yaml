@@ -1,13 +1,14 @@
 # OURS (not a row of the paper): a generative DE model, every IK solution of a 5-DOF pose without a reference.
 # The layer returns model.hypotheses configurations per pose (model.head, docs/models.md "Every solution of a
-# pose"); each is (sin theta, cos theta) per joint, trained by the head's angle loss against the sampled angles
-# (the relaxed winner-takes-all MSE, or a von Mises mixture's likelihood) plus every candidate's forward-kinematics
-# loss on its graph's own chain. `solve --solutions K` refines the K candidates and returns the distinct
-# solutions. --data.family takes any 5-joint family, a `family from-urdf` file included. Sized for a 2-core CPU
-# (200,000 samples, 30 epochs: about 25 minutes on one core of an AMD EPYC).
+# pose"): the flow head, a conditional circular spline flow over the joint angles (zuko), trained by the likelihood
+# of the sampled angles; its K candidates are K samples. Chosen over the winner-takes-all and von Mises heads by
+# the coverage of the oracle's solutions (docs/models.md). `solve --solutions K` refines the K candidates and
+# returns the distinct solutions. --data.family takes any 5-joint family, a `family from-urdf` file
+# included. Sized for a 2-core CPU (200,000 samples, 10 epochs). Not yet trained and measured: docs/models.md
+# lists what is.
 test_after_fit: true
 trainer:
-  max_epochs: 30
+  max_epochs: 10
 data:
   family: dof5
   samples_per_config: 20000
@@ -22,9 +23,9 @@ model:
   hidden_units: 64
   message_size: 16
   max_lr: 0.002
-  schedule_epochs: 30
+  schedule_epochs: 10
   target: sincos
-  head: wta
+  head: flow
   hypotheses: 16
   angle_loss: 1.0
-  pose_loss: 1.0
+  pose_loss: 0.0

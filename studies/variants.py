@@ -86,13 +86,27 @@ VARIANTS = {
     # issue 22: the generative DE heads, every solution of a pose (docs/models.md), at the same data and budget
     "ik3-wta": ("ours-ik-3", []),
     "ik3-von-mises": ("ours-ik-3", ["--model.head=von_mises"]),
-    "ik6-wta": ("ours-ik-6", []),
-    "ik6-von-mises": ("ours-ik-6", ["--model.head=von_mises"]),
-    "ik6-flow": ("ours-ik-6", ["--model.head=flow"]),
+    # ours-ik-6 as it was when they ran: the WTA head, the FK loss, 30 epochs
+    "ik6-wta": ("ours-ik-6", ["--model.head=wta", "--model.pose_loss=1", "--model.schedule_epochs=30",
+                              "--trainer.max_epochs=30"]),
+    "ik6-von-mises": ("ours-ik-6", ["--model.head=von_mises", "--model.pose_loss=1", "--model.schedule_epochs=30",
+                                    "--trainer.max_epochs=30"]),
+    # the flow's step is about 5x the others' (zuko's splines): at about the same wall-clock budget, a third of the
+    # epochs, and its likelihood alone (IKFlow's objective; each FK-loss sample doubles the step)
+    "ik6-flow": ("ours-ik-6", ["--model.head=flow", "--model.pose_loss=0", "--model.schedule_epochs=10",
+                               "--trainer.max_epochs=10"]),
+    # the same at about the WTA's wall-clock time (913 s for 30 epochs): 25 epochs
+    "ik6-flow-25": ("ours-ik-6", ["--model.head=flow", "--model.pose_loss=0", "--model.schedule_epochs=25",
+                                  "--trainer.max_epochs=25"]),
     "ik5-wta": ("ours-ik-5", []),
-    "ik6-wta-angle": ("ours-ik-6", ["--model.pose_loss=0"]),
-    "ik3-flow": ("ours-ik-3", ["--model.head=flow"]),
-    "ik6-ur5-wta": ("ours-ik-6", ["--data.family=ur5"]),
+    "ik6-wta-angle": ("ours-ik-6", ["--model.head=wta", "--model.pose_loss=0", "--model.schedule_epochs=30",
+                                    "--trainer.max_epochs=30"]),
+    "ik3-flow": ("ours-ik-3", ["--model.head=flow", "--model.pose_loss=0", "--model.schedule_epochs=10",
+                               "--trainer.max_epochs=10"]),
+    "ik6-ur5-wta": ("ours-ik-6", ["--data.family=ur5", "--model.head=wta", "--model.pose_loss=1",
+                                  "--model.schedule_epochs=30", "--trainer.max_epochs=30"]),
+    "ik6-ur5-flow": ("ours-ik-6", ["--data.family=ur5", "--model.head=flow", "--model.pose_loss=0",
+                                   "--model.schedule_epochs=10", "--trainer.max_epochs=10"]),
 }
 SPLITS = ("validation", "extrapolation")
 

@@ -120,7 +120,9 @@ class MultiHead:
         size = theta.shape[0]
         probs = (log_weights.exp() if log_weights is not None
                  else theta.new_full((size, self.hypotheses), 1 / self.hypotheses))
-        pick = torch.multinomial(probs.float().cpu(), extra, replacement=True, generator=generator).to(theta.device)
+        where = generator.device if generator is not None else probs.device  # the generator's device draws
+        pick = torch.multinomial(probs.float().to(where), extra, replacement=True, generator=generator)
+        pick = pick.to(theta.device)
         centre = theta.gather(1, pick[:, :, None].expand(-1, -1, theta.shape[-1]))
         return torch.cat([theta, centre + self._spread(output, batch, pick, generator)], dim=1)
 

@@ -108,16 +108,16 @@ def test_bad_head_settings_are_refused():
     assert module.conv.out_channels == 20  # 4 numbers per node and component
 
 
-@pytest.mark.parametrize(("name", "family", "hypotheses"),
-                         [("ours-ik-3", "dof3", 8), ("ours-ik-5", "dof5", 16), ("ours-ik-6", "dof6", 32)])
-def test_the_recommended_generative_configs_resolve(name, family, hypotheses):
+@pytest.mark.parametrize(("name", "family", "head", "hypotheses"),
+                         [("ours-ik-3", "dof3", "wta", 8), ("ours-ik-5", "dof5", "flow", 16),
+                          ("ours-ik-6", "dof6", "flow", 32)])
+def test_the_recommended_generative_configs_resolve(name, family, head, hypotheses):
     from tests.conftest import resolved_config
 
     config = resolved_config(name)
     assert config["data"]["family"] == family and config["data"]["mode"] == "de"
     model = config["model"]
-    assert (model["head"], model["hypotheses"], model["target"]) == ("wta", hypotheses, "sincos")
-    assert model["angle_loss"] > 0 and model["pose_loss"] > 0
+    assert (model["head"], model["hypotheses"]) == (head, hypotheses) and model["angle_loss"] > 0
 
 
 def test_the_flow_head_is_a_conditional_density_on_the_torus():
