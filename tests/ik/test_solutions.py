@@ -207,3 +207,36 @@ def test_coverage_against_eaik_solution_sets_of_a_ur5():
     assert total.tolist() == [len(o) for o in oracle]
     assert hit.tolist() == [len(oracle[0]) - 1, *(len(o) for o in oracle[1:])]
     assert sol.count.tolist() == hit.tolist()  # nothing found twice, nothing that is not a solution
+
+
+def test_robot_frame_solutions_are_the_tools(ik_fit):
+    # a dof3 family on a tilted, raised base with a tool: robot-frame targets, every solution's errors the tool's
+    import pyarrow as pa
+    from scipy.spatial.transform import Rotation
+
+    from graphmatic_pl.ik.table import solve_table
+    from graphmatic_pl.kinematics import Family
+    from graphmatic_pl.kinematics.family import DHTable
+    from graphmatic_pl.kinematics.urdf import robot_frames
+
+    model = LearnedIK.from_checkpoint(best_checkpoint(ik_fit))
+    base, tool = ((0.1, -0.2, 0.5), (0.3, 0.1, -0.4)), ((0.0, 0.05, 0.12), (0.2, -0.3, 0.1))
+    model.family = Family.from_dict({**model.family.to_dict(), "base": {"xyz": list(base[0]), "rpy": list(base[1])},
+                                     "tool": {"xyz": list(tool[0]), "rpy": list(tool[1])}})
+    frame = dof3_targets(ik_fit, rows=10)
+    table = DHTable(**{k: frame.loc[0, [f"{k}_{i}" for i in (1, 2, 3)]].to_numpy(float) for k in
+                       ("a", "d", "alpha", "theta_off")})
+    truth = torch.tensor(frame[["theta_1", "theta_2", "theta_3"]].to_numpy(), dtype=torch.float64)
+    tip = robot_frames(model.family, table, truth)[:, -1].numpy()
+    robot = frame.drop(columns=["roll", "pitch", "yaw"]).copy()
+    robot[["x", "y", "z"]] = tip[:, :3, 3]
+    robot[["qw", "qx", "qy", "qz"]] = Rotation.from_matrix(tip[:, :3, :3]).as_quat()[:, [3, 0, 1, 2]]
+    tip[3, :3, 3] = robot.loc[3, ["x", "y", "z"]] = [2.0, 1.5, 1.0]  # out of reach: its closest attempt's errors
+    out = solve_table(model, pa.Table.from_pandas(robot), refine=60, restarts=8, frame="robot", solutions=4)
+    rows = out.to_pandas()
+    ok = rows[rows["converged"]]
+    assert ok["target"].nunique() >= 8 and 3 not in set(ok["target"])
+    reached = robot_frames(model.family, table, torch.tensor(rows[["theta_1", "theta_2", "theta_3"]].to_numpy()))
+    pos_mm = np.linalg.norm(reached[:, -1, :3, 3].numpy() - tip[rows["target"].to_numpy(), :3, 3], axis=1) * 1000
+    np.testing.assert_allclose(rows["pos_err_mm"], pos_mm, rtol=1e-9, atol=1e-6)  # the tool's, not the flange's
+    assert (pos_mm[rows["converged"].to_numpy()] <= 1).all() and (ok["rot_err_rad"] <= 0.01).all()
