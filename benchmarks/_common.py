@@ -7,6 +7,8 @@
   ``GraphMaticModule.configure_optimizers`` builds it. Lightning's own per-step work (logging, the R2
   metric update, callbacks, hooks) is left out.
 * :func:`context`: machine and library facts recorded with every result.
+* :func:`open_split`: a split of a checkpoint's dataset, as its graphs (``benchmarks/ik.py`` and its every-solution
+  part).
 """
 
 from __future__ import annotations
@@ -30,11 +32,30 @@ from graphmatic_pl.experiments.runner import cpu_model  # re-exported: the bench
 from graphmatic_pl.kinematics.family import load_family
 from graphmatic_pl.models.module import GraphMaticModule
 
-__all__ = ["PAPER_BATCH", "paper_model_size", "data_root", "generate", "TrainStep", "context", "write_json",
-           "cpu_model", "set_threads"]
+__all__ = ["open_split", "PAPER_BATCH", "paper_model_size", "data_root", "generate", "TrainStep", "context",
+           "write_json", "cpu_model", "set_threads"]
 
 #: Graphs per training batch in the paper.
 PAPER_BATCH = 5000
+
+
+def open_split(ckpt: Path, split: str, root: str | None = None):
+    """The graphs of ``split`` of a checkpoint's dataset, built with its data settings (the dataset generated first
+    if missing; ``root``: another data root than the checkpoint's)."""
+    from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule
+    from graphmatic_pl.data.graphs import ManipulatorGraphs
+
+    saved = torch.load(ckpt, map_location="cpu", weights_only=True)["datamodule_hyper_parameters"]
+    settings = {**LEGACY_SETTINGS, **{k: v for k, v in saved.items() if not k.startswith("_")}}
+    if root is not None:
+        settings["root"] = root
+    data = GraphMaticDataModule(**settings)
+    if not (data.folder / "manifest.json").is_file():
+        data.prepare_data()
+    return ManipulatorGraphs(data.folder, split, mode=settings["mode"], connectivity=settings["connectivity"],
+                             edge_features=settings["edge_features"], orientation=settings["orientation"],
+                             ref_range_deg=settings["ref_range_deg"], ref_seed=settings["ref_seed"],
+                             feedback=settings["feedback"])
 
 
 def paper_model_size(num_joints: int) -> tuple[int, int]:

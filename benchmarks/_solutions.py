@@ -35,8 +35,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule
-from graphmatic_pl.data.graphs import ManipulatorGraphs
+from benchmarks._common import open_split
 from graphmatic_pl.ik import LearnedIK, solve, target_frames
 from graphmatic_pl.ik.refine import JointLimits, closeness
 from graphmatic_pl.ik.solutions import (
@@ -68,23 +67,13 @@ ORACLE_ATOL = 1e-2
 
 def load_split(ckpt: Path, split: str, count: int, seed: int, root: str | None) -> dict[str, Any]:
     """``count`` samples of a split of a checkpoint's dataset, each with its own D-H rows."""
-    saved = torch.load(ckpt, map_location="cpu", weights_only=True)["datamodule_hyper_parameters"]
-    settings = {**LEGACY_SETTINGS, **{k: v for k, v in saved.items() if not k.startswith("_")}}
-    if root is not None:
-        settings["root"] = root
-    data = GraphMaticDataModule(**settings)
-    if not (data.folder / "manifest.json").is_file():
-        data.prepare_data()
-    graphs = ManipulatorGraphs(data.folder, split, mode=settings["mode"], connectivity=settings["connectivity"],
-                               edge_features=settings["edge_features"], orientation=settings["orientation"],
-                               ref_range_deg=settings["ref_range_deg"], ref_seed=settings["ref_seed"],
-                               feedback=settings["feedback"])
+    graphs = open_split(ckpt, split, root)
     store, tables = graphs.store, graphs.chain_tables()
     pick = torch.randperm(len(store["theta"]), generator=torch.Generator().manual_seed(seed))[:count]
     rows = store["config_row"][pick]
     return {"pose": store["pose"][pick].double(), "theta": store["theta"][pick].double(),
             "dh": {k: tables[k][rows].double() for k in ("a", "d", "alpha", "theta_off")},
-            "folder": data.folder, "split": split, "rows": rows}
+            "folder": Path(graphs.root), "split": split, "rows": rows}
 
 
 def independent_errors(theta: torch.Tensor, dh: dict[str, torch.Tensor], pose: torch.Tensor):
@@ -174,25 +163,27 @@ def oracle_eaik(targets: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor, fl
     return theta, mask, seconds / len(sets)
 
 
-def cached_oracle(targets: dict[str, Any], limits: JointLimits, args) -> tuple[torch.Tensor, torch.Tensor, str]:
-    """EAIK's sets where the arms decompose, else the cached (or computed, then cached) random-start union."""
+def cached_oracle(targets: dict[str, Any], limits: JointLimits,
+                  args) -> tuple[torch.Tensor, torch.Tensor, str, float | None]:
+    """EAIK's sets where the arms decompose, else the cached (or computed, then cached) random-start union; with
+    EAIK's mean seconds per pose (``None`` for the union)."""
     exact = oracle_eaik(targets)
     if exact is not None:
-        return exact[0], exact[1], "eaik"
+        return exact[0], exact[1], "eaik", exact[2]
     name = f"{Path(targets['folder']).name}-{targets['split']}-n{len(targets['pose'])}-seed{args.seed}-" \
            f"starts{args.oracle_starts}-atol{ORACLE_ATOL:g}.pt"
     folder = Path(args.oracle_cache) if args.oracle_cache is not None else ORACLE_FOLDER
     path = folder / name
     if path.is_file():
         saved = torch.load(path, weights_only=True)
-        return saved["theta"], saved["mask"], f"random-union ({args.oracle_starts} starts, cached)"
+        return saved["theta"], saved["mask"], f"random-union ({args.oracle_starts} starts, cached)", None
     started = time.perf_counter()
     theta, mask = oracle_random(targets, limits, args.oracle_starts, 100, args.pos_tol, args.rot_tol, args.seed + 1)
     folder.mkdir(parents=True, exist_ok=True)
     partial = path.with_suffix(".partial")
     torch.save({"theta": theta, "mask": mask, "seconds": time.perf_counter() - started}, partial)
     partial.replace(path)
-    return theta, mask, f"random-union ({args.oracle_starts} starts)"
+    return theta, mask, f"random-union ({args.oracle_starts} starts)", None
 
 
 def pk_multi(targets: dict[str, Any], limits: JointLimits, count: int, pos_tol: float, rot_tol: float, chunk: int,
@@ -342,10 +333,9 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
                            "dh": {n: v[b:b + 1] for n, v in dh.items()}}
                     singles.append(pk_multi(one, limits, k, chunk=1, seed=args.seed, **tol)[1] * 1000)
                 put("pk_pinv", k, {"latency_ms_median": float(np.median(singles))})
-        if oracle[2] == "eaik":
-            exact = oracle_eaik(targets)
-            out[f"{key}_analytic_solves_per_s"] = 1.0 / exact[2]
-            out[f"{key}_analytic_latency_ms_median"] = exact[2] * 1000
+        if oracle[3] is not None:  # EAIK's own time, taken while it gave the oracle
+            out[f"{key}_analytic_solves_per_s"] = 1.0 / oracle[3]
+            out[f"{key}_analytic_latency_ms_median"] = oracle[3] * 1000
     out[f"{label}_solutions_settings"] = {"family": model.family.name, "mode": model.mode,
                                           "head": model.module.hparams.get("head", "single"),
                                           "hypotheses": model.hypotheses, "refine": args.refine,

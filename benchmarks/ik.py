@@ -47,10 +47,8 @@ import torch
 if __package__ in (None, ""):  # run as a script: make the repository root importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import context, set_threads, write_json  # noqa: E402
+from benchmarks._common import context, open_split, set_threads, write_json  # noqa: E402
 from benchmarks._solutions import bench_solutions, compare_models, markdown_solutions  # noqa: E402
-from graphmatic_pl.data.datamodule import LEGACY_SETTINGS, GraphMaticDataModule  # noqa: E402
-from graphmatic_pl.data.graphs import ManipulatorGraphs  # noqa: E402
 from graphmatic_pl.ik import LearnedIK, refine, solve, target_frames  # noqa: E402
 from graphmatic_pl.ik.refine import JointLimits, closeness  # noqa: E402
 from graphmatic_pl.kinematics import DHTable, dh_chain, dh_frames, matrix_to_quat  # noqa: E402
@@ -69,24 +67,14 @@ PK_SETTINGS = {"num_retries": 10, "early_stopping_any_converged": True}
 
 def load_targets(ckpt: Path, count: int, seed: int, root: str | None) -> dict[str, Any]:
     """``count`` samples of the extrapolation configuration of a checkpoint's dataset (generated if missing)."""
-    saved = torch.load(ckpt, map_location="cpu", weights_only=True)["datamodule_hyper_parameters"]
-    settings = {**LEGACY_SETTINGS, **{k: v for k, v in saved.items() if not k.startswith("_")}}
-    if root is not None:
-        settings["root"] = root
-    data = GraphMaticDataModule(**settings)
-    if not (data.folder / "manifest.json").is_file():
-        data.prepare_data()
-    graphs = ManipulatorGraphs(data.folder, "extrapolation", mode=settings["mode"],
-                               connectivity=settings["connectivity"], edge_features=settings["edge_features"],
-                               orientation=settings["orientation"], ref_range_deg=settings["ref_range_deg"],
-                               ref_seed=settings["ref_seed"], feedback=settings["feedback"])
+    graphs = open_split(ckpt, "extrapolation", root)
     store, tables = graphs.store, graphs.chain_tables()
     pick = torch.randperm(len(store["theta"]), generator=torch.Generator().manual_seed(seed))[:count]
     table = DHTable(**{k: tables[k][0].numpy() for k in ("a", "d", "alpha", "theta_off")})
     return {"pose": store["pose"][pick].double(), "theta": store["theta"][pick].double(),
             "theta_ref": store["theta_ref"][pick].double() if "theta_ref" in store else None,
             "table": table, "dh": {k: torch.as_tensor(getattr(table, k)) for k in ("a", "d", "alpha", "theta_off")},
-            "folder": str(data.folder), "config_id": int(tables["config_ids"][0])}
+            "folder": str(graphs.root), "config_id": int(tables["config_ids"][0])}
 
 
 def score(theta: torch.Tensor, table: DHTable, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -152,8 +152,12 @@ class MultiHead:
         if weights.get("angle_loss"):
             parts["angle_loss"] = self.angle_term(output, batch)
         if weights.get("pose_loss"):
-            parts["pose_loss"] = fk_errors(self.candidates(output, batch)[0], batch).mean()
+            parts["pose_loss"] = fk_errors(self.loss_candidates(output, batch), batch).mean()
         return parts
+
+    def loss_candidates(self, output: Tensor, batch: Batch) -> Tensor:
+        """The configurations (B, K', n) whose FK loss is the ``pose_loss`` part, differentiable: the K candidates."""
+        return self.candidates(output, batch)[0]
 
 
 def _direction(pair: Tensor) -> Tensor:
@@ -278,14 +282,9 @@ class FlowHead(MultiHead):
         theta = torch.remainder(theta + math.pi, 2 * math.pi) - math.pi
         return -flow.log_prob(theta).mean() / theta.shape[-1]
 
-    def objective(self, output: Tensor, batch: Batch, weights: dict[str, float]) -> dict[str, Tensor]:
-        parts = {}
-        if weights.get("angle_loss"):
-            parts["angle_loss"] = self.angle_term(output, batch)
-        if weights.get("pose_loss"):
-            theta = self._draw(output, batch, FLOW_LOSS_SAMPLES, None, grad=True)
-            parts["pose_loss"] = fk_errors(theta, batch).mean()
-        return parts
+    def loss_candidates(self, output: Tensor, batch: Batch) -> Tensor:
+        # a few reparametrized samples, not K: each one inverts the splines joint by joint
+        return self._draw(output, batch, FLOW_LOSS_SAMPLES, None, grad=True)
 
 
 #: Values of ``model.head`` other than ``single`` (one configuration, the paper's) and their classes.
