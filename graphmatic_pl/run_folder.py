@@ -184,10 +184,12 @@ def why_most_recent(folder: Path) -> str:
     return f"most recent fit: {kind} {_utc(moment)}"
 
 
-def evaluation_folder(fit: Path, command: str, split: str, distilled: bool = False) -> Path:
+def evaluation_folder(fit: Path, command: str, split: str, distilled: bool = False, composed: bool = False) -> Path:
     """Where ``command`` (``test``, ``validate``, ``predict``) of a checkpoint of the fit in ``fit`` writes:
-    ``<fit>/eval/<command>-<split>`` (``-distilled`` appended for a distilled layer)."""
-    return Path(fit) / EVALUATIONS / f"{command}-{split}{'-distilled' if distilled else ''}"
+    ``<fit>/eval/<command>-<split>`` (``-distilled`` appended for a distilled layer, ``-composed`` for its composed
+    IK expressions)."""
+    suffix = "-composed" if composed else "-distilled" if distilled else ""
+    return Path(fit) / EVALUATIONS / f"{command}-{split}{suffix}"
 
 
 def fit_of_checkpoint(ckpt: str | Path) -> Path | None:

@@ -8,10 +8,9 @@ then ``test --distilled`` on the validation and extrapolation splits. Prints and
 complexity), the whole distilled layer's R², and the position and geodesic errors of the distilled model beside
 the MLP model and the baseline.
 
-The analytic control (``--control``): symbolic regression run directly on closed-form 3-DOF IK data (the first
-joint, theta_1 = atan2(y, x) on the arm's first branch, from the target position), with the same library and
-budget, so that a failure of the search and a failure of the GNN's representation can be told apart; whether the
-expression found is theta_1's (SRBench's test: constants rounded to 3 decimals, the difference a constant).
+The analytic control this study once ran (theta_1 = atan2(y, x) from the position) is replaced by the ground-truth
+benchmark ``benchmarks/symbolic_ik.py`` (issue 23): direct regression of every joint's IK from the graph's node
+inputs, and the composed expressions of a distilled DE layer, each checked against the arm's kinematics.
 
     python studies/symbolic.py --samples 20000 --epochs 60 --rows rg-n-3-l1 rg-f-3 de-f-3 --time-limit 10
 """
@@ -20,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -122,34 +120,6 @@ def formula_summary(result: dict) -> dict:
             "seconds": result["seconds"]}
 
 
-def control(time_limit: float, library: str, rows: int = 4000, seed: int = 0) -> dict:
-    """Symbolic regression of theta_1 from the target position on closed-form 3-DOF data (the first branch)."""
-    import numpy as np
-    import sympy as sp
-
-    from graphmatic_pl.symbolic import expressions
-    from graphmatic_pl.symbolic.regress import pareto_front, select
-
-    rng = np.random.default_rng(seed)
-    theta = rng.uniform(-math.pi, math.pi, size=(4 * rows, 3))
-    a2, a3, d1 = 0.45, 0.35, 0.5  # a dof3-like arm: theta_1 about z, two links in the vertical plane
-    reach = a2 * np.cos(theta[:, 1]) + a3 * np.cos(theta[:, 1] + theta[:, 2])
-    keep = reach > 0.05  # the first branch: the wrist in front of the base axis, so theta_1 = atan2(y, x)
-    theta, reach = theta[keep][:rows], reach[keep][:rows]
-    x, y = reach * np.cos(theta[:, 0]), reach * np.sin(theta[:, 0])
-    z = d1 + a2 * np.sin(theta[:, 1]) + a3 * np.sin(theta[:, 1] + theta[:, 2])
-    X = np.stack([x, y, z], axis=1)
-    front = pareto_front(X, theta[:, 0], ["x", "y", "z"], library=library, time_limit=time_limit, seed=seed)
-    chosen = select(front)
-    names = ["x", "y", "z"]
-    expr = expressions.round_constants(expressions.parse(chosen.text, names))
-    truth = sp.atan2(sp.Symbol("y", real=True), sp.Symbol("x", real=True))
-    difference = sp.simplify(expr - truth)
-    return {"library": library, "time_limit": time_limit, "expression": str(expr), "r2": chosen.r2,
-            "complexity": chosen.complexity, "recovered": bool(difference.is_number),
-            "difference": str(difference)}
-
-
 def table(results: list[dict]) -> str:
     lines = ["| row | formulas | R² >= 0.99 | lowest R² | lowest phi_v R² | median complexity | layer R² (val., extr.) "
              "| split | joint R²: MLP / distilled / baseline | position cm: MLP / distilled / baseline "
@@ -182,13 +152,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--components", type=int, default=None)
     parser.add_argument("--distill-samples", type=int, default=2000)
     parser.add_argument("--distill-rows", type=int, default=4000)
-    parser.add_argument("--control", action="store_true", help="run the analytic control too")
     parser.add_argument("--runs", type=Path, default=Path("runs/studies"))
     parser.add_argument("--out", type=Path, default=Path("docs/benchmarks/symbolic.json"))
     args = parser.parse_args(argv)
     options = {"library": args.library, "time_limit": args.time_limit, "rows": args.distill_rows,
                "samples": args.distill_samples, "components": args.components}
-    results = json.loads(args.out.read_text()) if args.out.is_file() else {"rows": {}, "control": None}
+    results = json.loads(args.out.read_text()) if args.out.is_file() else {"rows": {}}
     runs = {}
     for name in args.rows:
         record = fit_and_test("symbolic", f"{name}-s{args.samples}-e{args.epochs}", ROWS[name],
@@ -217,8 +186,6 @@ def main(argv: list[str] | None = None) -> dict:
                "mlp": mlp, "distilled": {split: distilled_test(folder, split) for split in SPLITS}}
         results["rows"][name] = row
         print(table([row]), file=sys.stderr, flush=True)
-    if args.control:
-        results["control"] = [control(args.time_limit, library) for library in ("operon", "gplearn")]
     from graphmatic_pl.experiments.runner import environment
 
     results["environment"] = environment()
@@ -226,13 +193,9 @@ def main(argv: list[str] | None = None) -> dict:
     if args.out.is_file():  # another invocation may have written rows meanwhile: keep them
         held = json.loads(args.out.read_text())
         results["rows"] = {**held["rows"], **results["rows"]}
-        results["control"] = results["control"] or held.get("control")
+        results.pop("control", None)  # the old analytic control: benchmarks/symbolic_ik.py replaces it
     args.out.write_text(json.dumps(results, indent=1))
     print(table([r for r in results["rows"].values() if all(s in r["mlp"] for s in SPLITS)]))
-    if results["control"]:
-        for c in results["control"]:
-            print(f"control ({c['library']}, {c['time_limit']} s): {c['expression']}  R² {c['r2']:.5f}  "
-                  f"recovered {c['recovered']}")
     return results
 
 

@@ -105,3 +105,18 @@ def dof3_solutions(position: np.ndarray, rotation: np.ndarray, d1: float, a2: fl
             if np.abs(p[0] - position).max() < tol and np.abs(rot[0] - rotation).max() < tol:
                 out.append(theta)
     return np.array(out).reshape(-1, 3)
+
+
+def dof3_ik(position: np.ndarray, rotation: np.ndarray, d1, a2, a3) -> np.ndarray:
+    """The paper's 3-DOF arm's IK from a full pose, by hand (N, 3) in (-pi, pi]: four lines of atan2 and sums.
+
+    From dof3_pose's frames: the third column of R is (s1, -c1, 0), which fixes theta_1; its third row is
+    (s23, c23, 0), which fixes phi_23 = theta_2 + 90 deg + theta_3; the position less the last link,
+    (c1 x + s1 y - a3 c23, z - d1 - a3 s23) = a2 (cos phi_2, sin phi_2), fixes phi_2 = theta_2 + 90 deg; no law of
+    cosines (the orientation already chose the elbow). d1, a2, a3: numbers or (N,) arrays.
+    """
+    x, y, z = position[:, 0], position[:, 1], position[:, 2]
+    t1 = np.arctan2(rotation[:, 0, 2], -rotation[:, 1, 2])
+    phi23 = np.arctan2(rotation[:, 2, 0], rotation[:, 2, 1])
+    phi2 = np.arctan2(z - d1 - a3 * np.sin(phi23), np.cos(t1) * x + np.sin(t1) * y - a3 * np.cos(phi23))
+    return np.stack([t1, phi2 - math.pi / 2, phi23 - phi2], axis=-1)

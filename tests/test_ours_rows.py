@@ -65,9 +65,11 @@ OURS_KEYS = {"data": {"feedback"}, "model": {"target", "rounds", "angle_loss", "
 #: (``ours-de-f-3-fk-64``: 64 hidden units).
 OURS_NAMED_SIZES = {"hidden_units"}
 #: Every bundled ours config, rows of the grid or not (the distillation's L1 configs, the RG-6 variants), but the
-#: generative models ``ours-ik-*``, which are no paper row with options (their own sizes and heads;
-#: tests/models/test_heads.py checks what they resolve to).
-OURS_CONFIGS = sorted(p.stem for p in config_folder().glob("ours-*.yaml") if not p.stem.startswith("ours-ik-"))
+#: generative models ``ours-ik-*`` and the symbolic teacher ``ours-symbolic-3``, which are no paper row with options
+#: (their own sizes, heads, orientation input; tests/models/test_heads.py and tests/symbolic/test_exact.py check what
+#: they resolve to).
+OURS_CONFIGS = sorted(p.stem for p in config_folder().glob("ours-*.yaml")
+                      if not p.stem.startswith(("ours-ik-", "ours-symbolic-")))
 
 
 def test_every_ours_row_is_a_bundled_ours_config():

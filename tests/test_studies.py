@@ -44,11 +44,3 @@ def test_the_symbolic_study_summarises_formulas_by_their_worst_held_out_r2():
     assert summary["formulas"] == 3 and summary["reach_0.99"] == 1  # the constant is not a formula
     assert summary["lowest_r2"] == 0.5 and summary["phi_v_lowest_r2"] == 0.5
     assert summary["median_complexity"] == 5
-
-
-def test_the_analytic_control_finds_theta_1_with_atan2():
-    pytest.importorskip("gplearn")
-    from studies import symbolic
-
-    found = symbolic.control(time_limit=3.0, library="gplearn", rows=500)
-    assert found["recovered"] and found["r2"] > 0.9999, found

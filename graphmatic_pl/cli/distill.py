@@ -23,14 +23,23 @@ def _parser() -> argparse.ArgumentParser:
                            formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("run_folder", type=Path, help="a fit's run folder (checkpoints/, config.yaml)")
     parser.add_argument("--library", default="operon", help="symbolic regression library: operon or gplearn")
-    parser.add_argument("--components", type=int, default=None,
-                        help="message components to fit, those of largest variance (default: all)")
+    parser.add_argument("--components", default=None,
+                        help="message components to fit, those of largest variance (default: all); auto: the fewest "
+                             "holding 99%% of the message variance")
     parser.add_argument("--time-limit", type=float, default=10.0, help="seconds of search per expression")
     parser.add_argument("--samples", type=int, default=2000, help="graphs recorded per split")
     parser.add_argument("--rows", type=int, default=4000, help="rows each search fits on")
-    parser.add_argument("--select", default="knee", choices=("knee", "accurate"),
+    parser.add_argument("--select", default="knee", choices=("knee", "front", "accurate"),
                         help="knee: the largest drop of log error per unit of complexity among the expressions "
-                             "reaching --r2-floor (Cranmer et al.); accurate: the most accurate of the front")
+                             "reaching --r2-floor; front: the same over the whole front (Cranmer et al.); "
+                             "accurate: the most accurate of the front")
+    parser.add_argument("--shared-edges", action="store_true",
+                        help="one phi_e expression per component for every edge (alpha_s, U_s, alpha_r, U_r as "
+                             "variables), as the layer shares phi_e, instead of one per edge type")
+    parser.add_argument("--compose", action="store_true",
+                        help="print the IK expression of every joint (phi_e substituted into phi_v, simplified by "
+                             "sympy) as text and LaTeX; an existing distilled.json of the run is composed without "
+                             "distilling again")
     parser.add_argument("--r2-floor", type=float, default=0.99, help="R² an expression must reach to be a knee")
     parser.add_argument("--seed", type=int, default=0, help="seed of the recorded samples and the searches")
     return parser
@@ -42,11 +51,42 @@ def main(argv: Sequence[str]) -> int:
     args = parser.parse_args(list(argv[1:]))
     if not (args.time_limit > 0 and args.samples >= 1 and args.rows >= 10 and math.isfinite(args.time_limit)):
         parser.error("--time-limit must be > 0, --samples >= 1 and --rows >= 10")
-    from graphmatic_pl.symbolic.distill import REPORT, distill, write
+    from graphmatic_pl.symbolic.distill import DISTILLED, REPORT, distill, load_distilled, output_folder, write
 
-    result = distill(args.run_folder, library=args.library, components=args.components, time_limit=args.time_limit,
-                     samples=args.samples, rows=args.rows, seed=args.seed, rule=args.select, r2_floor=args.r2_floor)
-    path = write(result, args.run_folder)
-    print((path.parent / REPORT).read_text())
-    print(f"distill: wrote {path} and {path.parent / REPORT} ({result['seconds']:.0f} s)")
+    if args.components not in (None, "auto"):
+        try:
+            args.components = int(args.components)
+        except ValueError:
+            parser.error(f"--components {args.components}: expected a number or auto")
+    existing = output_folder(args.run_folder) / DISTILLED
+    if args.compose and existing.is_file():
+        result, _ = load_distilled(existing)
+        print(f"distill: composing {existing} (remove it to distil again)")
+    else:
+        result = distill(args.run_folder, library=args.library, components=args.components,
+                         time_limit=args.time_limit, samples=args.samples, rows=args.rows, seed=args.seed,
+                         rule=args.select, r2_floor=args.r2_floor, shared_edges=args.shared_edges)
+        path = write(result, args.run_folder)
+        print((path.parent / REPORT).read_text())
+        print(f"distill: wrote {path} and {path.parent / REPORT} ({result['seconds']:.0f} s)")
+    if args.compose:
+        _print_composed(result, args.run_folder)
     return 0
+
+
+def _print_composed(result: dict, run_folder: Path) -> None:
+    """The composed IK expressions of a distillation, as text and LaTeX (added to its distilled.json if missing)."""
+    from graphmatic_pl.errors import UserInputError
+    from graphmatic_pl.symbolic.distill import write
+    from graphmatic_pl.symbolic.exact import compose
+
+    if "ik" not in result:
+        try:
+            result["ik"] = compose(result)
+        except (ValueError, KeyError) as err:
+            raise UserInputError(f"distill --compose {run_folder}: {err}") from None
+        write(result, run_folder)
+    for joint, entry in result["ik"].items():
+        print(f"{joint} = {entry['expression']}")
+        print(f"  LaTeX: \\theta_{{{joint.split('_')[1]}}} = {entry['latex']}")
+        print(f"  complexity {entry['complexity']}")

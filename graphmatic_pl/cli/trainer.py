@@ -110,6 +110,10 @@ def _distilled_arguments(args: list[str]) -> list[str]:
 
 def _rewrite(argv: Sequence[str]) -> list[str]:
     out, args = [], list(argv)
+    composed = _option(args, "--composed")
+    if composed is not None and composed.lower() not in ("false", "0", "no") and _option(args, "--distilled") is None:
+        raise UserInputError("--composed: evaluates the composed expressions of a --distilled distilled.json; give "
+                             "--distilled")
     if args and args[0] in _EVALUATE and _option(args, "--distilled") is not None:
         args = _distilled_arguments(args)
     if args and args[0] == "test" and _option(args, "--verbose") is None:
@@ -220,15 +224,23 @@ class GraphMaticCLI(LightningCLI):
         parser.link_arguments("data.num_node_features", "model.node_channels", apply_on="instantiate")
         parser.link_arguments("data.num_edge_features", "model.edge_channels", apply_on="instantiate")
         parser.link_arguments("data.num_joints", "model.joints", apply_on="instantiate")
+        parser.link_arguments("data.num_pose_features", "model.pose_channels", apply_on="instantiate")
         parser.link_arguments("data.feedback", "model.feedback", apply_on="parse")
         parser.add_argument("--test_after_fit", type=bool, default=False,
                             help="After fit, test the best checkpoint on data.test_split.")
         parser.add_argument("--distilled", type=str | None, default=None,
                             help="validate, test, predict: a distilled.json (written by distill); its expressions "
                                  "replace the model's phi_e and phi_v, the run is named <run>-distilled.")
+        parser.add_argument("--composed", type=bool, default=False,
+                            help="with --distilled: evaluate its composed IK expressions (distilled.json's \"ik\", "
+                                 "one per joint, float64 sympy lambdify) in place of the layer, into "
+                                 "<command>-<split>-composed.")
 
     def before_instantiate_classes(self) -> None:
         config = self.config[self.subcommand]
+        if config.get("composed") and not config.get("distilled"):
+            raise UserInputError("--composed: evaluates the composed expressions of a --distilled distilled.json; "
+                                 "give --distilled")
         if config.get("distilled") and self.subcommand not in _EVALUATE:
             raise UserInputError(f"--distilled: {self.subcommand} trains the MLPs; a distilled layer is for "
                                  "validate, test and predict")
@@ -246,7 +258,12 @@ class GraphMaticCLI(LightningCLI):
         if path:
             from graphmatic_pl.symbolic.distill import distilled_layer
 
-            self.model.use_symbolic(distilled_layer(path))
+            if self.config[self.subcommand].get("composed"):
+                from graphmatic_pl.symbolic.distill import composed_layer
+
+                self.model.use_symbolic(composed_layer(path))
+            else:
+                self.model.use_symbolic(distilled_layer(path))
 
     def _run_folders(self, config) -> tuple[Path, list[Path]]:
         """The folder of this config's runs and the fits' folders in it."""
@@ -296,7 +313,8 @@ class GraphMaticCLI(LightningCLI):
             fit = fit_of_checkpoint(config.ckpt_path)
             if fit is not None:
                 folder = evaluation_folder(fit, subcommand, _split(subcommand, config),
-                                           distilled=bool(config.get("distilled")))
+                                           distilled=bool(config.get("distilled")),
+                                           composed=bool(config.get("composed")))
                 self._evaluation = folder  # the logger is pointed there in before_instantiate_classes
                 if init_args is None:
                     config.trainer.default_root_dir = str(folder)

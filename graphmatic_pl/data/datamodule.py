@@ -8,6 +8,7 @@ from typing import Literal
 import lightning as L
 import torch
 
+from graphmatic_pl.data.features import ORIENTATIONS
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
 from graphmatic_pl.data.graphs import (
     DEFAULT_EDGE_FEATURES,
@@ -100,6 +101,11 @@ class GraphMaticDataModule(L.LightningDataModule):
     @property
     def num_node_features(self) -> int:
         return node_feature_count(self.hparams.mode, self.hparams.orientation, self.hparams.feedback)
+
+    @property
+    def num_pose_features(self) -> int:
+        """The pose's columns at the start of every node's features: x, y, z and the orientation's."""
+        return 3 + ORIENTATIONS[self.hparams.orientation]
 
     @property
     def num_edge_features(self) -> int:

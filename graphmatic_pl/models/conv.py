@@ -75,6 +75,27 @@ def _take(t: Tensor, columns: Columns) -> Tensor:
     return t[..., columns] if isinstance(columns, slice) else t.index_select(-1, columns)
 
 
+class _Masked(torch.nn.Module):
+    """``weight * mask``: a parametrization that holds some weights at zero."""
+
+    def __init__(self, mask: Tensor) -> None:
+        super().__init__()
+        self.register_buffer("mask", mask)
+
+    def forward(self, weight: Tensor) -> Tensor:
+        return weight * self.mask
+
+
+def _drop_derived_weight(module, state_dict, prefix, local_metadata) -> None:
+    if prefix + "parametrizations.weight.original" in state_dict:
+        state_dict.pop(prefix + "weight", None)
+
+
+def _ignore_derived_weight(module, state_dict, prefix, local_metadata, strict, missing, unexpected, errors) -> None:
+    if prefix + "parametrizations.weight.original" in state_dict:
+        state_dict.pop(prefix + "weight", None)
+
+
 class GraphMaticConv(MessagePassing):
     r"""The GraphMatic graph network block from the "The Road to Learning
     Explainable Inverse Kinematic Models" paper (eqs. 1-3).
@@ -159,6 +180,24 @@ class GraphMaticConv(MessagePassing):
         self.phi_v = _mlp(node_channels + message_channels, out_channels, hidden_layers, hidden_units)
 
         self.reset_parameters()
+
+    def hide_from_messages(self, columns: Sequence[int]) -> None:
+        """Make phi_e blind to node feature ``columns`` of both ends of an edge: its first layer's weights on them
+        are held at zero (a ``torch.nn.utils.parametrize`` mask, so every path that reads the weight, the fast ones
+        included, sees the masked one). The node model phi_v still sees them."""
+        from torch.nn.utils import parametrize
+
+        first = self.phi_e.lins[0]
+        mask = torch.ones_like(first.weight)
+        for c in columns:
+            mask[:, c] = 0.0
+            mask[:, self.node_channels + c] = 0.0
+        parametrize.register_parametrization(first, "weight", _Masked(mask))
+        # PyG's Linear saves ``weight`` itself (its _save_to_state_dict), beside the parametrization's
+        # ``parametrizations.weight.original``: the masked copy is derived, so it is left out of the state dict,
+        # and ignored where a checkpoint holds it.
+        first.register_state_dict_post_hook(_drop_derived_weight)
+        first.register_load_state_dict_pre_hook(_ignore_derived_weight)
 
     def reset_parameters(self) -> None:
         super().reset_parameters()

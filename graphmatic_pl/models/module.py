@@ -196,6 +196,12 @@ class GraphMaticModule(L.LightningModule):
         message_l1: weight of an L1 penalty on the messages (ours, for symbolic distillation, after Cranmer et
             al. 2020, who use 1e-2): the mean absolute value of phi_e's outputs over every edge and component of the
             batch, so that few message components carry the information (default: 0.0, off).
+        message_pose: whether phi_e sees the target pose on both ends of an edge (the paper's ``[v_i, v_j, e_ij]``);
+            ``False`` (ours, for symbolic distillation, ``docs/symbolic.md``): phi_e's weights on the pose columns are
+            held at zero, so that a message carries the links' geometry (theta_off, alpha, U) and the node model,
+            which sees the pose, does the rest (default: ``True``).
+        pose_channels: the pose's columns at the start of the node features, linked from the data
+            (``data.num_pose_features``); needed by ``message_pose: false`` (default: ``None``).
         pose_loss: weight of the forward-kinematics loss (ours): per graph the squared position error (m²) of
             FK(theta_pred) on the graph's own D-H chain plus half the squared Frobenius distance of its rotation to
             the target's (rad², the squared geodesic angle for small errors; smooth where the angle is not), so
@@ -235,6 +241,8 @@ class GraphMaticModule(L.LightningModule):
         angle_loss: float = 1.0,
         pose_loss: float = 0.0,
         message_l1: float = 0.0,
+        message_pose: bool = True,
+        pose_channels: int | None = None,
     ) -> None:
         super().__init__()
         if message_precision not in MESSAGE_PRECISIONS:
@@ -292,6 +300,12 @@ class GraphMaticModule(L.LightningModule):
         self.round_convs = torch.nn.ModuleList(layer() for _ in range(message_rounds - 1 if not share_rounds
                                                                       else 0))
         self.set_message_precision(torch.device("cpu"))
+        if not message_pose:
+            if pose_channels is None or not 0 < pose_channels < node_channels:
+                raise UserInputError(f"model.message_pose false: model.pose_channels {pose_channels} must be the "
+                                     f"pose's columns of the {node_channels} node features (linked from the data)")
+            for conv in self.layers():
+                conv.hide_from_messages(range(pose_channels))
         if chunk_rows is not None and chunk_rows < 1:
             raise UserInputError(f"model.chunk_rows {chunk_rows}: expected >= 1 or null")
         for conv in self.layers():

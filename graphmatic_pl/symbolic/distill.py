@@ -28,20 +28,34 @@ import torch
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.symbolic import expressions
 from graphmatic_pl.symbolic.conv import SymbolicConv
-from graphmatic_pl.symbolic.record import Records, record, varying_columns
-from graphmatic_pl.symbolic.regress import evaluate, pareto_front, r2_score, require, select
+from graphmatic_pl.symbolic.record import Records, edge_feature_names, record, varying_columns
+from graphmatic_pl.symbolic.regress import (
+    CONSTANT_AT_PRECISION,
+    OPERON_OPTIMIZER_ITERATIONS,
+    evaluate,
+    pareto_front,
+    r2_score,
+    require,
+    select,
+)
 
-__all__ = ["distill", "load_run", "load_distilled", "distilled_layer", "symbolic_conv", "write", "output_folder",
-           "DISTILLED", "FORMAT"]
+__all__ = ["distill", "load_run", "load_distilled", "distilled_layer", "composed_layer", "symbolic_conv", "write",
+           "output_folder", "DISTILLED", "FORMAT"]
 
 #: File names written into the fit's distilled/ (:func:`output_folder`).
 DISTILLED = "distilled.json"
 REPORT = "distilled.md"
 #: The formulas found so far by an unfinished distillation (removed once distilled.json is written).
 PROGRESS = ".distill-progress.json"
-FORMAT = 1
+FORMAT = 2
+#: Formats :func:`load_distilled` reads (2 added ``constants`` and ``ik``; a format-1 file loads without them).
+READABLE_FORMATS = (1, 2)
 #: What joins the library's front (recorded, so that a distillation made before is redone, not reused).
 CANDIDATES = "library + linear path + sparse feature library (20 terms) + mean"
+#: Share of the message variance the components of ``components="auto"`` hold together.
+SIGNIFICANT_SHARE = 0.99
+#: Relative spread below which a recorded input is constant (the models run in float32; 64 ulp of margin).
+PRECISION = CONSTANT_AT_PRECISION
 #: Splits the formulas are scored on, beside the one they are fitted on.
 HELD_OUT = ("validation", "extrapolation")
 
@@ -98,7 +112,7 @@ def _rows(values: torch.Tensor, limit: int, seed: int) -> np.ndarray:
 
 def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], held: dict[str, tuple], *,
          library: str, time_limit: float, seed: int, rows: int, rule: str, r2_floor: float, candidates: str = "",
-         offset: int | None = None) -> dict[str, Any]:
+         offset: int | None = None, **_recorded) -> dict[str, Any]:
     """One formula for ``y ~ f(X[:, keep])``, with its front and its R² on the held-out splits.
 
     With ``offset`` (a column of ``X``), the formula fitted and scored is the correction ``y - X[:, offset]``, and
@@ -123,20 +137,24 @@ def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], he
     return entry
 
 
-def distill(folder: str | os.PathLike, *, library: str = "operon", components: int | None = None,
+def distill(folder: str | os.PathLike, *, library: str = "operon", components: int | str | None = None,
             time_limit: float = 10.0, samples: int = 2000, rows: int = 4000, seed: int = 0, rule: str = "knee",
-            r2_floor: float = 0.99, progress: bool = True) -> dict[str, Any]:
+            r2_floor: float = 0.99, shared_edges: bool = False, progress: bool = True) -> dict[str, Any]:
     """Distil the layer of the fit in ``folder``; returns what :func:`write` writes.
 
     Args:
         folder: a fit's run folder (``checkpoints/`` and ``config.yaml``).
         library: ``operon`` or ``gplearn`` (:data:`graphmatic_pl.symbolic.regress.LIBRARIES`).
-        components: how many message components to fit, those of largest variance (default: all).
+        components: how many message components to fit, those of largest variance (default: all); ``"auto"``:
+            the fewest whose variance shares sum to :data:`SIGNIFICANT_SHARE` (Cranmer et al.'s significant ones).
         time_limit: seconds of search per formula.
         samples: graphs recorded per split.
         rows: rows a search fits on (drawn from the recorded ones).
         seed: seed of the draws and the searches.
         rule, r2_floor: how a formula is picked from its front (:func:`graphmatic_pl.symbolic.regress.select`).
+        shared_edges: fit one phi_e formula per component for every edge (the layer's own sharing, Cranmer et al.'s
+            setting), in the sender's and receiver's features named ``_s`` and ``_r`` (``alpha_s``, ``U_r``,
+            ``theta_off_s``), instead of one per edge type.
         progress: show a progress bar.
     """
     folder = Path(folder)
@@ -144,26 +162,31 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     require(library)
     module, settings = model.module, model.settings
     size = module.hparams.message_size
-    count = size if components is None else components
-    if not 1 <= count <= size:
-        raise UserInputError(f"--components {components}: expected 1 to {size} (the message size)")
+    if components is not None and components != "auto" and not 1 <= int(components) <= size:
+        raise UserInputError(f"--components {components}: expected 1 to {size} (the message size) or auto")
     start = time.monotonic()
     fit = record(module, _batch(data, "early_stop", samples, seed), settings)
     held = {split: record(module, _batch(data, split, samples, seed), settings) for split in HELD_OUT
             if split != "validation" or data.get("validation_samples", 1)}
     variance = fit.messages.reshape(-1, size).var(0)
     order = torch.argsort(variance, descending=True).tolist()
-    chosen = sorted(order[:count])
     share = (variance / variance.sum().clamp_min(1e-300)).tolist()
+    if components == "auto":
+        cumulative = np.cumsum([share[c] for c in order])
+        count = int(np.searchsorted(cumulative, SIGNIFICANT_SHARE) + 1)
+    else:
+        count = size if components is None else int(components)
+    chosen = sorted(order[:min(count, size)])
     options = {"library": library, "time_limit": time_limit, "seed": seed, "rows": rows, "rule": rule,
-               "r2_floor": r2_floor, "candidates": CANDIDATES}
+               "r2_floor": r2_floor, "candidates": CANDIDATES, "shared_edges": shared_edges,
+               "operon_optimizer_iterations": OPERON_OPTIMIZER_ITERATIONS}
     edges_n, nodes_n = fit.template.shape[1], fit.node_inputs.shape[1]
-    jobs = edges_n * count + nodes_n * fit.outputs.shape[-1]
+    jobs = (1 if shared_edges else edges_n) * count + nodes_n * fit.outputs.shape[-1]
     from tqdm.auto import tqdm
 
     # A formula takes seconds to minutes and a distillation hundreds of them: each is kept as it is found, so that a
     # rerun with the same options resumes where an interrupted one stopped.
-    key = {**options, "components": count, "samples": samples, "checkpoint": ckpt.name}
+    key = {**options, "components": count, "samples": samples, "checkpoint": ckpt.name, "format": FORMAT}
     out = output_folder(folder)
     partial = out / PROGRESS
     done = {}
@@ -186,12 +209,27 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
 
     bar = tqdm(total=jobs, desc="distill", unit="formula", disable=not progress)
     edges = []
+    shared: dict[int, dict] = {}
+    if shared_edges:
+        generic = [_generic_edge_names(names, s, r, fit.node_inputs.shape[-1] - size)
+                   for names, (s, r) in zip(fit.edge_names, fit.template.t().tolist())]
+        if any(g != generic[0] for g in generic):
+            raise UserInputError("--shared-edges: the edges carry different inputs (a family with mixed rows)")
+        stacked = fit.edge_inputs.reshape(-1, fit.edge_inputs.shape[-1])
+        keep = varying_columns(stacked, generic[0], PRECISION)
+        for c in chosen:
+            held_c = {split: (h.edge_inputs.reshape(-1, stacked.shape[-1]), h.messages[..., c].reshape(-1))
+                      for split, h in held.items()}
+            shared[c] = fitted(f"shared-m{c}", stacked, fit.messages[..., c].reshape(-1), generic[0], keep, held_c)
     for k, (s, r) in enumerate(fit.template.t().tolist()):
         names = fit.edge_names[k]
-        keep = varying_columns(fit.edge_inputs[:, k], names)
+        keep = varying_columns(fit.edge_inputs[:, k], names, PRECISION)
         entry = {"sender": s + 1, "receiver": r + 1, "components": []}
         for c in range(size):
-            if c in chosen:
+            if c in chosen and shared_edges:
+                formula = {**shared[c], "expression": _specific(shared[c]["expression"], generic[k], names),
+                           "shared": shared[c]["expression"]}
+            elif c in chosen:
                 held_k = {split: (h.edge_inputs[:, k], h.messages[:, k, c]) for split, h in held.items()}
                 formula = fitted(f"edge{k}-m{c}", fit.edge_inputs[:, k], fit.messages[:, k, c], names, keep, held_k)
             else:
@@ -207,7 +245,7 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     message_columns = {len(fit.node_names[0]) - size + c: c for c in range(size)}
     for j in range(nodes_n):
         names = fit.node_names[j]
-        keep = [i for i in varying_columns(fit.node_inputs[:, j], names)
+        keep = [i for i in varying_columns(fit.node_inputs[:, j], names, PRECISION)
                 if i not in message_columns or message_columns[i] in chosen]
         entry = {"joint": j + 1, "outputs": []}
         for o in range(fit.outputs.shape[-1]):
@@ -232,9 +270,56 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         "edges": edges,
         "nodes": nodes,
     }
+    result["constants"] = _constants(fit)
     conv = symbolic_conv(result)
     result["layer_r2"] = {split: _layer_r2(conv, h, reference) for split, h in held.items()}
+    if settings["mode"] == "de" and result["target"] in ("sincos", "angle"):
+        from graphmatic_pl.symbolic.exact import compose
+
+        result["ik"] = compose(result)
     return result
+
+
+def _generic_edge_names(names: list[str], sender: int, receiver: int, features: int) -> list[str]:
+    """An edge type's input names (:class:`Records`) with the joint numbers of its ends replaced by ``_s`` (sender)
+    and ``_r`` (receiver): ``theta_off2 -> theta_off_s``, ``U3 -> U_r``; the pose keeps its names."""
+    ends = {f"alpha{sender + 1}": "alpha_s", f"U{sender + 1}": "U_s", f"alpha{receiver + 1}": "alpha_r",
+            f"U{receiver + 1}": "U_r"}
+    out = []
+    for i, name in enumerate(names):
+        end = "s" if i < features else "r" if i < 2 * features else None
+        prefix = name.rstrip("0123456789")
+        if end is not None and prefix in ("theta_off", "theta_ref") and prefix != name:
+            out.append(f"{prefix}_{end}")
+        else:
+            out.append(ends.get(name, name) if end is None else name)
+    return out
+
+
+def _specific(text: str, generic: list[str], names: list[str]) -> str:
+    """A shared formula ``text`` (in ``generic`` names) written in one edge type's own ``names``."""
+    import sympy
+
+    expr = expressions.parse(text, generic)
+    mapping = {}
+    for g, n in zip(generic, names):
+        mapping.setdefault(sympy.Symbol(g, real=True), sympy.Symbol(n, real=True))
+    return sympy.sstr(expr.xreplace(mapping))
+
+
+def _constants(records: Records) -> dict[str, float]:
+    """The inputs constant on every recorded row (at :data:`PRECISION`), with their value: what composing the
+    formulas into one expression per joint substitutes (``theta_off2``, ``alpha1``, the dof3 arm's ``r33``)."""
+    out: dict[str, float] = {}
+    for values, names in ((records.node_inputs, records.node_names), (records.edge_inputs, records.edge_names)):
+        for k in range(values.shape[1]):
+            varying = set(varying_columns(values[:, k], names[k], PRECISION))
+            for c, name in enumerate(names[k]):
+                if c not in varying and name not in out and not name.startswith("m"):
+                    column = values[:, k, c]
+                    if float(column.max() - column.min()) <= PRECISION * max(1.0, float(column.abs().max())):
+                        out[name] = float(column.mean())
+    return out
 
 
 def _layer_r2(conv: SymbolicConv, records: Records, reference: bool) -> float:
@@ -273,7 +358,7 @@ def load_distilled(path: str | os.PathLike) -> tuple[dict[str, Any], Path]:
     except (json.JSONDecodeError, UnicodeDecodeError):
         raise UserInputError(f"--distilled '{path}' is not JSON") from None
     keys = {"format", "checkpoint", "template", "edges", "nodes", "edge_names", "node_names"}
-    if not isinstance(distilled, dict) or not keys <= set(distilled) or distilled["format"] != FORMAT:
+    if not isinstance(distilled, dict) or not keys <= set(distilled) or distilled["format"] not in READABLE_FORMATS:
         raise UserInputError(f"--distilled '{path}' is not a distillation written by distill (format {FORMAT})")
     ckpt = Path(os.path.normpath(path.parent / distilled["checkpoint"]))
     if not ckpt.is_file():
@@ -292,6 +377,27 @@ def distilled_layer(path: str | os.PathLike) -> SymbolicConv:
         return symbolic_conv(distilled)
     except ValueError as err:
         raise UserInputError(f"--distilled '{path}': {err}") from None
+
+
+def composed_layer(path: str | os.PathLike):
+    """The :class:`~graphmatic_pl.symbolic.exact.ComposedConv` of a ``distilled.json``'s composed IK expressions.
+
+    Raises:
+        UserInputError: as :func:`load_distilled`, or a distillation without them (an RG layer, a format-1 file).
+    """
+    from graphmatic_pl.symbolic.exact import ComposedConv
+
+    distilled, _ = load_distilled(path)
+    if "ik" not in distilled:
+        raise UserInputError(f"--composed: '{path}' holds no composed expressions (a DE layer distilled by this "
+                             "version; run distill --compose)")
+    settings = distilled["settings"]
+    names = distilled["node_names"][0][:len(distilled["node_names"][0]) - len(distilled["edges"][0]["components"])]
+    edge_names = edge_feature_names(0, 1, settings["edge_features"])
+    if "U2" not in edge_names:
+        raise UserInputError(f"--composed: edges of '{settings['edge_features']}' carry no receiver length")
+    return ComposedConv(distilled["ik"], names, edge_names.index("U2"), distilled["target"],
+                        len(distilled["nodes"]))
 
 
 def _fmt(value: float | None) -> str:

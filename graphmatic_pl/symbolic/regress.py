@@ -30,6 +30,16 @@ __all__ = ["LIBRARIES", "Candidate", "require", "pareto_front", "select", "r2_sc
 LIBRARIES = {"operon": "pyoperon", "gplearn": "gplearn"}
 #: Operon's primitives: no log, sqrt or exp, whose domains break an expression outside its fit range
 OPERON_SYMBOLS = "add,sub,mul,div,square,sin,cos,atan,constant,variable"
+#: Levenberg-Marquardt iterations on every offspring's constants (pyoperon's ``optimizer_iterations``)
+OPERON_OPTIMIZER_ITERATIONS = 10
+#: A feature of :func:`library_path` whose spread is below this share of its scale is constant at the precision of
+#: the recorded inputs (float32 models: 2^-23 = 1.2e-7, with a margin for the products of two features): for dof3,
+#: cos(roll) is +-4.4e-8 at float32, and a fit that leans on it writes a coefficient of 4e7 on round-off.
+CONSTANT_AT_PRECISION = 64 * float(np.finfo(np.float32).eps)
+#: The largest weight a library formula may give a standardised feature, in units of the target's spread, and the
+#: largest condition number of its standardised design: beyond either the fit is cancelling features, not using them.
+MAX_COEFFICIENT = 1e3
+MAX_CONDITION = 1e6
 
 
 @dataclass
@@ -83,11 +93,14 @@ def _score(text: str, names: list[str], X: np.ndarray, y: np.ndarray) -> Candida
     return Candidate(str(expr), expressions.complexity(expr), r2, mse)
 
 
-def _operon(X, y, names, time_limit, seed, max_length):
+def _operon(X, y, names, time_limit, seed, max_length, symbols=OPERON_SYMBOLS):
     from pyoperon.sklearn import SymbolicRegressor
 
-    regressor = SymbolicRegressor(allowed_symbols=OPERON_SYMBOLS, objectives=["r2", "length"], max_length=max_length,
-                                  population_size=500, generations=1_000_000, max_evaluations=10 ** 9,
+    # optimizer_iterations: pyoperon 0.6's default of 0 leaves every constant where the mutation put it (no
+    # Levenberg-Marquardt at all); 10 is its README's example and what the exact recoveries of docs/symbolic.md took.
+    regressor = SymbolicRegressor(allowed_symbols=symbols, objectives=["r2", "length"], max_length=max_length,
+                                  population_size=1000, generations=1_000_000, max_evaluations=10 ** 9,
+                                  optimizer_iterations=OPERON_OPTIMIZER_ITERATIONS,
                                   max_time=max(1, int(time_limit)), n_threads=1, random_state=seed)
     regressor.fit(X, y)
     return [regressor.get_model_string(p["tree"], 8, names=names) for p in regressor.pareto_front_]
@@ -176,20 +189,24 @@ def linear_path(X: np.ndarray, y: np.ndarray, names: list[str], steps: int | Non
 ANGLE_PREFIXES = ("roll", "pitch", "yaw", "theta_ref")
 
 
-def _features(X: np.ndarray, names: list[str]) -> tuple[np.ndarray, list[str]]:
+def _features(X: np.ndarray, names: list[str]) -> tuple[np.ndarray, list[str], np.ndarray]:
     """The sparse-regression library of inputs ``X``: every input, the sine and cosine of every angle input, and every
-    product of two of these (squares included)."""
+    product of two of these (squares included), with each feature's scale (an input's largest magnitude, 1 for a
+    sine or cosine, the product of the factors' scales for a product), against which its spread is judged."""
     columns, labels = [X[:, k] for k in range(X.shape[1])], list(names)
+    scales = [max(1.0, float(np.abs(X[:, k]).max(initial=0.0))) for k in range(X.shape[1])]
     for k, name in enumerate(names):
         if name.startswith(ANGLE_PREFIXES):
             columns += [np.sin(X[:, k]), np.cos(X[:, k])]
             labels += [f"sin({name})", f"cos({name})"]
+            scales += [1.0, 1.0]
     base = len(columns)
     for a in range(base):
         for b in range(a, base):
             columns.append(columns[a] * columns[b])
             labels.append(f"{labels[a]}*{labels[b]}")
-    return np.stack(columns, axis=1), labels
+            scales.append(scales[a] * scales[b])
+    return np.stack(columns, axis=1), labels, np.array(scales)
 
 
 def library_path(X: np.ndarray, y: np.ndarray, names: list[str], steps: int = 20) -> list[str]:
@@ -197,21 +214,34 @@ def library_path(X: np.ndarray, y: np.ndarray, names: list[str], steps: int = 20
     angles, products of two), of 1 .. ``steps`` terms, each step adding the feature most correlated with the residual
     and refitting all coefficients (orthogonal matching pursuit; SINDy's idea, Brunton et al. 2016), as text.
 
+    Numerics: a feature constant at the inputs' precision (:data:`CONSTANT_AT_PRECISION` of its scale) never enters;
+    a feature whose addition makes the standardised design worse conditioned than :data:`MAX_CONDITION` or gives a
+    weight above :data:`MAX_COEFFICIENT` target spreads is refused and the next one tried.
+
     On RG-N-3 with feedback, phi_v's correction of joint 2 is R² 0.9997 with 5 such terms, where Operon in 10 s
     reaches 0.29 (``docs/symbolic.md``).
     """
-    F, labels = _features(X, names)
-    scale = F.std(0)
-    usable = scale > 1e-12 * np.maximum(1.0, np.abs(F).max(0))
-    centred = (F - F.mean(0)) / np.where(usable, scale, 1.0)
+    F, labels, scales = _features(X, names)
+    spread = F.std(0)
+    usable = spread > CONSTANT_AT_PRECISION * scales
+    centred = (F - F.mean(0)) / np.where(usable, spread, 1.0)
+    y_spread = max(float(y.std()), 1e-300)
     chosen: list[int] = []
     texts = []
     residual = y - y.mean()
-    for _ in range(min(steps, int(usable.sum()))):
+    while len(chosen) < steps and usable.sum() > len(chosen):
         score = np.abs(centred.T @ residual)
         score[~usable] = -1.0
         score[chosen] = -1.0
-        chosen.append(int(np.argmax(score)))
+        candidate = int(np.argmax(score))
+        if score[candidate] < 0:
+            break
+        design = np.c_[centred[:, chosen + [candidate]], np.ones(len(y))]
+        coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+        if np.linalg.cond(design) > MAX_CONDITION or np.abs(coef[:-1]).max() > MAX_COEFFICIENT * y_spread:
+            usable[candidate] = False
+            continue
+        chosen.append(candidate)
         A = np.c_[F[:, chosen], np.ones(len(y))]
         coef, *_ = np.linalg.lstsq(A, y, rcond=None)
         residual = y - A @ coef
@@ -221,7 +251,8 @@ def library_path(X: np.ndarray, y: np.ndarray, names: list[str], steps: int = 20
 
 
 def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str = "operon",
-                 time_limit: float = 10.0, seed: int = 0, max_length: int = 40) -> list[Candidate]:
+                 time_limit: float = 10.0, seed: int = 0, max_length: int = 40,
+                 symbols: str | None = None) -> list[Candidate]:
     """The non-dominated formulas (complexity against error on ``X, y``) of one search, with the least-squares linear
     formulas of :func:`linear_path`, the sparse library formulas of :func:`library_path` and the mean, simplest
     first.
@@ -233,14 +264,18 @@ def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str
         time_limit: seconds of search.
         seed: the search's seed.
         max_length: the largest tree the search may build.
+        symbols: Operon's primitives (``allowed_symbols``; default :data:`OPERON_SYMBOLS`); gplearn keeps its own.
     """
     require(library)
     X, y = np.ascontiguousarray(X, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64)
     if X.shape[1] == 0 or np.ptp(y) == 0.0:
         texts = [repr(float(y.mean()))]
     else:
-        search = _operon if library == "operon" else _gplearn
-        texts = [*search(X, y, list(names), time_limit, seed, max_length), *linear_path(X, y, list(names)),
+        if library == "operon":
+            found = _operon(X, y, list(names), time_limit, seed, max_length, symbols or OPERON_SYMBOLS)
+        else:
+            found = _gplearn(X, y, list(names), time_limit, seed, max_length)
+        texts = [*found, *linear_path(X, y, list(names)),
                  *library_path(X, y, list(names)), repr(float(y.mean()))]
     scored = [c for c in (_score(t, list(names), X, y) for t in texts) if c is not None and math.isfinite(c.r2)]
     scored.sort(key=lambda c: (c.complexity, c.mse))
@@ -257,15 +292,21 @@ def select(front: list[Candidate], *, r2_floor: float = 0.99, rule: str = "knee"
 
     ``knee``: Cranmer et al.'s criterion, the largest drop of log error per unit of complexity from the previous
     formula of the front, among the formulas whose fit R² reaches ``r2_floor`` (and the simplest of those if it is
-    the first); the most accurate formula when none reaches it. ``accurate``: the most accurate formula.
+    the first); the most accurate formula when none reaches it. ``front``: the same criterion over the whole front,
+    with no R² floor (Cranmer et al.'s own rule; the constant first formula never wins it). ``accurate``: the most
+    accurate formula.
     """
     if not front:
         raise ValueError("select: an empty front")
     accurate = min(front, key=lambda c: c.mse)
     if rule == "accurate":
         return accurate
+    if rule == "front":
+        if len(front) == 1:
+            return front[0]
+        return front[max(range(1, len(front)), key=lambda k: (_drop(front, k), -k))]
     if rule != "knee":
-        raise UserInputError(f"selection rule '{rule}': expected knee or accurate")
+        raise UserInputError(f"selection rule '{rule}': expected knee, front or accurate")
     eligible = [k for k, c in enumerate(front) if c.r2 >= r2_floor]
     if not eligible:
         return accurate

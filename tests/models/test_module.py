@@ -244,3 +244,32 @@ def test_native_bf16_is_what_the_cpu_reports():
         pytest.skip("no /proc/cpuinfo")
     flags = set(cpuinfo.read_text().split())
     assert module_file.cpu_has_native_bf16() == bool({"avx512_bf16", "amx_tile"} & flags)
+
+
+def test_a_message_blind_to_the_pose_does_not_change_with_it():
+    from graphmatic_pl.errors import UserInputError
+
+    args = dict(node_channels=13, edge_channels=4, message_size=3, target="sincos", hidden_units=16)
+    module = GraphMaticModule(**args, message_pose=False, pose_channels=12)
+    torch.manual_seed(0)
+    inputs = torch.randn(7, 2 * 13 + 4)
+    moved = inputs.clone()
+    moved[:, :12], moved[:, 13:25] = torch.randn(7, 12), torch.randn(7, 12)  # both ends' poses
+    phi_e = module.conv.phi_e
+    assert torch.equal(phi_e(inputs), phi_e(moved))
+    moved[:, 12] += 1.0  # theta_off of the sender: seen
+    assert not torch.allclose(phi_e(inputs), phi_e(moved))
+    # training keeps the mask: the optimizer moves the unmasked weights only
+    optimizer = torch.optim.AdamW(module.parameters(), lr=0.1, weight_decay=0.01)
+    phi_e(inputs).square().sum().backward()
+    optimizer.step()
+    assert torch.equal(phi_e.lins[0].weight[:, :12], torch.zeros(16, 12))
+    # the state dict holds the parameter, not the masked copy PyG's Linear would add; both forms load
+    state = module.state_dict()
+    assert "conv.phi_e.lins.0.weight" not in state
+    again = GraphMaticModule(**args, message_pose=False, pose_channels=12)
+    again.load_state_dict(state)
+    again.load_state_dict({**state, "conv.phi_e.lins.0.weight": phi_e.lins[0].weight.detach()})
+    assert torch.equal(again.conv.phi_e(inputs), phi_e(inputs))
+    with pytest.raises(UserInputError, match="model.pose_channels"):
+        GraphMaticModule(**args, message_pose=False)

@@ -144,3 +144,52 @@ def test_an_interrupted_distillation_resumes_with_the_formulas_it_found(run, mon
     interrupt = False
     module.distill(run, components=1, samples=20, seed=1, progress=False)  # other options: everything again
     assert len(calls) == 7
+
+
+@pytest.fixture(scope="module")
+def symbolic_fit(tmp_path_factory):
+    """A tiny fit of ours-symbolic-3's design: DE, full graph, the rotation matrix, sincos, a 3-component message
+    blind to the pose."""
+    from tests.conftest import tiny_fit
+
+    return tiny_fit(tmp_path_factory.mktemp("symbolic"), "--data.mode=de", "--data.connectivity=full",
+                    "--data.orientation=matrix", "--model.target=sincos", "--model.message_size=3",
+                    "--model.message_pose=false", "--model.pose_loss=1")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("pyoperon") is None, reason="the symbolic extra is not installed")
+def test_distill_compose_prints_one_expression_per_joint_and_test_evaluates_it(symbolic_fit, tmp_path, capsys):
+    run = tmp_path / "quickstart" / "version_0"
+    shutil.copytree(symbolic_fit, run)
+    args = ["distill", str(run), "--time-limit", "1", "--samples", "40", "--rows", "100", "--components", "auto",
+            "--shared-edges", "--compose"]
+    code, line, printed = run_main(args, capsys)
+    assert code in (0, None), line
+    distilled = json.loads((run / "distilled" / "distilled.json").read_text())
+    assert set(distilled["ik"]) == {"theta_1", "theta_2", "theta_3"}
+    assert all(e["expression"].startswith("atan2(") and {"sin", "cos", "latex", "complexity"} <= set(e)
+               for e in distilled["ik"].values())
+    assert "theta_2 = atan2(" in printed and "LaTeX: \\theta_{2} = " in printed
+    # shared phi_e: every edge's formula is the one shared formula in its own names
+    shared = {c["shared"] for e in distilled["edges"] for c in e["components"] if "shared" in c}
+    assert len(shared) == len(distilled["fitted_components"])
+    # a second --compose reads the written distillation instead of distilling again
+    code, _, printed = run_main(["distill", str(run), "--compose"], capsys)
+    assert code in (0, None) and "composing" in printed
+    figures = {}
+    for extra in ([], ["--composed=true"]):
+        code, line, _ = run_main(["test", "--distilled", str(run / "distilled" / "distilled.json"), "--split",
+                                  "extrapolation", *extra, f"--trainer.logger.init_args.save_dir={tmp_path / 't'}",
+                                  "--trainer.enable_progress_bar=false"], capsys)
+        assert code in (0, None), line
+        name = "composed" if extra else "distilled"
+        figures[name] = json.loads((run / "eval" / f"test-extrapolation-{name}" / "metrics.json").read_text())
+    layer, composed = (figures[k]["extrapolation"] for k in ("distilled", "composed"))
+    # the composed expressions are the layer's function (constants rounded to 6 decimals)
+    assert composed["pos_err_cm_mean"] == pytest.approx(layer["pos_err_cm_mean"], rel=1e-3, abs=1e-3)
+
+
+def test_composed_needs_distilled(run, capsys):
+    code, line, _ = run_main(["test", "--composed=true", "--config", str(run / "config.yaml")], capsys)
+    assert code == 2 and "--composed" in line

@@ -1,0 +1,331 @@
+"""Symbolic IK against ground truth (issue 23, ``docs/symbolic.md`` "Exact IK"): what regression recovers of a
+family's closed-form IK, directly from the graph's node inputs and through a trained graph model.
+
+Every expression is judged by :func:`graphmatic_pl.symbolic.exact.recovery`: its constants rounded to 3 decimals,
+sympy asked whether it inverts the family's symbolic forward kinematics (``IK(FK(theta, U), U) = theta``, the
+identity the closed form satisfies), and its wrapped error measured in float64 on every split's arms (the
+configurations of the dataset's manifest, each with ``--per-config`` joint angles drawn uniformly in the joint
+ranges and their float64 FK) and on arms twice outside the training lengths (``outside``: the training arms'
+lengths doubled and halved).
+
+    # direct regression: node inputs (pose as the rotation matrix's entries, U_1..U_n) -> sin, cos of every joint
+    python benchmarks/symbolic_ik.py direct --family dof3 --libraries operon gplearn --time-limit 60 \\
+        --out docs/benchmarks/symbolic-ik-direct-dof3.json
+    # the GNN route: a distillation's composed expressions ("ik" of distilled.json), with the teacher's errors
+    python benchmarks/symbolic_ik.py composed runs/ours-symbolic-3/version_0/distilled/distilled.json \\
+        --label m3 --out docs/benchmarks/symbolic-ik-gnn.json
+    python benchmarks/symbolic_ik.py table docs/benchmarks/symbolic-ik-*.json     # the docs' tables
+    python benchmarks/symbolic_ik.py teachers docs/symbolic/runs/*    # the GNN rows' fits
+    python benchmarks/symbolic_ik.py rescore JSON...   # judge the found expressions again (after a change of
+                                                       # exact.recovery), without searching again
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import context  # noqa: E402
+
+from graphmatic_pl.kinematics.jacobian import dh_pose  # noqa: E402
+from graphmatic_pl.symbolic import exact, expressions  # noqa: E402
+
+#: Operon's primitives for direct regression from the rotation matrix's entries: the dof3 closed form is rational in
+#: them (docs/symbolic.md), so sine, cosine and atan only widen the search.
+DIRECT_SYMBOLS = "add,sub,mul,div,constant,variable"
+#: Fit R² above which a front's formula counts as a fit to round-off (the simplest such is kept).
+EXACT_R2 = 1 - 1e-10
+SPLIT_ROLES = {"train": "train", "validation": "validation", "extrapolation": "extrapolation"}
+
+
+def arm_samples(family, lengths: np.ndarray, per_config: int, rng: np.random.Generator):
+    """``(values, theta)``: for every arm of ``lengths`` (C, n), ``per_config`` joint angles uniform in the joint
+    ranges and their float64 pose (``x, y, z, r11 .. r33``) and lengths (``U_1 ..``) by name; theta (N, n)."""
+    lo = np.array([j.theta_range[0] for j in family.joints])
+    hi = np.array([j.theta_range[1] for j in family.joints])
+    count = len(lengths) * per_config
+    theta = lo + (hi - lo) * rng.random((count, family.dof))
+    arms = np.repeat(lengths, per_config, axis=0)
+    tables = [family.dh_table(u) for u in lengths]
+    dh = {k: torch.as_tensor(np.repeat(np.stack([getattr(t, k) for t in tables]), per_config, axis=0))
+          for k in ("a", "d", "alpha", "theta_off")}
+    position, rotation = dh_pose(torch.as_tensor(theta), dh["a"], dh["d"], dh["alpha"], dh["theta_off"])
+    transform = torch.eye(4, dtype=torch.float64).repeat(count, 1, 1)
+    transform[:, :3, :3], transform[:, :3, 3] = rotation, position
+    transform = torch.as_tensor(family.base_matrix()) @ transform @ torch.as_tensor(family.tool_matrix())
+    values = {"x": transform[:, 0, 3], "y": transform[:, 1, 3], "z": transform[:, 2, 3]}
+    values.update({f"r{i + 1}{j + 1}": transform[:, i, j] for i in range(3) for j in range(3)})
+    values = {k: v.numpy() for k, v in values.items()}
+    values.update({exact.length_name(k + 1): arms[:, k] for k in range(family.dof)})
+    return values, theta
+
+
+def split_arms(settings: dict) -> tuple[object, dict[str, np.ndarray]]:
+    """The family and the link lengths (C, n) of the train, validation and extrapolation arms of the dataset of data
+    ``settings`` (generated if missing), and the ``outside`` arms (the training arms' lengths doubled, then
+    halved)."""
+    import inspect
+
+    from graphmatic_pl.data.datamodule import GraphMaticDataModule
+    from graphmatic_pl.data.storage import read_manifest
+
+    known = inspect.signature(GraphMaticDataModule).parameters
+    module = GraphMaticDataModule(**{k: v for k, v in settings.items() if k in known})
+    if not (module.folder / "manifest.json").is_file():
+        module.prepare_data()
+    manifest = read_manifest(module.folder)
+    arms = {split: np.array([c["link_lengths"] for c in manifest["configurations"] if c["role"] == role])
+            for split, role in SPLIT_ROLES.items()}
+    arms["outside"] = np.concatenate([2 * arms["train"], 0.5 * arms["train"]])
+    return module.spec().family, arms
+
+
+def _samples(family, arms: dict[str, np.ndarray], per_config: int, seed: int):
+    rng = np.random.default_rng(seed)
+    return {split: arm_samples(family, lengths, per_config, rng) for split, lengths in arms.items()}
+
+
+def _pick(front):
+    """The simplest formula of a front that fits to round-off, else the most accurate."""
+    exact_fits = [c for c in front if c.r2 >= EXACT_R2]
+    return exact_fits[0] if exact_fits else min(front, key=lambda c: c.mse)
+
+
+def direct(args) -> dict:
+    """Direct regression from the node inputs to (sin theta_j, cos theta_j), one search per function and library."""
+    import sympy
+
+    from graphmatic_pl.symbolic.regress import pareto_front
+
+    family, arms = split_arms({"family": args.family, "samples_per_config": 2000, "configs": args.configs,
+                               "validation_samples": 2000, "seed": args.seed})
+    samples = _samples(family, arms, args.per_config, args.seed + 1)
+    fit_values, fit_theta = arm_samples(family, arms["train"], max(1, args.rows // len(arms["train"])),
+                                        np.random.default_rng(args.seed + 2))
+    names = [n for n in exact.POSE_NAMES["matrix"] + [exact.length_name(k + 1) for k in range(family.dof)]
+             if np.ptp(fit_values[n]) > 1e-9 * max(1.0, np.abs(fit_values[n]).max())]
+    X = np.stack([fit_values[n] for n in names], axis=1)
+    fk = exact.symbolic_fk(family)
+    rows = []
+    for library in args.libraries:
+        for j in range(family.dof):
+            parts, seconds, seeds = [], 0.0, []
+            for function in (np.sin, np.cos):
+                best = None
+                for restart in range(args.restarts):  # another seed until a fit to round-off is found
+                    start = time.monotonic()
+                    front = pareto_front(X, function(fit_theta[:, j]), names, library=library,
+                                         time_limit=args.time_limit, seed=args.seed + restart,
+                                         max_length=args.max_length, symbols=DIRECT_SYMBOLS)
+                    seconds += time.monotonic() - start
+                    picked = _pick(front)
+                    if best is None or picked.mse < best.mse:
+                        best = picked
+                    if picked.r2 >= EXACT_R2:
+                        break
+                seeds.append(restart + 1)
+                parts.append(best)
+            s, c = (expressions.parse(p.text, names) for p in parts)
+            result = exact.recovery(s, c, j + 1, family, samples, fk=fk)
+            rows.append({"route": "direct", "library": library, "family": args.family, "joint": j + 1,
+                         "seconds": seconds, "searches": seeds, "r2_sin": parts[0].r2, "r2_cos": parts[1].r2,
+                         "sin": sympy.sstr(s), "cos": sympy.sstr(c), **result})
+            print(f"{library} theta_{j + 1}: exact {result['exact']} (inverts FK {result['inverts_fk']}), "
+                  f"{result['complexity']} nodes, {seconds:.0f} s: {result['expression']}", flush=True)
+    return {"command": " ".join(sys.argv), "context": context(), "time_limit": args.time_limit, "rows_fit": len(X),
+            "restarts": args.restarts, "max_length": args.max_length, "configs": args.configs, "seed": args.seed,
+            "per_config": args.per_config, "symbols": DIRECT_SYMBOLS, "rows": rows}
+
+
+def composed(args) -> dict:
+    """A distillation's composed expressions against the closed form, with the MLP teacher's errors on the same
+    samples."""
+    import sympy
+
+    from graphmatic_pl.ik.solver import LearnedIK
+    from graphmatic_pl.symbolic.distill import load_distilled
+
+    out_rows = []
+    for path, label in zip(args.distilled, args.label or [Path(p).parents[1].name for p in args.distilled]):
+        distilled, ckpt = load_distilled(path)
+        if "ik" not in distilled:
+            raise SystemExit(f"{path}: no composed expressions (distil with a DE model, format 2)")
+        model = LearnedIK.from_checkpoint(ckpt)
+        data = dict(model.data)
+        family, arms = split_arms(data)
+        samples = _samples(family, arms, args.per_config, args.seed + 1)
+        fk = exact.symbolic_fk(family)
+        teacher = {}
+        for split, (values, theta) in samples.items():
+            pose = torch.eye(4, dtype=torch.float64).repeat(len(theta), 1, 1)
+            pose[:, 0, 3], pose[:, 1, 3], pose[:, 2, 3] = (torch.as_tensor(values[k]) for k in "xyz")
+            for i in range(3):
+                for k in range(3):
+                    pose[:, i, k] = torch.as_tensor(values[f"r{i + 1}{k + 1}"])
+            lengths = np.stack([values[exact.length_name(k + 1)] for k in range(family.dof)], axis=1)
+            tables = [family.dh_table(u) for u in lengths]
+            dh = {k: torch.as_tensor(np.stack([getattr(t, k) for t in tables])) for k in ("a", "d", "alpha",
+                                                                                           "theta_off")}
+            predicted = model.predict(pose, dh).numpy()
+            teacher[split] = np.abs(exact.wrap(predicted - theta))
+        for j in range(family.dof):
+            entry = distilled["ik"][f"theta_{j + 1}"]
+            if "sin" not in entry:
+                raise SystemExit(f"{path}: target {distilled['target']} (the benchmark takes sincos expressions)")
+            s, c = sympy.sympify(entry["sin"]), sympy.sympify(entry["cos"])
+            s, c = (e.xreplace({v: sympy.Symbol(str(v), real=True) for v in e.free_symbols}) for e in (s, c))
+            result = exact.recovery(s, c, j + 1, family, samples, fk=fk)
+            row = {"route": "gnn", "label": label, "family": data["family"], "joint": j + 1,
+                   "distilled": str(path), "options": distilled["options"],
+                   "message_variance_share": distilled["message_variance_share"],
+                   "fitted_components": distilled["fitted_components"], **result}
+            for split, error in teacher.items():
+                row[f"teacher_max_error_{split}"] = float(error[:, j].max())
+                row[f"teacher_mean_error_{split}"] = float(error[:, j].mean())
+                row[f"mean_error_unrounded_{split}"] = float(exact.angle_errors(
+                    s, c, samples[split][0], samples[split][1][:, j]).mean())
+            out_rows.append(row)
+            print(f"{label} theta_{j + 1}: exact {result['exact']}, {result['complexity']} nodes, max error "
+                  + ", ".join(f"{k[10:]} {v:.2e}" for k, v in result.items() if k.startswith("max_error_"))
+                  + "; teacher " + ", ".join(f"{k} {v[:, j].max():.2e}" for k, v in teacher.items()), flush=True)
+    return {"command": " ".join(sys.argv), "context": context(), "per_config": args.per_config, "rows": out_rows}
+
+
+def rescore(paths: list[str]) -> None:
+    """Judge the direct rows of JSONs written before again (their ``sin`` and ``cos`` as found, on the same samples),
+    after a change of :func:`graphmatic_pl.symbolic.exact.recovery`; the searches are not rerun."""
+    import sympy
+
+    for path in paths:
+        result = json.loads(Path(path).read_text())
+        cache = {}
+        for row in result["rows"]:
+            if row["route"] != "direct":
+                continue
+            key = row["family"]
+            if key not in cache:
+                family, arms = split_arms({"family": key, "samples_per_config": 2000,
+                                           "configs": result.get("configs", 10), "validation_samples": 2000,
+                                           "seed": result.get("seed", 0)})
+                cache[key] = family, _samples(family, arms, result["per_config"], result.get("seed", 0) + 1), \
+                    exact.symbolic_fk(family)
+            family, samples, fk = cache[key]
+            s, c = (sympy.sympify(row[k], locals={n: sympy.Symbol(n, real=True) for n in
+                                                  exact.POSE_NAMES["matrix"] + [exact.length_name(i + 1)
+                                                                                 for i in range(family.dof)]})
+                    for k in ("sin", "cos"))
+            row.update(exact.recovery(s, c, row["joint"], family, samples, fk=fk))
+            print(f"{path}: {row['library']} theta_{row['joint']}: exact {row['exact']}", flush=True)
+        result["rescored"] = " ".join(sys.argv)
+        tmp = Path(path).with_suffix(".tmp")
+        tmp.write_text(json.dumps(result, indent=1))
+        tmp.replace(path)
+
+
+def teachers(folders: list[str]) -> str:
+    """The docs' table of the GNN rows' fits: the settings that differ, the teacher's and the distilled and composed
+    models' errors on extrapolation (their eval/ metrics), the message variance shares."""
+    import yaml
+
+    lines = ["| row | family | message size | phi_e sees the pose | samples per config x epochs | position cm / "
+             "geodesic deg on extrapolation: teacher | distilled layer | composed | variance shares | components "
+             "fitted |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for folder in map(Path, folders):
+        config = yaml.safe_load((folder / "config.yaml").read_text())
+        distilled = json.loads((folder / "distilled" / "distilled.json").read_text())
+        figures = []
+        for suffix in ("", "-distilled", "-composed"):
+            path = folder / "eval" / f"test-extrapolation{suffix}" / "metrics.json"
+            m = json.loads(path.read_text())["extrapolation"] if path.is_file() else None
+            figures.append(f"{m['pos_err_cm_mean']:.2f} / {m['geo_err_deg_mean']:.2f}" if m else "–")
+        data, model = config["data"], config["model"]
+        shares = ", ".join(f"{v:.3f}" for v in distilled["message_variance_share"])
+        lines.append(f"| {folder.name} | {Path(data['family']).stem} | {model['message_size']} | "
+                     f"{'yes' if model.get('message_pose', True) else 'no'} | {data['samples_per_config']:,} x "
+                     f"{config['trainer']['max_epochs']} | {' | '.join(figures)} | {shares} | "
+                     f"{', '.join(map(str, distilled['fitted_components']))} |")
+    return "\n".join(lines)
+
+
+def table(paths: list[str]) -> str:
+    """The docs' table of every row of the given JSONs."""
+    lines = ["| route | row | joint | exact | inverts FK | nodes | max error (rad), constants rounded: train / "
+             "validation / extrapolation / outside | unrounded | teacher | mean error on extrapolation (rad): "
+             "expression / teacher | fit R² sin / cos | seconds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for path in paths:
+        for r in json.loads(Path(path).read_text())["rows"]:
+            errors = " / ".join(f"{r.get(f'max_error_{s}', math.nan):.1e}" for s in (*SPLIT_ROLES, "outside"))
+            unrounded = " / ".join(f"{r[f'max_error_unrounded_{s}']:.1e}" for s in (*SPLIT_ROLES, "outside")
+                                   if f"max_error_unrounded_{s}" in r) or "–"
+            teacher = " / ".join(f"{r[f'teacher_max_error_{s}']:.1e}" for s in (*SPLIT_ROLES, "outside")
+                                 if f"teacher_max_error_{s}" in r) or "–"
+            mean = (f"{r['mean_error_unrounded_extrapolation']:.1e} / {r['teacher_mean_error_extrapolation']:.1e}"
+                    if "teacher_mean_error_extrapolation" in r else "–")
+            r2 = f"{r['r2_sin']:.6f} / {r['r2_cos']:.6f}" if "r2_sin" in r else "–"
+            name = r.get("library") or r.get("label")
+            seconds = f"{r['seconds']:.0f}" if "seconds" in r else "–"
+            yes = {True: "yes", False: "no"}
+            family = Path(r["family"]).stem
+            lines.append(f"| {r['route']} | {name} ({family}) | {r['joint']} | {yes[r['exact']]} | "
+                         f"{yes[r['inverts_fk']]} | {r['complexity']} | {errors} | {unrounded} | {teacher} | {mean} | "
+                         f"{r2} | {seconds} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    d = sub.add_parser("direct")
+    d.add_argument("--family", default="dof3")
+    d.add_argument("--libraries", nargs="+", default=["operon", "gplearn"])
+    d.add_argument("--time-limit", type=float, default=60.0, help="seconds per search (one per sin and cos)")
+    d.add_argument("--max-length", type=int, default=30)
+    d.add_argument("--restarts", type=int, default=1,
+                   help="searches (seeds) per function at most, stopping at the first fit to round-off")
+    d.add_argument("--rows", type=int, default=2000)
+    c = sub.add_parser("composed")
+    c.add_argument("distilled", nargs="+")
+    c.add_argument("--label", nargs="+")
+    for p in (d, c):
+        p.add_argument("--configs", type=int, default=10)
+        p.add_argument("--per-config", type=int, default=500, help="joint angles per arm of every split")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--out", type=Path)
+    t = sub.add_parser("table")
+    t.add_argument("json", nargs="+")
+    r = sub.add_parser("rescore")
+    r.add_argument("json", nargs="+")
+    f = sub.add_parser("teachers")
+    f.add_argument("folders", nargs="+", help="fit folders with distilled/ and eval/ (docs/symbolic/runs/*)")
+    args = parser.parse_args()
+    if args.command == "teachers":
+        print(teachers(args.folders))
+        return
+    if args.command == "table":
+        print(table(args.json))
+        return
+    if args.command == "rescore":
+        rescore(args.json)
+        return
+    result = direct(args) if args.command == "direct" else composed(args)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(result, indent=1))
+        tmp.replace(args.out)
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
