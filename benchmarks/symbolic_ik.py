@@ -49,7 +49,8 @@ SPLIT_ROLES = {"train": "train", "validation": "validation", "extrapolation": "e
 
 def arm_samples(family, lengths: np.ndarray, per_config: int, rng: np.random.Generator):
     """``(values, theta)``: for every arm of ``lengths`` (C, n), ``per_config`` joint angles uniform in the joint
-    ranges and their float64 pose (``x, y, z, r11 .. r33``) and lengths (``U_1 ..``) by name; theta (N, n)."""
+    ranges and their float64 pose (``x, y, z, r11 .. r33``; the chain's last D-H frame in its frame 0, as the
+    datasets store it, without the family's base and tool) and lengths (``U_1 ..``) by name; theta (N, n)."""
     lo = np.array([j.theta_range[0] for j in family.joints])
     hi = np.array([j.theta_range[1] for j in family.joints])
     count = len(lengths) * per_config
@@ -61,7 +62,6 @@ def arm_samples(family, lengths: np.ndarray, per_config: int, rng: np.random.Gen
     position, rotation = dh_pose(torch.as_tensor(theta), dh["a"], dh["d"], dh["alpha"], dh["theta_off"])
     transform = torch.eye(4, dtype=torch.float64).repeat(count, 1, 1)
     transform[:, :3, :3], transform[:, :3, 3] = rotation, position
-    transform = torch.as_tensor(family.base_matrix()) @ transform @ torch.as_tensor(family.tool_matrix())
     values = {"x": transform[:, 0, 3], "y": transform[:, 1, 3], "z": transform[:, 2, 3]}
     values.update({f"r{i + 1}{j + 1}": transform[:, i, j] for i in range(3) for j in range(3)})
     values = {k: v.numpy() for k, v in values.items()}

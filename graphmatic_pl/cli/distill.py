@@ -61,17 +61,50 @@ def main(argv: Sequence[str]) -> int:
     existing = output_folder(args.run_folder) / DISTILLED
     if args.compose and existing.is_file():
         result, _ = load_distilled(existing)
+        _same_options(argv, result, existing)
         print(f"distill: composing {existing} (remove it to distil again)")
     else:
         result = distill(args.run_folder, library=args.library, components=args.components,
                          time_limit=args.time_limit, samples=args.samples, rows=args.rows, seed=args.seed,
-                         rule=args.select, r2_floor=args.r2_floor, shared_edges=args.shared_edges)
+                         rule=args.select, r2_floor=args.r2_floor, shared_edges=args.shared_edges,
+                         compose=args.compose)
         path = write(result, args.run_folder)
         print((path.parent / REPORT).read_text())
         print(f"distill: wrote {path} and {path.parent / REPORT} ({result['seconds']:.0f} s)")
     if args.compose:
         _print_composed(result, args.run_folder)
     return 0
+
+
+#: command-line option -> the key of distilled.json's "options"
+_OPTIONS = {"--library": "library", "--time-limit": "time_limit", "--rows": "rows", "--samples": "samples",
+            "--select": "rule", "--r2-floor": "r2_floor", "--seed": "seed", "--shared-edges": "shared_edges",
+            "--components": "components"}
+
+
+def _same_options(argv: Sequence[str], result: dict, path: Path) -> None:
+    """Refuse a ``--compose`` of an existing distillation whose options differ from those given on the command
+    line (it would compose the old formulas under the new options' name)."""
+    from graphmatic_pl.errors import UserInputError
+
+    given = {a.split("=", 1)[0] for a in argv if a.startswith("--")}
+    parser = _parser()
+    args = parser.parse_args(list(argv[1:]))
+    differ = []
+    for option, key in _OPTIONS.items():
+        if option not in given or key not in result.get("options", {}):
+            continue
+        value = getattr(args, option[2:].replace("-", "_"))
+        held = result["options"][key]
+        if option == "--components":
+            if value == "auto" or held is None:
+                continue  # auto resolves to a count on the records: not comparable from here
+            value = int(value)
+        if value != held:
+            differ.append(f"{option} {value} (it has {held})")
+    if differ:
+        raise UserInputError(f"distill --compose: {path} was distilled with other options: {'; '.join(differ)}; "
+                             "remove it to distil again, or give --compose alone to compose it as it is")
 
 
 def _print_composed(result: dict, run_folder: Path) -> None:
@@ -81,6 +114,8 @@ def _print_composed(result: dict, run_folder: Path) -> None:
     from graphmatic_pl.symbolic.exact import compose
 
     if "ik" not in result:
+        if "ik_error" in result:
+            raise UserInputError(f"distill --compose {run_folder}: {result['ik_error']}")
         try:
             result["ik"] = compose(result)
         except (ValueError, KeyError) as err:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.symbolic import expressions
@@ -139,7 +140,8 @@ def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], he
 
 def distill(folder: str | os.PathLike, *, library: str = "operon", components: int | str | None = None,
             time_limit: float = 10.0, samples: int = 2000, rows: int = 4000, seed: int = 0, rule: str = "knee",
-            r2_floor: float = 0.99, shared_edges: bool = False, progress: bool = True) -> dict[str, Any]:
+            r2_floor: float = 0.99, shared_edges: bool = False, compose: bool = False,
+            progress: bool = True) -> dict[str, Any]:
     """Distil the layer of the fit in ``folder``; returns what :func:`write` writes.
 
     Args:
@@ -155,11 +157,14 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         shared_edges: fit one phi_e formula per component for every edge (the layer's own sharing, Cranmer et al.'s
             setting), in the sender's and receiver's features named ``_s`` and ``_r`` (``alpha_s``, ``U_r``,
             ``theta_off_s``), instead of one per edge type.
+        compose: refuse, before any search, a layer that has no IK expressions to compose (:func:`composable`).
         progress: show a progress bar.
     """
     folder = Path(folder)
     model, data, ckpt = load_run(folder)
     require(library)
+    if compose and (why := composable(model.settings, model.module.hparams.target)) is not None:
+        raise UserInputError(f"distill --compose {folder}: {why}")
     module, settings = model.module, model.settings
     size = module.hparams.message_size
     if components is not None and components != "auto" and not 1 <= int(components) <= size:
@@ -173,7 +178,7 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     share = (variance / variance.sum().clamp_min(1e-300)).tolist()
     if components == "auto":
         cumulative = np.cumsum([share[c] for c in order])
-        count = int(np.searchsorted(cumulative, SIGNIFICANT_SHARE) + 1)
+        count = min(size, int(np.searchsorted(cumulative, SIGNIFICANT_SHARE) + 1))
     else:
         count = size if components is None else int(components)
     chosen = sorted(order[:min(count, size)])
@@ -270,14 +275,26 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         "edges": edges,
         "nodes": nodes,
     }
-    result["constants"] = _constants(fit)
+    result["constants"], result["edge_constants"] = _constants(fit)
     conv = symbolic_conv(result)
     result["layer_r2"] = {split: _layer_r2(conv, h, reference) for split, h in held.items()}
-    if settings["mode"] == "de" and result["target"] in ("sincos", "angle"):
+    if composable(settings, result["target"]) is None:
         from graphmatic_pl.symbolic.exact import compose
 
-        result["ik"] = compose(result)
+        try:
+            result["ik"] = compose(result)
+        except ValueError as err:  # the formulas are kept; what failed is said where the expressions would be
+            result["ik_error"] = str(err)
     return result
+
+
+def composable(settings: dict, target: str) -> str | None:
+    """Why a layer of these data ``settings`` and ``target`` has no IK expressions to compose, or ``None``."""
+    if settings["mode"] != "de":
+        return "an RG layer refines theta_ref: only a DE layer is an IK of the pose alone"
+    if target not in ("sincos", "angle"):
+        return f"target '{target}': expected sincos or angle"
+    return None
 
 
 def _generic_edge_names(names: list[str], sender: int, receiver: int, features: int) -> list[str]:
@@ -307,19 +324,35 @@ def _specific(text: str, generic: list[str], names: list[str]) -> str:
     return sympy.sstr(expr.xreplace(mapping))
 
 
-def _constants(records: Records) -> dict[str, float]:
-    """The inputs constant on every recorded row (at :data:`PRECISION`), with their value: what composing the
-    formulas into one expression per joint substitutes (``theta_off2``, ``alpha1``, the dof3 arm's ``r33``)."""
-    out: dict[str, float] = {}
-    for values, names in ((records.node_inputs, records.node_names), (records.edge_inputs, records.edge_names)):
-        for k in range(values.shape[1]):
-            varying = set(varying_columns(values[:, k], names[k], PRECISION))
-            for c, name in enumerate(names[k]):
-                if c not in varying and name not in out and not name.startswith("m"):
-                    column = values[:, k, c]
-                    if float(column.max() - column.min()) <= PRECISION * max(1.0, float(column.abs().max())):
-                        out[name] = float(column.mean())
+def _constant_columns(values: Tensor, names: list[str]) -> dict[str, float]:
+    """The columns of ``values`` (rows, columns) constant at :data:`PRECISION`, by name, with their value."""
+    out = {}
+    for c, name in enumerate(names):
+        column = values[:, c]
+        if name not in out and float(column.max() - column.min()) <= PRECISION * max(1.0, float(column.abs().max())):
+            out[name] = float(column.mean())
     return out
+
+
+def _constants(records: Records) -> tuple[dict[str, float], list[dict[str, float]]]:
+    """The inputs constant on every recorded row (at :data:`PRECISION`), with their value: what composing the
+    formulas into one expression per joint substitutes (``theta_off2``, ``alpha1``, the dof3 arm's ``r33``).
+
+    Returns:
+        ``(constants, edge_constants)``: the names with one value wherever they are constant (the messages ``m1 ..``
+        excepted), and per edge type its own constant inputs (an edge's ``hop`` is +1 on one edge and -1 on the
+        reverse one: a value of the edge type, not of the name).
+    """
+    seen: dict[str, list[float]] = {}
+    places = [_constant_columns(records.node_inputs[:, j], names) for j, names in enumerate(records.node_names)]
+    edges = [_constant_columns(records.edge_inputs[:, k], names) for k, names in enumerate(records.edge_names)]
+    for place in (*places, *edges):
+        for name, value in place.items():
+            if not (name.startswith("m") and name[1:].isdigit()):
+                seen.setdefault(name, []).append(value)
+    constants = {name: values[0] for name, values in seen.items()
+                 if max(values) - min(values) <= PRECISION * max(1.0, max(abs(v) for v in values))}
+    return constants, edges
 
 
 def _layer_r2(conv: SymbolicConv, records: Records, reference: bool) -> float:
@@ -359,7 +392,8 @@ def load_distilled(path: str | os.PathLike) -> tuple[dict[str, Any], Path]:
         raise UserInputError(f"--distilled '{path}' is not JSON") from None
     keys = {"format", "checkpoint", "template", "edges", "nodes", "edge_names", "node_names"}
     if not isinstance(distilled, dict) or not keys <= set(distilled) or distilled["format"] not in READABLE_FORMATS:
-        raise UserInputError(f"--distilled '{path}' is not a distillation written by distill (format {FORMAT})")
+        raise UserInputError(f"--distilled '{path}' is not a distillation written by distill (formats "
+                             f"{', '.join(map(str, READABLE_FORMATS))})")
     ckpt = Path(os.path.normpath(path.parent / distilled["checkpoint"]))
     if not ckpt.is_file():
         raise UserInputError(f"--distilled '{path}': its checkpoint {ckpt} does not exist")
@@ -396,8 +430,11 @@ def composed_layer(path: str | os.PathLike):
     edge_names = edge_feature_names(0, 1, settings["edge_features"])
     if "U2" not in edge_names:
         raise UserInputError(f"--composed: edges of '{settings['edge_features']}' carry no receiver length")
-    return ComposedConv(distilled["ik"], names, edge_names.index("U2"), distilled["target"],
-                        len(distilled["nodes"]))
+    try:
+        return ComposedConv(distilled["ik"], names, edge_names.index("U2"), distilled["target"],
+                            torch.tensor(distilled["template"]))
+    except (ValueError, TypeError, KeyError, SyntaxError) as err:  # sympify's errors are ValueError subclasses
+        raise UserInputError(f"--composed: '{path}': its \"ik\" expressions do not parse ({err})") from None
 
 
 def _fmt(value: float | None) -> str:

@@ -57,9 +57,10 @@ def symbolic_fk(family) -> tuple[list, list, dict[str, Any]]:
 
     Returns:
         ``(theta, lengths, pose)``: the joint-angle symbols ``theta_1 ..``, the link-length symbols ``U_1 ..`` and
-        ``{"x": .., "y": .., "z": .., "r11": .., .., "r33": ..}``, the base-frame pose of the tool as expressions of
-        them (standard D-H rows ``Rz(theta + theta_off) Tz(d) Tx(a) Rx(alpha)``, between the family's base and tool
-        frames; the length of a row is its ``a``, its ``d``, or both scaled, as
+        ``{"x": .., "y": .., "z": .., "r11": .., .., "r33": ..}``, the pose of the chain's last D-H frame in its frame
+        0 as expressions of them, as the datasets store it (standard D-H rows ``Rz(theta + theta_off) Tz(d) Tx(a)
+        Rx(alpha)``, without the family's base and tool frames, which only the robot frame of ``solve --frame robot``
+        adds; the length of a row is its ``a``, its ``d``, or both scaled, as
         :meth:`~graphmatic_pl.kinematics.family.Family.dh_table` builds it).
     """
     sp = _sympy()
@@ -73,7 +74,7 @@ def symbolic_fk(family) -> tuple[list, list, dict[str, Any]]:
         a = sp.nsimplify(angle / math.pi, tolerance=1e-12) * sp.pi
         return sp.cos(a), sp.sin(a)
 
-    transform = sp.Matrix(family.base_matrix()).applyfunc(number)
+    transform = sp.eye(4)
     for k, joint in enumerate(family.joints):
         u = lengths[k]
         if joint.length == "a":
@@ -87,7 +88,6 @@ def symbolic_fk(family) -> tuple[list, list, dict[str, Any]]:
         ca, sa = trig(joint.alpha)
         transform = transform * sp.Matrix([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
                                            [0, sa, ca, d], [0, 0, 0, 1]])
-    transform = transform * sp.Matrix(family.tool_matrix()).applyfunc(number)
     pose = {"x": transform[0, 3], "y": transform[1, 3], "z": transform[2, 3]}
     pose.update({f"r{i + 1}{j + 1}": transform[i, j] for i in range(3) for j in range(3)})
     return list(theta), lengths, pose
@@ -279,7 +279,7 @@ def compose(distilled: Mapping[str, Any], *, digits: int | None = 6) -> dict[str
     values, the link lengths renamed ``U_1 .. U_n``, simplified by sympy.
 
     Args:
-        digits: decimals the constants are rounded to before simplifying (``None``: kept).
+        digits: significant digits the constants are rounded to before simplifying (``None``: kept).
 
     Returns:
         ``{"theta_1": {"expression", "latex", "sin", "cos", "complexity"}, ...}``: ``expression`` is ``atan2(sin,
@@ -301,17 +301,20 @@ def compose(distilled: Mapping[str, Any], *, digits: int | None = 6) -> dict[str
                          "distil the run again")
     constants = {sp.Symbol(k, real=True): _table_value(v) for k, v in distilled["constants"].items()}
     template = distilled["template"]
+    # an edge type's own constants first (its hop), then the distillation's
+    edge_constants = [{sp.Symbol(k, real=True): _table_value(v) for k, v in place.items()}
+                      for place in distilled.get("edge_constants", [{} for _ in distilled["edges"]])]
     size = len(distilled["edges"][0]["components"])
 
     def finish(expr):
         expr = expr.xreplace(constants)
         expr = expr.xreplace({s: sp.Symbol(_named(str(s)), real=True) for s in expr.free_symbols})
-        if digits is not None:
-            expr = expr.xreplace({n: sp.Float(round(float(n), digits)) for n in expr.atoms(sp.Float)})
+        if digits is not None:  # significant digits: a coefficient's size says nothing of its term's
+            expr = expr.xreplace({n: sp.Float(float(f"{float(n):.{digits}g}")) for n in expr.atoms(sp.Float)})
         return expr
 
-    edge_exprs = [[expressions.parse(c["expression"], names) for c in edge["components"]]
-                  for edge, names in zip(distilled["edges"], distilled["edge_names"])]
+    edge_exprs = [[expressions.parse(c["expression"], names).xreplace(own) for c in edge["components"]]
+                  for edge, names, own in zip(distilled["edges"], distilled["edge_names"], edge_constants)]
     out = {}
     for j, node in enumerate(distilled["nodes"]):
         names = distilled["node_names"][j]
@@ -346,12 +349,15 @@ class ComposedConv(torch.nn.Module):
             node_feature_names`, without the messages).
         length_column: the column of the edge features holding the receiver's link length ``U_r``.
         target: ``sincos`` or ``angle``.
+        template: (2, E) the edges of the graphs it was distilled on.
     """
 
     def __init__(self, ik: Mapping[str, Mapping[str, str]], node_names: Sequence[str], length_column: int,
-                 target: str, joints: int) -> None:
+                 target: str, template: Tensor) -> None:
         super().__init__()
         sp = _sympy()
+        self.template = template.cpu().clone()
+        joints = int(self.template.max()) + 1
         self.node_names, self.length_column, self.target = list(node_names), length_column, target
         self.variables = [sp.Symbol(n, real=True) for n in self.node_names] + [
             sp.Symbol(length_name(k + 1), real=True) for k in range(joints)]
@@ -360,6 +366,13 @@ class ComposedConv(torch.nn.Module):
             str(v): v for v in self.variables}), "numpy") for key in keys] for j in range(joints)]
 
     def forward_uniform(self, x: Tensor, edge_attr: Tensor, template: Tensor) -> Tensor:
+        if not torch.equal(template.cpu(), self.template) or x.shape[-1] != len(self.node_names):
+            from graphmatic_pl.errors import UserInputError
+
+            raise UserInputError(f"--composed: graphs of {x.shape[1]} nodes of {x.shape[-1]} features and "
+                                 f"{template.shape[1]} edges; the expressions are of graphs of "
+                                 f"{len(self._functions)} nodes of {len(self.node_names)} features and "
+                                 f"{self.template.shape[1]} edges (the data config it was distilled with)")
         dtype, size, n = x.dtype, x.shape[0], x.shape[1]
         lengths = torch.zeros(size, n, dtype=torch.float64)
         receiver = template[1].cpu()

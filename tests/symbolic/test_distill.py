@@ -177,6 +177,9 @@ def test_distill_compose_prints_one_expression_per_joint_and_test_evaluates_it(s
     # a second --compose reads the written distillation instead of distilling again
     code, _, printed = run_main(["distill", str(run), "--compose"], capsys)
     assert code in (0, None) and "composing" in printed
+    # ... but not under other options' name
+    code, line, _ = run_main(["distill", str(run), "--compose", "--time-limit", "5"], capsys)
+    assert code == 2 and "--time-limit 5.0 (it has 1.0)" in line
     figures = {}
     for extra in ([], ["--composed=true"]):
         code, line, _ = run_main(["test", "--distilled", str(run / "distilled" / "distilled.json"), "--split",
@@ -186,7 +189,7 @@ def test_distill_compose_prints_one_expression_per_joint_and_test_evaluates_it(s
         name = "composed" if extra else "distilled"
         figures[name] = json.loads((run / "eval" / f"test-extrapolation-{name}" / "metrics.json").read_text())
     layer, composed = (figures[k]["extrapolation"] for k in ("distilled", "composed"))
-    # the composed expressions are the layer's function (constants rounded to 6 decimals)
+    # the composed expressions are the layer's function (constants rounded to 6 significant digits)
     assert composed["pos_err_cm_mean"] == pytest.approx(layer["pos_err_cm_mean"], rel=1e-3, abs=1e-3)
 
 

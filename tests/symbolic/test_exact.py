@@ -191,7 +191,7 @@ def test_the_composition_is_the_layer_on_random_graphs():
             np.testing.assert_allclose(got, layer[:, j, c].numpy(), rtol=1e-6, atol=1e-6)
     # the composed layer of test --distilled gives the same outputs
     composed = exact.ComposedConv(ik, node_feature_names(0, mode="de", orientation="matrix", feedback=False),
-                                  length_column=3, target="sincos", joints=3)
+                                  length_column=3, target="sincos", template=batch.edge_template)
     np.testing.assert_allclose(composed.forward_uniform(x.double(), edge_attr.double(), batch.edge_template).numpy(),
                                layer.numpy(), rtol=1e-6, atol=1e-6)
     # with float32 inputs the layer agrees with float64 to float32 round-off
@@ -253,3 +253,58 @@ def test_the_symbolic_teacher_config_is_what_the_docs_distil():
                                                                                          "matrix")
     assert (model["target"], model["message_size"], model["message_pose"]) == ("sincos", 3, False)
     assert model["angle_loss"] > 0 and model["pose_loss"] > 0
+
+
+def test_a_shared_formula_reads_each_edge_in_its_own_names_and_hop():
+    from graphmatic_pl.symbolic.distill import _constants, _generic_edge_names, _specific
+    from graphmatic_pl.symbolic.record import Records
+
+    template = edge_template(3, "full")
+    settings = {"mode": "de", "orientation": "matrix", "feedback": False}
+    node_names = [node_feature_names(j, **settings) for j in range(3)]
+    width = len(node_names[0])
+    edge_names = [node_names[s] + node_names[r] + edge_feature_names(s, r, "sender_hop")
+                  for s, r in template.t().tolist()]
+    generic = [_generic_edge_names(n, s, r, width) for n, (s, r) in zip(edge_names, template.t().tolist())]
+    assert all(g == generic[0] for g in generic)
+    assert {"alpha_s", "U_s", "hop", "theta_off_s", "theta_off_r"} <= set(generic[0])
+    for k, (s, r) in enumerate(template.t().tolist()):
+        got = sp.sympify(_specific("U_s*hop + theta_off_r - x", generic[k], edge_names[k]))
+        assert sp.simplify(got - sp.sympify(f"U{s + 1}*hop + theta_off{r + 1} - x")) == 0
+    # recorded graphs: theta_off fixed per joint, alpha and U per joint, hop = receiver - sender per edge type
+    rng = np.random.default_rng(0)
+    graphs = 20
+    x = torch.as_tensor(rng.normal(size=(graphs, 3, width)))
+    x[:, :, -1] = torch.tensor([0.0, math.pi / 2, 0.0])
+    lengths = torch.as_tensor(rng.uniform(0.2, 0.5, size=(graphs, 3)))
+    alpha = torch.tensor([math.pi / 2, 0.0, 0.0])
+    sender, receiver = template
+    edge_attr = torch.stack([alpha[sender].expand(graphs, -1), lengths[:, sender],
+                             (receiver - sender).double().expand(graphs, -1)], dim=-1)
+    edge_inputs = torch.cat([x[:, sender], x[:, receiver], edge_attr], dim=-1)
+    node_inputs = torch.cat([x, torch.zeros(graphs, 3, 1, dtype=torch.float64)], dim=-1)
+    records = Records(edge_inputs, torch.zeros(graphs, 6, 1), node_inputs, torch.zeros(graphs, 3, 2), template,
+                      edge_names, [n + ["m1"] for n in node_names])
+    constants, edge_constants = _constants(records)
+    assert constants["theta_off2"] == pytest.approx(math.pi / 2) and constants["alpha1"] == pytest.approx(math.pi / 2)
+    assert "hop" not in constants and "U1" not in constants
+    assert [e["hop"] for e in edge_constants] == [float(r - s) for s, r in template.t().tolist()]
+    # composed: joint 2 hears U_1 at hop +1 and U_3 at hop -1
+    distilled = {**_hand_distilled(), "constants": constants, "edge_constants": edge_constants,
+                 "edge_names": edge_names,
+                 "node_names": [n + ["m1"] for n in node_names],
+                 "edges": [{"components": [{"expression": _specific("U_s*hop", generic[k], edge_names[k])}]}
+                           for k in range(6)],
+                 "nodes": [{"outputs": [{"expression": "m1"}, {"expression": "1"}]} for _ in range(3)]}
+    ik = exact.compose(distilled, digits=None)
+    assert sp.simplify(sp.sympify(ik["theta_2"]["sin"]) - sp.sympify("U_1 - U_3")) == 0
+
+
+def test_the_composed_layer_refuses_graphs_of_another_design():
+    from graphmatic_pl.errors import UserInputError
+
+    ik = exact.compose(_hand_distilled())
+    names = node_feature_names(0, mode="de", orientation="matrix", feedback=False)
+    composed = exact.ComposedConv(ik, names, length_column=3, target="sincos", template=edge_template(3, "full"))
+    with pytest.raises(UserInputError, match="--composed: graphs of 3 nodes"):
+        composed.forward_uniform(torch.zeros(2, 3, len(names)), torch.zeros(2, 4, 4), edge_template(3, "neighbour"))

@@ -9,7 +9,7 @@ trainer:
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
-      save_dir: runs/studies/symbolic_exact/m2-links/version_0
+      save_dir: docs/symbolic/runs/m2-links
       name: eval
       version: test-extrapolation-composed
       log_graph: false
@@ -185,8 +185,8 @@ data:
   eval_batch_size: null
   workers: 1
 test_after_fit: true
-distilled: runs/studies/symbolic_exact/m2-links/version_0/distilled/distilled.json
+distilled: docs/symbolic/runs/m2-links/distilled/distilled.json
 composed: true
-ckpt_path: runs/studies/symbolic_exact/m2-links/version_0/checkpoints/best-epoch=58.ckpt
+ckpt_path: docs/symbolic/runs/m2-links/checkpoints/best-epoch=58.ckpt
 verbose: false
 weights_only: null
