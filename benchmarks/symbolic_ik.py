@@ -47,6 +47,12 @@ EXACT_R2 = 1 - 1e-10
 SPLIT_ROLES = {"train": "train", "validation": "validation", "extrapolation": "extrapolation"}
 
 
+def dh_rows(family, lengths: np.ndarray) -> dict[str, torch.Tensor]:
+    """The D-H rows ``a, d, alpha, theta_off``, each (C, n) float64, of the arms of ``lengths`` (C, n)."""
+    tables = [family.dh_table(u) for u in lengths]
+    return {k: torch.as_tensor(np.stack([getattr(t, k) for t in tables])) for k in ("a", "d", "alpha", "theta_off")}
+
+
 def arm_samples(family, lengths: np.ndarray, per_config: int, rng: np.random.Generator):
     """``(values, theta)``: for every arm of ``lengths`` (C, n), ``per_config`` joint angles uniform in the joint
     ranges and their float64 pose (``x, y, z, r11 .. r33``; the chain's last D-H frame in its frame 0, as the
@@ -56,9 +62,7 @@ def arm_samples(family, lengths: np.ndarray, per_config: int, rng: np.random.Gen
     count = len(lengths) * per_config
     theta = lo + (hi - lo) * rng.random((count, family.dof))
     arms = np.repeat(lengths, per_config, axis=0)
-    tables = [family.dh_table(u) for u in lengths]
-    dh = {k: torch.as_tensor(np.repeat(np.stack([getattr(t, k) for t in tables]), per_config, axis=0))
-          for k in ("a", "d", "alpha", "theta_off")}
+    dh = {k: v.repeat_interleave(per_config, dim=0) for k, v in dh_rows(family, lengths).items()}
     position, rotation = dh_pose(torch.as_tensor(theta), dh["a"], dh["d"], dh["alpha"], dh["theta_off"])
     transform = torch.eye(4, dtype=torch.float64).repeat(count, 1, 1)
     transform[:, :3, :3], transform[:, :3, 3] = rotation, position
@@ -172,10 +176,7 @@ def composed(args) -> dict:
                 for k in range(3):
                     pose[:, i, k] = torch.as_tensor(values[f"r{i + 1}{k + 1}"])
             lengths = np.stack([values[exact.length_name(k + 1)] for k in range(family.dof)], axis=1)
-            tables = [family.dh_table(u) for u in lengths]
-            dh = {k: torch.as_tensor(np.stack([getattr(t, k) for t in tables])) for k in ("a", "d", "alpha",
-                                                                                           "theta_off")}
-            predicted = model.predict(pose, dh).numpy()
+            predicted = model.predict(pose, dh_rows(family, lengths)).numpy()
             teacher[split] = np.abs(exact.wrap(predicted - theta))
         for j in range(family.dof):
             entry = distilled["ik"][f"theta_{j + 1}"]

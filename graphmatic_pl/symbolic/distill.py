@@ -29,6 +29,7 @@ from torch import Tensor
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.symbolic import expressions
 from graphmatic_pl.symbolic.conv import SymbolicConv
+from graphmatic_pl.symbolic.exact import composable
 from graphmatic_pl.symbolic.record import Records, edge_feature_names, record, varying_columns
 from graphmatic_pl.symbolic.regress import (
     CONSTANT_AT_PRECISION,
@@ -112,8 +113,8 @@ def _rows(values: torch.Tensor, limit: int, seed: int) -> np.ndarray:
 
 
 def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], held: dict[str, tuple], *,
-         library: str, time_limit: float, seed: int, rows: int, rule: str, r2_floor: float, candidates: str = "",
-         offset: int | None = None, **_recorded) -> dict[str, Any]:
+         library: str, time_limit: float, seed: int, rows: int, rule: str, r2_floor: float,
+         offset: int | None = None) -> dict[str, Any]:
     """One formula for ``y ~ f(X[:, keep])``, with its front and its R² on the held-out splits.
 
     With ``offset`` (a column of ``X``), the formula fitted and scored is the correction ``y - X[:, offset]``, and
@@ -181,10 +182,12 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         count = min(size, int(np.searchsorted(cumulative, SIGNIFICANT_SHARE) + 1))
     else:
         count = size if components is None else int(components)
-    chosen = sorted(order[:min(count, size)])
+    chosen = sorted(order[:count])
     options = {"library": library, "time_limit": time_limit, "seed": seed, "rows": rows, "rule": rule,
                "r2_floor": r2_floor, "candidates": CANDIDATES, "shared_edges": shared_edges,
                "operon_optimizer_iterations": OPERON_OPTIMIZER_ITERATIONS}
+    # what a search is run with; the rest of the options are recorded beside its formulas
+    search = {k: options[k] for k in ("library", "time_limit", "seed", "rows", "rule", "r2_floor")}
     edges_n, nodes_n = fit.template.shape[1], fit.node_inputs.shape[1]
     jobs = (1 if shared_edges else edges_n) * count + nodes_n * fit.outputs.shape[-1]
     from tqdm.auto import tqdm
@@ -204,7 +207,7 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
 
     def fitted(name: str, *args, **kwargs) -> dict:
         if name not in done:
-            done[name] = _fit(*args, **kwargs, **options)
+            done[name] = _fit(*args, **kwargs, **search)
             out.mkdir(exist_ok=True)
             tmp = out / f".{PROGRESS}.tmp"
             tmp.write_text(json.dumps({"key": key, "formulas": done}))
@@ -286,15 +289,6 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         except ValueError as err:  # the formulas are kept; what failed is said where the expressions would be
             result["ik_error"] = str(err)
     return result
-
-
-def composable(settings: dict, target: str) -> str | None:
-    """Why a layer of these data ``settings`` and ``target`` has no IK expressions to compose, or ``None``."""
-    if settings["mode"] != "de":
-        return "an RG layer refines theta_ref: only a DE layer is an IK of the pose alone"
-    if target not in ("sincos", "angle"):
-        return f"target '{target}': expected sincos or angle"
-    return None
 
 
 def _generic_edge_names(names: list[str], sender: int, receiver: int, features: int) -> list[str]:

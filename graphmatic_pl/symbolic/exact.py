@@ -26,8 +26,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["ANGLE_ATOL", "POSE_NAMES", "wrap", "symbolic_fk", "inverts_fk", "angle_errors", "rational_constants",
-           "recovery", "compose", "ComposedConv", "length_name"]
+__all__ = ["ANGLE_ATOL", "POSE_NAMES", "wrap", "composable", "symbolic_fk", "inverts_fk", "angle_errors",
+           "rational_constants", "recovery", "compose", "ComposedConv", "length_name"]
 
 #: Wrapped angle error (rad) below which an expression counts as exact on samples (issue 23's bar).
 ANGLE_ATOL = 1e-6
@@ -148,29 +148,28 @@ def angle_errors(sin_expr, cos_expr, values: Mapping[str, np.ndarray], theta: np
         values: every variable of the expressions by name, (N,) arrays.
         theta: (N,) the true angles.
     """
-    sp = _sympy()
-    symbols = sorted(sin_expr.free_symbols | cos_expr.free_symbols, key=str)
-    function = sp.lambdify(symbols, sp.atan2(sin_expr, cos_expr), "numpy")
-    args = [np.asarray(values[str(s)], dtype=np.float64) for s in symbols]
-    with np.errstate(all="ignore"):
-        angle = np.broadcast_to(np.asarray(function(*args), dtype=np.float64), np.shape(theta))
+    angle = _evaluate(_sympy().atan2(sin_expr, cos_expr), values, np.shape(theta))
     error = np.abs(wrap(angle - np.asarray(theta, dtype=np.float64)))
     return np.where(np.isfinite(error), error, np.inf)
+
+
+def _evaluate(expr, values: Mapping[str, np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
+    """``expr`` on samples (its variables by name in ``values``), in float64 by sympy's ``lambdify`` (numpy),
+    broadcast to ``shape`` (a constant expression included); a domain error gives a non-finite value, not a warning."""
+    symbols = sorted(expr.free_symbols, key=str)
+    function = _sympy().lambdify(symbols, expr, "numpy")
+    with np.errstate(all="ignore"):
+        out = function(*[np.asarray(values[str(v)], dtype=np.float64) for v in symbols])
+    return np.broadcast_to(np.asarray(out, dtype=np.float64), shape)
 
 
 def _residual_vanishes(sin_expr, cos_expr, values: Mapping[str, np.ndarray], theta: np.ndarray,
                        tolerance: float = 1e-7) -> bool:
     """Whether ``(s cos(theta) - c sin(theta)) / |(s, c)|`` is 0 on samples, to ``tolerance`` (float64)."""
-    sp = _sympy()
-    symbols = sorted(sin_expr.free_symbols | cos_expr.free_symbols, key=str)
-    if not {str(v) for v in symbols} <= set(values):
+    if not {str(v) for v in sin_expr.free_symbols | cos_expr.free_symbols} <= set(values):
         return True  # not decidable on these samples: leave it to sympy
-    args = [np.asarray(values[str(v)], dtype=np.float64) for v in symbols]
+    s, c = (_evaluate(e, values, np.shape(theta)) for e in (sin_expr, cos_expr))
     with np.errstate(all="ignore"):
-        s = np.broadcast_to(np.asarray(sp.lambdify(symbols, sin_expr, "numpy")(*args), dtype=np.float64),
-                            np.shape(theta))
-        c = np.broadcast_to(np.asarray(sp.lambdify(symbols, cos_expr, "numpy")(*args), dtype=np.float64),
-                            np.shape(theta))
         residual = np.abs(s * np.cos(theta) - c * np.sin(theta)) / np.hypot(s, c)
     return bool(np.all(np.isfinite(residual)) and residual.max(initial=0.0) <= tolerance)
 
@@ -210,6 +209,8 @@ def recovery(sin_expr, cos_expr, joint: int, family, samples: Mapping[str, tuple
     from graphmatic_pl.symbolic import expressions
 
     sp = _sympy()
+    samples = {split: (values, theta[:, joint - 1] if np.ndim(theta) == 2 else theta)
+               for split, (values, theta) in samples.items()}
     s, c = (rational_constants(_normalised(e), digits) for e in (sin_expr, cos_expr))
     angle = sp.atan2(s, c)
     out: dict[str, Any] = {"expression": str(angle), "latex": sp.latex(angle),
@@ -217,14 +218,12 @@ def recovery(sin_expr, cos_expr, joint: int, family, samples: Mapping[str, tuple
     # A counterexample first: where s cos(theta_j) - c sin(theta_j) is not 0 on a sample, the identity fails and
     # sympy is not asked (its simplification of a composed expression of hundreds of nodes takes minutes or more).
     values, theta = next(iter(samples.values())) if samples else ({}, None)
-    if theta is not None and not _residual_vanishes(s, c, values, theta[:, joint - 1] if np.ndim(theta) == 2
-                                                    else theta):
+    if theta is not None and not _residual_vanishes(s, c, values, theta):
         out["inverts_fk"] = False
     else:
         out["inverts_fk"] = bool(inverts_fk(s, c, joint, family, fk))
     within = True
     for split, (values, theta) in samples.items():
-        theta = theta[:, joint - 1] if np.ndim(theta) == 2 else theta
         error = float(angle_errors(s, c, values, theta).max(initial=0.0))
         out[f"max_error_{split}"] = error
         # the expression as given, before rounding: what a formula that is no law is worth as an approximation
@@ -236,6 +235,15 @@ def recovery(sin_expr, cos_expr, joint: int, family, samples: Mapping[str, tuple
 
 
 # --- composition of a distilled layer ------------------------------------------------------------------------
+
+
+def composable(settings: Mapping[str, Any], target: str) -> str | None:
+    """Why a layer of these data ``settings`` and ``target`` has no IK expressions to compose, or ``None``."""
+    if settings["mode"] != "de":
+        return "an RG layer refines theta_ref: only a DE layer is an IK of the pose alone"
+    if target not in ("sincos", "angle"):
+        return f"target '{target}': expected sincos or angle"
+    return None
 
 
 def _named(name: str) -> str:
@@ -291,11 +299,9 @@ def compose(distilled: Mapping[str, Any], *, digits: int | None = 6) -> dict[str
     from graphmatic_pl.symbolic import expressions
 
     sp = _sympy()
-    settings, target = distilled["settings"], distilled["target"]
-    if settings["mode"] != "de":
-        raise ValueError("compose: an RG layer refines theta_ref; only a DE layer is an IK of the pose alone")
-    if target not in ("sincos", "angle"):
-        raise ValueError(f"compose: target '{target}' (expected sincos or angle)")
+    target = distilled["target"]
+    if (why := composable(distilled["settings"], target)) is not None:
+        raise ValueError(f"compose: {why}")
     if "constants" not in distilled:
         raise ValueError("compose: the distillation records no constants (format 1, before composing existed); "
                          "distil the run again")
