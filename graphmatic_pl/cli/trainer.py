@@ -48,6 +48,10 @@ __all__ = ["GraphMaticCLI", "cli_main", "main", "run_name"]
 
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
 _EVALUATE = ("validate", "test", "predict")
+#: ``--composed`` without ``--distilled``: refused on the command line (before a checkpoint is looked for) and in a
+#: config file (once it is parsed)
+_COMPOSED_NEEDS_DISTILLED = ("--composed: evaluates the composed expressions of a --distilled distilled.json; give "
+                             "--distilled")
 #: Where runs go unless the command line says otherwise (``trainer.logger.init_args.save_dir`` of defaults.yaml).
 RUNS = "runs"
 _SAVE_DIR = "--trainer.logger.init_args.save_dir"
@@ -112,8 +116,7 @@ def _rewrite(argv: Sequence[str]) -> list[str]:
     out, args = [], list(argv)
     composed = _option(args, "--composed")
     if composed is not None and composed.lower() not in ("false", "0", "no") and _option(args, "--distilled") is None:
-        raise UserInputError("--composed: evaluates the composed expressions of a --distilled distilled.json; give "
-                             "--distilled")
+        raise UserInputError(_COMPOSED_NEEDS_DISTILLED)
     if args and args[0] in _EVALUATE and _option(args, "--distilled") is not None:
         args = _distilled_arguments(args)
     if args and args[0] == "test" and _option(args, "--verbose") is None:
@@ -239,8 +242,7 @@ class GraphMaticCLI(LightningCLI):
     def before_instantiate_classes(self) -> None:
         config = self.config[self.subcommand]
         if config.get("composed") and not config.get("distilled"):
-            raise UserInputError("--composed: evaluates the composed expressions of a --distilled distilled.json; "
-                                 "give --distilled")
+            raise UserInputError(_COMPOSED_NEEDS_DISTILLED)
         if config.get("distilled") and self.subcommand not in _EVALUATE:
             raise UserInputError(f"--distilled: {self.subcommand} trains the MLPs; a distilled layer is for "
                                  "validate, test and predict")
