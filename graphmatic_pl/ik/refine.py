@@ -22,16 +22,20 @@ Shapes: B targets, n joints; angles in radians, positions in metres, poses in th
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
+import numpy as np
 import torch
 from torch import Tensor
 
-from graphmatic_pl.kinematics.family import DH_FIELDS, Family
+from graphmatic_pl.ik import compiled as _compiled
+from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family
 from graphmatic_pl.kinematics.jacobian import dh_kinematics, pose_error
 
-__all__ = ["JointLimits", "IKSolution", "refine", "closeness", "DAMPING", "MAX_DAMPING"]
+__all__ = ["JointLimits", "IKSolution", "refine", "tolerances", "closeness", "BACKENDS", "DAMPING", "MAX_DAMPING"]
 
 #: The damping ``lambda`` every target starts with (relative to the diagonal of J_w^T J_w).
 DAMPING = 1e-3
@@ -62,6 +66,13 @@ class JointLimits:
         upper = torch.tensor([j.theta_range[1] for j in family.joints], dtype=dtype, device=device)
         periodic = torch.tensor([j.is_periodic for j in family.joints], device=device)
         return cls(lower, upper, periodic)
+
+    @cached_property
+    def packed(self) -> np.ndarray:
+        """(3, n) float64 NumPy: lower, upper, periodic (0/1), as the compiled kernel takes them; packed once (the
+        limits are frozen: build new ones rather than change these tensors in place)."""
+        return _compiled.pack_limits(self.lower.cpu().numpy(), self.upper.cpu().numpy(),
+                                     self.periodic.cpu().numpy(), len(self.lower))
 
     def to(self, dtype: torch.dtype, device: torch.device | str) -> JointLimits:
         return JointLimits(self.lower.to(device, dtype), self.upper.to(device, dtype), self.periodic.to(device))
@@ -116,55 +127,182 @@ def _rows(dh: Mapping[str, Tensor], index: Tensor | None) -> dict[str, Tensor]:
     return {k: v if v.dim() == 1 else v[index] for k, v in dh.items()}
 
 
-def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: Mapping[str, Tensor],
-           limits: JointLimits | None = None, *, max_iterations: int = 30, pos_tol: float = 1e-3,
-           rot_tol: float = 1e-2, damping: float = DAMPING) -> IKSolution:
+def tolerances(pos_tol: float | Sequence[float], rot_tol: float | Sequence[float]) -> tuple[np.ndarray, bool]:
+    """The six tolerances and whether they are a box: scalars (a ball: ``|p_t - p| <= pos_tol``, geodesic angle
+    ``<= rot_tol``) or, where either is a sequence of 3, per axis of the base frame (``|e_k| <= tol_k`` for every
+    component of ``[p_t - p, log(R_t R^T)]``, a scalar then standing for all three of its axes); ``inf`` leaves an
+    axis free (a tool symmetric about its z axis, a 5-DOF task).
+
+    Raises:
+        ValueError: a tolerance that is not positive, or a sequence not of 3.
+    """
+    if type(pos_tol) in (float, int) and type(rot_tol) in (float, int) and pos_tol > 0 and rot_tol > 0:
+        if math.isinf(pos_tol) or math.isinf(rot_tol):
+            raise ValueError("an infinite tolerance frees one axis: give pos_tol or rot_tol per axis (3 values)")
+        return np.array([pos_tol] * 3 + [rot_tol] * 3, dtype=np.float64), False  # the common case, in a microsecond
+    parts = []
+    for name, tol in (("pos_tol", pos_tol), ("rot_tol", rot_tol)):
+        value = np.atleast_1d(np.asarray(tol.cpu() if isinstance(tol, Tensor) else tol, dtype=np.float64))
+        if value.ndim != 1 or len(value) not in (1, 3) or not (value > 0).all():
+            raise ValueError(f"{name} {tol!r}: expected a tolerance > 0, or 3 of them (per axis; inf: free)")
+        parts.append(value)
+    box = any(len(p) == 3 for p in parts)
+    if not box and not all(np.isfinite(p).all() for p in parts):
+        raise ValueError("an infinite tolerance frees one axis: give pos_tol or rot_tol per axis (3 values)")
+    return np.concatenate([np.broadcast_to(p, 3) for p in parts]), box
+
+
+def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: DHTable | Mapping[str, Tensor],
+           limits: JointLimits | None = None, *, max_iterations: int = 30, pos_tol: float | Sequence[float] = 1e-3,
+           rot_tol: float | Sequence[float] = 1e-2, damping: float = DAMPING, time_limit: float | None = None,
+           backend: str = "auto") -> IKSolution:
     """Refine joint angles by batched damped least squares until both tolerances hold or the steps are done.
+
+    Tensors or NumPy arrays; float64 CPU inputs (and a :class:`DHTable`) are read without a copy, which is what
+    makes one target cost a few microseconds (``docs/performance.md``).
 
     Args:
         theta: (B, n) start angles, radians.
         target_position: (B, 3) target positions, metres, base frame.
         target_rotation: (B, 3, 3) target rotations, base frame.
-        dh: the D-H rows ``a, d, alpha, theta_off`` (metres, radians), each (n,) (one arm) or (B, n) (one arm
-            per target), in ``theta``'s device; computed in float64.
+        dh: the D-H rows: a :class:`DHTable`, or a mapping ``a, d, alpha, theta_off`` (metres, radians), each (n,)
+            (one arm) or (B, n) (one arm per target; the fields may mix the two), in ``theta``'s device; computed
+            in float64.
         limits: the joint limits (default: ``None``: no limits, angles as they come).
         max_iterations: refinement iterations at most per target (0: evaluate the start only).
-        pos_tol: position tolerance, metres (default: 1 mm).
-        rot_tol: rotation tolerance, radians (default: 0.01).
+        pos_tol: position tolerance, metres (default: 1 mm), or 3 of them, per axis of the base frame
+            (:func:`tolerances`).
+        rot_tol: rotation tolerance, radians (default: 0.01): the geodesic angle, or per axis of the rotation
+            vector.
         damping: the starting damping ``lambda`` (default: :data:`DAMPING`).
+        time_limit: seconds: the targets still running then stop where they are, unconverged (default: ``None``:
+            no limit). The compiled path checks the clock every :data:`ROUND` iterations, the torch path every one.
+        backend: ``"compiled"`` (numba, :mod:`graphmatic_pl.ik.compiled`; CPU tensors), ``"torch"`` (any device),
+            or ``"auto"``: compiled on the CPU where numba imports, else torch (default). The two agree to 1e-12 rad
+            on the same starts.
 
     Returns:
         The :class:`IKSolution` (float64), its ``seed`` the start projected into the limits.
     """
+    theta = torch.as_tensor(theta)
     if theta.dim() != 2:
         raise ValueError(f"theta of shape {tuple(theta.shape)}: expected (B, n)")
-    if max_iterations < 0 or not pos_tol > 0 or not rot_tol > 0:
-        raise ValueError("max_iterations must be >= 0 and pos_tol, rot_tol > 0")
+    if isinstance(dh, DHTable):
+        dh = {k: getattr(dh, k) for k in DH_FIELDS}
+    if max_iterations < 0:
+        raise ValueError(f"max_iterations {max_iterations}: expected >= 0")
+    if time_limit is not None and not time_limit > 0:
+        raise ValueError(f"time_limit {time_limit!r}: expected seconds > 0, or None")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    tol, box = tolerances(pos_tol, rot_tol)
+    size, n = theta.shape
+    for k in DH_FIELDS:
+        shape = tuple(dh[k].shape if isinstance(dh[k], Tensor) else np.shape(dh[k]))
+        if shape not in ((n,), (size, n)):
+            raise ValueError(f"dh.{k} of shape {shape}: expected ({n},) or ({size}, {n})")
+    compiled_ok = theta.device.type == "cpu" and _compiled.AVAILABLE
+    if backend == "compiled" and not compiled_ok:
+        raise ValueError("backend 'compiled' runs on CPU tensors with numba installed: "
+                         + ("numba does not import" if not _compiled.AVAILABLE else f"theta is on {theta.device}"))
+    run = _refine_compiled if backend == "compiled" or (backend == "auto" and compiled_ok) else _refine_torch
+    deadline = None if time_limit is None else time.perf_counter() + time_limit
+    return run(theta, target_position, target_rotation, dh, limits, max_iterations, tol, box, damping, deadline)
+
+
+#: The refinement's implementations (:func:`refine`'s ``backend``).
+BACKENDS = ("auto", "compiled", "torch")
+#: Iterations the compiled path runs between two looks at the clock, under a time limit.
+ROUND = 4
+#: The compiled kernel's settings arrays by tolerances, damping and iterations: a solve of one target in a loop
+#: does not build its settings again (1.3 us of ~10).
+_SETTINGS: dict[tuple, np.ndarray] = {}
+
+
+def _refine_compiled(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: Mapping[str, Tensor],
+                     limits: JointLimits | None, max_iterations: int, tol: np.ndarray, box: bool, damping: float,
+                     deadline: float | None) -> IKSolution:
+    """:func:`refine` by the compiled kernel (:func:`graphmatic_pl.ik.compiled.run`), on NumPy views of the
+    tensors: a few microseconds around the kernel for one target."""
+    size, n = theta.shape
+    seed = _numpy(theta, (size, n))
+    position, rotation = _numpy(target_position, (size, 3)), _numpy(target_rotation, (size, 3, 3))
+    a, d, alpha, theta_off = (_numpy(dh[k]).reshape(-1, n) for k in DH_FIELDS)
+    bounds = _compiled.pack_limits(None, None, None, n) if limits is None else limits.packed
+    key = (tol.tobytes(), box, damping, max_iterations)
+    settings = _SETTINGS.get(key)
+    if settings is None:
+        if len(_SETTINGS) > 64:
+            _SETTINGS.clear()
+        settings = _SETTINGS[key] = _compiled.pack_settings(tol, box, damping, max_iterations)
+    start, out, report = np.empty((size, n)), np.empty((size, n)), np.empty((4, size))
+    converged, steps = np.empty(size, dtype=np.bool_), np.empty(size, dtype=np.int64)
+    kernel = (seed, position, rotation, a, d, alpha, theta_off, bounds, settings, start, out, report, converged, steps)
+    if deadline is None:
+        _compiled.run(*kernel, True, max_iterations)
+    else:
+        _compiled.run(*kernel, True, 0)
+        for until in range(ROUND, max_iterations + ROUND, ROUND):
+            if time.perf_counter() >= deadline or not (report[3] == _compiled.RUNNING).any():
+                break
+            _compiled.run(*kernel, False, min(until, max_iterations))
+    return IKSolution(torch.from_numpy(out), torch.from_numpy(report[0]), torch.from_numpy(report[1]),
+                      torch.from_numpy(converged), torch.from_numpy(steps), torch.from_numpy(start))
+
+
+def _numpy(x, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """A C-contiguous float64 NumPy array of ``x`` (a view where it already is one), broadcast to ``shape``."""
+    try:  # the common case, a float64 array or CPU tensor of the shape, seen without a copy
+        view = x if type(x) is np.ndarray else x.numpy()
+    except (AttributeError, TypeError, RuntimeError):  # not a tensor, not on the CPU, or requires grad
+        view = None
+    if view is not None and view.dtype == np.float64 and view.flags.c_contiguous and (
+            shape is None or view.shape == shape):
+        return view
+    x = x.detach() if isinstance(x, Tensor) else torch.as_tensor(x)
+    if shape is not None and tuple(x.shape) != shape:
+        x = x.expand(shape)
+    return np.ascontiguousarray(x.to("cpu", torch.float64).numpy())
+
+
+def _converged(error: Tensor, angle: Tensor, tol: Tensor, box: bool) -> Tensor:
+    """Both tolerances met (:func:`tolerances`): by norm and angle, or per axis."""
+    if box:
+        return (error.abs() <= tol).all(-1)
+    return (error[:, :3].norm(dim=-1) <= tol[0]) & (angle <= tol[3])
+
+
+def _refine_torch(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: Mapping[str, Tensor],
+                  limits: JointLimits | None, max_iterations: int, tol_array: np.ndarray, box: bool, damping: float,
+                  deadline: float | None) -> IKSolution:
+    """:func:`refine` by batched tensor operations, on any device: the working set of unfinished targets is
+    compacted whenever some finish."""
     size, n = theta.shape
     device, dtype = theta.device, torch.float64
     dh = {k: torch.as_tensor(dh[k], dtype=dtype, device=device) for k in DH_FIELDS}
-    for k, v in dh.items():
-        if v.shape not in ((n,), (size, n)):
-            raise ValueError(f"dh.{k} of shape {tuple(v.shape)}: expected ({n},) or ({size}, {n})")
+    if any(v.dim() == 2 for v in dh.values()):  # one arm per target: every field (B, n), as the kernels index them
+        dh = {k: v.expand(size, n) for k, v in dh.items()}
     limits = limits.to(dtype, device) if limits is not None else None
     project = limits.project if limits is not None else (lambda t: t)
-    target_position = target_position.to(device, dtype).expand(size, 3)
-    target_rotation = target_rotation.to(device, dtype).expand(size, 3, 3)
-    weight = torch.tensor([1 / pos_tol] * 3 + [1 / rot_tol] * 3, dtype=dtype, device=device)
+    target_position = torch.as_tensor(target_position).to(device, dtype).expand(size, 3)
+    target_rotation = torch.as_tensor(target_rotation).to(device, dtype).expand(size, 3, 3)
+    tol = torch.as_tensor(tol_array, dtype=dtype, device=device)
+    weight = 1.0 / tol
 
     seed = project(theta.to(dtype))
     position, rotation, jacobian = dh_kinematics(seed, **dh)
     error, pos_err, rot_err = pose_error(position, rotation, target_position, target_rotation)
     out_theta, out_pos, out_rot = seed.clone(), pos_err, rot_err
     out_iterations = torch.zeros(size, dtype=torch.long, device=device)
-    converged = (pos_err <= pos_tol) & (rot_err <= rot_tol)
+    converged = _converged(error, rot_err, tol, box)
 
-    # The working set: the targets still running, compacted whenever some finish.
-    index = (~converged).nonzero().squeeze(1)
-    work = {"theta": seed[index], "error": error[index] * weight, "jacobian": jacobian[index] * weight[:, None],
-            "pos": target_position[index], "rot": target_rotation[index],
-            "lam": torch.full((len(index),), damping, dtype=dtype, device=device)}
-    work["cost"] = work["error"].square().sum(-1)
+    # The working set: the targets still running, compacted whenever some finish. `error` is the raw pose error of
+    # the accepted angles, `jacobian` their weighted Jacobian.
+    index = (~converged).nonzero().squeeze(1) if max_iterations > 0 else converged.new_zeros(0, dtype=torch.long)
+    work = {"theta": seed[index], "error": error[index], "angle": rot_err[index],
+            "jacobian": jacobian[index] * weight[:, None], "pos": target_position[index],
+            "rot": target_rotation[index], "lam": torch.full((len(index),), damping, dtype=dtype, device=device)}
+    work["cost"] = (work["error"] * weight).square().sum(-1)
     rows = _rows(dh, index)
     eye = torch.eye(n, dtype=dtype, device=device)
     for step in range(1, max_iterations + 1):
@@ -172,33 +310,32 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
             break
         jw = work["jacobian"]
         hessian = jw.transpose(1, 2) @ jw
-        gradient = (jw.transpose(1, 2) @ work["error"][:, :, None])
+        gradient = (jw.transpose(1, 2) @ (work["error"] * weight)[:, :, None])
         scale = torch.diagonal(hessian, dim1=1, dim2=2) * work["lam"][:, None]
         delta, info = torch.linalg.solve_ex(hessian + scale[:, :, None] * eye, gradient)
         candidate = project(work["theta"] + delta.squeeze(-1))
         position, rotation, jacobian = dh_kinematics(candidate, **rows)
         error, pos_err, rot_err = pose_error(position, rotation, work["pos"], work["rot"])
-        error = error * weight
-        cost = error.square().sum(-1)
+        cost = (error * weight).square().sum(-1)
         better = (cost < work["cost"]) & (info == 0)
-        new = {"theta": candidate, "error": error, "jacobian": jacobian * weight[:, None], "cost": cost}
+        new = {"theta": candidate, "error": error, "angle": rot_err, "jacobian": jacobian * weight[:, None],
+               "cost": cost}
         if bool(better.all()):  # the common case: no row keeps its old state
             work.update(new)
         else:
             for k, v in new.items():
                 work[k] = torch.where(better.view(-1, *(1,) * (v.dim() - 1)), v, work[k])
         work["lam"] = torch.where(better, (work["lam"] / _SHRINK).clamp_min(_MIN_DAMPING), work["lam"] * _GROW)
-        done = better & (pos_err <= pos_tol) & (rot_err <= rot_tol)
-        finished = done | (work["lam"] > MAX_DAMPING) | (step == max_iterations)
+        done = better & _converged(error, rot_err, tol, box)
+        out_of_time = deadline is not None and time.perf_counter() >= deadline
+        finished = done | (work["lam"] > MAX_DAMPING) | (step == max_iterations) | out_of_time
         if not bool(finished.any()):
             continue
-        # Write back the finished targets, with the errors of their accepted angles (the weighted error's parts,
-        # unweighted), and keep the rest.
+        # Write back the finished targets, with the errors of their accepted angles, and keep the rest.
         ids = index[finished]
-        accepted = work["error"][finished]
         out_theta[ids] = work["theta"][finished]
-        out_pos[ids] = accepted[:, :3].norm(dim=-1) * pos_tol
-        out_rot[ids] = accepted[:, 3:].norm(dim=-1) * rot_tol  # |log(R_t R^T)| is the geodesic angle
+        out_pos[ids] = work["error"][finished, :3].norm(dim=-1)
+        out_rot[ids] = work["angle"][finished]
         out_iterations[ids] = step
         converged[ids] = done[finished]
         keep = ~finished
@@ -206,4 +343,3 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
         work = {k: v[keep] for k, v in work.items()}
         rows = _rows(dh, index)
     return IKSolution(out_theta, out_pos, out_rot, converged, out_iterations, seed)
-

@@ -164,7 +164,7 @@ def test_bad_arguments():
         refine(theta, position, rotation, {**dh, "a": torch.zeros(4)})
     with pytest.raises(ValueError, match="expected \\(B, n\\)"):
         refine(theta[0], position, rotation, dh)
-    with pytest.raises(ValueError, match="pos_tol, rot_tol > 0"):
+    with pytest.raises(ValueError, match="pos_tol 0.0: expected a tolerance > 0"):
         refine(theta, position, rotation, dh, pos_tol=0.0)
 
 

@@ -1,0 +1,147 @@
+"""The compiled refinement against the torch one, step for step (same starts, float64, to 1e-12), and its own
+behaviours: arms per target of mixed field shapes at B >= 512, per-axis tolerances, a time limit, NumPy inputs."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from graphmatic_pl.ik import JointLimits, refine
+from graphmatic_pl.ik.refine import ROUND, tolerances
+from graphmatic_pl.kinematics.family import DHTable
+from graphmatic_pl.kinematics.jacobian import rotation_log
+from tests.ik.test_refine import FIELDS, angles, arm, perturbed, product_targets
+
+pytestmark = pytest.mark.skipif(not __import__("graphmatic_pl.ik.compiled").ik.compiled.AVAILABLE,
+                                reason="numba is not installed")
+
+
+def both(theta, position, rotation, dh, limits=None, **kw):
+    return (refine(theta, position, rotation, dh, limits, backend="compiled", **kw),
+            refine(theta, position, rotation, dh, limits, backend="torch", **kw))
+
+
+def assert_same(a, b, atol=1e-12):
+    assert torch.equal(a.converged, b.converged)
+    assert torch.equal(a.iterations, b.iterations)
+    np.testing.assert_allclose(a.theta.numpy(), b.theta.numpy(), rtol=0, atol=atol)
+    np.testing.assert_allclose(a.seed.numpy(), b.seed.numpy(), rtol=0, atol=0)
+    np.testing.assert_allclose(a.pos_err.numpy(), b.pos_err.numpy(), rtol=0, atol=atol)
+    np.testing.assert_allclose(a.rot_err.numpy(), b.rot_err.numpy(), rtol=0, atol=atol)
+
+
+def problem(family="dof6", size=600, degrees=10.0, seed=3):
+    fam, table, dh = arm(family, seed=seed)
+    truth = angles(size, fam.dof, seed=seed + 1)
+    position, rotation = product_targets(table, truth)
+    return fam, table, dh, truth, position, rotation, perturbed(truth, degrees, seed=seed + 2)
+
+
+def test_compiled_and_torch_agree_step_for_step_with_limits_and_without():
+    fam, _, dh, _, position, rotation, start = problem()
+    limits = JointLimits.of_family(fam)
+    for lim, tol in ((limits, {}), (None, {}), (limits, {"pos_tol": (1e-4,) * 3, "rot_tol": (1e-4,) * 3})):
+        a, b = both(start, position, rotation, dh, lim, **tol)
+        assert a.converged.float().mean() > 0.99 and a.iterations.float().mean() >= 2
+        assert_same(a, b)
+    # the starts wrap into the limits (the family's periodic joints), outside [0, 2 pi)
+    wrapped = refine(start + 4 * math.pi, position, rotation, dh, limits, max_iterations=0)
+    assert (wrapped.seed >= limits.lower).all() and (wrapped.seed < limits.lower + 2 * math.pi).all()
+
+
+def test_one_arm_per_target_and_mixed_field_shapes_at_a_large_batch():
+    """B >= 512 (the size from which the old torch path raised on mixed shapes) with a (B, n) field beside (n,)
+    ones, on both paths, equal to the same arms spelled out per row; and arms that really differ per target."""
+    fam, table, dh, truth, _, _, start = problem(size=520)
+    rng = np.random.default_rng(0)
+    # a and theta_off per target, d and alpha shared: each field is indexed with its own stride
+    per_target = {"a": np.stack([fam.dh_table(fam.sample_link_lengths(rng)).a for _ in range(520)]),
+                  "theta_off": table.theta_off + rng.uniform(-0.3, 0.3, (520, fam.dof))}
+    mixed = {k: torch.tensor(per_target[k]) if k in per_target else dh[k] for k in FIELDS}
+    full = {k: v.expand(520, -1).contiguous() for k, v in mixed.items()}
+    tables = [DHTable(**{k: v[i].numpy() for k, v in full.items()}) for i in range(520)]
+    poses = [product_targets(tb, th[None]) for tb, th in zip(tables, truth)]
+    position, rotation = torch.cat([p for p, _ in poses]), torch.cat([r for _, r in poses])
+    limits = JointLimits.of_family(fam)
+    a, b = both(start, position, rotation, mixed, limits)
+    assert a.converged.float().mean() > 0.99
+    assert_same(a, b)
+    assert_same(a, refine(start, position, rotation, full, limits, backend="compiled"), atol=0)
+    assert_same(b, refine(start, position, rotation, full, limits, backend="torch"), atol=0)
+    # one arm for all would not reach these targets from these starts in the same way
+    shared = refine(start, position, rotation, dh, limits)
+    assert not torch.equal(shared.theta, a.theta)
+
+
+def test_unreachable_targets_and_no_iterations_agree():
+    fam, _, dh, _, position, rotation, start = problem(size=64)
+    limits = JointLimits.of_family(fam)
+    far = position * 5 + 10  # beyond the reach of the arm
+    a, b = both(start, far, rotation, dh, limits)
+    assert not a.converged.any() and torch.isfinite(a.theta).all() and torch.isfinite(a.pos_err).all()
+    # no closer than the reach allows, and no farther than the start (the angles kept are the closest found); the
+    # two paths are not compared here: stretched towards the target the arm is singular, and after many rejected
+    # steps the roundings of the two solvers lead to different (equally far) stretched poses
+    reach = float((dh["a"].abs() + dh["d"].abs()).sum())
+    begun = refine(start, far, rotation, dh, limits, max_iterations=0)
+    for sol in (a, b):
+        assert (sol.pos_err >= far.norm(dim=-1) - reach).all() and (sol.pos_err <= begun.pos_err + 1e-12).all()
+    a, b = both(start, position, rotation, dh, limits, max_iterations=0)
+    assert (a.iterations == 0).all() and torch.equal(a.theta, a.seed)
+    assert_same(a, b)
+
+
+def test_per_axis_tolerances_hold_per_axis():
+    """A free axis (inf) is not refined: a tolerance on x, y only and on the tool's z axis only, checked per
+    component of the pose error of the returned angles, evaluated independently."""
+    fam, table, dh, _, position, rotation, start = problem(size=200, degrees=10)
+    limits = JointLimits.of_family(fam)
+    pos_tol, rot_tol = (1e-4, 1e-4, math.inf), (math.inf, math.inf, 1e-4)
+    a, b = both(start, position, rotation, dh, limits, pos_tol=pos_tol, rot_tol=rot_tol)
+    # the same steps and verdicts; the angles only to 1e-4 rad: with free axes J_w has a null space that only the
+    # damping fixes, and there the two solvers' roundings (cond x 1e-16) are not damped out
+    assert_same(a, b, atol=1e-4)
+    p, r = product_targets(table, a.theta)
+    err = torch.cat([position - p, rotation_log(rotation @ r.transpose(1, 2))[0]], dim=1)
+    ok = (err[:, :2].abs() <= 1e-4).all(-1) & (err[:, 5].abs() <= 1e-4)
+    assert torch.equal(ok, a.converged) and a.converged.float().mean() > 0.7
+    # a free axis really is free: the z position is not held
+    assert (err[:, 2].abs() > 1e-3).any()
+    assert tolerances(1e-3, (1e-2, 1e-2, 1e-2)) == (pytest.approx(np.array([1e-3] * 3 + [1e-2] * 3)), True)
+    with pytest.raises(ValueError, match="frees one axis"):
+        refine(start, position, rotation, dh, pos_tol=math.inf)
+    with pytest.raises(ValueError, match=r"pos_tol \(1.0, 2.0\): expected a tolerance > 0, or 3"):
+        refine(start, position, rotation, dh, pos_tol=(1.0, 2.0))
+
+
+def test_a_time_limit_stops_the_batch_between_rounds():
+    fam, _, dh, _, position, rotation, start = problem(size=300, degrees=30)
+    limits = JointLimits.of_family(fam)
+    free = refine(start, position, rotation, dh, limits, pos_tol=1e-9, rot_tol=1e-9)
+    for backend in ("compiled", "torch"):
+        # a limit never reached: the compiled path runs in rounds of ROUND iterations, each continuing where the
+        # last stopped, to the angles of one uninterrupted run
+        late = refine(start, position, rotation, dh, limits, pos_tol=1e-9, rot_tol=1e-9, time_limit=60.0,
+                      backend=backend)
+        assert_same(free, late)
+        rushed = refine(start, position, rotation, dh, limits, pos_tol=1e-9, rot_tol=1e-9, time_limit=1e-9,
+                        backend=backend)
+        # out of time at the first look: compiled before its first round, torch after its first iteration
+        assert rushed.iterations.max() <= (0 if backend == "compiled" else 1)
+        assert rushed.converged.sum() < free.converged.sum()
+    assert free.iterations.max() > 2 * ROUND  # so that the rounds above were several
+    with pytest.raises(ValueError, match="time_limit 0: expected seconds > 0"):
+        refine(start, position, rotation, dh, time_limit=0)
+
+
+def test_numpy_inputs_and_a_dh_table_give_the_tensors_result():
+    fam, table, dh, _, position, rotation, start = problem(size=40)
+    limits = JointLimits.of_family(fam)
+    a = refine(start, position, rotation, dh, limits)
+    b = refine(start.numpy(), position.numpy(), rotation.numpy(), table, limits)
+    assert_same(a, b, atol=0)
+    one = refine(start[:1].float(), position[:1], rotation[:1], table, limits)  # float32 starts are converted
+    assert one.theta.dtype == torch.float64 and one.converged.item()
+    with pytest.raises(ValueError, match="backend 'numba': expected one of auto, compiled, torch"):
+        refine(start, position, rotation, dh, backend="numba")
