@@ -33,8 +33,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="Parquet file: a_i, d_i, alpha_i, theta_off_i, x, y, z, roll, pitch, yaw or qw, qx, qy, "
                              "qz, and theta_ref_i for an RG model")
     parser.add_argument("--output", required=True, type=Path, help="Parquet file to write")
-    parser.add_argument("--refine", type=int, default=30, help="refinement iterations at most per attempt (0: the "
-                        "model alone); an RG model's targets the learned seed misses are refined from theta_ref too")
+    parser.add_argument("--iterations", "--refine", dest="iterations", type=int, default=30,
+                        help="refinement iterations at most per attempt (0: the model alone; --refine is its old "
+                             "name); an RG model's targets the learned seed misses are refined from theta_ref too")
     parser.add_argument("--restarts", type=int, default=0, help="refinements from random starts for the targets the "
                         "learned seed does not solve")
     parser.add_argument("--solutions", type=int, default=None, metavar="K",
@@ -49,6 +50,15 @@ def _parser() -> argparse.ArgumentParser:
                              "in 3-D, to this PNG file")
     parser.add_argument("--plot-target", "--plot_target", dest="plot_target", type=int, default=0,
                         help="the input row --plot draws")
+    parser.add_argument("--method", choices=("learned", "analytic", "auto"), default="learned",
+                        help="learned: the model's seed, refined; analytic: every exact solution by EAIK (the "
+                             "'analytic' extra; no checkpoint needed; the long output of --solutions) on arms it "
+                             "decomposes (UR5, UR10, PUMA 560, IRB 120); auto: analytic where EAIK decomposes every "
+                             "arm of the input, else learned")
+    parser.add_argument("--family", default=None, metavar="NAME|YAML",
+                        help="the arms' family where no checkpoint gives it (--method analytic): its joint limits "
+                             "and, with --frame robot, its base and tool; default: the checkpoint's, else a full "
+                             "periodic turn per joint")
     parser.add_argument("--pos-tol", type=float, default=1e-3, help="position tolerance, metres")
     parser.add_argument("--rot-tol", type=float, default=1e-2, help="rotation tolerance (geodesic), radians")
     parser.add_argument("--batch-size", type=int, default=10_000, help="targets solved at once")
@@ -102,14 +112,15 @@ def main(argv: Sequence[str]) -> int:
     """Run ``solve``; ``argv`` is the command line from the subcommand on (``["solve", "--input", ...]``)."""
     parser = _parser()
     args = parser.parse_args(list(argv[1:]))
-    if args.refine < 0 or args.restarts < 0 or args.batch_size < 1:
-        parser.error("--refine and --restarts must be >= 0 and --batch-size >= 1")
+    if args.iterations < 0 or args.restarts < 0 or args.batch_size < 1:
+        parser.error("--iterations and --restarts must be >= 0 and --batch-size >= 1")
     if not (args.pos_tol > 0 and args.rot_tol > 0 and math.isfinite(args.pos_tol) and math.isfinite(args.rot_tol)):
         parser.error("--pos-tol and --rot-tol must be finite numbers > 0")
     if args.solutions is not None and args.solutions < 1:
         parser.error(f"--solutions {args.solutions}: expected a number of candidates per target >= 1")
-    if (args.near_columns or args.plot is not None) and args.solutions is None:
-        parser.error("--near-columns and --plot work on the solutions of --solutions K: pass --solutions too")
+    if (args.near_columns or args.plot is not None) and args.solutions is None and args.method == "learned":
+        parser.error("--near-columns and --plot work on the solutions of --solutions K (or --method analytic): pass "
+                     "--solutions too")
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         parser.error(f"--plot '{args.plot}': expected a .png file")
     if args.plot is not None and not args.plot.parent.is_dir():
@@ -136,32 +147,52 @@ def main(argv: Sequence[str]) -> int:
 
     from graphmatic_pl.data.storage import write_parquet
     from graphmatic_pl.ik.solver import LearnedIK
-    from graphmatic_pl.ik.table import check_table, solve_table
+    from graphmatic_pl.ik.table import check_table, solve_table, table_dof, table_method
+    from graphmatic_pl.kinematics.family import load_family
 
-    ckpt = _checkpoint(args.ckpt_path, args.runs)
+    source = f"--input '{args.input}'"
     table = _read(args.input)
-    model = LearnedIK.from_checkpoint(ckpt, map_location=device)
-    check_table(table, model.dof, model.mode, model.family.name, f"--input '{args.input}'", near=args.near_columns)
+    family = None if args.family is None else load_family(args.family)
+    model = None
+    if args.ckpt_path is not None or args.method == "learned":
+        model = LearnedIK.from_checkpoint(_checkpoint(args.ckpt_path, args.runs), map_location=device)
+        family = model.family if family is None else family
+    dof = family.dof if family is not None else table_dof(table)
+    method, why = table_method(args.method, table, dof, source)
+    if method == "learned" and model is None:  # auto, on arms EAIK does not decompose
+        if args.ckpt_path is None and not (args.runs.is_dir() and any(args.runs.rglob("*.ckpt"))):
+            raise UserInputError(f"--method auto: the learned solver is needed ({why}), and there is no checkpoint: "
+                                 "pass --ckpt_path or run 'fit' first")
+        model = LearnedIK.from_checkpoint(_checkpoint(args.ckpt_path, args.runs), map_location=device)
+        family = model.family if family is None else family
+    if args.method == "auto" and not args.quiet:
+        print(f"solve: --method auto took {method} ({why})", flush=True)
+    if model is not None and model.family is not family and family.dof != model.dof:
+        raise UserInputError(f"--family '{args.family}' has {family.dof} joints; the checkpoint's family "
+                             f"'{model.family.name}' has {model.dof}")
+    check_table(table, dof, model.mode if model is not None and method == "learned" else "de",
+                family.name if family is not None else "of the input", source, near=args.near_columns)
     if args.plot is not None and not 0 <= args.plot_target < table.num_rows:
         raise UserInputError(f"--plot-target {args.plot_target}: expected an input row, 0 .. {table.num_rows - 1}")
     started = time.perf_counter()
     with tqdm(total=table.num_rows, unit="target", disable=args.quiet, desc="solve") as bar:
-        out = solve_table(model, table, refine=args.refine, pos_tol=args.pos_tol, rot_tol=args.rot_tol,
-                          restarts=args.restarts,
-                          batch_size=args.batch_size, source=f"--input '{args.input}'", progress=bar.update,
-                          frame=args.frame, solutions=args.solutions, near=args.near_columns)
+        out = solve_table(model, table, iterations=args.iterations, pos_tol=args.pos_tol, rot_tol=args.rot_tol,
+                          restarts=args.restarts, batch_size=args.batch_size, source=source, progress=bar.update,
+                          frame=args.frame, solutions=args.solutions, near=args.near_columns, method=method,
+                          family=family)
+    every_solution = args.solutions is not None or method == "analytic"
     seconds = time.perf_counter() - started
     write_parquet(out, args.output)
     if args.plot is not None:
         from graphmatic_pl.ik.plot import plot_solutions
 
-        plot_solutions(out, table, model.dof, args.plot_target, args.plot, frame=args.frame, family=model.family)
+        plot_solutions(out, table, dof, args.plot_target, args.plot, frame=args.frame, family=family)
     if not args.quiet:
-        (_summary_solutions if args.solutions is not None else _summary)(out, table.num_rows, seconds, args)
+        (_summary_solutions if every_solution else _summary)(out, table.num_rows, seconds, args, method)
     return 0
 
 
-def _summary_solutions(out, targets: int, seconds: float, args: argparse.Namespace) -> None:
+def _summary_solutions(out, targets: int, seconds: float, args: argparse.Namespace, method: str) -> None:
     import numpy as np
 
     converged = out.column("converged").to_numpy(zero_copy_only=False)
@@ -171,13 +202,13 @@ def _summary_solutions(out, targets: int, seconds: float, args: argparse.Namespa
         print(f"{targets} targets in {seconds:.2f} s ({targets / max(seconds, 1e-9):,.0f} per second): "
               f"{len(solved) / targets:.2%} with at least one solution within {args.pos_tol * 1000:g} mm and "
               f"{args.rot_tol:g} rad; {converged.sum() / targets:.2f} distinct solutions per target on average "
-              f"(from {args.solutions} candidates each)")
+              + (f"(from {args.solutions} candidates each)" if method == "learned" else "(EAIK's exact sets)"))
     if args.plot is not None:
         print(f"the solutions of target {args.plot_target} drawn in {args.plot}")
     print(f"written to {args.output}")
 
 
-def _summary(out, targets: int, seconds: float, args: argparse.Namespace) -> None:
+def _summary(out, targets: int, seconds: float, args: argparse.Namespace, method: str) -> None:
     import numpy as np
 
     rows = out.num_rows

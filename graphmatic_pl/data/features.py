@@ -367,6 +367,7 @@ def graph_batch(
     theta: Tensor | None = None,
     config_id: Tensor | None = None,
     sample: Tensor | None = None,
+    cache: dict | None = None,
 ) -> Batch:
     """The ``Batch`` of the graphs of target poses on given D-H rows, built in memory.
 
@@ -398,6 +399,9 @@ def graph_batch(
         config_id: (B,) configuration ids (default: ``None``, ``-1`` for every graph: no dataset
             configuration).
         sample: (B,) sample ids (default: ``None``, ``0..B-1``).
+        cache: a dict the caller keeps between calls (:class:`graphmatic_pl.ik.LearnedIK` does): what does not
+            depend on the targets, kept there and taken from it: the edge template, each shared arm's edge features
+            and each batch size's topology (default: ``None``: computed every call). The batch is the same.
 
     Returns:
         A ``Batch`` of B graphs as :func:`uniform_batch` describes, on ``pose``'s device; ``pose`` is (B, 10)
@@ -422,12 +426,20 @@ def graph_batch(
         return value
 
     theta_ref, theta = per_joint("theta_ref", theta_ref), per_joint("theta", theta)
-    template = edge_template(n, connectivity).to(device)
-    alpha, lengths = rows["alpha"], link_lengths(rows["a"], rows["d"], length)
+    # What does not depend on the targets, from the caller's cache where it keeps one. Keys hold the length rule
+    # (a family, by identity: one cache per family) and the settings, so a cache never answers for another.
+    rule = id(length) if isinstance(length, Family) else tuple(length)
+    template = _cached(cache, ("template", n, connectivity, str(device)),
+                       lambda: edge_template(n, connectivity).to(device))
     if shared:  # one configuration: its edge features once, repeated
-        edge_attr = edge_table(alpha[None], lengths[None], template, edge_features).float().expand(size, -1, -1)
-        theta_off = rows["theta_off"].float().expand(size, n)
+        arm = ("arm", rule, connectivity, edge_features, str(device),
+               *(rows[k].cpu().numpy().tobytes() for k in DH_FIELDS))
+        features, offsets = _cached(cache, arm, lambda: (edge_table(
+            rows["alpha"][None], link_lengths(rows["a"], rows["d"], length)[None], template, edge_features).float(),
+            rows["theta_off"].float()))
+        edge_attr, theta_off = features.expand(size, -1, -1), offsets.expand(size, n)
     else:
+        alpha, lengths = rows["alpha"], link_lengths(rows["a"], rows["d"], length)
         edge_attr = edge_table(alpha, lengths, template, edge_features).float()
         theta_off = rows["theta_off"].float()
     error = reference_feedback(theta_ref, rows, pose) if feedback else None
@@ -440,8 +452,26 @@ def graph_batch(
         if value.shape != (size,):
             raise ValueError(f"{name} of shape {tuple(value.shape)}: expected ({size},), one per pose")
     dh = torch.stack([rows[k].expand(size, n) for k in DH_FIELDS], dim=-1)
+    topology = _cached(cache, ("topology", n, connectivity, str(device), size),
+                       lambda: batch_topology(template, n, size))
     return uniform_batch(x, edge_attr, template, mode=mode, pose=pose, sample=sample, config_id=config_id, y=theta,
-                         dh=dh)
+                         dh=dh, topology=topology)
+
+
+#: Entries a :func:`graph_batch` cache holds at most; when full it starts again (many arms or batch sizes seen).
+CACHE_ENTRIES = 256
+
+
+def _cached(cache: dict | None, key: tuple, make):
+    """``cache[key]``, made by ``make()`` where missing; ``make()`` alone without a cache."""
+    if cache is None:
+        return make()
+    value = cache.get(key)
+    if value is None:
+        if len(cache) >= CACHE_ENTRIES:
+            cache.clear()
+        value = cache[key] = make()
+    return value
 
 
 def next_round(batch: Batch, theta: Tensor) -> Batch:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -101,7 +102,10 @@ class IKSolution:
         converged: (B,) whether both errors are within the tolerances.
         iterations: (B,) refinement iterations taken (each one chain evaluation and one n x n solve; a rejected
             step counts); 0 where the start already met the tolerances.
-        seed: (B, n) the start the refinement began from (the learned angles for :func:`graphmatic_pl.solve`).
+        start: (B, n) the start the refinement began from, in the limits (the learned angles for
+            :func:`graphmatic_pl.solve`; before 0.6 named ``seed``, which still reads it, with a warning).
+        method: what solved it: ``"learned"`` (a model's seed, refined), ``"refined"`` (:func:`refine` from given
+            starts) or ``"analytic"`` (EAIK, :mod:`graphmatic_pl.ik.analytic`).
     """
 
     theta: Tensor
@@ -109,10 +113,17 @@ class IKSolution:
     rot_err: Tensor
     converged: Tensor
     iterations: Tensor
-    seed: Tensor
+    start: Tensor
+    method: str = "refined"
 
     def __len__(self) -> int:
         return self.theta.shape[0]
+
+    @property
+    def seed(self) -> Tensor:
+        """The old name of :attr:`start` (``seed`` is the random seed elsewhere)."""
+        warnings.warn("IKSolution.seed is now IKSolution.start", DeprecationWarning, stacklevel=2)
+        return self.start
 
 
 def closeness(pos_err: Tensor, rot_err: Tensor, pos_tol: float, rot_tol: float) -> Tensor:
@@ -182,7 +193,7 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
             on the same starts.
 
     Returns:
-        The :class:`IKSolution` (float64), its ``seed`` the start projected into the limits.
+        The :class:`IKSolution` (float64), its ``start`` the start projected into the limits.
     """
     theta = torch.as_tensor(theta)
     if theta.dim() != 2:

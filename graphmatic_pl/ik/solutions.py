@@ -12,6 +12,7 @@ Shapes: B targets, K attempts per target, n joints; radians.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -47,9 +48,10 @@ class MultiSolution:
         converged: (B, K) whether each is within both tolerances (a repeat of a solution is converged too).
         count: (B,) distinct converged solutions per target (0: none; row 0 is then the closest attempt).
         distinct: (B, K) ``arange(K) < count``: the rows that are the distinct solutions.
-        seed: (B, K, n) the start of each row's refinement (the learned candidates for
-            :func:`graphmatic_pl.solve`).
+        start: (B, K, n) the start of each row's refinement (the learned candidates for
+            :func:`graphmatic_pl.solve`; EAIK's solutions themselves for ``analytic``; before 0.6 named ``seed``).
         iterations: (B,) refinement iterations per target, over all its attempts.
+        method: what solved it: ``"learned"``, ``"refined"`` or ``"analytic"`` (as :class:`IKSolution`'s).
     """
 
     theta: Tensor
@@ -58,11 +60,23 @@ class MultiSolution:
     converged: Tensor
     count: Tensor
     distinct: Tensor
-    seed: Tensor
+    start: Tensor
     iterations: Tensor
+    method: str = "refined"
 
     def __len__(self) -> int:
         return self.theta.shape[0]
+
+    @property
+    def seed(self) -> Tensor:
+        """The old name of :attr:`start`."""
+        warnings.warn("MultiSolution.seed is now MultiSolution.start", DeprecationWarning, stacklevel=2)
+        return self.start
+
+    def best(self) -> IKSolution:
+        """One answer per target: its first row (its first distinct solution, else its closest attempt)."""
+        return IKSolution(self.theta[:, 0], self.pos_err[:, 0], self.rot_err[:, 0], self.converged[:, 0],
+                          self.iterations, self.start[:, 0], self.method)
 
 
 def full_turn(limits: JointLimits) -> Tensor:
@@ -168,7 +182,7 @@ def collect(sol: IKSolution, size: int, count: int, limits: JointLimits, pos_tol
     number = keep.sum(-1)
     return MultiSolution(theta=pick(theta), pos_err=pick(pos), rot_err=pick(rot), converged=pick(converged),
                          count=number, distinct=torch.arange(count, device=theta.device) < number[:, None],
-                         seed=pick(sol.seed.reshape(size, count, n)),
+                         start=pick(sol.start.reshape(size, count, n)), method=sol.method,
                          iterations=sol.iterations.reshape(size, count).sum(-1))
 
 

@@ -15,10 +15,13 @@ Example::
 from __future__ import annotations
 
 import inspect
+import math
 import os
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -32,10 +35,13 @@ from graphmatic_pl.kinematics.family import DHTable, Family, load_family
 from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
 from graphmatic_pl.models.module import LEGACY_HPARAMS, GraphMaticModule
 
-__all__ = ["LearnedIK", "solve", "target_frames", "DEFAULT_REFINE"]
+__all__ = ["LearnedIK", "solve", "target_frames", "robot_targets", "METHODS", "FRAMES", "DEFAULT_ITERATIONS",
+           "DEFAULT_REFINE"]
 
 #: Refinement iterations at most per target, unless told otherwise.
-DEFAULT_REFINE = 30
+DEFAULT_ITERATIONS = 30
+#: The old name of :data:`DEFAULT_ITERATIONS`.
+DEFAULT_REFINE = DEFAULT_ITERATIONS
 #: The module's constructor arguments a checkpoint's hyperparameters give (the optimizer and schedule are not
 #: needed to predict).
 _MODEL_ARGS = tuple(p for p in inspect.signature(GraphMaticModule.__init__).parameters
@@ -89,6 +95,9 @@ class LearnedIK:
         self.data = data
         self.settings = {"mode": mode, "connectivity": connectivity, "edge_features": edge_features,
                          "orientation": orientation, "feedback": bool(feedback)}
+        #: What the graphs of this model's targets share between calls: the edge template, each arm's edge
+        #: features, each batch size's topology (:func:`graphmatic_pl.data.features.graph_batch`'s cache).
+        self._graphs: dict = {}
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, map_location: str | torch.device = "cpu") -> LearnedIK:
@@ -162,9 +171,10 @@ class LearnedIK:
             raise ValueError(f"reference: a {self.mode.upper()} model "
                              + ("takes none" if self.mode == "de" else "needs theta_ref, (B, n) radians"))
         batch = graph_batch(dh, poses, None if reference is None else torch.as_tensor(reference).to(device),
-                            length=self.family, **self.settings)
+                            length=self.family, **self.settings, cache=self._graphs)
         with torch.inference_mode():
-            self.module.eval()
+            if self.module.training:  # once, not per call (eval() walks every submodule: 0.2 ms)
+                self.module.eval()
             theta = self.module(batch)
         return theta.reshape(poses.shape[0], -1).double()
 
@@ -199,23 +209,32 @@ class LearnedIK:
             raise ValueError(f"reference: a {self.mode.upper()} model "
                              + ("takes none" if self.mode == "de" else "needs theta_ref, (B, n) radians"))
         given = None if reference is None else torch.as_tensor(reference).to(device)
-        batch = graph_batch(dh, _model_poses(poses).to(device), given, length=self.family, **self.settings)
+        batch = graph_batch(dh, _model_poses(poses).to(device), given, length=self.family, **self.settings,
+                            cache=self._graphs)
         with torch.inference_mode():
-            self.module.eval()
+            if self.module.training:
+                self.module.eval()
             theta = self.module.candidates(batch, count, generator)
         return limits.project(theta.double())
 
 
-def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Mapping[str, Tensor],
-          reference: Tensor | None = None, refine: int = DEFAULT_REFINE, pos_tol: float = 1e-3,
+#: :func:`solve`'s methods: the learned seed refined, EAIK's exact sets, or the first where the arm decomposes.
+METHODS = ("learned", "analytic", "auto")
+FRAMES = ("chain", "robot")
+
+
+def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTable | Mapping[str, Tensor],
+          reference: Tensor | None = None, iterations: int = DEFAULT_ITERATIONS, pos_tol: float = 1e-3,
           rot_tol: float = 1e-2, restarts: int = 0, seed: int = 0, solutions: int | None = None,
-          near: Tensor | None = None) -> IKSolution | MultiSolution:
+          near: Tensor | None = None, *, method: str = "learned", frame: str = "chain",
+          family: Family | str | os.PathLike | None = None, refine: int | None = None) -> IKSolution | MultiSolution:
     """Joint angles that reach target poses: the model's prediction, refined by damped least squares; with
-    ``solutions``, every distinct solution its candidates reach.
+    ``solutions``, every distinct solution its candidates reach; with ``method="analytic"``, every exact solution
+    (EAIK, on the arms it decomposes).
 
     Args:
         model: a :class:`LearnedIK`, or the path of a checkpoint (loaded on every call: load it once with
-            :meth:`LearnedIK.from_checkpoint` to solve many batches).
+            :meth:`LearnedIK.from_checkpoint` to solve many batches); ``None`` for ``method="analytic"``.
         poses: B target poses of the end effector in the arm's base frame (D-H frame 0): (B, 10) as the
             dataset stores them, (B, 6) position and roll-pitch-yaw, (B, 7) position and quaternion (w, x, y, z)
             or (B, 4, 4) transforms; metres, radians (see :func:`target_frames`).
@@ -223,7 +242,7 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
             a mapping ``a, d, alpha, theta_off``, each (n,) for one arm or (B, n) for one arm per target, any
             configuration of the model's family (metres, radians).
         reference: (B, n) theta_ref (radians) for an RG model, ``None`` for a DE model.
-        refine: refinement iterations at most per target (0: the learned angles alone, with their errors).
+        iterations: refinement iterations at most per target (0: the learned angles alone, with their errors).
         pos_tol: position tolerance, metres (default: 1 mm).
         rot_tol: rotation tolerance, geodesic, radians (default: 0.01).
         restarts: for the targets the learned seed does not take to the tolerances, this many more refinements
@@ -233,24 +252,79 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
         solutions: K: refine K learned candidates per target (:meth:`LearnedIK.candidates`) in one batch, plus
             ``restarts`` random starts per target, and return every distinct converged configuration
             (:mod:`graphmatic_pl.ik.solutions`) (default: ``None``: one answer per target, as below).
-        near: (B, n) current joints, radians: with ``solutions``, each target's distinct solutions are ordered by
-            joint distance to its row (closest first) instead of by error (default: ``None``).
+        near: (B, n) current joints, radians: each target's distinct solutions are ordered by joint distance to
+            its row (closest first) instead of by error; with ``solutions`` or an analytic solve (default:
+            ``None``).
+        method: ``"learned"`` (default: the model's seed, refined), ``"analytic"`` (EAIK's exact solution sets,
+            :mod:`graphmatic_pl.ik.analytic`; no model needed; always a :class:`MultiSolution`) or ``"auto"``:
+            analytic where EAIK is installed and decomposes every arm of ``dh``, else learned; in the form
+            ``solutions`` asks for (one answer per target: the solution closest to ``near``, else to
+            ``reference``, else the most accurate). The result's ``method`` says which ran.
+        frame: ``"chain"`` (default: the poses of D-H frame n in D-H frame 0) or ``"robot"``: poses of the
+            family's tool in the robot's base frame (``base T_chain tool``), solved as chain-frame targets to
+            tolerances that keep the tool's within ``pos_tol`` and ``rot_tol`` (the returned errors are the
+            chain's).
+        family: the arm's family (a :class:`Family`, a bundled name or a YAML file) where there is no model: its
+            joint limits and, for ``frame="robot"``, its base and tool (default: the model's; without either, a
+            full periodic turn per joint).
+        refine: the old name of ``iterations`` (before 0.6; it shadowed :func:`refine`), with a warning.
 
     Returns:
-        With ``solutions``, a :class:`~graphmatic_pl.ik.solutions.MultiSolution`: ``theta`` (B, K + restarts, n),
-        ``pos_err``, ``rot_err``, ``converged`` (B, K + restarts) and ``count`` (B,), distinct solutions first.
-        Without it:
-        An :class:`IKSolution` on the model's device: ``theta`` (B, n) radians within the family's joint limits,
-        ``pos_err`` (B,) metres, ``rot_err`` (B,) radians, ``converged`` (B,), ``iterations`` (B,) (over all
-        attempts), and ``seed``, the learned angles (in the limits). An unconverged target keeps the closest
+        With ``solutions`` or from ``analytic``, a :class:`~graphmatic_pl.ik.solutions.MultiSolution`: ``theta``
+        (B, K, n), ``pos_err``, ``rot_err``, ``converged`` (B, K) and ``count`` (B,), distinct solutions first.
+        Otherwise an :class:`IKSolution` on the model's device: ``theta`` (B, n) radians within the family's joint
+        limits, ``pos_err`` (B,) metres, ``rot_err`` (B,) radians, ``converged`` (B,), ``iterations`` (B,) (over
+        all attempts), and ``start``, the learned angles (in the limits). An unconverged target keeps the closest
         angles of its attempts (the larger of its two errors in tolerance units).
 
-    The solver never does worse than what it was given: for an RG model and ``refine > 0``, every target the learned
-    seed does not take to the tolerances is refined from its ``reference`` too (unless the seed is the reference,
-    as where a guarded model kept it), and the closer result is kept, before any random restart.
+    Raises:
+        ValueError: an unknown method or frame, ``analytic`` on an arm EAIK cannot solve (the reason), or a model
+            missing where one is needed.
+
+    The solver never does worse than what it was given: for an RG model and ``iterations > 0``, every target the
+    learned seed does not take to the tolerances is refined from its ``reference`` too (unless the seed is the
+    reference, as where a guarded model kept it), and the closer result is kept, before any random restart.
     """
-    if not isinstance(model, LearnedIK):
+    if refine is not None:
+        warnings.warn("solve(refine=...) is now solve(iterations=...)", DeprecationWarning, stacklevel=2)
+        iterations = refine
+    if method not in METHODS:
+        raise ValueError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+    if frame not in FRAMES:
+        raise ValueError(f"frame {frame!r}: expected one of {', '.join(FRAMES)}")
+    if model is not None and not isinstance(model, LearnedIK):
         model = LearnedIK.from_checkpoint(model)
+    if family is not None and not isinstance(family, Family):
+        family = load_family(family)
+    family = model.family if model is not None and family is None else family
+    if frame == "robot":
+        if family is None:
+            raise ValueError("frame 'robot' needs the family's base and tool: pass a model or family=")
+        poses, pos_tol, rot_tol = robot_targets(family, poses, pos_tol, rot_tol)
+    if method != "learned":
+        from graphmatic_pl.ik import analytic
+
+        reason = analytic.why_not(dh)
+        if method == "analytic" and reason is not None:
+            raise ValueError(f"method 'analytic': {reason}")
+        if reason is None:
+            device = model.device if model is not None else torch.device("cpu")
+            size = torch.as_tensor(poses).shape[0]
+            n = len(dh.a) if isinstance(dh, DHTable) else torch.as_tensor(dh["a"]).shape[-1]
+            limits = (JointLimits.of_family(family) if family is not None else
+                      JointLimits(torch.full((n,), -math.pi, dtype=torch.float64),
+                                  torch.full((n,), math.pi, dtype=torch.float64), torch.ones(n, dtype=torch.bool)))
+            position, rotation = target_frames(torch.as_tensor(poses))
+            order = near if near is not None else (reference if method == "auto" else None)
+            every = analytic.solve_analytic(position, rotation, dh_rows(dh, size, torch.device("cpu"))[0], limits,
+                                            pos_tol=pos_tol, rot_tol=rot_tol,
+                                            near=None if order is None else torch.as_tensor(order).double())
+            every = _to(every, device)
+            return every if method == "analytic" or solutions is not None else every.best()
+        if model is None:
+            raise ValueError(f"method 'auto' without a model takes analytic, but {reason}")
+    if model is None:
+        raise ValueError("method 'learned' needs a model (a LearnedIK or a checkpoint path)")
     device = model.device
     size = torch.as_tensor(poses).shape[0]
     rows, _ = dh_rows(dh, size, device)
@@ -260,14 +334,16 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
     if restarts < 0:
         raise ValueError(f"restarts {restarts}: expected >= 0")
     if solutions is not None:
-        return _solve_all(model, poses, rows, reference, refine, pos_tol, rot_tol, restarts, seed, solutions, near)
+        return _solve_all(model, poses, rows, reference, iterations, pos_tol, rot_tol, restarts, seed, solutions,
+                          near)
     if near is not None:
         raise ValueError("near orders the solutions of solutions=K: pass solutions too")
     learned = model.predict(poses, rows, reference)
     position, rotation = target_frames(torch.as_tensor(poses).to(device))
     limits = model.limits()
-    tol = {"max_iterations": refine, "pos_tol": pos_tol, "rot_tol": rot_tol}
+    tol = {"max_iterations": iterations, "pos_tol": pos_tol, "rot_tol": rot_tol}
     sol = dls_refine(learned, position, rotation, rows, limits, **tol)
+    sol.method = "learned"
 
     def try_again(starts, skip: Tensor | None = None) -> bool:
         """Refine the unconverged targets (but ``skip``) from ``starts(indices)`` and keep what is closer; False: none
@@ -285,7 +361,7 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
             getattr(sol, name)[take] = getattr(again, name)[closer]
         return True
 
-    if reference is not None and refine > 0:
+    if reference is not None and iterations > 0:
         given = torch.as_tensor(reference).to(device=device, dtype=torch.float64)
         # the seed already is the reference (to the model's float32) where a guarded model kept theta_ref
         same = torch.isclose(learned, given, rtol=0, atol=1e-6).all(-1)
@@ -297,7 +373,31 @@ def solve(model: LearnedIK | str | os.PathLike, poses: Tensor, dh: DHTable | Map
     return sol
 
 
-def _solve_all(model: LearnedIK, poses: Tensor, rows: dict[str, Tensor], reference: Tensor | None, refine: int,
+def robot_targets(family: Family, poses: Tensor, pos_tol: float, rot_tol: float) -> tuple[Tensor, float, float]:
+    """Robot-frame poses (the family's tool in its base frame) as chain-frame (B, 4, 4) targets
+    ``base^-1 T tool^-1``, with the chain's tolerances that keep the tool's within ``pos_tol`` and ``rot_tol``:
+    the tool at distance t from D-H frame n misses by at most dp + t dR (``|R t - t| = 2 sin(dR / 2) t``), so
+    ``(pos_tol / 2, min(rot_tol, pos_tol / 2t))``; unchanged for a family without base and tool."""
+    if family.base is None and family.tool is None:
+        return poses, pos_tol, rot_tol
+    position, rotation = target_frames(poses)
+    target = torch.eye(4, dtype=torch.float64, device=position.device).repeat(len(position), 1, 1)
+    target[:, :3, :3], target[:, :3, 3] = rotation, position
+    base = torch.from_numpy(np.linalg.inv(family.base_matrix())).to(target)
+    tool = torch.from_numpy(np.linalg.inv(family.tool_matrix())).to(target)
+    reach = float(np.linalg.norm(family.tool_matrix()[:3, 3]))
+    if reach > 0:
+        pos_tol, rot_tol = pos_tol / 2, min(rot_tol, pos_tol / (2 * reach))
+    return base @ target @ tool, pos_tol, rot_tol
+
+
+def _to(every: MultiSolution, device: torch.device) -> MultiSolution:
+    if device.type == "cpu":
+        return every
+    return MultiSolution(**{k: v.to(device) if isinstance(v, Tensor) else v for k, v in vars(every).items()})
+
+
+def _solve_all(model: LearnedIK, poses: Tensor, rows: dict[str, Tensor], reference: Tensor | None, iterations: int,
                pos_tol: float, rot_tol: float, restarts: int, seed: int, solutions: int,
                near: Tensor | None) -> MultiSolution:
     """:func:`solve` with ``solutions``: K candidates and ``restarts`` random starts per target, refined in one
@@ -319,5 +419,7 @@ def _solve_all(model: LearnedIK, poses: Tensor, rows: dict[str, Tensor], referen
         extra = limits.sample(size * restarts, generator).reshape(size, restarts, model.dof)
         starts = torch.cat([starts, extra.to(starts)], dim=1)
     position, rotation = target_frames(torch.as_tensor(poses).to(device))
-    return refine_all(starts, position, rotation, rows, limits, max_iterations=refine, pos_tol=pos_tol,
-                      rot_tol=rot_tol, near=near)
+    every = refine_all(starts, position, rotation, rows, limits, max_iterations=iterations, pos_tol=pos_tol,
+                       rot_tol=rot_tol, near=near)
+    every.method = "learned"
+    return every

@@ -32,13 +32,13 @@ import pyarrow as pa
 import torch
 
 from graphmatic_pl.errors import UserInputError
-from graphmatic_pl.ik.solver import DEFAULT_REFINE, LearnedIK, solve
-from graphmatic_pl.kinematics.family import DH_FIELDS
+from graphmatic_pl.ik.solver import DEFAULT_ITERATIONS, LearnedIK, robot_targets, solve
+from graphmatic_pl.kinematics.family import DH_FIELDS, Family
 from graphmatic_pl.kinematics.jacobian import dh_pose
 from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
 
-__all__ = ["input_columns", "output_columns", "solutions_columns", "check_table", "solve_table", "INPUT_SUFFIX",
-           "FRAMES"]
+__all__ = ["input_columns", "output_columns", "solutions_columns", "check_table", "solve_table", "table_dof",
+           "table_method", "INPUT_SUFFIX", "FRAMES"]
 
 #: Added to an input column's name where the output has a column of that name.
 INPUT_SUFFIX = "_input"
@@ -86,7 +86,7 @@ def check_table(table: pa.Table, dof: int, mode: str, family: str, source: str, 
     while f"a_{joints + 1}" in names or f"alpha_{joints + 1}" in names:
         joints += 1
     if joints != dof:
-        raise UserInputError(f"{source}: D-H columns of {joints} joints (a_1 .. a_{joints}); the model's family "
+        raise UserInputError(f"{source}: D-H columns of {joints} joints (a_1 .. a_{joints}); the family "
                              f"'{family}' has {dof} (a_1 .. a_{dof}, d_i, alpha_i, theta_off_i)")
     has_quaternion, has_rpy = set(_QUATERNION) <= names, set(_RPY) <= names
     if not (has_quaternion or has_rpy):
@@ -151,16 +151,53 @@ def _robot_errors(family, theta: torch.Tensor, dh: dict, poses: torch.Tensor, na
     return pos_err, torch.arccos(cos)
 
 
-def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFINE, pos_tol: float = 1e-3,
-                rot_tol: float = 1e-2, restarts: int = 0, batch_size: int = 10_000, source: str = "input",
-                progress: Callable[[int], None] | None = None, frame: str = "chain", solutions: int | None = None,
-                near: bool = False) -> pa.Table:
+def table_dof(table: pa.Table) -> int:
+    """The joints of a table's arms: how many ``a_1, a_2, ...`` (or ``alpha_i``) columns it has."""
+    names, joints = set(table.column_names), 0
+    while f"a_{joints + 1}" in names or f"alpha_{joints + 1}" in names:
+        joints += 1
+    return joints
+
+
+def table_method(method: str, table: pa.Table, dof: int, source: str = "input") -> tuple[str, str]:
+    """The method a table is solved by and why: ``method`` itself, or for ``"auto"`` ``"analytic"`` where EAIK
+    decomposes every arm of the table, else ``"learned"``.
+
+    Raises:
+        UserInputError: an unknown method, or ``"analytic"`` on arms EAIK cannot solve (the reason, one line).
+    """
+    from graphmatic_pl.ik import analytic
+    from graphmatic_pl.ik.solver import METHODS
+
+    if method not in METHODS:
+        raise UserInputError(f"method '{method}': expected one of {', '.join(METHODS)}")
+    if method == "learned":
+        return method, "asked for"
+    names = set(table.column_names)
+    needed = [f"{k}_{i}" for i in range(1, dof + 1) for k in DH_FIELDS]
+    if dof == 0 or any(n not in names for n in needed):
+        reason = f"{source} has no complete D-H columns a_i, d_i, alpha_i, theta_off_i"
+    else:
+        values = _matrix(table, needed).reshape(-1, dof, len(DH_FIELDS))
+        reason = analytic.why_not({k: values[:, :, j] for j, k in enumerate(DH_FIELDS)}) if table.num_rows else None
+    if method == "analytic":
+        if reason is not None:
+            raise UserInputError(f"method 'analytic': {source}: {reason}")
+        return method, "asked for"
+    return ("analytic", "EAIK decomposes every arm of the table") if reason is None else ("learned", reason)
+
+
+def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = DEFAULT_ITERATIONS,
+                pos_tol: float = 1e-3, rot_tol: float = 1e-2, restarts: int = 0, batch_size: int = 10_000,
+                source: str = "input", progress: Callable[[int], None] | None = None, frame: str = "chain",
+                solutions: int | None = None, near: bool = False, method: str = "learned",
+                family: Family | None = None) -> pa.Table:
     """Solve every row of a table of targets (the layout of the module docstring).
 
     Args:
-        model: the learned solver.
+        model: the learned solver (``None`` for ``method="analytic"``).
         table: the targets.
-        refine, pos_tol, rot_tol, restarts: as :func:`graphmatic_pl.solve` (the random starts are seeded by the
+        iterations, pos_tol, rot_tol, restarts: as :func:`graphmatic_pl.solve` (the random starts are seeded by the
             batch's first row, so a table gives the same result whatever else runs).
         batch_size: rows solved at once.
         source: the table's name in error messages.
@@ -170,7 +207,12 @@ def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFI
             for the tool's, and the errors and ``converged`` are the tool's, in the robot frame.
         solutions: K: every distinct solution from K learned candidates per target, the long output of the
             module docstring (default: ``None``: one row per target).
-        near: with ``solutions``, order each target's solutions by joint distance to its ``near_i`` columns.
+        near: with ``solutions`` or ``analytic``, order each target's solutions by joint distance to its
+            ``near_i`` columns.
+        method: ``"learned"`` (default), ``"analytic"`` (EAIK's exact sets: the long output, every solution) or
+            ``"auto"`` (:func:`table_method`).
+        family: the arms' family where there is no model (its joint limits, base and tool; default: the model's;
+            without either, a full periodic turn per joint and no base or tool).
 
     Returns:
         The input columns (renamed ``<name>_input`` where the output has the name) and the output columns.
@@ -179,45 +221,51 @@ def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFI
         raise UserInputError(f"batch size {batch_size}: expected >= 1")
     if solutions is not None and (isinstance(solutions, bool) or not isinstance(solutions, int) or solutions < 1):
         raise UserInputError(f"solutions {solutions}: expected a number of candidates per target >= 1")
-    if near and solutions is None:
+    family = model.family if family is None and model is not None else family
+    dof = model.dof if model is not None else (family.dof if family is not None else table_dof(table))
+    method, _ = table_method(method, table, dof, source)
+    if method == "learned" and model is None:
+        raise UserInputError("method 'learned' needs a checkpoint (--ckpt_path)")
+    every_solution = solutions is not None or method == "analytic"
+    if near and not every_solution:
         raise UserInputError("near columns order the solutions of --solutions K: pass --solutions too")
     if frame not in FRAMES:
         raise UserInputError(f"frame '{frame}': expected one of {', '.join(FRAMES)}")
-    robot = frame == "robot" and (model.family.base is not None or model.family.tool is not None)
+    robot = frame == "robot" and family is not None and (family.base is not None or family.tool is not None)
     chain_pos_tol, chain_rot_tol = pos_tol, rot_tol
-    reach = float(np.linalg.norm(model.family.tool_matrix()[:3, 3]))
-    if robot and reach > 0:
-        # The tool at distance t from D-H frame n misses by at most dp + t dR (|R t - t| = 2 sin(dR / 2) t): the
-        # chain's tolerances (pos_tol / 2, min(rot_tol, pos_tol / 2t)) keep the tool's within (pos_tol, rot_tol).
-        chain_pos_tol, chain_rot_tol = pos_tol / 2, min(rot_tol, pos_tol / (2 * reach))
-    dof, mode = model.dof, model.mode
+    if robot:
+        _, chain_pos_tol, chain_rot_tol = robot_targets(family, torch.zeros(0, 6, dtype=torch.float64), pos_tol,
+                                                        rot_tol)
+    mode = model.mode if model is not None and method == "learned" else "de"
     # x, y, z and roll, pitch, yaw and / or qw, qx, qy, qz: the (B, 6), (B, 7) or stored (B, 10) layout
-    pose_names = check_table(table, dof, mode, model.family.name, source, near=near)
+    pose_names = check_table(table, dof, mode, family.name if family is not None else "of the table", source,
+                             near=near)
     columns = input_columns(dof, mode)
-    added = output_columns(dof) if solutions is None else solutions_columns(dof)
+    added = output_columns(dof) if not every_solution else solutions_columns(dof)
     results: dict[str, list[np.ndarray]] = {name: [] for name in added}
-    device = model.device
+    device = model.device if model is not None else torch.device("cpu")
     for start in range(0, table.num_rows, batch_size):
         chunk = table.slice(start, batch_size)
         dh_values = _matrix(chunk, columns["dh"]).reshape(-1, dof, len(DH_FIELDS))
         dh = {k: dh_values[:, :, j].to(device) for j, k in enumerate(DH_FIELDS)}
         poses = _matrix(chunk, pose_names).to(device)
-        targets = _chain_targets(model.family, poses, pose_names) if robot else poses
+        targets = _chain_targets(family, poses, pose_names) if robot else poses
         reference = _matrix(chunk, columns["theta_ref"]).to(device) if mode == "rg" else None
-        if solutions is not None:
+        if every_solution:
             current = _matrix(chunk, near_columns(dof)).to(device) if near else None
-            every = solve(model, targets, dh, reference=reference, refine=refine, pos_tol=chain_pos_tol,
-                          rot_tol=chain_rot_tol, restarts=restarts, seed=start, solutions=solutions, near=current)
-            _long_rows(results, every, start, dof, model.family if robot else None, dh, poses, pose_names, pos_tol,
+            every = solve(model, targets, dh, reference=reference, iterations=iterations, pos_tol=chain_pos_tol,
+                          rot_tol=chain_rot_tol, restarts=restarts, seed=start, solutions=solutions, near=current,
+                          method=method, family=family)
+            _long_rows(results, every, start, dof, family if robot else None, dh, poses, pose_names, pos_tol,
                        rot_tol)
             if progress is not None:
                 progress(chunk.num_rows)
             continue
-        solution = solve(model, targets, dh, reference=reference, refine=refine, pos_tol=chain_pos_tol,
+        solution = solve(model, targets, dh, reference=reference, iterations=iterations, pos_tol=chain_pos_tol,
                          rot_tol=chain_rot_tol, restarts=restarts, seed=start)
         pos_err, rot_err, converged = solution.pos_err, solution.rot_err, solution.converged
         if robot:
-            pos_err, rot_err = _robot_errors(model.family, solution.theta, dh, poses, pose_names)
+            pos_err, rot_err = _robot_errors(family, solution.theta, dh, poses, pose_names)
             converged = (pos_err <= pos_tol) & (rot_err <= rot_tol)
         theta = solution.theta.cpu().numpy()
         for i in range(dof):
@@ -229,7 +277,7 @@ def solve_table(model: LearnedIK, table: pa.Table, *, refine: int = DEFAULT_REFI
         if progress is not None:
             progress(chunk.num_rows)
     carried = table.rename_columns([f"{n}{INPUT_SUFFIX}" if n in added else n for n in table.column_names])
-    if solutions is not None:
+    if every_solution:
         index = np.concatenate(results["target"]) if results["target"] else np.empty(0, dtype=np.int64)
         carried = carried.take(pa.array(index))
     types = {"converged": np.bool_, "iterations": np.int32, "target": np.int64, "solution": np.int32}

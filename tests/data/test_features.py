@@ -161,3 +161,23 @@ def test_batch_on_the_poses_device_equals_the_cpu_batch():
     for key in cpu.keys():
         assert gpu[key].device.type == "cuda", key
         torch.testing.assert_close(gpu[key].cpu(), cpu[key], rtol=0, atol=1e-6, msg=key)
+
+
+def test_a_cache_gives_the_same_batch_and_never_answers_for_another_arm():
+    """LearnedIK's cache: the template, a shared arm's edge features and a size's topology kept between calls; the
+    batch equal to one built without it, for a second call, another size, another arm and other settings."""
+    other = DHTable(a=np.array([0.0, 0.35, 0.25]), d=np.array([0.45, 0.0, 0.0]), alpha=np.array([H, 0.0, H]),
+                    theta_off=np.array([0.1, H, 0.0]))
+    cache: dict = {}
+    calls = [(DH, POSE10, THETA_REF, "full", "pair"), (DH, POSE10, THETA_REF, "full", "pair"),
+             (DH, POSE10[:1], THETA_REF[:1], "full", "pair"), (other, POSE10, THETA_REF, "full", "pair"),
+             (other, POSE10, THETA_REF, "neighbour", "pair"), (other, POSE10, THETA_REF, "neighbour", "sender_hop")]
+    for dh, pose, ref, connectivity, edges in calls:
+        settings = {"mode": "rg", "orientation": "rpy", "connectivity": connectivity, "edge_features": edges}
+        fresh = graph_batch(dh, pose, ref, length=LENGTH, **settings)
+        cached = graph_batch(dh, pose, ref, length=LENGTH, **settings, cache=cache)
+        assert sorted(fresh.keys()) == sorted(cached.keys())
+        for key in fresh.keys():
+            assert torch.equal(fresh[key], cached[key]), key
+    assert sum(k[0] == "arm" for k in cache) == 4 and sum(k[0] == "topology" for k in cache) == 3
+    assert torch.equal(cached.edge_attr.reshape(2, -1, 3)[0], cached.edge_attr.reshape(2, -1, 3)[1])

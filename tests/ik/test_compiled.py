@@ -26,7 +26,7 @@ def assert_same(a, b, atol=1e-12):
     assert torch.equal(a.converged, b.converged)
     assert torch.equal(a.iterations, b.iterations)
     np.testing.assert_allclose(a.theta.numpy(), b.theta.numpy(), rtol=0, atol=atol)
-    np.testing.assert_allclose(a.seed.numpy(), b.seed.numpy(), rtol=0, atol=0)
+    np.testing.assert_allclose(a.start.numpy(), b.start.numpy(), rtol=0, atol=0)
     np.testing.assert_allclose(a.pos_err.numpy(), b.pos_err.numpy(), rtol=0, atol=atol)
     np.testing.assert_allclose(a.rot_err.numpy(), b.rot_err.numpy(), rtol=0, atol=atol)
 
@@ -47,7 +47,7 @@ def test_compiled_and_torch_agree_step_for_step_with_limits_and_without():
         assert_same(a, b)
     # the starts wrap into the limits (the family's periodic joints), outside [0, 2 pi)
     wrapped = refine(start + 4 * math.pi, position, rotation, dh, limits, max_iterations=0)
-    assert (wrapped.seed >= limits.lower).all() and (wrapped.seed < limits.lower + 2 * math.pi).all()
+    assert (wrapped.start >= limits.lower).all() and (wrapped.start < limits.lower + 2 * math.pi).all()
 
 
 def test_one_arm_per_target_and_mixed_field_shapes_at_a_large_batch():
@@ -88,7 +88,7 @@ def test_unreachable_targets_and_no_iterations_agree():
     for sol in (a, b):
         assert (sol.pos_err >= far.norm(dim=-1) - reach).all() and (sol.pos_err <= begun.pos_err + 1e-12).all()
     a, b = both(start, position, rotation, dh, limits, max_iterations=0)
-    assert (a.iterations == 0).all() and torch.equal(a.theta, a.seed)
+    assert (a.iterations == 0).all() and torch.equal(a.theta, a.start)
     assert_same(a, b)
 
 

@@ -84,7 +84,7 @@ def test_learned_candidates_find_the_closed_form_solution_set_of_the_3_dof_arm(i
     dh = {k: torch.tensor(frame[[f"{k}_{i}" for i in (1, 2, 3)]].to_numpy()) for k in ("a", "d", "alpha",
                                                                                          "theta_off")}
     truth = frame[["theta_1", "theta_2", "theta_3"]].to_numpy()
-    sol = solve(model, poses, dh, solutions=6, restarts=6, refine=60)
+    sol = solve(model, poses, dh, solutions=6, restarts=6, iterations=60)
     assert sol.theta.shape == (len(frame), 12, 3) and sol.count.shape == (len(frame),)
     rotation = rpy_matrix(frame[["roll", "pitch", "yaw"]].to_numpy())
     found = 0
@@ -108,7 +108,7 @@ def test_near_puts_the_current_configuration_first(ik_fit):
     dh = {k: torch.tensor(frame[[f"{k}_{i}" for i in (1, 2, 3)]].to_numpy()) for k in ("a", "d", "alpha",
                                                                                          "theta_off")}
     truth = torch.tensor(frame[["theta_1", "theta_2", "theta_3"]].to_numpy())
-    sol = solve(model, poses, dh, solutions=4, restarts=8, refine=60, near=truth)
+    sol = solve(model, poses, dh, solutions=4, restarts=8, iterations=60, near=truth)
     solved = sol.count > 0
     assert solved.float().mean() >= 0.9
     gap = torch.remainder(sol.theta[:, 0] - truth + math.pi, TWO_PI) - math.pi
@@ -232,7 +232,7 @@ def test_robot_frame_solutions_are_the_tools(ik_fit):
     robot[["x", "y", "z"]] = tip[:, :3, 3]
     robot[["qw", "qx", "qy", "qz"]] = Rotation.from_matrix(tip[:, :3, :3]).as_quat()[:, [3, 0, 1, 2]]
     tip[3, :3, 3] = robot.loc[3, ["x", "y", "z"]] = [2.0, 1.5, 1.0]  # out of reach: its closest attempt's errors
-    out = solve_table(model, pa.Table.from_pandas(robot), refine=60, restarts=8, frame="robot", solutions=4)
+    out = solve_table(model, pa.Table.from_pandas(robot), iterations=60, restarts=8, frame="robot", solutions=4)
     rows = out.to_pandas()
     ok = rows[rows["converged"]]
     assert ok["target"].nunique() >= 8 and 3 not in set(ok["target"])

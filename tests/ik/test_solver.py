@@ -54,7 +54,7 @@ def test_a_checkpoint_loads_as_lightning_loads_it(rg_fit):
 def test_solve_reaches_the_targets_and_reports_its_errors_truthfully(rg_fit):
     model = LearnedIK.from_checkpoint(best_checkpoint(rg_fit))
     data = extrapolation(rg_fit, "rg")
-    sol = solve(model, data["pose"], data["dh"], reference=data["theta_ref"], refine=30)
+    sol = solve(model, data["pose"], data["dh"], reference=data["theta_ref"], iterations=30)
     pos_err, rot_err = closed_form_errors(sol.theta, data["dh"], data["pose"])
     np.testing.assert_allclose(sol.pos_err.numpy(), pos_err, atol=1e-9)
     np.testing.assert_allclose(sol.rot_err.numpy(), rot_err, atol=1e-6)
@@ -65,15 +65,15 @@ def test_solve_reaches_the_targets_and_reports_its_errors_truthfully(rg_fit):
     # over both attempts: the learned seed's, then theta_ref's for the targets it did not take there
     assert (sol.iterations <= 60).all() and sol.iterations.dtype == torch.long
     learned = model.predict(data["pose"], data["dh"], data["theta_ref"])
-    torch.testing.assert_close(sol.seed, model.limits().project(learned))
+    torch.testing.assert_close(sol.start, model.limits().project(learned))
 
 
 def test_refine_zero_is_the_model_alone(rg_fit):
     model = LearnedIK.from_checkpoint(best_checkpoint(rg_fit))
     data = extrapolation(rg_fit, "rg")
-    sol = solve(model, data["pose"], data["dh"], reference=data["theta_ref"], refine=0)
+    sol = solve(model, data["pose"], data["dh"], reference=data["theta_ref"], iterations=0)
     assert (sol.iterations == 0).all()
-    torch.testing.assert_close(sol.theta, sol.seed)
+    torch.testing.assert_close(sol.theta, sol.start)
     pos_err, _ = closed_form_errors(sol.theta, data["dh"], data["pose"])
     np.testing.assert_allclose(sol.pos_err.numpy(), pos_err, atol=1e-9)
 
@@ -92,7 +92,7 @@ def test_every_pose_layout_gives_the_same_solution(rg_fit):
     for name, poses in layouts.items():
         for got, want in zip(target_frames(poses), (position, rotation)):
             torch.testing.assert_close(got, want, atol=1e-6 if name == "rpy" else 1e-12, rtol=0, msg=name)
-        seed = solve(model, poses, data["dh"], reference=ref, refine=0).seed
+        seed = solve(model, poses, data["dh"], reference=ref, iterations=0).start
         torch.testing.assert_close(seed, model.limits().project(model.predict(pose, data["dh"], ref)), atol=1e-4,
                                    rtol=0, msg=name)
     torch.testing.assert_close(pose_from_matrix(matrix), pose, atol=1e-6, rtol=0)  # float32 data
@@ -101,7 +101,7 @@ def test_every_pose_layout_gives_the_same_solution(rg_fit):
 def test_de_model_and_a_checkpoint_path(de_fit):
     ckpt = best_checkpoint(de_fit)
     data = extrapolation(de_fit, "de")
-    sol = solve(str(ckpt), data["pose"][:50], data["dh"], refine=50)
+    sol = solve(str(ckpt), data["pose"][:50], data["dh"], iterations=50)
     pos_err, rot_err = closed_form_errors(sol.theta, data["dh"], data["pose"][:50])
     assert np.array_equal(sol.converged.numpy(), (pos_err <= 1e-3) & (rot_err <= 1e-2 + 1e-9))
     assert torch.isfinite(sol.pos_err).all() and torch.isfinite(sol.theta).all()
@@ -142,8 +142,8 @@ def test_restarts_solve_what_the_seed_does_not_and_keep_what_it_does(de_fit):
     model = LearnedIK.from_checkpoint(best_checkpoint(de_fit))
     data = extrapolation(de_fit, "de")
     pose = data["pose"][:120]
-    once = solve(model, pose, data["dh"], refine=20)
-    again = solve(model, pose, data["dh"], refine=20, restarts=4, seed=3)
+    once = solve(model, pose, data["dh"], iterations=20)
+    again = solve(model, pose, data["dh"], iterations=20, restarts=4, seed=3)
     assert not once.converged.all()  # a two-epoch DE model: its seed misses some targets
     assert again.converged.sum() > once.converged.sum()
     kept = once.converged
@@ -188,7 +188,7 @@ def test_an_rg_solve_never_does_worse_than_refining_the_reference_it_was_given(r
     with torch.no_grad():
         model.module.conv.phi_v.lins[-1].bias += 2.0  # every learned angle 2 rad off
     data = extrapolation(rg_fit, "rg")
-    sol = solve(model, data["pose"], data["dh"], reference=data["theta_ref"], refine=8)
+    sol = solve(model, data["pose"], data["dh"], reference=data["theta_ref"], iterations=8)
     position, rotation = target_frames(data["pose"])
     alone = refine(data["theta_ref"].double(), position, rotation, data["dh"], model.limits(), max_iterations=8)
     assert alone.converged.float().mean() > 0.5  # theta_ref is within 10 degrees: 8 steps take most there

@@ -67,9 +67,9 @@ def test_quaternion_only_and_a_de_model(de_fit, tmp_path):
     model = LearnedIK.from_checkpoint(best_checkpoint(de_fit))
     import pyarrow as pa
 
-    solved = solve_table(model, pa.Table.from_pandas(frame), refine=30, batch_size=7).to_pandas()
+    solved = solve_table(model, pa.Table.from_pandas(frame), iterations=30, batch_size=7).to_pandas()
     assert len(solved) == len(frame) and np.isfinite(solved["pos_err_mm"]).all()
-    whole = solve_table(model, pa.Table.from_pandas(frame), refine=30).to_pandas()
+    whole = solve_table(model, pa.Table.from_pandas(frame), iterations=30).to_pandas()
     # batches change nothing but the float32 rounding of the model's products
     pd.testing.assert_frame_equal(solved, whole, check_exact=False, atol=1e-4, rtol=0)
 
@@ -98,10 +98,10 @@ def test_bad_input_is_one_line_and_writes_nothing(rg_fit, tmp_path, capsys):
         ("no_ref.parquet", [], "missing column theta_ref_2 (an RG model needs the reference angles theta_ref_i)"),
         ("no_x.parquet", [], "missing column x"),
         ("no_orientation.parquet", [], "no orientation: expected the columns roll, pitch, yaw or qw, qx, qy, qz"),
-        ("four.parquet", [], "D-H columns of 4 joints (a_1 .. a_4); the model's family 'dof3' has 3"),
+        ("four.parquet", [], "D-H columns of 4 joints (a_1 .. a_4); the family 'dof3' has 3"),
         ("nan.parquet", [], "column y has a value that is not a finite number (row 5)"),
         ("text_column.parquet", [], "expected numbers"),
-        ("good.parquet", ["--refine", "-1"], "--refine and --restarts must be >= 0"),
+        ("good.parquet", ["--refine", "-1"], "--iterations and --restarts must be >= 0"),
         ("good.parquet", ["--pos-tol", "0"], "--pos-tol and --rot-tol must be finite numbers > 0"),
         ("good.parquet", ["--device", "tpu"], "--device 'tpu'"),
     ]
@@ -152,9 +152,9 @@ def test_robot_frame_targets_give_the_chain_frames_angles(rg_fit):
     # the chain's tolerances that keep the tool's: half the position's, and the rotation's that moves the tool
     # (0.13 m from the flange) by at most the other half
     reach = np.linalg.norm(tool[0])
-    plain = solve_table(model, pa.Table.from_pandas(chain.drop(columns=["roll", "pitch", "yaw"])), refine=30,
+    plain = solve_table(model, pa.Table.from_pandas(chain.drop(columns=["roll", "pitch", "yaw"])), iterations=30,
                         pos_tol=0.5e-3, rot_tol=min(1e-2, 1e-3 / (2 * reach)))
-    mounted = solve_table(model, pa.Table.from_pandas(robot), refine=30, frame="robot")
+    mounted = solve_table(model, pa.Table.from_pandas(robot), iterations=30, frame="robot")
     angles = [f"theta_{i}" for i in (1, 2, 3)]
     np.testing.assert_allclose(mounted.select(angles).to_pandas().to_numpy(),
                                plain.select(angles).to_pandas().to_numpy(), atol=1e-6)
