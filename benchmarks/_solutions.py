@@ -297,14 +297,14 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
             generator = torch.Generator().manual_seed(args.seed)
             starts = model.candidates(pose, dh, k, generator=torch.Generator().manual_seed(args.seed))
             started = time.perf_counter()
-            ms = solve(model, pose, dh, solutions=k, refine=args.refine, seed=args.seed, **tol)
+            ms = solve(model, pose, dh, solutions=k, iterations=args.refine, seed=args.seed, **tol)
             seconds = time.perf_counter() - started
             put("learned_multi", k, figures(ms, seconds, targets, oracle, turn, **tol, starts=starts))
             if oracle[2] == "eaik":
                 put("learned_multi", k, {"eaik_fk_ok": eaik_fk_share(ms, targets, **tol)})
             def one(b: int, pose=pose, dh=dh, k=k) -> MultiSolution:
                 return solve(model, pose[b:b + 1], {n: v[b:b + 1] for n, v in dh.items()}, solutions=k,
-                             refine=args.refine, seed=args.seed, **tol)
+                             iterations=args.refine, seed=args.seed, **tol)
 
             put("learned_multi", k, {"latency_ms_median": _latency(one, args.latency_targets)})
 

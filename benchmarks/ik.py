@@ -55,7 +55,8 @@ from graphmatic_pl.kinematics import DHTable, dh_chain, dh_frames, matrix_to_qua
 from graphmatic_pl.kinematics.jacobian import _kinematics_entrywise, _kinematics_matrices  # noqa: E402
 from graphmatic_pl.metrics.pose_errors import geodesic_error_deg  # noqa: E402
 
-METHODS = ("learned", "refined", "dls_reference", "dls_reference_30", "dls_reference_60", "dls_random", "pk_pinv")
+METHODS = ("learned", "refined", "dls_reference", "dls_reference_30", "dls_reference_60", "dls_random", "pk_pinv",
+           "pk_pinv_reference")
 #: The start noise of ``dls_reference_<deg>``: the true angles plus uniform noise of +-deg on every joint (the data's
 #: theta_ref is the true angles within +-10 degrees: the current joints of a robot tracking its target).
 REFERENCE_NOISE_DEG = (30, 60)
@@ -109,7 +110,9 @@ def timed(run: Callable[[], Any], repeats: int) -> tuple[Any, float]:
 
 def dls_random(targets: dict[str, Any], limits: JointLimits, budget: float, refine_steps: int, pos_tol: float,
                rot_tol: float, seed: int) -> tuple[torch.Tensor, torch.Tensor, int]:
-    """Refinement from random starts; the unconverged restart until ``budget`` seconds are spent."""
+    """Refinement from random starts; the unconverged restart until ``budget`` seconds are spent: each round is held
+    to what is left of it (``refine``'s ``time_limit``), so the method takes the time it claims, one round at least
+    begun."""
     generator = torch.Generator().manual_seed(seed)
     position, rotation = target_frames(targets["pose"])
     size = len(position)
@@ -119,8 +122,9 @@ def dls_random(targets: dict[str, Any], limits: JointLimits, budget: float, refi
     todo = torch.arange(size)
     started, rounds = time.perf_counter(), 0
     while len(todo) and (rounds == 0 or time.perf_counter() - started < budget):
+        left = max(budget - (time.perf_counter() - started), 1e-6)
         sol = refine(limits.sample(len(todo), generator), position[todo], rotation[todo], targets["dh"], limits,
-                     max_iterations=refine_steps, pos_tol=pos_tol, rot_tol=rot_tol)
+                     max_iterations=refine_steps, pos_tol=pos_tol, rot_tol=rot_tol, time_limit=left)
         rounds += 1
         iterations[todo] += sol.iterations
         # keep the closest attempt of a target that never converges (errors in tolerance units)
@@ -132,24 +136,52 @@ def dls_random(targets: dict[str, Any], limits: JointLimits, budget: float, refi
     return theta, iterations, rounds
 
 
-def pk_pinv(targets: dict[str, Any], limits: JointLimits, pos_tol: float, rot_tol: float,
-            poses: torch.Tensor | None = None, lr: float = 1.0, max_iterations: int = 50) -> tuple[torch.Tensor, int]:
-    """PseudoInverseIK's angles per target: its first converged retry, else the retry closest to the target."""
-    import pytorch_kinematics as pk
+class PkSolver:
+    """pytorch-kinematics' ``PseudoInverseIK`` on one arm, built once (outside any timing): its chain with the
+    joint limits, the solver with them, ``num_retries`` starts per target (each target its own: pk shares one set
+    of starts among all the problems of a ``solve`` unless given them per problem), solved in chunks so that a
+    chunk waits only for its own slowest target.
 
-    pose = targets["pose"] if poses is None else poses
-    chain = dh_chain(targets["table"], dtype=torch.float64)
-    ik = pk.PseudoInverseIK(chain, pos_tolerance=pos_tol, rot_tolerance=rot_tol,
-                            joint_limits=torch.stack([limits.lower, limits.upper], dim=1), lr=lr,
-                            max_iterations=max_iterations, **PK_SETTINGS)
-    position, rotation = target_frames(pose)
-    matrix = torch.eye(4, dtype=torch.float64).repeat(len(pose), 1, 1)
-    matrix[:, :3, :3], matrix[:, :3, 3] = rotation, position
-    sol = ik.solve(pk.Transform3d(matrix=matrix, dtype=torch.float64))
-    distance = closeness(sol.err_pos, sol.err_rot, pos_tol, rot_tol)
-    distance = torch.where(sol.converged, distance - 1e9, distance)  # a converged retry first
-    pick = distance.argmin(dim=1)
-    return sol.solutions[torch.arange(len(pose)), pick], sol.iterations
+    Per target it returns the first converged retry where one converged, else the retry closest to the target
+    (errors in tolerance units): that pick is the benchmark's, not pk's, and it is why pk's converged answers
+    stop at its tolerances (1 mm, 0.01 rad) rather than below them.
+    """
+
+    def __init__(self, table: DHTable, limits: JointLimits, pos_tol: float, rot_tol: float, lr: float = 1.0,
+                 max_iterations: int = 50, chunk: int = 100, seed: int = 0) -> None:
+        import pytorch_kinematics as pk
+
+        self.pk, self.limits, self.chunk = pk, limits, chunk
+        self.pos_tol, self.rot_tol = pos_tol, rot_tol
+        self.retries = PK_SETTINGS["num_retries"]
+        chain = dh_chain(table, dtype=torch.float64, limits=(limits.lower, limits.upper))
+        self.ik = pk.PseudoInverseIK(chain, pos_tolerance=pos_tol, rot_tolerance=rot_tol,
+                                     joint_limits=torch.stack([limits.lower, limits.upper], dim=1), lr=lr,
+                                     max_iterations=max_iterations, **PK_SETTINGS)
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def solve(self, pose: torch.Tensor, reference: torch.Tensor | None = None) -> tuple[torch.Tensor, float]:
+        """Angles per target (B, n) and the mean iterations; with ``reference`` (B, n), each target's first retry
+        starts there (an RG user's theta_ref), the others at random."""
+        position, rotation = target_frames(pose)
+        size, n = len(position), len(self.limits.lower)
+        theta = torch.empty(size, n, dtype=torch.float64)
+        iterations = []
+        for start in range(0, size, self.chunk):
+            part = slice(start, min(start + self.chunk, size))
+            count = part.stop - part.start
+            starts = self.limits.sample(count * self.retries, self.generator).reshape(count, self.retries, n)
+            if reference is not None:
+                starts[:, 0] = reference[part]
+            self.ik.initial_config = starts.reshape(count * self.retries, n)
+            matrix = torch.eye(4, dtype=torch.float64).repeat(count, 1, 1)
+            matrix[:, :3, :3], matrix[:, :3, 3] = rotation[part], position[part]
+            sol = self.ik.solve(self.pk.Transform3d(matrix=matrix, dtype=torch.float64))
+            distance = closeness(sol.err_pos, sol.err_rot, self.pos_tol, self.rot_tol)
+            distance = torch.where(sol.converged, distance - 1e9, distance)  # a converged retry first
+            theta[part] = sol.solutions[torch.arange(count), distance.argmin(dim=1)]
+            iterations.append(float(sol.iterations) * count)
+        return theta, sum(iterations) / max(size, 1)
 
 
 def latency(run_one: Callable[[int], Any], count: int) -> dict[str, float]:
@@ -179,7 +211,7 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
 
     seed, seconds = timed(lambda: model.predict(targets["pose"], dh, reference), args.repeats)
     put("learned", summarize(limits.project(seed), 0.0, seconds, targets, **tol))
-    sol, refined_seconds = timed(lambda: solve(model, targets["pose"], dh, reference, refine=args.refine, **tol),
+    sol, refined_seconds = timed(lambda: solve(model, targets["pose"], dh, reference, iterations=args.refine, **tol),
                                  args.repeats)
     put("refined", summarize(sol.theta, sol.iterations, refined_seconds, targets, **tol))
     if reference is not None:
@@ -197,18 +229,26 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
         lambda: dls_random(targets, limits, refined_seconds, args.refine, seed=args.seed, **tol), args.repeats)
     put("dls_random", {**summarize(theta, iterations, seconds, targets, **tol), "rounds": rounds})
     pk = {"lr": args.pk_lr, "max_iterations": args.pk_iterations}
-    (theta, pk_iterations), seconds = timed(lambda: pk_pinv(targets, limits, **tol, **pk), args.pk_repeats)
-    put("pk_pinv", summarize(theta, float(pk_iterations), seconds, targets, **tol))
+    solver = PkSolver(targets["table"], limits, chunk=args.pk_batch, seed=args.seed, **tol, **pk)
+    (theta, pk_iterations), seconds = timed(lambda: solver.solve(targets["pose"]), args.pk_repeats)
+    put("pk_pinv", summarize(theta, pk_iterations, seconds, targets, **tol))
+    if reference is not None:
+        (theta, pk_iterations), seconds = timed(lambda: solver.solve(targets["pose"], reference), args.pk_repeats)
+        put("pk_pinv_reference", summarize(theta, pk_iterations, seconds, targets, **tol))
+    # where the time of `refined` goes: the forward pass (the `learned` row) against the refinement after it
+    out[f"{label}_refined_forward_share"] = out[f"{label}_learned_seconds"] / refined_seconds
 
     if args.latency > 0:
         pose, ref = targets["pose"], reference
         put("refined", latency(lambda k: solve(model, pose[k:k + 1], dh, None if ref is None else ref[k:k + 1],
-                                               refine=args.refine, **tol), args.latency))
+                                               iterations=args.refine, **tol), args.latency))
+        put("learned", latency(lambda k: model.predict(pose[k:k + 1], dh, None if ref is None else ref[k:k + 1]),
+                               args.latency))
         if ref is not None:
             put("dls_reference", latency(lambda k: refine(ref[k:k + 1], position[k:k + 1], rotation[k:k + 1], dh,
                                                           limits, max_iterations=args.refine, **tol), args.latency))
-        put("pk_pinv", latency(lambda k: pk_pinv(targets, limits, poses=pose[k:k + 1], **tol, **pk),
-                               max(1, args.latency // 5)))
+        one = PkSolver(targets["table"], limits, chunk=1, seed=args.seed, **tol, **pk)
+        put("pk_pinv", latency(lambda k: one.solve(pose[k:k + 1]), max(1, args.latency // 5)))
     out[f"{label}_settings"] = {"checkpoint": _tail(ckpt), "family": model.family.name, "mode": model.mode,
                                 "targets": len(targets["pose"]), "dataset": Path(targets["folder"]).name,
                                 "extrapolation_config_id": targets["config_id"], "refine": args.refine,
@@ -268,6 +308,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--pk-lr", type=float, default=1.0, help="PseudoInverseIK's lr (its README's example: 0.2)")
     parser.add_argument("--pk-iterations", type=int, default=50,
                         help="PseudoInverseIK's max_iterations (its README's example: 30)")
+    parser.add_argument("--pk-batch", type=int, default=100, help="targets per PseudoInverseIK solve (chunks)")
     parser.add_argument("--latency", type=int, default=200, help="single targets timed per method (0: none)")
     parser.add_argument("--kinematics-sizes", type=int, nargs="*", default=[1, 16, 64, 256, 1024, 10_000],
                         help="batch sizes of the chain-evaluation timing (none: skip it)")
@@ -275,6 +316,13 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0, help="seed of the target draw and the random starts")
     parser.add_argument("--root", default=None, help="data root (default: the checkpoint's)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    speed = parser.add_argument_group("speed beside analytic IK (benchmarks/_speed.py; no model needed)")
+    speed.add_argument("--speed", action="store_true", help="time the compiled refinement, the torch one, EAIK, "
+                       "analytic and auto on dof6 and UR5 arms (instead of --models)")
+    speed.add_argument("--speed-rows", type=int, default=10_000, help="dof6 targets of the throughput")
+    speed.add_argument("--speed-noise", type=float, default=20.0, help="their starts: truth +- this many degrees")
+    speed.add_argument("--speed-poses", type=int, default=2000, help="UR5 poses")
+    speed.add_argument("--speed-near", type=float, default=5.0, help="the near seed: truth +- this many degrees")
     every = parser.add_argument_group("every solution of a pose (benchmarks/_solutions.py)")
     every.add_argument("--solutions", type=int, nargs="*", default=None, metavar="K",
                        help="benchmark every solution of a pose at these K (for example 8 16 32 64) instead of one "
@@ -306,10 +354,22 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                  else markdown_solutions(merged, labels, args.splits, args.solutions or [8, 16, 32, 64]))
         print(table)
         return {"table": table}
-    if not args.models:
-        parser.error("--models LABEL=CHECKPOINT ... is required (or --table JSON ...)")
     if args.threads is not None:
         set_threads(args.threads)
+    if args.speed:
+        from benchmarks._speed import bench_speed, markdown_speed
+
+        result = {"context": context(), "command": " ".join(["python", "benchmarks/ik.py",
+                                                               *(argv if argv is not None else sys.argv[1:])]),
+                  "gemm_fp64_gflops": gemm_fp64_gflops(), **bench_speed(args)}
+        table = markdown_speed(result)
+        print(table)
+        result["table"] = table
+        if args.json is not None:
+            write_json(args.json, result)
+        return result
+    if not args.models:
+        parser.error("--models LABEL=CHECKPOINT ... is required (or --table JSON ..., or --speed)")
     models = {}
     for spec in args.models:
         label, sep, path = spec.partition("=")

@@ -20,17 +20,18 @@ import importlib.util
 import itertools
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from graphmatic_pl.ik import compiled as _compiled
 from graphmatic_pl.ik.refine import IKSolution, JointLimits, refine
-from graphmatic_pl.ik.solutions import MultiSolution, collect
+from graphmatic_pl.ik.solutions import SAME_ATOL, MultiSolution, collect
 from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable
 
-__all__ = ["AVAILABLE", "decomposes", "why_not", "solve_analytic"]
+__all__ = ["AVAILABLE", "AnalyticIK", "AnalyticResult", "decomposes", "why_not", "solve_analytic"]
 
 #: Whether EAIK is installed (the ``analytic`` extra).
 AVAILABLE = importlib.util.find_spec("eaik") is not None
@@ -39,15 +40,11 @@ _TWO_PI = 2.0 * math.pi
 _ROBOTS: dict[bytes, Any] = {}
 
 
-def _rows(dh: DHTable | Mapping[str, Any], size: int | None = None) -> dict[str, np.ndarray]:
-    """The D-H fields as float64 NumPy arrays, each (B, n) (``size`` given) or as they come."""
+def _rows(dh: DHTable | Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """The D-H fields as float64 NumPy arrays, each (n,) or (B, n) as they come."""
     get = (lambda k: getattr(dh, k)) if isinstance(dh, DHTable) else dh.__getitem__
-    fields = {k: np.asarray(get(k).detach().cpu() if isinstance(get(k), Tensor) else get(k), dtype=np.float64)
-              for k in DH_FIELDS}
-    if size is None:
-        return fields
-    n = fields["a"].shape[-1]
-    return {k: np.broadcast_to(v, (size, n)) for k, v in fields.items()}
+    return {k: get(k).detach().cpu().numpy().astype(np.float64, copy=False) if isinstance(get(k), Tensor)
+            else np.asarray(get(k), dtype=np.float64) for k in DH_FIELDS}
 
 
 def _robot(a: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> Any:
@@ -62,19 +59,32 @@ def _robot(a: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> Any:
     return robot
 
 
+def _arms(rows: dict[str, np.ndarray], size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct arms of D-H rows as (A, 3n) ``[a, d, alpha]`` and each row's arm (B,) (``size`` rows; one arm
+    for all where every field is (n,), without sorting anything)."""
+    n = rows["a"].shape[-1]
+    flat = [rows[k].reshape(-1, n) for k in ("a", "d", "alpha")]
+    count = max(len(f) for f in flat) if size is None else size
+    if all(len(f) == 1 for f in flat):
+        return np.concatenate(flat, axis=1), np.zeros(count, dtype=np.int64)
+    keys = np.concatenate([np.broadcast_to(f, (count, n)) for f in flat], axis=1)
+    arms, arm_of = np.unique(keys, axis=0, return_inverse=True)
+    return arms, arm_of.reshape(-1)
+
+
 def why_not(dh: Mapping[str, Any]) -> str | None:
     """Why ``analytic`` cannot solve these arms (``None``: it can): EAIK missing, not 6 joints, or an arm with no
     known decomposition."""
     if not AVAILABLE:
         return "EAIK is not installed (pip install 'graphmatic_pl[analytic]')"
-    rows = _rows(dh)
+    return _why_not(_rows(dh))
+
+
+def _why_not(rows: dict[str, np.ndarray]) -> str | None:
     n = rows["a"].shape[-1]
     if n != 6:
         return f"EAIK solves whole poses of 6-joint arms; this arm has {n}"
-    flat = [rows[k].reshape(-1, n) for k in ("a", "d", "alpha")]
-    size = max(len(f) for f in flat)
-    arms = np.unique(np.concatenate([np.broadcast_to(f, (size, n)) for f in flat], axis=1), axis=0)
-    for arm in arms:
+    for arm in _arms(rows)[0]:
         if not _robot(arm[:n], arm[n:2 * n], arm[2 * n:]).hasKnownDecomposition():
             return "EAIK knows no decomposition of this arm (its joint axes are neither three parallel nor a " \
                    "spherical wrist, as the paper's dof6)"
@@ -97,7 +107,7 @@ def _copies(lower: np.ndarray, upper: np.ndarray, periodic: np.ndarray) -> list[
 
 def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], limits: JointLimits, *,
                    pos_tol: float = 1e-3, rot_tol: float = 1e-2, near: Tensor | None = None,
-                   threads: int = 1) -> MultiSolution:
+                   threads: int = 1, backend: str = "auto") -> MultiSolution:
     """Every exact solution of each target within the joint limits, by EAIK.
 
     Args:
@@ -109,6 +119,8 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
             and a multi-turn joint takes the turn nearest to them (default: ``None``: by error, the turn nearest
             zero).
         threads: EAIK's worker threads for a batch of poses on one arm.
+        backend: what turns EAIK's answers into the sets: ``"auto"`` (the compiled pass where numba imports),
+            ``"reference"`` (tensor operations; the two agree, ``tests/ik/test_analytic.py``).
 
     Returns:
         A :class:`MultiSolution`: ``theta`` (B, K, n) with K the most solutions of any target, ``count`` (B,),
@@ -117,34 +129,280 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     Raises:
         ValueError: EAIK missing, or an arm it cannot solve (:func:`why_not`'s reason).
     """
-    reason = why_not(dh)
+    raw = _rows(dh)
+    reason = _why_not(raw) if AVAILABLE else why_not(dh)
     if reason is not None:
         raise ValueError(f"method 'analytic': {reason}")
     position = torch.as_tensor(position, dtype=torch.float64).cpu()
     rotation = torch.as_tensor(rotation, dtype=torch.float64).cpu()
     size = position.shape[0]
-    rows = _rows(dh, size)
-    n = rows["a"].shape[1]
+    n = raw["a"].shape[-1]
+    rows = {k: np.broadcast_to(v, (size, n)) for k, v in raw.items()}
     poses = np.zeros((size, 4, 4))
     poses[:, :3, :3], poses[:, :3, 3], poses[:, 3, 3] = rotation.numpy(), position.numpy(), 1.0
     # One EAIK call per arm: the targets grouped by their (a, d, alpha) rows.
-    keys = np.concatenate([rows[k] for k in ("a", "d", "alpha")], axis=1)
-    arms, arm_of = np.unique(keys, axis=0, return_inverse=True)
+    arms, arm_of = _arms(raw, size)
     q_sets: list[np.ndarray] = [np.empty((0, n))] * size
     exact: list[np.ndarray] = [np.empty(0, dtype=bool)] * size
     for i, arm in enumerate(arms):
-        members = np.flatnonzero(arm_of.reshape(-1) == i)
+        members = np.flatnonzero(arm_of == i) if len(arms) > 1 else np.arange(size)
         robot = _robot(arm[:n], arm[n:2 * n], arm[2 * n:])
         found = (robot.IK_batched(poses[members], threads) if len(members) > 1 else [robot.IK(poses[members[0]])])
         for b, result in zip(members, found):
             q_sets[b], exact[b] = result.Q, result.is_LS
-    # Exact answers only (an unreachable pose gets least-squares ones), less the offsets, in every turn the
-    # limits allow: one array of all the answers, vectorized.
+    # Exact answers only (an unreachable pose gets least-squares ones), in target order.
     counts = np.fromiter((len(q) for q in q_sets), dtype=np.int64, count=size)
     q = np.concatenate(q_sets).reshape(-1, n)
     owner = np.repeat(np.arange(size), counts)
     keep = ~np.concatenate(exact).astype(bool) if len(q) else np.zeros(0, dtype=bool)
-    q, owner = q[keep] - rows["theta_off"][owner[keep]], owner[keep]
+    q, owner = np.ascontiguousarray(q[keep]), owner[keep]
+    near = None if near is None else torch.as_tensor(near, dtype=torch.float64).cpu()
+    if backend == "reference" or not _compiled.AVAILABLE:
+        return _sets_reference(q, owner, size, rows, position, rotation, limits, pos_tol, rot_tol, near)
+    return _sets_compiled(q, owner, size, rows, position, rotation, limits, pos_tol, rot_tol, near)
+
+
+def _sets_compiled(q: np.ndarray, owner: np.ndarray, size: int, rows: dict[str, np.ndarray], position: Tensor,
+                   rotation: Tensor, limits: JointLimits, pos_tol: float, rot_tol: float,
+                   near: Tensor | None) -> MultiSolution:
+    """EAIK's answers to solution sets by one compiled pass (:func:`_sets_kernel`): what
+    :func:`_sets_reference` does with tensor operations, in a few microseconds per pose."""
+    n = q.shape[1]
+    per_target = np.bincount(owner, minlength=size)
+    offsets = np.zeros(size + 1, dtype=np.int64)
+    np.cumsum(per_target, out=offsets[1:])
+    width = max(1, int(per_target.max()) if size else 1)
+    copies, turn = _turns(limits)
+    theta = np.zeros((size, width, n))
+    errors = np.full((2, size, width), np.inf)
+    converged = np.zeros((size, width), dtype=np.bool_)
+    count, valid = np.zeros(size, dtype=np.int64), np.zeros(size, dtype=np.int64)
+    fields = [np.ascontiguousarray(rows[k] if rows[k].strides[0] else rows[k][:1]) for k in DH_FIELDS]
+    toward = np.zeros((0, n)) if near is None else np.ascontiguousarray(near.numpy())
+    kernel = _sets_parallel if size >= _compiled.PARALLEL_MIN_ROWS else _sets_serial
+    kernel(q, offsets, *fields, np.ascontiguousarray(position.numpy()), np.ascontiguousarray(rotation.numpy()),
+           limits.packed, copies, turn, toward, float(pos_tol), float(rot_tol), SAME_ATOL, theta, errors, converged,
+           count, valid)
+    width = max(1, int(valid.max()) if size else 1)
+    theta = torch.from_numpy(np.ascontiguousarray(theta[:, :width]))
+    count = torch.from_numpy(count)
+    return MultiSolution(theta=theta, pos_err=torch.from_numpy(np.ascontiguousarray(errors[0, :, :width])),
+                         rot_err=torch.from_numpy(np.ascontiguousarray(errors[1, :, :width])),
+                         converged=torch.from_numpy(np.ascontiguousarray(converged[:, :width])), count=count,
+                         distinct=torch.arange(width) < count[:, None], start=theta.clone(),
+                         iterations=torch.zeros(size, dtype=torch.long), method="analytic")
+
+
+def _turns(limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint: how many turns of it the limits hold (1: periodic, or a range under a turn), and whether it is
+    compared modulo 2 pi (:func:`graphmatic_pl.ik.solutions.full_turn`)."""
+    lower, upper, periodic = limits.packed
+    copies = np.array([1 if p else int(math.floor((hi - lo) / _TWO_PI + 1e-12)) + 1
+                       for lo, hi, p in zip(lower, upper, periodic)], dtype=np.int64)
+    return copies, (upper - lower) >= _TWO_PI - 1e-6
+
+
+class AnalyticResult(NamedTuple):
+    """What :class:`AnalyticIK` returns for one pose: ``theta`` (K, n) radians, its distinct solutions first
+    (``count`` of them), ``converged`` (K,), ``pos_err`` (K,) metres, ``rot_err`` (K,) radians."""
+
+    theta: np.ndarray
+    converged: np.ndarray
+    pos_err: np.ndarray
+    rot_err: np.ndarray
+    count: int
+
+
+class AnalyticIK:
+    """:func:`solve_analytic` for one arm, prepared once: every solution of one pose at a time (a control loop),
+    NumPy in and out, without the per-call work of the tensor API (EAIK's call and one compiled pass).
+
+    Args:
+        dh: the arm's D-H rows (a :class:`DHTable` or a mapping, each field (n,)), an arm EAIK decomposes.
+        limits: the joint limits.
+        pos_tol, rot_tol: the tolerances each solution is checked against.
+
+    Raises:
+        ValueError: EAIK or numba missing, or an arm EAIK cannot solve.
+    """
+
+    def __init__(self, dh: DHTable | Mapping[str, Any], limits: JointLimits, *, pos_tol: float = 1e-3,
+                 rot_tol: float = 1e-2) -> None:
+        reason = why_not(dh)
+        if reason is not None or not _compiled.AVAILABLE:
+            raise ValueError(f"AnalyticIK: {reason or 'numba does not import'}")
+        rows = _rows(dh)
+        if any(v.ndim != 1 for v in rows.values()):
+            raise ValueError("AnalyticIK: expected the D-H rows of one arm, each field (n,)")
+        self.fields = [np.ascontiguousarray(rows[k].reshape(1, -1)) for k in DH_FIELDS]
+        self.robot = _robot(rows["a"], rows["d"], rows["alpha"])
+        self.limits, self.dof = limits.packed, len(rows["a"])
+        self.copies, self.turn = _turns(limits)
+        self.tolerances = float(pos_tol), float(rot_tol)
+        self._pose = np.eye(4)
+        self._none = np.zeros((0, self.dof))
+        # the kernel's inputs and outputs, kept between calls (a 6R arm has 8 solutions at most; more, if EAIK
+        # ever returned them, get new buffers)
+        self._position, self._rotation = np.empty((1, 3)), np.empty((1, 3, 3))
+        self._offsets = np.zeros(2, dtype=np.int64)
+        self._buffers(8)
+
+    def _buffers(self, width: int) -> None:
+        self._width = width
+        self._theta, self._errors = np.empty((1, width, self.dof)), np.empty((2, 1, width))
+        self._converged = np.empty((1, width), dtype=np.bool_)
+        self._count, self._valid = np.zeros(1, np.int64), np.zeros(1, np.int64)
+
+    def __call__(self, position: np.ndarray, rotation: np.ndarray, near: np.ndarray | None = None) -> AnalyticResult:
+        """Every solution of the pose ``position`` (3,), ``rotation`` (3, 3), ordered by joint distance to ``near``
+        (n,) where given, else by error."""
+        pose = self._pose
+        pose[:3, :3], pose[:3, 3] = rotation, position
+        found = self.robot.IK(pose)
+        q, ls = found.Q, found.is_LS
+        q = np.ascontiguousarray(q[~ls] if ls.any() else q, dtype=np.float64).reshape(-1, self.dof)
+        if len(q) > self._width:
+            self._buffers(len(q))
+        self._position[0], self._rotation[0] = position, rotation
+        self._offsets[1] = len(q)
+        toward = self._none if near is None else np.asarray(near, dtype=np.float64).reshape(1, self.dof)
+        _sets_serial(q, self._offsets, *self.fields, self._position, self._rotation, self.limits, self.copies,
+                     self.turn, toward, *self.tolerances, SAME_ATOL, self._theta, self._errors, self._converged,
+                     self._count, self._valid)
+        k = max(1, int(self._valid[0]))
+        if self._valid[0] == 0:  # no solution: one row, as the batched form's padding
+            self._theta[0, 0], self._errors[:, 0, 0], self._converged[0, 0] = 0.0, np.inf, False
+        return AnalyticResult(self._theta[0, :k].copy(), self._converged[0, :k].copy(), self._errors[0, 0, :k].copy(),
+                              self._errors[1, 0, :k].copy(), int(self._count[0]))
+
+
+def _sets_kernel(q, offsets, a, d, alpha, theta_off, position, rotation, limits, copies, turn, near, pos_tol,
+                 rot_tol, atol, theta, errors, converged, count, valid):
+    """Per target ``b`` (its answers ``q[offsets[b]:offsets[b + 1]]``, EAIK's, offsets included): less the offsets,
+    into the limits in the turn nearest ``near[b]`` (zero where ``near`` has no rows), checked by this package's
+    forward kinematics, then ordered and merged as :func:`graphmatic_pl.ik.solutions.collect` does: visited by
+    error (the larger of the two in tolerance units), a converged answer kept unless the same configuration
+    (every joint within ``atol``, modulo 2 pi on ``turn`` joints) as one kept before it; the kept first (by joint
+    distance to ``near[b]``, else by error), then the rest by error, each sort stable in EAIK's order."""
+    size, width, n = theta.shape
+    stride = np.array([0 if f.shape[0] == 1 else 1 for f in (a, d, alpha, theta_off)], dtype=np.int64)
+    for b in numba.prange(size):
+        start, stop = offsets[b], offsets[b + 1]
+        m = stop - start
+        cand = np.empty((max(m, 1), n))
+        perr, rerr, close = np.empty(max(m, 1)), np.empty(max(m, 1)), np.empty(max(m, 1))
+        ok = np.zeros(max(m, 1), dtype=np.bool_)
+        pos, rot, scratch, err = np.empty(3), np.empty(9), np.empty(9), np.empty(6)
+        axes, origins, ct_sa = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, n))
+        la, ld = np.empty(n), np.empty(n)
+        for j in range(n):
+            la[j], ld[j] = a[b * stride[0], j], d[b * stride[1], j]
+            ct_sa[0, j] = theta_off[b * stride[3], j]
+            ct_sa[1, j], ct_sa[2, j] = math.cos(alpha[b * stride[2], j]), math.sin(alpha[b * stride[2], j])
+        good = 0
+        for s in range(m):
+            inside = True
+            for j in range(n):
+                lower, upper = limits[0, j], limits[1, j]
+                first = lower + (q[start + s, j] - ct_sa[0, j] - lower) % _TWO_PI
+                if limits[2, j] != 0.0:
+                    cand[good, j] = first
+                    continue
+                target = near[b, j] if near.shape[0] > 0 else 0.0
+                best, pick = np.inf, 0.0
+                for k in range(copies[j]):
+                    value = first + _TWO_PI * k
+                    if value <= upper and (value - target) ** 2 < best:
+                        best, pick = (value - target) ** 2, value
+                if best == np.inf:
+                    inside = False
+                    break
+                cand[good, j] = pick
+            if not inside:
+                continue
+            _kinematics(cand[good], la, ld, ct_sa, n, pos, rot, axes, origins)
+            angle = _pose_error(pos, rot, position[b], rotation[b], err, scratch)
+            perr[good] = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
+            rerr[good] = angle
+            close[good] = max(perr[good] / pos_tol, angle / rot_tol)
+            ok[good] = perr[good] <= pos_tol and angle <= rot_tol
+            good += 1
+        valid[b] = good
+        # visit by error (stable), keep the distinct converged
+        order = np.arange(good)
+        for i in range(1, good):  # insertion sort: a handful of answers
+            v, k = order[i], i - 1
+            while k >= 0 and close[order[k]] > close[v]:
+                order[k + 1] = order[k]
+                k -= 1
+            order[k + 1] = v
+        kept = np.zeros(good, dtype=np.bool_)
+        for i in range(good):
+            s = order[i]
+            if not ok[s]:
+                continue
+            repeat = False
+            for r in range(good):
+                if not kept[r]:
+                    continue
+                same = True
+                for j in range(n):
+                    delta = cand[s, j] - cand[r, j]
+                    if turn[j]:
+                        delta = (delta + math.pi) % _TWO_PI - math.pi
+                    if abs(delta) > atol:
+                        same = False
+                        break
+                if same:
+                    repeat = True
+                    break
+            kept[s] = not repeat
+        # the kept by key (stable in EAIK's order), then the rest by error (stable)
+        key = np.empty(max(good, 1))
+        for s in range(good):
+            if near.shape[0] > 0:
+                total = 0.0
+                for j in range(n):
+                    delta = cand[s, j] - near[b, j]
+                    if turn[j]:
+                        delta = (delta + math.pi) % _TWO_PI - math.pi
+                    total += delta * delta
+                key[s] = math.sqrt(total)
+            else:
+                key[s] = close[s]
+        row = 0
+        for group in range(2):
+            members = np.empty(good, dtype=np.int64)
+            size_group = 0
+            for s in range(good):
+                if kept[s] == (group == 0):
+                    members[size_group] = s
+                    size_group += 1
+            value = key if group == 0 else close
+            for i in range(1, size_group):
+                v, k = members[i], i - 1
+                while k >= 0 and value[members[k]] > value[v]:
+                    members[k + 1] = members[k]
+                    k -= 1
+                members[k + 1] = v
+            for i in range(size_group):
+                s = members[i]
+                for j in range(n):
+                    theta[b, row, j] = cand[s, j]
+                errors[0, b, row], errors[1, b, row], converged[b, row] = perr[s], rerr[s], ok[s]
+                row += 1
+            if group == 0:
+                count[b] = size_group
+
+
+def _sets_reference(q: np.ndarray, owner: np.ndarray, size: int, rows: dict[str, np.ndarray], position: Tensor,
+                    rotation: Tensor, limits: JointLimits, pos_tol: float, rot_tol: float,
+                    near: Tensor | None) -> MultiSolution:
+    """EAIK's answers to solution sets by tensor operations (:func:`refine` for the errors,
+    :func:`~graphmatic_pl.ik.solutions.collect` for the merge): the reference the compiled pass is tested
+    against, and the path where numba is missing."""
+    n = q.shape[1]
+    q = q - rows["theta_off"][owner]
     lower, upper = limits.lower.cpu().numpy(), limits.upper.cpu().numpy()
     periodic = limits.periodic.cpu().numpy().astype(bool)
     turns = np.array(_copies(lower, upper, periodic), dtype=np.float64) * _TWO_PI  # (C, n)
@@ -153,7 +411,7 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     inside = ((copies <= upper) | periodic).all(-1)
     # One turn per solution (the merge compares multi-turn joints modulo 2 pi): the copy within the limits
     # nearest to the target's `near` joints, else nearest to zero.
-    toward = np.zeros((len(q), n)) if near is None else torch.as_tensor(near).double().cpu().numpy()[owner]
+    toward = np.zeros((len(q), n)) if near is None else near.numpy()[owner]
     cost = np.where(inside, ((copies - toward[:, None, :]) ** 2).sum(-1), np.inf)
     pick = cost.argmin(-1)
     keep = inside.any(-1)
@@ -175,3 +433,14 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
                      torch.where(mask, checked.rot_err, math.inf), checked.converged & mask,
                      torch.zeros(size * width, dtype=torch.long), checked.start, method="analytic")
     return collect(sol, size, width, limits, pos_tol, rot_tol, near=near)
+
+
+if _compiled.AVAILABLE:
+    import numba
+
+    from graphmatic_pl.ik.compiled import _kinematics, _pose_error, _renamed
+
+    _sets_serial = numba.njit(cache=True, nogil=True)(_renamed(_sets_kernel, "_sets_serial"))
+    _sets_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_renamed(_sets_kernel, "_sets_parallel"))
+else:  # pragma: no cover - numba is a dependency
+    numba = None

@@ -19,6 +19,7 @@ accepted angles, ``report`` (4, B): their position and rotation errors, the damp
 from __future__ import annotations
 
 import math
+import types
 
 import numpy as np
 
@@ -278,13 +279,27 @@ def pack_settings(tol: np.ndarray, box: bool, damping: float, max_iterations: in
     return settings
 
 
+def _renamed(function, name: str):
+    """A copy of ``function`` under another name (and qualified name)."""
+    code = function.__code__.replace(co_name=name)
+    if hasattr(code, "co_qualname"):  # Python 3.11+
+        code = code.replace(co_qualname=name)
+    copy = types.FunctionType(code, function.__globals__, name, function.__defaults__, function.__closure__)
+    copy.__qualname__, copy.__doc__ = name, function.__doc__
+    return copy
+
+
 if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
     _kinematics, _jacobian, _pose_error = _jit(_kinematics), _jit(_jacobian), _jit(_pose_error)
     _project, _converged, _cost, _solve = _jit(_project), _jit(_converged), _jit(_cost), _jit(_solve)
-    #: The kernel serial (one or a few targets: no thread start-up) and parallel (a batch over the cores).
-    refine_serial = _jit(_refine)
-    refine_parallel = numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)(_refine)
+    #: The kernel serial (one or a few targets: no thread start-up) and parallel (a batch over the cores), compiled
+    #: from two copies of the function under their own names: numba's disk cache is keyed by the function's name,
+    #: and one function compiled both ways would load the parallel code for the serial kernel (3x slower for one
+    #: target: measured, docs/performance.md).
+    refine_serial = _jit(_renamed(_refine, "_refine_serial"))
+    refine_parallel = numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)(
+        _renamed(_refine, "_refine_parallel"))
 
 #: From this many targets on, the parallel kernel (waking the threads costs a few microseconds).
 PARALLEL_MIN_ROWS = 16

@@ -27,6 +27,7 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -36,7 +37,8 @@ from graphmatic_pl.ik import compiled as _compiled
 from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family
 from graphmatic_pl.kinematics.jacobian import dh_kinematics, pose_error
 
-__all__ = ["JointLimits", "IKSolution", "refine", "tolerances", "closeness", "BACKENDS", "DAMPING", "MAX_DAMPING"]
+__all__ = ["JointLimits", "IKSolution", "Refiner", "RefineResult", "refine", "tolerances", "closeness", "BACKENDS",
+           "DAMPING", "MAX_DAMPING"]
 
 #: The damping ``lambda`` every target starts with (relative to the diagonal of J_w^T J_w).
 DAMPING = 1e-3
@@ -195,8 +197,9 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
     Returns:
         The :class:`IKSolution` (float64), its ``start`` the start projected into the limits.
     """
-    theta = torch.as_tensor(theta)
-    if theta.dim() != 2:
+    if not isinstance(theta, (Tensor, np.ndarray)):
+        theta = torch.as_tensor(theta)
+    if theta.ndim != 2:
         raise ValueError(f"theta of shape {tuple(theta.shape)}: expected (B, n)")
     if isinstance(dh, DHTable):
         dh = {k: getattr(dh, k) for k in DH_FIELDS}
@@ -209,10 +212,11 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
     tol, box = tolerances(pos_tol, rot_tol)
     size, n = theta.shape
     for k in DH_FIELDS:
-        shape = tuple(dh[k].shape if isinstance(dh[k], Tensor) else np.shape(dh[k]))
+        shape = tuple(getattr(dh[k], "shape", None) or np.shape(dh[k]))
         if shape not in ((n,), (size, n)):
             raise ValueError(f"dh.{k} of shape {shape}: expected ({n},) or ({size}, {n})")
-    compiled_ok = theta.device.type == "cpu" and _compiled.AVAILABLE
+    on_cpu = isinstance(theta, np.ndarray) or theta.device.type == "cpu"
+    compiled_ok = on_cpu and _compiled.AVAILABLE
     if backend == "compiled" and not compiled_ok:
         raise ValueError("backend 'compiled' runs on CPU tensors with numba installed: "
                          + ("numba does not import" if not _compiled.AVAILABLE else f"theta is on {theta.device}"))
@@ -261,6 +265,76 @@ def _refine_compiled(theta: Tensor, target_position: Tensor, target_rotation: Te
                       torch.from_numpy(converged), torch.from_numpy(steps), torch.from_numpy(start))
 
 
+class RefineResult(NamedTuple):
+    """What :class:`Refiner` returns: NumPy arrays, one row per target (a single target's 1-D input gives
+    1-D ``theta`` and 0-D others): ``theta`` radians, ``converged``, ``pos_err`` metres, ``rot_err`` radians,
+    ``iterations``, as :class:`IKSolution`'s."""
+
+    theta: np.ndarray
+    converged: np.ndarray
+    pos_err: np.ndarray
+    rot_err: np.ndarray
+    iterations: np.ndarray
+
+
+class Refiner:
+    """:func:`refine` for one arm, prepared once: the path for one target at a time (a control loop), without the
+    per-call work of :func:`refine` (its checks, the tensors in and out); NumPy arrays in and out, the compiled
+    kernel only.
+
+    Args:
+        dh: the arm's D-H rows: a :class:`DHTable`, or a mapping ``a, d, alpha, theta_off``, each (n,).
+        limits: the joint limits (default: ``None``: none).
+        max_iterations, pos_tol, rot_tol, damping: as :func:`refine`'s.
+
+    Example::
+
+        solver = Refiner(table, JointLimits.of_family(family))
+        out = solver(theta_now, position, rotation)   # (n,), (3,), (3, 3): out.theta (n,), out.converged ()
+
+    Raises:
+        ValueError: numba missing (the compiled kernel is this class), or D-H rows not of one arm.
+    """
+
+    def __init__(self, dh: DHTable | Mapping[str, Tensor], limits: JointLimits | None = None, *,
+                 max_iterations: int = 30, pos_tol: float | Sequence[float] = 1e-3,
+                 rot_tol: float | Sequence[float] = 1e-2, damping: float = DAMPING) -> None:
+        if not _compiled.AVAILABLE:
+            raise ValueError("Refiner runs the compiled kernel: numba does not import (use refine(..., "
+                             "backend='torch'))")
+        if max_iterations < 0:
+            raise ValueError(f"max_iterations {max_iterations}: expected >= 0")
+        get = (lambda k: getattr(dh, k)) if isinstance(dh, DHTable) else dh.__getitem__
+        self.fields = [np.ascontiguousarray(np.asarray(get(k).detach().cpu() if isinstance(get(k), Tensor) else
+                                                       get(k), dtype=np.float64)) for k in DH_FIELDS]
+        n = self.fields[0].shape[-1] if self.fields[0].ndim == 1 else 0
+        if n == 0 or any(f.shape != (n,) for f in self.fields):
+            raise ValueError("Refiner: expected the D-H rows of one arm, each field (n,); for one arm per target "
+                             "use refine()")
+        self.fields = [f.reshape(1, n) for f in self.fields]
+        self.dof = n
+        self.bounds = _compiled.pack_limits(None, None, None, n) if limits is None else limits.packed
+        tol, box = tolerances(pos_tol, rot_tol)
+        self.settings = _compiled.pack_settings(tol, box, damping, max_iterations)
+        self.max_iterations = max_iterations
+
+    def __call__(self, theta: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> RefineResult:
+        """Refine ``theta`` (n,) or (B, n) towards ``position`` (3,) / (B, 3), ``rotation`` (3, 3) / (B, 3, 3)
+        (float64 arrays are read without a copy)."""
+        one = np.ndim(theta) == 1
+        seed = np.ascontiguousarray(theta, dtype=np.float64).reshape(-1, self.dof)
+        size = seed.shape[0]
+        position = np.ascontiguousarray(position, dtype=np.float64).reshape(size, 3)
+        rotation = np.ascontiguousarray(rotation, dtype=np.float64).reshape(size, 3, 3)
+        start, out, report = np.empty((size, self.dof)), np.empty((size, self.dof)), np.empty((4, size))
+        converged, steps = np.empty(size, dtype=np.bool_), np.empty(size, dtype=np.int64)
+        _compiled.run(seed, position, rotation, *self.fields, self.bounds, self.settings, start, out, report,
+                      converged, steps, True, self.max_iterations)
+        if one:
+            return RefineResult(out[0], converged[0], report[0, 0], report[1, 0], steps[0])
+        return RefineResult(out, converged, report[0], report[1], steps)
+
+
 def _numpy(x, shape: tuple[int, ...] | None = None) -> np.ndarray:
     """A C-contiguous float64 NumPy array of ``x`` (a view where it already is one), broadcast to ``shape``."""
     try:  # the common case, a float64 array or CPU tensor of the shape, seen without a copy
@@ -288,6 +362,7 @@ def _refine_torch(theta: Tensor, target_position: Tensor, target_rotation: Tenso
                   deadline: float | None) -> IKSolution:
     """:func:`refine` by batched tensor operations, on any device: the working set of unfinished targets is
     compacted whenever some finish."""
+    theta = torch.as_tensor(theta)
     size, n = theta.shape
     device, dtype = theta.device, torch.float64
     dh = {k: torch.as_tensor(dh[k], dtype=dtype, device=device) for k in DH_FIELDS}

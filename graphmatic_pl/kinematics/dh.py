@@ -11,6 +11,8 @@ and the end-effector pose is :math:`T_0^n = A_1 A_2 \\cdots A_n`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pytorch_kinematics as pk
 import torch
@@ -124,7 +126,8 @@ def _tail_matrix(theta_off: float, d: float, a: float, alpha: float, dtype: torc
 
 
 def dh_chain(
-    table: DHTable, dtype: torch.dtype = torch.float64, device: str | torch.device = "cpu"
+    table: DHTable, dtype: torch.dtype = torch.float64, device: str | torch.device = "cpu",
+    limits: tuple[Sequence[float], Sequence[float]] | None = None,
 ) -> pk.SerialChain:
     """Build a pytorch_kinematics ``SerialChain`` from the D-H rows of one configuration.
 
@@ -137,6 +140,9 @@ def dh_chain(
         table: D-H rows (metres, radians).
         dtype: dtype of every transform (float64 for data generation).
         device: device of the chain.
+        limits: ``(lower, upper)`` joint limits, radians, one per joint, given to the chain's joints
+            (``chain.get_joint_limits()``, what pytorch-kinematics' solvers sample from and clamp to); default:
+            ``None``, none.
 
     Returns:
         The serial chain; ``chain_frames`` returns the world pose of every joint frame.
@@ -150,8 +156,9 @@ def dh_chain(
     parent = root
     for i in range(n):
         offset = None if i == 0 else pk.Transform3d(matrix=tails[i - 1], dtype=dtype)
+        bounds = None if limits is None else (float(limits[0][i]), float(limits[1][i]))
         joint = pk.Joint(f"theta_{i + 1}", offset=offset, joint_type="revolute", axis=(0.0, 0.0, 1.0),
-                         dtype=dtype)
+                         dtype=dtype, limits=bounds)
         frame = pk.Frame(name=f"link_{i + 1}", link=pk.Link(f"link_{i + 1}"), joint=joint)
         parent.add_child(frame)
         parent = frame

@@ -163,3 +163,33 @@ def test_solve_method_analytic_and_auto_on_the_command_line_without_a_checkpoint
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1
         assert not (tmp_path / "bent-out.parquet").exists()
+
+
+@pytest.mark.parametrize("name", ["ur5", "irb120"])
+def test_the_compiled_sets_equal_the_tensor_reference_and_the_prepared_arm(name):
+    """The compiled pass that turns EAIK's answers into sets against the tensor operations (refine's evaluation,
+    collect's merge), with and without `near`, under limits that drop some answers; and AnalyticIK, one pose at a
+    time, against both."""
+    from graphmatic_pl.ik.analytic import AnalyticIK, solve_analytic
+    from graphmatic_pl.kinematics.jacobian import dh_pose
+
+    fam, table, dh = arm(name)
+    full = JointLimits.of_family(fam)
+    lower, upper, periodic = full.lower.clone(), full.upper.clone(), full.periodic.clone()
+    lower[2], upper[2], periodic[2] = -2.0, 2.0, False  # the elbow held: some answers fall outside
+    for limits in (full, JointLimits(lower, upper, periodic)):
+        truth = limits.sample(60, torch.Generator().manual_seed(5))
+        position, rotation = dh_pose(truth, **dh)
+        for near in (None, truth + 0.05):
+            fast = solve_analytic(position, rotation, dh, limits, near=near)
+            slow = solve_analytic(position, rotation, dh, limits, near=near, backend="reference")
+            assert torch.equal(fast.count, slow.count) and torch.equal(fast.converged, slow.converged)
+            torch.testing.assert_close(fast.theta, slow.theta, rtol=0, atol=1e-12)
+            torch.testing.assert_close(fast.pos_err, slow.pos_err, rtol=0, atol=1e-12)
+            prepared = AnalyticIK(table, limits)
+            for b in range(0, 60, 7):
+                one = prepared(position[b].numpy(), rotation[b].numpy(), None if near is None else near[b].numpy())
+                assert one.count == int(fast.count[b])
+                np.testing.assert_allclose(one.theta, fast.theta[b, :len(one.theta)].numpy(), rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="AnalyticIK: EAIK knows no decomposition"):
+        AnalyticIK(arm("dof6")[1], full)

@@ -145,3 +145,22 @@ def test_numpy_inputs_and_a_dh_table_give_the_tensors_result():
     assert one.theta.dtype == torch.float64 and one.converged.item()
     with pytest.raises(ValueError, match="backend 'numba': expected one of auto, compiled, torch"):
         refine(start, position, rotation, dh, backend="numba")
+
+
+def test_a_prepared_refiner_gives_refines_result_one_target_at_a_time_and_in_batches():
+    from graphmatic_pl.ik import Refiner
+
+    fam, table, dh, _, position, rotation, start = problem(size=30)
+    limits = JointLimits.of_family(fam)
+    batch = refine(start, position, rotation, dh, limits, pos_tol=1e-5, rot_tol=1e-5)
+    refiner = Refiner(table, limits, pos_tol=1e-5, rot_tol=1e-5)
+    for b in range(0, 30, 4):
+        one = refiner(start[b].numpy(), position[b].numpy(), rotation[b].numpy())
+        assert one.theta.shape == (6,) and bool(one.converged) == bool(batch.converged[b])
+        assert int(one.iterations) == int(batch.iterations[b])
+        np.testing.assert_allclose(one.theta, batch.theta[b].numpy(), rtol=0, atol=0)
+        assert float(one.pos_err) == float(batch.pos_err[b])
+    every = refiner(start.numpy(), position.numpy(), rotation.numpy())
+    np.testing.assert_array_equal(every.theta, batch.theta.numpy())
+    with pytest.raises(ValueError, match="Refiner: expected the D-H rows of one arm"):
+        Refiner({k: v.expand(3, -1) for k, v in dh.items()})
