@@ -8,9 +8,12 @@ and ``analytic`` / ``auto`` in one run, on arms built from the bundled families 
   compiled one reaches, at :data:`FLOPS_PER_ITERATION` per row-iteration.
 * ``ur5_*``: a UR5 (the bundled ``ur5`` family's nominal arm), ``--speed-poses`` poses at random angles:
   EAIK's ``IK_batched`` (1 thread; 2 threads) and ``IK`` per pose; ``analytic`` and ``auto``
-  (:func:`graphmatic_pl.solve`, every solution, in this package's form) per pose, batched and one pose a call;
+  (:func:`graphmatic_pl.solve`, every solution, in this package's form) per pose, batched and one pose a call,
+  and :class:`~graphmatic_pl.ik.analytic.AnalyticIK` one pose a call;
   the refinement of one target from a near seed (the true angles plus +-``--speed-near`` degrees) in a batch
-  and one target a call (``refine`` on float64 tensors; and on NumPy arrays with a ``DHTable``).
+  and one target a call (``refine`` on float64 tensors; on NumPy arrays with a ``DHTable``; :class:`Refiner`).
+* ``lm_step_*`` (``--speed-torch-compile``): one Levenberg-Marquardt step of the torch path for every row (no row
+  leaving), eager and compiled by ``torch.compile``: the other candidate tool for the compiled refinement.
 * ``compile_seconds_*``: the first call of a fresh install (an empty numba cache: compiling the kernels), and
   the first call of a later process (loading them from the cache), each in a new Python process.
 """
@@ -30,6 +33,7 @@ import numpy as np
 import torch
 
 from graphmatic_pl.ik import JointLimits, Refiner, refine, solve
+from graphmatic_pl.ik.analytic import AnalyticIK
 from graphmatic_pl.kinematics import DHTable, load_family
 from graphmatic_pl.kinematics.jacobian import dh_pose
 
@@ -86,6 +90,58 @@ def _noisy(theta: torch.Tensor, degrees: float, seed: int) -> torch.Tensor:
     return theta + noise * math.radians(degrees)
 
 
+def _lm_step(theta, lam, cost, error, jacobian, position, rotation, a, d, alpha, theta_off, weight, eye):
+    """One Levenberg-Marquardt iteration of the torch path for every row, no row leaving (what ``torch.compile``
+    can take whole: the torch path's compaction is data-dependent): the candidate, its pose error, the accepted
+    state."""
+    from graphmatic_pl.kinematics.jacobian import dh_kinematics, pose_error
+
+    jw = jacobian * weight[:, None]
+    hessian = jw.transpose(1, 2) @ jw
+    gradient = jw.transpose(1, 2) @ (error * weight)[:, :, None]
+    scale = torch.diagonal(hessian, dim1=1, dim2=2) * lam[:, None]
+    delta = torch.linalg.solve(hessian + scale[:, :, None] * eye, gradient).squeeze(-1)
+    candidate = theta + delta
+    p, r, j = dh_kinematics(candidate, a, d, alpha, theta_off)
+    e, _, _ = pose_error(p, r, position, rotation)
+    c = (e * weight).square().sum(-1)
+    better = c < cost
+    return (torch.where(better[:, None], candidate, theta), torch.where(better, lam / 3, lam * 10),
+            torch.where(better, c, cost), torch.where(better[:, None], e, error),
+            torch.where(better[:, None, None], j, jacobian))
+
+
+def _torch_compile_rates(dh: dict, position: torch.Tensor, rotation: torch.Tensor, start: torch.Tensor,
+                         steps: int = 10) -> dict[str, float]:
+    """Row-iterations per second of :func:`_lm_step`, eager and ``torch.compile``-d (inductor, CPU), on the same
+    rows; and the compile's first call."""
+    from graphmatic_pl.kinematics.jacobian import dh_kinematics, pose_error
+
+    weight = torch.tensor([1e3] * 3 + [1e2] * 3, dtype=torch.float64)
+    eye = torch.eye(start.shape[1], dtype=torch.float64)
+    p, r, j = dh_kinematics(start, **dh)
+    e, _, _ = pose_error(p, r, position, rotation)
+    state0 = (start, torch.full((len(start),), 1e-3, dtype=torch.float64), (e * weight).square().sum(-1), e, j)
+    out = {}
+    fields = [dh[k] for k in FIELDS]
+    compiled = torch.compile(_lm_step, dynamic=False)
+    for name, step in (("eager", _lm_step), ("torch_compile", compiled)):
+        began = time.perf_counter()
+        step(*state0, position, rotation, *fields, weight, eye)
+        first = time.perf_counter() - began
+
+        def run(step=step):
+            state = state0
+            for _ in range(steps):
+                state = step(*state, position, rotation, *fields, weight, eye)
+            return state
+        seconds = _time(run, 3)
+        out[f"lm_step_{name}_row_iterations_per_s"] = steps * len(start) / seconds
+        if name == "torch_compile":
+            out["lm_step_torch_compile_first_call_s"] = first
+    return out
+
+
 def _compile_seconds() -> dict[str, float]:
     """The first refine of a new process with an empty numba cache, then with the cache it wrote."""
     code = ("import time, torch; t = time.perf_counter(); from graphmatic_pl.ik import refine; "
@@ -125,6 +181,9 @@ def bench_speed(args) -> dict[str, Any]:
         out[f"refine_dof6_{backend}_iterations_mean"] = rows / len(start)
         out[f"refine_dof6_{backend}_success"] = float(sol.converged.double().mean())
     out["refine_dof6_gflops"] = out["refine_dof6_compiled_row_iterations_per_s"] * FLOPS_PER_ITERATION / 1e9
+    # the same algorithm, one step for every row, eager and by torch.compile: the tool choice (docs/performance.md)
+    if args.speed_torch_compile:
+        out.update(_torch_compile_rates(dh, position, rotation, start))
 
     # A UR5: EAIK, analytic, auto, and the refinement from a near seed.
     family, table, dh = _arm("ur5", nominal=True)
@@ -152,6 +211,9 @@ def bench_speed(args) -> dict[str, Any]:
                                    solutions=1 if m == "auto" else None), 200) * 1e6
     every = solve(None, target, dh, method="analytic", family=family)
     out["ur5_analytic_solutions_mean"] = float(every.count.double().mean())
+    prepared = AnalyticIK(table, limits)
+    pose_p, pose_r = position[0].numpy(), rotation[0].numpy()
+    out["ur5_analytic_prepared_single_us"] = _per_call(lambda: prepared(pose_p, pose_r), 2000) * 1e6
     near = _noisy(truth, args.speed_near, args.seed + 3)
     sol = refine(near, position, rotation, dh, limits)
     out["ur5_refine_near_success"] = float(sol.converged.double().mean())
@@ -202,9 +264,15 @@ def markdown_speed(r: dict[str, Any]) -> str:
          f"{r['ur5_analytic_batched_us_per_pose'] / eaik1:.1f}x EAIK batched (1 thread)"),
         ("analytic, one pose (us)", f"{r['ur5_analytic_single_us']:.0f}",
          f"{r['ur5_analytic_single_us'] / single:.0f}x EAIK's one pose"),
+        ("AnalyticIK, one pose, NumPy (us)", f"{r['ur5_analytic_prepared_single_us']:.1f}",
+         f"{r['ur5_analytic_prepared_single_us'] / single:.1f}x EAIK's one pose"),
         ("auto, batched (us per pose)", f"{r['ur5_auto_batched_us_per_pose']:.1f}",
          f"{r['ur5_auto_batched_us_per_pose'] / eaik1:.1f}x EAIK batched (1 thread)"),
         ("auto, one pose (us)", f"{r['ur5_auto_single_us']:.0f}", f"{r['ur5_auto_single_us'] / single:.0f}x EAIK"),
+        *([("one LM step for every row, torch.compile (row-iterations/s)",
+            f"{r['lm_step_torch_compile_row_iterations_per_s'] / 1e6:.3f} M",
+            f"eager {r['lm_step_eager_row_iterations_per_s'] / 1e6:.3f} M; compiling took "
+            f"{r['lm_step_torch_compile_first_call_s']:.0f} s")] if "lm_step_eager_row_iterations_per_s" in r else []),
         ("first call, fresh install (s)", f"{r['compile_seconds_fresh']:.1f}",
          f"later processes: {r['compile_seconds_cached']:.2f} s (numba's cache)"),
     ]

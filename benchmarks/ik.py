@@ -11,11 +11,15 @@ training), and every method solves all of them:
 * ``dls_reference_30``, ``dls_reference_60`` (RG models): the same refinement from the true angles with uniform
   noise of +-30 and +-60 degrees per joint, a reference further off;
 * ``dls_random``: the same refinement from random starts, restarting the unconverged targets from new random
-  starts until the wall time of ``refined`` is spent (one round at least);
-* ``pk_pinv``: pytorch-kinematics' ``PseudoInverseIK`` with 10 random restarts, batched as its README shows
-  (all targets in one ``solve``, ``num_retries=10, early_stopping_any_converged=True``), at its defaults otherwise
-  (``max_iterations=50, lr=1.0``; its README's example has ``lr=0.2, max_iterations=30``, which solves far fewer
-  targets: ``--pk-lr``, ``--pk-iterations``), on the configuration's D-H chain in float64.
+  starts until the wall time of ``refined`` is spent, each round held to what is left of it (one round at least);
+* ``dls_random_999``: the same, restarting until 99.9 % of the targets are solved (at most :data:`MAX_ROUNDS`
+  rounds): no model and no reference, the time it takes is the measurement;
+* ``pk_pinv``: pytorch-kinematics' ``PseudoInverseIK`` with 10 random restarts per target
+  (``num_retries=10, early_stopping_any_converged=True``), at its defaults otherwise (``max_iterations=50,
+  lr=1.0``; its README's example has ``lr=0.2, max_iterations=30``, which solves far fewer targets: ``--pk-lr``,
+  ``--pk-iterations``), on the configuration's D-H chain in float64 with the family's joint limits, built once
+  outside the timed region and run in chunks of ``--pk-batch`` targets (:class:`PkSolver`);
+* ``pk_pinv_reference`` (RG models): the same, each target's first retry at theta_ref.
 
 Every method's angles are scored by one independent evaluation: the package's serial D-H product
 (:func:`graphmatic_pl.kinematics.dh_frames`, not the solver's Jacobian code) and the geodesic angle between
@@ -55,11 +59,13 @@ from graphmatic_pl.kinematics import DHTable, dh_chain, dh_frames, matrix_to_qua
 from graphmatic_pl.kinematics.jacobian import _kinematics_entrywise, _kinematics_matrices  # noqa: E402
 from graphmatic_pl.metrics.pose_errors import geodesic_error_deg  # noqa: E402
 
-METHODS = ("learned", "refined", "dls_reference", "dls_reference_30", "dls_reference_60", "dls_random", "pk_pinv",
-           "pk_pinv_reference")
+METHODS = ("learned", "refined", "dls_reference", "dls_reference_30", "dls_reference_60", "dls_random",
+           "dls_random_999", "pk_pinv", "pk_pinv_reference")
 #: The start noise of ``dls_reference_<deg>``: the true angles plus uniform noise of +-deg on every joint (the data's
 #: theta_ref is the true angles within +-10 degrees: the current joints of a robot tracking its target).
 REFERENCE_NOISE_DEG = (30, 60)
+#: Rounds at most of ``dls_random_999`` (an unreachable target would restart forever).
+MAX_ROUNDS = 100
 #: PseudoInverseIK's settings besides its defaults (max_iterations 50, lr 1.0, lm_damping 0.1): 10 random restarts,
 #: a problem done when one of them converges.
 PK_SETTINGS = {"num_retries": 10, "early_stopping_any_converged": True}
@@ -109,10 +115,11 @@ def timed(run: Callable[[], Any], repeats: int) -> tuple[Any, float]:
 
 
 def dls_random(targets: dict[str, Any], limits: JointLimits, budget: float, refine_steps: int, pos_tol: float,
-               rot_tol: float, seed: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+               rot_tol: float, seed: int, until: float | None = None) -> tuple[torch.Tensor, torch.Tensor, int]:
     """Refinement from random starts; the unconverged restart until ``budget`` seconds are spent: each round is held
     to what is left of it (``refine``'s ``time_limit``), so the method takes the time it claims, one round at least
-    begun."""
+    begun. With ``until`` (a share, 0.999) and ``budget=inf``: restarts until that share of the targets converged
+    (the time it takes is the measurement)."""
     generator = torch.Generator().manual_seed(seed)
     position, rotation = target_frames(targets["pose"])
     size = len(position)
@@ -122,7 +129,9 @@ def dls_random(targets: dict[str, Any], limits: JointLimits, budget: float, refi
     todo = torch.arange(size)
     started, rounds = time.perf_counter(), 0
     while len(todo) and (rounds == 0 or time.perf_counter() - started < budget):
-        left = max(budget - (time.perf_counter() - started), 1e-6)
+        if until is not None and (len(todo) <= (1 - until) * size or rounds >= MAX_ROUNDS):
+            break
+        left = max(budget - (time.perf_counter() - started), 1e-6) if math.isfinite(budget) else None
         sol = refine(limits.sample(len(todo), generator), position[todo], rotation[todo], targets["dh"], limits,
                      max_iterations=refine_steps, pos_tol=pos_tol, rot_tol=rot_tol, time_limit=left)
         rounds += 1
@@ -228,6 +237,10 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
     (theta, iterations, rounds), seconds = timed(
         lambda: dls_random(targets, limits, refined_seconds, args.refine, seed=args.seed, **tol), args.repeats)
     put("dls_random", {**summarize(theta, iterations, seconds, targets, **tol), "rounds": rounds})
+    # no reference, no model: random restarts until 99.9 % of the targets are solved (the issue's no-reference bar)
+    (theta, iterations, rounds), seconds = timed(
+        lambda: dls_random(targets, limits, math.inf, args.refine, seed=args.seed, until=0.999, **tol), args.repeats)
+    put("dls_random_999", {**summarize(theta, iterations, seconds, targets, **tol), "rounds": rounds})
     pk = {"lr": args.pk_lr, "max_iterations": args.pk_iterations}
     solver = PkSolver(targets["table"], limits, chunk=args.pk_batch, seed=args.seed, **tol, **pk)
     (theta, pk_iterations), seconds = timed(lambda: solver.solve(targets["pose"]), args.pk_repeats)
@@ -323,6 +336,8 @@ def _parser() -> argparse.ArgumentParser:
     speed.add_argument("--speed-noise", type=float, default=20.0, help="their starts: truth +- this many degrees")
     speed.add_argument("--speed-poses", type=int, default=2000, help="UR5 poses")
     speed.add_argument("--speed-near", type=float, default=5.0, help="the near seed: truth +- this many degrees")
+    speed.add_argument("--speed-torch-compile", action="store_true",
+                       help="also time one LM step of the torch path eager and by torch.compile (compiles: minutes)")
     every = parser.add_argument_group("every solution of a pose (benchmarks/_solutions.py)")
     every.add_argument("--solutions", type=int, nargs="*", default=None, metavar="K",
                        help="benchmark every solution of a pose at these K (for example 8 16 32 64) instead of one "

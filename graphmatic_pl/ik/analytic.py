@@ -145,14 +145,18 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     q_sets: list[np.ndarray] = [np.empty((0, n))] * size
     exact: list[np.ndarray] = [np.empty(0, dtype=bool)] * size
     for i, arm in enumerate(arms):
-        members = np.flatnonzero(arm_of == i) if len(arms) > 1 else np.arange(size)
+        members = np.flatnonzero(arm_of == i) if len(arms) > 1 else None
         robot = _robot(arm[:n], arm[n:2 * n], arm[2 * n:])
-        found = (robot.IK_batched(poses[members], threads) if len(members) > 1 else [robot.IK(poses[members[0]])])
+        chosen = poses if members is None else poses[members]
+        found = robot.IK_batched(chosen, threads) if len(chosen) > 1 else [robot.IK(chosen[0])]
+        if members is None:  # one arm: the answers already in target order
+            q_sets, exact = [r.Q for r in found], [r.is_LS for r in found]
+            break
         for b, result in zip(members, found):
             q_sets[b], exact[b] = result.Q, result.is_LS
     # Exact answers only (an unreachable pose gets least-squares ones), in target order.
-    counts = np.fromiter((len(q) for q in q_sets), dtype=np.int64, count=size)
-    q = np.concatenate(q_sets).reshape(-1, n)
+    counts = np.fromiter(map(len, exact), dtype=np.int64, count=size)
+    q = np.concatenate(q_sets).reshape(-1, n) if size else np.empty((0, n))
     owner = np.repeat(np.arange(size), counts)
     keep = ~np.concatenate(exact).astype(bool) if len(q) else np.zeros(0, dtype=bool)
     q, owner = np.ascontiguousarray(q[keep]), owner[keep]

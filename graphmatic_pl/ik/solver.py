@@ -131,6 +131,12 @@ class LearnedIK:
             raise UserInputError(f"checkpoint '{path}': its weights do not fit its hyperparameters "
                                  f"({str(err).splitlines()[0]})") from None
         module.to(map_location).eval()
+        # Inference products by ATen (MKL), whatever the fit trained with: in inference mode (no backward, no
+        # activations kept) oneDNN's 1x1-convolution form that pays in training loses here (measured on the AMD
+        # EPYC, RG-N-6-4-35: 10,000 targets 36 ms against 49, one target 0.42 ms against 0.59; docs/performance.md).
+        for conv in module.modules():
+            if hasattr(conv, "gemm"):
+                conv.gemm = "aten"
         # The family the model was trained on, as the checkpoint keeps it (GraphMaticDataModule.state_dict); a
         # checkpoint written before it did names the family only, by its name or its file's path.
         stored = checkpoint.get("GraphMaticDataModule")

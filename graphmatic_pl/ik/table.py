@@ -173,6 +173,9 @@ def table_method(method: str, table: pa.Table, dof: int, source: str = "input") 
         raise UserInputError(f"method '{method}': expected one of {', '.join(METHODS)}")
     if method == "learned":
         return method, "asked for"
+    joints = table_dof(table)
+    if joints != dof:
+        raise UserInputError(f"{source}: D-H columns of {joints} joints (a_1 .. a_{joints}); the family has {dof}")
     names = set(table.column_names)
     needed = [f"{k}_{i}" for i in range(1, dof + 1) for k in DH_FIELDS]
     if dof == 0 or any(n not in names for n in needed):

@@ -163,6 +163,10 @@ def test_solve_method_analytic_and_auto_on_the_command_line_without_a_checkpoint
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1
         assert not (tmp_path / "bent-out.parquet").exists()
+    with pytest.raises(SystemExit) as code:  # a family of another number of joints than the table's arms
+        main(["solve", "--method", "analytic", "--family", "dof3", "--input", "ur5.parquet", "--output", "x.parquet"])
+    assert code.value.code == 2
+    assert "D-H columns of 6 joints (a_1 .. a_6); the family has 3" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["ur5", "irb120"])

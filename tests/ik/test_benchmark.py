@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 import torch
 
 from benchmarks import ik
@@ -17,7 +18,7 @@ def test_the_benchmark_reports_every_method_with_the_issues_keys(rg_fit, de_fit,
                       "--targets", "60", "--repeats", "1", "--latency", "3", "--kinematics-sizes", "1", "300",
                       "--json", str(out)])
     assert json.loads(out.read_text()) == json.loads(json.dumps(result))
-    de_methods = [m for m in ik.METHODS if not m.startswith("dls_reference")]
+    de_methods = [m for m in ik.METHODS if not m.startswith("dls_reference") and m != "pk_pinv_reference"]
     for label, methods in (("dof3", ik.METHODS), ("dof3_de", de_methods)):
         for method in methods:
             key = f"{label}_{method}"
@@ -78,3 +79,22 @@ def test_the_every_solution_benchmark_reports_the_issues_keys(ik_fit, tmp_path):
                      "--solution-targets", "12", "--oracle-starts", "40", "--pk-targets", "0", "--latency-targets",
                      "1", "--kinematics-sizes", "--oracle-cache", str(tmp_path / "oracle"), "--splits", "validation"])
     assert again["dof3_validation_oracle"]["kind"].endswith("cached)")
+
+
+@pytest.mark.slow
+def test_the_speed_benchmark_reports_the_issues_figures_beside_its_peers(tmp_path):
+    """``--speed`` on small sizes: every figure finite, the compiled and torch paths solving the same targets, the
+    peers' figures present, and the table the JSON keeps."""
+    pytest.importorskip("eaik")
+    out = tmp_path / "speed.json"
+    result = ik.main(["--speed", "--speed-rows", "300", "--speed-poses", "40", "--repeats", "1", "--json", str(out)])
+    assert json.loads(out.read_text()) == json.loads(json.dumps(result))
+    assert result["refine_dof6_compiled_success"] == result["refine_dof6_torch_success"] > 0.9
+    assert result["refine_dof6_compiled_iterations_mean"] == result["refine_dof6_torch_iterations_mean"] > 1
+    for key in ("refine_dof6_compiled_row_iterations_per_s", "ur5_eaik_batched_1t_us_per_pose", "ur5_eaik_single_us",
+                "ur5_analytic_batched_us_per_pose", "ur5_auto_single_us", "ur5_refiner_single_us",
+                "compile_seconds_fresh", "compile_seconds_cached"):
+        assert np.isfinite(result[key]) and result[key] > 0, key
+    # the analytic sets are EAIK's exact answers: as many solutions per pose on average
+    assert abs(result["ur5_analytic_solutions_mean"] - result["ur5_eaik_solutions_mean"]) < 0.1
+    assert result["ur5_refine_near_success"] == 1.0 and "| refine, compiled, dof6" in result["table"]

@@ -43,12 +43,18 @@ def test_a_checkpoint_loads_as_lightning_loads_it(rg_fit):
     assert model.settings == {"mode": "rg", "connectivity": "neighbour", "edge_features": "pair",
                               "orientation": "rpy", "feedback": False}
     assert model.family.name == "dof3" and model.dof == 3
+    # inference products by ATen, whatever the fit trained with (measured faster without a backward pass)
+    assert [c.gemm for c in model.module.modules() if hasattr(c, "gemm")] == ["aten"]
     data = extrapolation(rg_fit, "rg")
     lightning = GraphMaticModule.load_from_checkpoint(ckpt, map_location="cpu").eval()
     batch = graph_batch(data["dh"], data["pose"], data["theta_ref"], length=model.family, **model.settings)
     with torch.no_grad():
+        trained = lightning(batch).reshape(-1, 3).double()  # the products the fit trained with (oneDNN or ATen)
+        lightning.conv.gemm = "aten"
         expected = lightning(batch).reshape(-1, 3).double()
-    torch.testing.assert_close(model.predict(data["pose"], data["dh"], data["theta_ref"]), expected, rtol=0, atol=0)
+    predicted = model.predict(data["pose"], data["dh"], data["theta_ref"])
+    torch.testing.assert_close(predicted, expected, rtol=0, atol=0)  # the same weights, the same products
+    torch.testing.assert_close(predicted, trained, rtol=0, atol=1e-5)  # float32 rounding of the other products
 
 
 def test_solve_reaches_the_targets_and_reports_its_errors_truthfully(rg_fit):
@@ -202,3 +208,37 @@ def test_an_rg_solve_never_does_worse_than_refining_the_reference_it_was_given(r
     assert seed_only.converged.sum() < sol.converged.sum()
     pos_err, _ = closed_form_errors(sol.theta, data["dh"], data["pose"])
     np.testing.assert_allclose(sol.pos_err.numpy(), pos_err, atol=1e-9)
+
+
+def test_without_the_analytic_extra_auto_takes_the_learned_solver_and_analytic_is_refused(rg_fit, monkeypatch,
+                                                                                          tmp_path, capsys):
+    """As a clone without `pip install .[analytic]` runs: EAIK reported missing (the module's own flag)."""
+    from graphmatic_pl.cli import main
+    from graphmatic_pl.ik import analytic
+
+    monkeypatch.setattr(analytic, "AVAILABLE", False)
+    model = LearnedIK.from_checkpoint(best_checkpoint(rg_fit))
+    data = extrapolation(rg_fit, "rg")
+    sol = solve(model, data["pose"][:20], data["dh"], reference=data["theta_ref"][:20], method="auto")
+    assert sol.method == "learned" and sol.converged.float().mean() > 0.9
+    with pytest.raises(ValueError, match=r"method 'analytic': EAIK is not installed \(pip install"):
+        solve(None, data["pose"][:2], data["dh"], method="analytic")
+    # the command line: auto says what it took, analytic is one line and exit 2
+    import pandas as pd
+
+    columns = {f"{k}_{i + 1}": data["dh"][k][i].repeat(20).numpy() for i in range(3) for k in FIELDS}
+    columns.update({c: data["pose"][:20, j].numpy() for j, c in enumerate(["x", "y", "z", "roll", "pitch", "yaw", "qw",
+                                                                        "qx", "qy", "qz"])})
+    columns.update({f"theta_ref_{i + 1}": data["theta_ref"][:20, i].numpy() for i in range(3)})
+    pd.DataFrame(columns).to_parquet(tmp_path / "t.parquet")
+    for method, code_expected in (("auto", 0), ("analytic", 2)):
+        with pytest.raises(SystemExit) as code:
+            main(["solve", "--method", method, "--ckpt_path", str(best_checkpoint(rg_fit)), "--input",
+                  str(tmp_path / "t.parquet"), "--output", str(tmp_path / f"{method}.parquet")])
+        assert code.value.code == code_expected
+        captured = capsys.readouterr()
+        if method == "auto":
+            assert "--method auto took learned (EAIK is not installed" in captured.out
+            assert len(pd.read_parquet(tmp_path / "auto.parquet")) == 20
+        else:
+            assert "EAIK is not installed" in captured.err and len(captured.err.strip().splitlines()) == 1
