@@ -13,8 +13,10 @@ An input row holds one target on one arm:
 * for an RG model, ``theta_ref_1 .. theta_ref_n`` (radians).
 
 Other columns are carried over. The output adds ``theta_1 .. theta_n`` (radians, within the family's
-joint limits), ``pos_err_mm``, ``rot_err_rad`` (geodesic), ``converged`` and ``iterations``; an input
-column of one of these names (a dataset file's true ``theta_i``) is kept as ``<name>_input``.
+joint limits), ``pos_err_mm``, ``rot_err_rad`` (geodesic), ``converged`` and ``iterations``, and where the family
+keeps the robot's joint names (one made from a URDF) the same angles under those names too
+(``shoulder_pan_joint``, ...); an input column of one of these names (a dataset file's true ``theta_i``) is kept as
+``<name>_input``.
 
 With ``solutions=K`` (every solution of each target, :mod:`graphmatic_pl.ik.solutions`) the output is long: one
 row per distinct converged solution, with ``target`` (the input row's index), ``solution`` (0, 1, ... in the
@@ -245,6 +247,10 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
                              near=near)
     columns = input_columns(dof, mode)
     added = output_columns(dof) if not every_solution else solutions_columns(dof)
+    # A family with the robot's joint names (from a URDF): its angles under those names too, beside theta_i.
+    names = family.joint_names if family is not None else None
+    if names:
+        added = [*added, *(n for n in names if n not in added)]
     results: dict[str, list[np.ndarray]] = {name: [] for name in added}
     device = model.device if model is not None else torch.device("cpu")
     for start in range(0, table.num_rows, batch_size):
@@ -279,6 +285,9 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
         results["iterations"].append(solution.iterations.cpu().numpy().astype(np.int32))
         if progress is not None:
             progress(chunk.num_rows)
+    for i, name in enumerate(names or ()):
+        if name not in (f"theta_{k}" for k in range(1, dof + 1)):
+            results[name] = results[f"theta_{i + 1}"]
     carried = table.rename_columns([f"{n}{INPUT_SUFFIX}" if n in added else n for n in table.column_names])
     if every_solution:
         index = np.concatenate(results["target"]) if results["target"] else np.empty(0, dtype=np.int64)

@@ -34,7 +34,8 @@ multiplies that row's ``a`` and ``d`` by it, so a sign is kept, a range never cr
 entries stay fixed; ``scale: 1`` keeps a row fixed. The graph's link length of such a row is
 ``U_i = sqrt(a_i^2 + d_i^2)``, the distance the row moves the next joint's origin (for every row of the paper's
 families, where one of ``a``, ``d`` is 0, this is the same number as its ``length``). ``theta`` is the joint's
-limits, ``radius`` the row's collision capsule radius (default ``link_radius``).
+limits, ``radius`` the row's collision capsule radius (default ``link_radius``), ``name`` the robot's own name of
+the joint (a URDF's; ``solve`` writes its angles under it too, ``to-urdf`` names the joint by it).
 
 The paper's link-length rule, U_(i+1) = max(0.75 U_i +- 0.15 U_i, 5 cm), contradicts its own tables
 (it gives U_2 in [24, 54] cm where Table III says 24-36), so ``length_rule.sampling`` names how it is
@@ -46,6 +47,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
@@ -62,7 +64,7 @@ __all__ = ["JointSpec", "Family", "DHTable", "load_family", "bundled_families", 
 _LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _JOINT_KEYS = {"theta", "theta_off", "a", "d", "alpha", "length"}
-_OPTIONAL_JOINT_KEYS = {"scale", "radius"}
+_OPTIONAL_JOINT_KEYS = {"scale", "radius", "name"}
 _TOP_KEYS = {"name", "units", "link_radius", "length_rule", "joints", "convention", "base", "tool"}
 CONVENTIONS = ("standard", "modified")
 #: Readings of the link-length rule, by name:
@@ -103,6 +105,8 @@ class JointSpec:
     length: Literal["a", "d", "ad"]
     scale: tuple[float, float] | None = None
     radius: float | None = None
+    #: The robot's own name of the joint (a URDF's, such as ``shoulder_pan_joint``); ``None``: ``theta_i``.
+    name: str | None = None
 
     @property
     def nominal_length(self) -> float:
@@ -184,6 +188,12 @@ class Family:
         return len(self.joints)
 
     @property
+    def joint_names(self) -> tuple[str, ...] | None:
+        """The joints' own names where every joint has one (a family from a URDF), else ``None``."""
+        names = tuple(j.name for j in self.joints)
+        return names if all(n is not None for n in names) else None
+
+    @property
     def link_radii(self) -> tuple[float, ...]:
         """The collision capsule radius of every link, metres."""
         return tuple(self.link_radius if j.radius is None else j.radius for j in self.joints)
@@ -258,6 +268,8 @@ class Family:
                 row.update(a=list(j.a), d=list(j.d), alpha=j.alpha, length=j.length)
             if j.radius is not None:
                 row["radius"] = j.radius
+            if j.name is not None:
+                row["name"] = j.name
             out["joints"].append(row)
         for key in ("base", "tool"):
             if getattr(self, key) is not None:
@@ -493,7 +505,13 @@ def _parse_family(raw: Any, source: str) -> Family:
             radius = number(row["radius"], f"{where}.radius") * to_m
             if radius <= 0:
                 raise fail(f"{where}.radius", "a radius > 0", row["radius"])
+        joint_name = row.get("name")
+        if joint_name is not None and not (isinstance(joint_name, str)
+                                           and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.\-]*", joint_name)):
+            raise fail(f"{where}.name", "the joint's name: letters, digits, '_', '.', '-', not starting with a digit",
+                       joint_name)
         rows.append(dict(
+            name=joint_name,
             theta_range=(theta[0] * to_rad, theta[1] * to_rad),
             theta_off=number(row["theta_off"], f"{where}.theta_off") * to_rad,
             a=(a[0] * to_m, a[1] * to_m),
@@ -516,6 +534,9 @@ def _parse_family(raw: Any, source: str) -> Family:
         base = None if np.array_equal(base_matrix, np.eye(4)) else xyz_rpy(base_matrix)
         for row, following in zip(rows, [*rows[1:], None]):
             row["a"], row["alpha"] = ((following["a"], following["alpha"]) if following else ((0.0, 0.0), 0.0))
+    names = [row["name"] for row in rows if row["name"] is not None]
+    if len(set(names)) != len(names):
+        raise fail("joints[*].name", "a different name for every joint", names)
     joints = [JointSpec(**row) for row in rows]
 
     radius = number(raw.get("link_radius", DEFAULT_LINK_RADIUS / to_m), "link_radius") * to_m

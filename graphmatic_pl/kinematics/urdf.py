@@ -48,6 +48,8 @@ _PARALLEL = 1e-7
 _LARGEST = 1e6
 #: A common normal this many times longer than the whole chain is refused: nearly parallel axes, ill-conditioned.
 _ILL_CONDITIONED = 10.0
+#: The xacro namespace, as ElementTree spells its tags (``<xacro:macro>``).
+_XACRO = "{http://www.ros.org/wiki/xacro}"
 
 
 @dataclass(frozen=True)
@@ -90,17 +92,37 @@ class UrdfModel:
                 raise UserInputError(f"{self.source}: {role} link '{link}' does not exist (links: "
                                      f"{', '.join(self.links)})")
         by_child = {j.child: j for j in self.joints}
-        path, link, seen = [], tip, {tip}
-        while link != base:
-            if link not in by_child:
-                raise UserInputError(f"{self.source}: tip link '{tip}' is not below base link '{base}' (they are on "
-                                     "different branches of the tree); expected a serial chain from base to tip")
-            path.append(by_child[link])
-            link = by_child[link].parent
-            if link in seen:
-                raise UserInputError(f"{self.source}: the joints above link '{tip}' form a loop through link "
-                                     f"'{link}'; expected a tree")
-            seen.add(link)
+
+        def above(link: str) -> list[str]:
+            """``link`` and the links above it, up to the root."""
+            out, seen = [link], {link}
+            while link in by_child:
+                link = by_child[link].parent
+                if link in seen:
+                    raise UserInputError(f"{self.source}: the joints above link '{out[0]}' form a loop through link "
+                                         f"'{link}'; expected a tree")
+                out.append(link)
+                seen.add(link)
+            return out
+
+        # Through the lowest common ancestor: up from the base by fixed joints only (a frame such as ROS's `base`,
+        # hung below `base_link`), then down to the tip.
+        over_base, over_tip = above(base), above(tip)
+        common = next((link for link in over_tip if link in set(over_base)), None)
+        if common is None:
+            raise UserInputError(f"{self.source}: links '{base}' and '{tip}' are in different trees; expected two "
+                                 "links of one robot")
+        up = [by_child[link] for link in over_base[:over_base.index(common)]]
+        moving_up = [j.name for j in up if j.type != "fixed"]
+        if moving_up:
+            raise UserInputError(f"{self.source}: tip link '{tip}' is not below base link '{base}', and between "
+                                 f"'{base}' and their common ancestor '{common}' joint '{moving_up[0]}' moves; "
+                                 "expected a serial chain from base to tip (a base that hangs below the common "
+                                 "ancestor by fixed joints only is taken)")
+        start = np.eye(4)
+        for joint in reversed(up):  # the base's pose in the common ancestor's frame
+            start = start @ joint.origin()
+        path = [by_child[link] for link in over_tip[:over_tip.index(common)]]
         path.reverse()
         for joint in path:
             if joint.mimic:
@@ -112,7 +134,7 @@ class UrdfModel:
                                      "supported yet)")
         if not any(j.type != "fixed" for j in path):
             raise UserInputError(f"{self.source}: no revolute joint between '{base}' and '{tip}'")
-        return UrdfChain(tuple(path), base, tip)
+        return UrdfChain(tuple(path), base, tip, tuple(map(tuple, np.linalg.inv(start))))
 
 
 @dataclass(frozen=True)
@@ -122,6 +144,9 @@ class UrdfChain:
     joints: tuple[UrdfJoint, ...]
     base: str
     tip: str
+    #: The pose of the first joint's parent link in the base link's frame (4 x 4): the identity where the base is
+    #: that link; the inverse of the fixed joints from it down to the base where the base hangs below it.
+    start: tuple = tuple(map(tuple, np.eye(4)))
 
     @property
     def moving(self) -> tuple[UrdfJoint, ...]:
@@ -142,7 +167,7 @@ class UrdfChain:
             joint turns about; ``tip`` (B, 4, 4).
         """
         size = q.shape[0]
-        pose = torch.eye(4, dtype=torch.float64).expand(size, 4, 4)
+        pose = torch.tensor(self.start, dtype=torch.float64).expand(size, 4, 4)
         out, k = [], 0
         for joint in self.joints:
             pose = pose @ torch.from_numpy(joint.origin())
@@ -190,12 +215,18 @@ def read_urdf(path: str | Path) -> UrdfModel:
     path = Path(path)
     if not path.is_file():
         raise UserInputError(f"{source} does not exist")
+    xacro = (f"{source} is a xacro file (a URDF macro); run xacro first: `xacro {path} > robot.urdf`, then give "
+             "robot.urdf")
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as err:
+        if path.name.endswith(".xacro") or "xacro" in path.read_text(errors="replace")[:4000]:
+            raise UserInputError(xacro) from None
         raise UserInputError(f"{source} is not XML ({err})") from None
     except (OSError, UnicodeDecodeError) as err:
         raise UserInputError(f"{source} is not readable ({err})") from None
+    if any(element.tag.startswith(_XACRO) for element in root.iter()) or path.name.endswith(".xacro"):
+        raise UserInputError(xacro)
     if root.tag != "robot":
         raise UserInputError(f"{source}: the root element is <{root.tag}>; expected <robot>")
 
@@ -278,11 +309,13 @@ def dh_from_chain(chain: UrdfChain) -> tuple[DHTable, np.ndarray, np.ndarray]:
         cross = np.cross(z[k - 1], z[k])
         sine = np.linalg.norm(cross)
         if sine > _PARALLEL:  # skew or intersecting: the closest points of the two lines
-            w = origins[k - 1] - points[k]
-            b, d_, e = z[k - 1] @ z[k], z[k - 1] @ w, z[k] @ w
-            # 1 - b² = sine², which keeps its digits where 1 - b * b rounds to 0
-            t = (b * e - d_) / (sine * sine)
-            u = (e - b * d_) / (sine * sine)
+            # With the unit normal n = z_a x z_b / sine and w = p_b - o_a, the closest points are o_a + t z_a and
+            # p_b + u z_b with t = ((w x z_b) . n) / sine, u = ((w x z_a) . n) / sine: one division by the sine,
+            # not by its square (the textbook form's 1 - (z_a . z_b)², which put a 1e-6 rad tilt 1.7e-9 off).
+            normal = cross / sine
+            w = points[k] - origins[k - 1]
+            t = float(np.cross(w, z[k]) @ normal) / sine
+            u = float(np.cross(w, z[k - 1]) @ normal) / sine
             on_a, on_b = origins[k - 1] + t * z[k - 1], points[k] + u * z[k]
             gap = on_b - on_a
             xs.append(gap / np.linalg.norm(gap) if np.linalg.norm(gap) > _EPS else cross / sine)
@@ -380,8 +413,10 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
     table, base_matrix, tool_matrix = dh_from_chain(chain)
     limits = chain.limits()
     joints = tuple(JointSpec(theta_range=limit, theta_off=float(off), a=(float(a), float(a)),
-                             d=(float(d), float(d)), alpha=float(al), length="ad", scale=(float(lo), float(hi)))
-                   for limit, off, a, d, al in zip(limits, table.theta_off, table.a, table.d, table.alpha))
+                             d=(float(d), float(d)), alpha=float(al), length="ad", scale=(float(lo), float(hi)),
+                             name=joint.name)
+                   for limit, off, a, d, al, joint in zip(limits, table.theta_off, table.a, table.d, table.alpha,
+                                                          chain.moving))
     identity = np.eye(4)
     name = name or re.sub(r"[\s/\\]+", "_", model.name).strip("_") or Path(path).stem
     family = Family(name=name, joints=joints, link_radius=link_radius,
@@ -460,6 +495,8 @@ def family_yaml(family: Family, source: str | None = None) -> str:
         extra = "" if j.radius is None else f", radius: {_number(j.radius)}"
         if j.scale is not None and j.scale != family_scale:
             extra += f", scale: {row(j.scale)}"
+        if j.name is not None:
+            extra += f", name: {json.dumps(j.name)}"
         lines.append(f"  - {{theta: {row(np.array(j.theta_range) * deg, 1e-10)}, "
                      f"theta_off: {_number(j.theta_off * deg, 1e-10)}, a: {_number(j.a[0])}, d: {_number(j.d[0])}, "
                      f"alpha: {_number(j.alpha * deg, 1e-10)}{extra}}}")
@@ -502,7 +539,8 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
             capsule(link, np.zeros(3), middle, radii[i])
         if a != 0.0:
             capsule(link, middle, np.array([a, 0.0, d]), radii[i])
-        element = ET.SubElement(robot, "joint", name=f"joint_{i + 1}",
+        joint_name = family.joints[i].name or f"joint_{i + 1}"  # the robot's own name where the family keeps it
+        element = ET.SubElement(robot, "joint", name=joint_name,
                                 type="continuous" if joint.is_periodic else "revolute")
         ET.SubElement(element, "parent", link=parent)
         ET.SubElement(element, "child", link=f"link_{i + 1}")

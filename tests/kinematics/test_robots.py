@@ -12,7 +12,7 @@ from graphmatic_pl.kinematics.family import transform_matrix, xyz_rpy
 from graphmatic_pl.kinematics.urdf import robot_frames
 from tests.closed_form import rot_x, rot_z, trans
 
-ROBOTS = ["iiwa14", "irb120", "panda", "puma560", "ur10", "ur5"]
+ROBOTS = ["iiwa14", "irb120", "panda", "puma560", "ur10", "ur10e", "ur5", "ur5e"]
 DEG = math.pi / 180
 
 
@@ -44,6 +44,25 @@ def test_ur5_zero_pose_is_the_published_one():
     tip = _tip(load_family("ur5"), _nominal(load_family("ur5")), np.zeros(6))[0]
     assert tip[:3, 3] == pytest.approx([-0.425 - 0.39225, -(0.10915 + 0.0823), 0.089159 - 0.09465], abs=1e-12)
     assert tip[:3, 2] == pytest.approx([0, -1, 0], abs=1e-12)
+
+
+@pytest.mark.parametrize("name, d1, a2, a3, d4, d5, d6", [
+    ("ur5", 0.089159, -0.425, -0.39225, 0.10915, 0.09465, 0.0823),
+    ("ur5e", 0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996),
+    ("ur10", 0.1273, -0.612, -0.5723, 0.163941, 0.1157, 0.0922),
+    ("ur10e", 0.1807, -0.6127, -0.57155, 0.17415, 0.11985, 0.11655),
+])
+def test_each_ur_has_its_own_published_rows(name, d1, a2, a3, d4, d5, d6):
+    """UR's published values, typed here again: the zero pose, and one pose against the elementary product."""
+    family = load_family(name)
+    tip = _tip(family, _nominal(family), np.zeros(6))[0]
+    assert tip[:3, 3] == pytest.approx([a2 + a3, -(d4 + d6), d1 - d5], abs=1e-12)
+    q = np.array([0.3, -1.1, 0.9, -0.4, 1.3, 2.0])
+    rows = [(0, d1, math.pi / 2), (a2, 0, 0), (a3, 0, 0), (0, d4, math.pi / 2), (0, d5, -math.pi / 2), (0, d6, 0)]
+    expected = np.eye(4)
+    for (a, d, alpha), theta in zip(rows, q):
+        expected = expected @ rot_z(theta) @ _tz(d) @ _tx(a) @ rot_x(alpha)
+    np.testing.assert_allclose(_tip(family, _nominal(family), q)[0], expected, rtol=0, atol=1e-12)
 
 
 def _modified_product(rows, q, flange):

@@ -139,7 +139,9 @@ def test_export_has_one_capsule_per_segment():
 @pytest.mark.parametrize("base, tip, expected", [
     ("base_link", "nope", "--tip link 'nope' does not exist"),
     ("nope", "tool0", "--base link 'nope' does not exist"),
-    ("base_link", "camera", "not below base link"),
+    ("base_link", "camera", "joint 'camera_joint' is floating"),  # through `world`, their common ancestor
+    ("wrist_3_link", "shoulder_link", "not below base link 'wrist_3_link', and between 'wrist_3_link' and their "
+                                      "common ancestor 'shoulder_link' joint 'wrist_3_joint' moves"),
     ("tool0", "finger_left", "joint 'finger_left_joint' is prismatic"),
     ("world", "finger_right", "joint 'finger_right_joint' is a mimic joint"),
     ("world", "camera", "joint 'camera_joint' is floating"),
@@ -164,6 +166,15 @@ def test_bad_files_are_refused(tmp_path):
         read_urdf(tmp_path / "c.urdf")
     with pytest.raises(UserInputError, match="never crosses 0"):
         family_from_urdf(UR5_ROS, "base_link", "tool0", scale=(-0.2, 1.2))
+    # a xacro file (a URDF macro), parsed or not: one line telling to run xacro first
+    (tmp_path / "ur.urdf.xacro").write_text('<robot xmlns:xacro="http://www.ros.org/wiki/xacro" name="ur">'
+                                            '<xacro:include filename="ur_macro.xacro"/><xacro:ur_robot/></robot>')
+    (tmp_path / "macro.urdf").write_text('<robot xmlns:xacro="http://www.ros.org/wiki/xacro" name="ur">'
+                                         '<xacro:property name="d1" value="0.089159"/><link name="a"/></robot>')
+    (tmp_path / "broken.xacro").write_text('<robot xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:arg ')
+    for name in ("ur.urdf.xacro", "macro.urdf", "broken.xacro"):
+        with pytest.raises(UserInputError, match=r"is a xacro file \(a URDF macro\); run xacro first: `xacro "):
+            read_urdf(tmp_path / name)
 
 
 def _two_joint_urdf(second_rpy: str, tip_xyz: str = "0.1 0 0.2", name: str = "two") -> str:
@@ -230,3 +241,74 @@ def test_a_loop_is_refused_not_walked_forever(tmp_path):
                     "<joint name='j2' type='fixed'><parent link='c'/><child link='b'/></joint></robot>")
     with pytest.raises(UserInputError, match="form a loop"):
         read_urdf(path).chain("a", "c")
+
+
+@pytest.mark.parametrize("tilt", ["2e-7", "1e-6", "5e-6", "1e-3"])
+def test_a_calibrated_ur5_with_a_tilted_elbow_imports_exactly(tmp_path, tilt):
+    """The ROS UR5 with its elbow axis turned by a hair about z (a calibrated URDF, angles rounded to a few digits):
+    skew axes whose common normal is computed with one division by the sine, not by its square (which refused the
+    first three tilts, 1.7e-9 past the 1e-9 check); the family's FK equals the URDF walk within 1e-9."""
+    path = tmp_path / "ur5_tilted.urdf"
+    path.write_text(UR5_ROS.read_text().replace('<origin xyz="0 -0.1197 0.425" rpy="0 0 0"/>',
+                                                f'<origin xyz="0 -0.1197 0.425" rpy="0 0 {tilt}"/>'))
+    family = family_from_urdf(path, "base_link", "tool0")
+    walk = read_urdf(path).chain("base_link", "tool0")
+    q = _q(family, count=1000, seed=3)
+    assert (_tip(family, q) - walk.forward(q)).abs().max() < 1e-9
+
+
+def test_a_base_frame_hung_below_base_link_is_taken_through_the_common_ancestor(tmp_path):
+    """ROS's UR description: the controller's `base` frame is a child of `base_link` (a half turn about z), not an
+    ancestor of `tool0`. The family from `base` to `tool0` is the chain from `base_link` seen from `base`."""
+    path = tmp_path / "ur5_base.urdf"
+    path.write_text(UR5_ROS.read_text().replace(
+        '<link name="tool0"/>', '<link name="tool0"/><link name="base"/>').replace(
+        "</robot>", '<joint name="base_link-base_fixed_joint" type="fixed"><parent link="base_link"/>'
+                    '<child link="base"/><origin xyz="0 0 0" rpy="0 0 3.141592653589793"/></joint></robot>'))
+    family = family_from_urdf(path, "base", "tool0")
+    below = read_urdf(path).chain("base_link", "tool0")
+    q = _q(family, count=500, seed=4)
+    half_turn = torch.tensor([[-1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]], dtype=torch.float64)
+    expected = torch.linalg.inv(half_turn) @ below.forward(q)  # tool0 in `base`: base^-1 (base_link -> tool0)
+    assert (_tip(family, q) - expected).abs().max() < 1e-9
+
+
+def test_joint_names_go_from_the_urdf_through_the_family_file_to_solve_and_back(tmp_path):
+    from graphmatic_pl.ik.table import solve_table
+    from graphmatic_pl.kinematics.family import Family
+    from graphmatic_pl.kinematics.urdf import family_yaml
+
+    names = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
+             "wrist_3_joint")
+    family = family_from_urdf(UR5_ROS, "base_link", "tool0")
+    assert family.joint_names == names
+    assert load_family("ur5").joint_names is None  # the bundled files name no joints: their digests unchanged
+    (tmp_path / "arm.yaml").write_text(family_yaml(family))
+    assert load_family(tmp_path / "arm.yaml").joint_names == names
+    table = family.dh_table(np.array([j.nominal_length for j in family.joints]))
+    exported = write_urdf(family, table, tmp_path / "arm.urdf", "arm")
+    assert [j.name for j in read_urdf(exported).joints if j.type != "fixed"] == list(names)
+    assert family_from_urdf(exported, "base_link", "tool0").joint_names == names  # and back in
+    # solve writes the angles under the joint names too (analytic: no model needed)
+    pytest.importorskip("eaik")
+    import pandas as pd
+    import pyarrow as pa
+
+    from graphmatic_pl.kinematics.pose import pose_from_matrix
+
+    q = _q(family, count=5, seed=5)
+    chain_poses = torch.from_numpy(np.linalg.inv(family.base_matrix())) @ _tip(family, q) @ torch.from_numpy(
+        np.linalg.inv(family.tool_matrix()))
+    pose = pose_from_matrix(chain_poses).numpy()
+    columns = {f"{k}_{i + 1}": np.full(5, getattr(table, k)[i]) for i in range(6)
+               for k in ("a", "d", "alpha", "theta_off")}
+    columns.update({c: pose[:, j] for j, c in enumerate(["x", "y", "z", "roll", "pitch", "yaw", "qw", "qx", "qy",
+                                                         "qz"])})
+    out = solve_table(None, pa.Table.from_pandas(pd.DataFrame(columns)), method="analytic", family=family).to_pandas()
+    for i, name in enumerate(names):
+        np.testing.assert_array_equal(out[name].to_numpy(), out[f"theta_{i + 1}"].to_numpy())
+    with pytest.raises(UserInputError, match=r"joints\[\*\].name: expected a different name for every joint"):
+        Family.from_dict({**family.to_dict(), "joints": [{**row, "name": "j"} for row in family.to_dict()["joints"]]})
+    with pytest.raises(UserInputError, match=r"joints\[0\].name: expected the joint's name"):
+        Family.from_dict({**family.to_dict(), "joints": [{**family.to_dict()["joints"][0], "name": "1 bad"},
+                                                         *family.to_dict()["joints"][1:]]})

@@ -1,4 +1,4 @@
-# Universal Robots UR5 (CB3 and e-Series share these rows), standard D-H as UR publishes them:
+# Universal Robots UR5 (CB3; the e-Series UR5e has other rows: ur5e.yaml), standard D-H as UR publishes them:
 # "DH parameters for calculations of kinematics and dynamics", Universal Robots support article
 # (a_2 = -0.425 m, a_3 = -0.39225 m, d_1 = 0.089159 m, d_4 = 0.10915 m, d_5 = 0.09465 m, d_6 = 0.0823 m).
 # Joint limits: +-360 deg on every joint (UR user manual), sampled over one turn. No meshes: each link is a
