@@ -85,6 +85,22 @@ class JointLimits:
         wrapped = self.lower + torch.remainder(theta - self.lower, _TWO_PI)
         return torch.where(self.periodic, wrapped, torch.minimum(torch.maximum(theta, self.lower), self.upper))
 
+    def multi_turn(self) -> Tensor:
+        """(n,) bool: the interval joints whose range holds a full turn or more (a UR's +-2 pi): each of their
+        angles has copies 2 pi apart within the limits, all the same pose."""
+        return ~self.periodic & ((self.upper - self.lower) >= _TWO_PI - 1e-9)
+
+    def nearest_turn(self, theta: Tensor, toward: Tensor) -> Tensor:
+        """``theta`` (..., n) in the limits with each multi-turn joint moved by whole turns to the copy nearest
+        ``toward`` (broadcast to it: the current joints) that stays within the limits; the pose is the same, the
+        other joints unchanged. What a joint move needs: the copy 2 pi away would spin the joint a full turn."""
+        toward = torch.as_tensor(toward, dtype=theta.dtype, device=theta.device)
+        turns = torch.round((toward - theta) / _TWO_PI)
+        lowest = torch.ceil((self.lower - theta) / _TWO_PI - 1e-12)
+        highest = torch.floor((self.upper - theta) / _TWO_PI + 1e-12)
+        turns = torch.minimum(torch.maximum(turns, lowest), highest)
+        return torch.where(self.multi_turn(), theta + _TWO_PI * turns, theta)
+
     def sample(self, size: int, generator: torch.Generator | None = None) -> Tensor:
         """(size, n) angles uniform in the limits: random starts."""
         u = torch.rand(size, len(self.lower), generator=generator, dtype=self.lower.dtype,

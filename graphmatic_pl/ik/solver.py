@@ -259,8 +259,9 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
             ``restarts`` random starts per target, and return every distinct converged configuration
             (:mod:`graphmatic_pl.ik.solutions`) (default: ``None``: one answer per target, as below).
         near: (B, n) current joints, radians: each target's distinct solutions are ordered by joint distance to
-            its row (closest first) instead of by error; with ``solutions`` or an analytic solve (default:
-            ``None``).
+            its row (closest first) instead of by error (with ``solutions`` or an analytic solve), and every
+            answer's multi-turn joints (a range of a turn or more, as a UR's +-2 pi) take the turn nearest it
+            (:meth:`JointLimits.nearest_turn`; without ``near``, nearest ``reference``) (default: ``None``).
         method: ``"learned"`` (default: the model's seed, refined), ``"analytic"`` (EAIK's exact solution sets,
             :mod:`graphmatic_pl.ik.analytic`; no model needed; always a :class:`MultiSolution`) or ``"auto"``:
             analytic where EAIK is installed and decomposes every arm of ``dh``, else learned; in the form
@@ -342,8 +343,9 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
     if solutions is not None:
         return _solve_all(model, poses, rows, reference, iterations, pos_tol, rot_tol, restarts, seed, solutions,
                           near)
-    if near is not None:
-        raise ValueError("near orders the solutions of solutions=K: pass solutions too")
+    if near is not None and tuple(torch.as_tensor(near).shape) != (size, model.dof):
+        raise ValueError(f"near of shape {tuple(torch.as_tensor(near).shape)}: expected ({size}, {model.dof}), the "
+                         "current joints of each target")
     learned = model.predict(poses, rows, reference)
     position, rotation = target_frames(torch.as_tensor(poses).to(device))
     limits = model.limits()
@@ -376,6 +378,9 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
     for _ in range(restarts):
         if not try_again(lambda todo: limits.sample(len(todo), generator)):
             break
+    toward = near if near is not None else reference
+    if toward is not None:  # multi-turn joints in the turn nearest the current joints (a joint move, not a spin)
+        sol.theta = limits.nearest_turn(sol.theta, torch.as_tensor(toward).to(sol.theta))
     return sol
 
 
@@ -428,4 +433,7 @@ def _solve_all(model: LearnedIK, poses: Tensor, rows: dict[str, Tensor], referen
     every = refine_all(starts, position, rotation, rows, limits, max_iterations=iterations, pos_tol=pos_tol,
                        rot_tol=rot_tol, near=near)
     every.method = "learned"
+    toward = near if near is not None else reference
+    if toward is not None:  # each solution's multi-turn joints in the turn nearest the current joints
+        every.theta = limits.nearest_turn(every.theta, torch.as_tensor(toward).to(every.theta)[:, None, :])
     return every

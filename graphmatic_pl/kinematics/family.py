@@ -34,8 +34,10 @@ multiplies that row's ``a`` and ``d`` by it, so a sign is kept, a range never cr
 entries stay fixed; ``scale: 1`` keeps a row fixed. The graph's link length of such a row is
 ``U_i = sqrt(a_i^2 + d_i^2)``, the distance the row moves the next joint's origin (for every row of the paper's
 families, where one of ``a``, ``d`` is 0, this is the same number as its ``length``). ``theta`` is the joint's
-limits, ``radius`` the row's collision capsule radius (default ``link_radius``), ``name`` the robot's own name of
-the joint (a URDF's; ``solve`` writes its angles under it too, ``to-urdf`` names the joint by it).
+limits (a range of exactly one turn wraps around; a wider one, up to :data:`MAX_TURNS` turns, is the robot's
+multi-turn range, kept as it is), ``radius`` the row's collision capsule radius (default ``link_radius``), ``name``
+the robot's own name of
+joint (a URDF's; ``solve`` writes its angles under it too, ``to-urdf`` names the joint by it).
 
 The paper's link-length rule, U_(i+1) = max(0.75 U_i +- 0.15 U_i, 5 cm), contradicts its own tables
 (it gives U_2 in [24, 54] cm where Table III says 24-36), so ``length_rule.sampling`` names how it is
@@ -65,6 +67,9 @@ _LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _JOINT_KEYS = {"theta", "theta_off", "a", "d", "alpha", "length"}
 _OPTIONAL_JOINT_KEYS = {"scale", "radius", "name"}
+#: The widest joint range a family takes, in full turns (a UR's +-360 degrees is 2; an IRB 120's J6 +-400, 2.2):
+#: a range of exactly one turn is periodic (wraps), any other, multi-turn ones included, is an interval.
+MAX_TURNS = 4
 _TOP_KEYS = {"name", "units", "link_radius", "length_rule", "joints", "convention", "base", "tool"}
 CONVENTIONS = ("standard", "modified")
 #: Readings of the link-length rule, by name:
@@ -477,8 +482,8 @@ def _parse_family(raw: Any, source: str) -> Family:
             raise fail(where, f"the keys {sorted(required)}, optionally {sorted(_OPTIONAL_JOINT_KEYS)}", sorted(row))
         theta = value_range(row["theta"], f"{where}.theta")
         width = (theta[1] - theta[0]) * to_rad
-        if not 0 < width <= _TWO_PI + 1e-6:
-            raise fail(f"{where}.theta", "[min, max] with 0 < max - min <= one full turn", row["theta"])
+        if not 0 < width <= MAX_TURNS * _TWO_PI + 1e-6:
+            raise fail(f"{where}.theta", f"[min, max] with 0 < max - min <= {MAX_TURNS} full turns", row["theta"])
         a = value_range(row["a"], f"{where}.a")
         d = value_range(row["d"], f"{where}.d")
         if scaled:

@@ -182,11 +182,11 @@ class UrdfChain:
         return self.frames(q)[1]
 
     def limits(self) -> list[tuple[float, float]]:
-        """Each moving joint's limits, radians: [-pi, pi] for a continuous joint, or for one whose limits span
-        more than a full turn (the family samples one turn: an angle and that angle plus 2 pi are the same pose)."""
+        """Each moving joint's limits, radians, as the robot has them: a revolute joint's ``<limit>`` (a UR's
+        +-2 pi, multi-turn, kept), [-pi, pi] (one periodic turn) for a continuous joint."""
         out = []
         for j in self.moving:
-            if j.type == "continuous" or j.lower is None or j.upper - j.lower > 2 * math.pi:
+            if j.type == "continuous" or j.lower is None:
                 out.append((-math.pi, math.pi))
             else:
                 out.append((j.lower, j.upper))
@@ -482,7 +482,7 @@ def family_yaml(family: Family, source: str | None = None) -> str:
     if source:
         lines.append(f"# Made by `python -m graphmatic_pl family from-urdf` from {source}.")
     lines += ["# Standard D-H rows of the nominal robot, lengths in metres, angles in degrees; theta is the URDF's",
-              "# joint value and its limits (a joint of more than a full turn is sampled over one turn).",
+              "# joint value and its limits (a multi-turn joint keeps its whole range).",
               f"name: {json.dumps(family.name)}", "units: {length: m, angle: deg}",
               f"link_radius: {_number(family.link_radius)}",
               f"length_rule: {{sampling: scale, scale: {row(family_scale)}}}"]

@@ -173,8 +173,9 @@ BAD_FAMILIES = {
                            "joints[0].d"),
     "bad length name": ("joints:\n  - {theta: [0, 360], theta_off: 0, a: 1, d: 0, alpha: 0, length: b}\n",
                         "'a' or 'd'"),
-    "too wide": ("units: {angle: deg}\njoints:\n  - {theta: [0, 400], theta_off: 0, a: 1, d: 0, alpha: 0, length: a}\n",
-                 "full turn"),
+    "too wide": ("units: {angle: deg}\njoints:\n  - {theta: [0, 1500], theta_off: 0, a: 1, d: 0, alpha: 0, "
+                 "length: a}\n",
+                 "4 full turns"),
     "text number": ("joints:\n  - {theta: [0, 360], theta_off: zero, a: 1, d: 0, alpha: 0, length: a}\n", "theta_off"),
     "bad unit": ("units: {length: inch}\njoints: []\n", "units.length"),
     "bad sampling": ("units: {angle: deg}\nlength_rule: {sampling: table}\njoints:\n  - {theta: [0, 360], "

@@ -40,8 +40,10 @@ def test_ros_ur5_is_urs_published_table():
     q = _q(family)
     turn = torch.diag(torch.tensor([-1.0, -1.0, 1.0, 1.0], dtype=torch.float64))
     assert _tip(family, q).numpy() == pytest.approx((turn @ _tip(ur5, q)).numpy(), abs=1e-9)
-    # the joint values are the URDF's: the same limits (a joint of +-2 pi sampled over one turn)
-    assert [j.theta_range for j in family.joints] == [pytest.approx((-math.pi, math.pi))] * 6
+    # the joint values are the URDF's, and so are the limits: the shoulder's +-2 pi kept (multi-turn, not periodic)
+    assert [j.theta_range for j in family.joints] == [pytest.approx((-2 * math.pi, 2 * math.pi))] + [
+        pytest.approx((-math.pi, math.pi))] * 5
+    assert not family.joints[0].is_periodic
     # the D-H lengths are UR's, up to sign (a sign of a is a choice of x, with theta_off)
     assert sorted(abs(v) for j in family.joints for v in (j.a[0], j.d[0]) if v) == pytest.approx(
         sorted([0.089159, 0.425, 0.39225, 0.10915, 0.09465, 0.0823]), abs=1e-12)
