@@ -43,8 +43,10 @@ def _parser() -> argparse.ArgumentParser:
                              "per distinct solution (target, solution, theta_i, pos_err_mm, rot_err_rad, converged); "
                              "default: one answer per target")
     parser.add_argument("--near-columns", "--near_columns", dest="near_columns", action="store_true",
-                        help="with --solutions, order each target's solutions by joint distance to its columns "
-                             "near_1 .. near_n (the current joints, radians) instead of by error")
+                        help="read each target's current joints from its columns near_1 .. near_n (radians): "
+                             "every answer's multi-turn joints (a range of more than a turn, as a UR's +-2 pi) take "
+                             "the turn nearest them and, with --solutions or --method analytic, each target's "
+                             "solutions are ordered by joint distance to them instead of by error")
     parser.add_argument("--plot", type=Path, default=None, metavar="PNG",
                         help="with --solutions, draw the arm in each distinct solution of one target (--plot-target) "
                              "in 3-D, to this PNG file")
@@ -118,8 +120,8 @@ def main(argv: Sequence[str]) -> int:
         parser.error("--pos-tol and --rot-tol must be finite numbers > 0")
     if args.solutions is not None and args.solutions < 1:
         parser.error(f"--solutions {args.solutions}: expected a number of candidates per target >= 1")
-    if (args.near_columns or args.plot is not None) and args.solutions is None and args.method == "learned":
-        parser.error("--near-columns and --plot work on the solutions of --solutions K (or --method analytic): pass "
+    if args.plot is not None and args.solutions is None and args.method == "learned":
+        parser.error("--plot draws the solutions of --solutions K (or --method analytic): pass "
                      "--solutions too")
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         parser.error(f"--plot '{args.plot}': expected a .png file")

@@ -212,8 +212,9 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
             for the tool's, and the errors and ``converged`` are the tool's, in the robot frame.
         solutions: K: every distinct solution from K learned candidates per target, the long output of the
             module docstring (default: ``None``: one row per target).
-        near: with ``solutions`` or ``analytic``, order each target's solutions by joint distance to its
-            ``near_i`` columns.
+        near: read each target's current joints from its ``near_i`` columns: every answer's multi-turn joints in
+            the turn nearest them, and with ``solutions`` or ``analytic`` each target's solutions ordered by joint
+            distance to them.
         method: ``"learned"`` (default), ``"analytic"`` (EAIK's exact sets: the long output, every solution) or
             ``"auto"`` (:func:`table_method`).
         family: the arms' family where there is no model (its joint limits, base and tool; default: the model's;
@@ -232,8 +233,6 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
     if method == "learned" and model is None:
         raise UserInputError("method 'learned' needs a checkpoint (--ckpt_path)")
     every_solution = solutions is not None or method == "analytic"
-    if near and not every_solution:
-        raise UserInputError("near columns order the solutions of --solutions K: pass --solutions too")
     if frame not in FRAMES:
         raise UserInputError(f"frame '{frame}': expected one of {', '.join(FRAMES)}")
     robot = frame == "robot" and family is not None and (family.base is not None or family.tool is not None)
@@ -270,8 +269,9 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
             if progress is not None:
                 progress(chunk.num_rows)
             continue
+        current = _matrix(chunk, near_columns(dof)).to(device) if near else None
         solution = solve(model, targets, dh, reference=reference, iterations=iterations, pos_tol=chain_pos_tol,
-                         rot_tol=chain_rot_tol, restarts=restarts, seed=start)
+                         rot_tol=chain_rot_tol, restarts=restarts, seed=start, near=current)
         pos_err, rot_err, converged = solution.pos_err, solution.rot_err, solution.converged
         if robot:
             pos_err, rot_err = _robot_errors(family, solution.theta, dh, poses, pose_names)

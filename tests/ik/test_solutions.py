@@ -132,7 +132,9 @@ def test_bad_solutions_and_near_are_refused(ik_fit, tmp_path, capsys):
     assert code == 2 and "--solutions 0: expected a number of candidates per target >= 1" in err
     code, err, _ = run_main([*base, "--solutions", "4", "--near-columns"], capsys)
     assert code == 2 and "missing columns near_1, near_2, near_3" in err
-    code, err, _ = run_main([*base, "--near-columns"], capsys)
+    code, err, _ = run_main([*base, "--near-columns"], capsys)  # one answer per target reads them too (its turns)
+    assert code == 2 and "missing columns near_1, near_2, near_3" in err
+    code, err, _ = run_main([*base, "--plot", str(tmp_path / "t.png")], capsys)
     assert code == 2 and "pass --solutions too" in err
     assert not (tmp_path / "out.parquet").exists()
 
