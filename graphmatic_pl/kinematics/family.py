@@ -37,7 +37,8 @@ families, where one of ``a``, ``d`` is 0, this is the same number as its ``lengt
 limits (a range of exactly one turn wraps around; a wider one, up to :data:`MAX_TURNS` turns, is the robot's
 multi-turn range, kept as it is), ``radius`` the row's collision capsule radius (default ``link_radius``), ``name``
 the robot's own name of
-joint (a URDF's; ``solve`` writes its angles under it too, ``to-urdf`` names the joint by it).
+joint (a URDF's; ``solve`` writes its angles under it too, ``to-urdf`` names the joint by it), ``effort`` (N m) and
+``velocity`` (rad/s) its limits (a URDF's, written back by ``to-urdf``).
 
 The paper's link-length rule, U_(i+1) = max(0.75 U_i +- 0.15 U_i, 5 cm), contradicts its own tables
 (it gives U_2 in [24, 54] cm where Table III says 24-36), so ``length_rule.sampling`` names how it is
@@ -66,7 +67,7 @@ __all__ = ["JointSpec", "Family", "DHTable", "load_family", "bundled_families", 
 _LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _JOINT_KEYS = {"theta", "theta_off", "a", "d", "alpha", "length"}
-_OPTIONAL_JOINT_KEYS = {"scale", "radius", "name"}
+_OPTIONAL_JOINT_KEYS = {"scale", "radius", "name", "effort", "velocity"}
 #: The widest joint range a family takes, in full turns (a UR's +-360 degrees is 2; an IRB 120's J6 +-400, 2.2):
 #: a range of exactly one turn is periodic (wraps), any other, multi-turn ones included, is an interval.
 MAX_TURNS = 4
@@ -112,6 +113,10 @@ class JointSpec:
     radius: float | None = None
     #: The robot's own name of the joint (a URDF's, such as ``shoulder_pan_joint``); ``None``: ``theta_i``.
     name: str | None = None
+    #: The joint's effort (N m) and velocity (rad/s) limits, where known (a URDF's ``<limit>``); ``to-urdf`` writes
+    #: them back.
+    effort: float | None = None
+    velocity: float | None = None
 
     @property
     def nominal_length(self) -> float:
@@ -273,8 +278,9 @@ class Family:
                 row.update(a=list(j.a), d=list(j.d), alpha=j.alpha, length=j.length)
             if j.radius is not None:
                 row["radius"] = j.radius
-            if j.name is not None:
-                row["name"] = j.name
+            for key in ("name", "effort", "velocity"):
+                if getattr(j, key) is not None:
+                    row[key] = getattr(j, key)
             out["joints"].append(row)
         for key in ("base", "tool"):
             if getattr(self, key) is not None:
@@ -515,8 +521,15 @@ def _parse_family(raw: Any, source: str) -> Family:
                                            and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.\-]*", joint_name)):
             raise fail(f"{where}.name", "the joint's name: letters, digits, '_', '.', '-', not starting with a digit",
                        joint_name)
+        limits_of_row = {}
+        for key in ("effort", "velocity"):
+            if key in row:
+                value = number(row[key], f"{where}.{key}")
+                if not value > 0:
+                    raise fail(f"{where}.{key}", f"the joint's {key} limit > 0", row[key])
+                limits_of_row[key] = value
         rows.append(dict(
-            name=joint_name,
+            name=joint_name, **limits_of_row,
             theta_range=(theta[0] * to_rad, theta[1] * to_rad),
             theta_off=number(row["theta_off"], f"{where}.theta_off") * to_rad,
             a=(a[0] * to_m, a[1] * to_m),

@@ -36,8 +36,8 @@ __all__ = ["UrdfJoint", "UrdfModel", "UrdfChain", "read_urdf", "dh_from_chain", 
 #: Accepting an extracted family: its FK against the URDF walk's, metres and radians, on CHECK_SAMPLES vectors.
 FK_TOLERANCE = 1e-9
 CHECK_SAMPLES = 1000
-#: Effort and velocity of an exported joint's <limit>: a family has neither, and 0 would stop MoveIt's time
-#: parameterisation.
+#: Effort and velocity of an exported joint's <limit> where the family has none (a family from a URDF keeps the
+#: URDF's): 0 would stop MoveIt's time parameterisation.
 _PLACEHOLDER = "1.0"
 _SUPPORTED = ("revolute", "continuous", "fixed")
 _EPS = 1e-9  # common normals shorter than this (metres) count as intersecting axes
@@ -66,6 +66,9 @@ class UrdfJoint:
     lower: float | None
     upper: float | None
     mimic: bool
+    #: The ``<limit>``'s effort (N m) and velocity (rad/s) where it gives them.
+    effort: float | None = None
+    velocity: float | None = None
 
     def origin(self) -> np.ndarray:
         return transform_matrix(self.xyz, self.rpy)
@@ -267,6 +270,12 @@ def read_urdf(path: str | Path) -> UrdfModel:
             axis = axis / np.linalg.norm(axis)
         limit = element.find("limit")
         lower = upper = None
+        effort = velocity = None
+        if limit is not None:
+            effort = numbers(limit.get("effort"), f"joint '{name}' limit effort", (0.0,))[0] if limit.get(
+                "effort") else None
+            velocity = numbers(limit.get("velocity"), f"joint '{name}' limit velocity", (0.0,))[0] if limit.get(
+                "velocity") else None
         if limit is not None and kind == "revolute":
             lower = numbers(limit.get("lower"), f"joint '{name}' limit lower", (0.0,))[0] if limit.get("lower") else 0.0
             upper = numbers(limit.get("upper"), f"joint '{name}' limit upper", (0.0,))[0] if limit.get("upper") else 0.0
@@ -275,7 +284,8 @@ def read_urdf(path: str | Path) -> UrdfModel:
         elif kind == "revolute":
             raise UserInputError(f"{source}: revolute joint '{name}' has no <limit>")
         joints.append(UrdfJoint(name, kind, parent.get("link"), child.get("link"), xyz, rpy,
-                                tuple(float(v) for v in axis), lower, upper, element.find("mimic") is not None))
+                                tuple(float(v) for v in axis), lower, upper, element.find("mimic") is not None,
+                                effort, velocity))
     return UrdfModel(root.get("name", path.stem), links, tuple(joints), source)
 
 
@@ -414,7 +424,8 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
     limits = chain.limits()
     joints = tuple(JointSpec(theta_range=limit, theta_off=float(off), a=(float(a), float(a)),
                              d=(float(d), float(d)), alpha=float(al), length="ad", scale=(float(lo), float(hi)),
-                             name=joint.name)
+                             name=joint.name, effort=joint.effort if joint.effort else None,
+                             velocity=joint.velocity if joint.velocity else None)
                    for limit, off, a, d, al, joint in zip(limits, table.theta_off, table.a, table.d, table.alpha,
                                                           chain.moving))
     identity = np.eye(4)
@@ -497,6 +508,9 @@ def family_yaml(family: Family, source: str | None = None) -> str:
             extra += f", scale: {row(j.scale)}"
         if j.name is not None:
             extra += f", name: {json.dumps(j.name)}"
+        for key in ("effort", "velocity"):
+            if getattr(j, key) is not None:
+                extra += f", {key}: {_number(getattr(j, key))}"
         lines.append(f"  - {{theta: {row(np.array(j.theta_range) * deg, 1e-10)}, "
                      f"theta_off: {_number(j.theta_off * deg, 1e-10)}, a: {_number(j.a[0])}, d: {_number(j.d[0])}, "
                      f"alpha: {_number(j.alpha * deg, 1e-10)}{extra}}}")
@@ -540,15 +554,18 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
         if a != 0.0:
             capsule(link, middle, np.array([a, 0.0, d]), radii[i])
         joint_name = family.joints[i].name or f"joint_{i + 1}"  # the robot's own name where the family keeps it
-        element = ET.SubElement(robot, "joint", name=joint_name,
-                                type="continuous" if joint.is_periodic else "revolute")
+        # continuous: a full-turn joint the URDF did not limit (the paper's families; a URDF's continuous joint);
+        # revolute with its range otherwise, a URDF's revolute joint of one turn (its effort known) included
+        continuous = joint.is_periodic and joint.effort is None
+        element = ET.SubElement(robot, "joint", name=joint_name, type="continuous" if continuous else "revolute")
         ET.SubElement(element, "parent", link=parent)
         ET.SubElement(element, "child", link=f"link_{i + 1}")
         origin(element, previous_tail @ transform_matrix((0, 0, 0), (0, 0, float(table.theta_off[i]))))
         ET.SubElement(element, "axis", xyz="0 0 1")
-        if not joint.is_periodic:
+        if not continuous:  # a multi-turn joint too: revolute, with its whole range
             ET.SubElement(element, "limit", lower=repr(joint.theta_range[0]), upper=repr(joint.theta_range[1]),
-                          effort=_PLACEHOLDER, velocity=_PLACEHOLDER)
+                          effort=repr(joint.effort) if joint.effort else _PLACEHOLDER,
+                          velocity=repr(joint.velocity) if joint.velocity else _PLACEHOLDER)
         ca, sa = math.cos(table.alpha[i]), math.sin(table.alpha[i])
         previous_tail = np.array([[1, 0, 0, a], [0, ca, -sa, 0], [0, sa, ca, d], [0, 0, 0, 1]], dtype=np.float64)
         parent = f"link_{i + 1}"
@@ -560,7 +577,8 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
     ET.indent(robot)
     return ('<?xml version="1.0"?>\n<!-- Written by python -m graphmatic_pl family to-urdf: no meshes; each link is '
             'a capsule (a cylinder and two spheres) of the family\'s radius; the joint limits are the family\'s, '
-            f'effort and velocity placeholders ({_PLACEHOLDER}: a family knows neither). -->\n'
+            f'effort and velocity the family\'s where it keeps them (a family from a URDF), else placeholders '
+            f'({_PLACEHOLDER}). -->\n'
             + ET.tostring(robot, encoding="unicode") + "\n")
 
 

@@ -314,3 +314,23 @@ def test_joint_names_go_from_the_urdf_through_the_family_file_to_solve_and_back(
     with pytest.raises(UserInputError, match=r"joints\[0\].name: expected the joint's name"):
         Family.from_dict({**family.to_dict(), "joints": [{**family.to_dict()["joints"][0], "name": "1 bad"},
                                                          *family.to_dict()["joints"][1:]]})
+
+
+def test_the_export_writes_the_robots_limits_effort_and_velocity_back(tmp_path):
+    """ROS's UR5 -> family -> URDF: every joint as the robot has it (revolute with its range, the +-2 pi shoulder
+    included, its effort and velocity; the continuous wrist continuous), and back in to the same family."""
+    family = family_from_urdf(UR5_ROS, "base_link", "tool0")
+    table = family.dh_table(np.array([j.nominal_length for j in family.joints]))
+    source = [j for j in read_urdf(UR5_ROS).chain("base_link", "tool0").moving]
+    exported = [j for j in read_urdf(write_urdf(family, table, tmp_path / "arm.urdf", "arm")).joints
+                if j.type != "fixed"]
+    for a, b in zip(source, exported):
+        assert (b.name, b.type, b.lower, b.upper, b.effort, b.velocity) == (a.name, a.type, a.lower, a.upper,
+                                                                           a.effort, a.velocity)
+    again = family_from_urdf(tmp_path / "arm.urdf", "base_link", "tool0")
+    assert [(j.theta_range, j.effort, j.velocity, j.name) for j in again.joints] == [
+        (j.theta_range, j.effort, j.velocity, j.name) for j in family.joints]
+    # a family without them (the paper's): continuous full turns, placeholders where a limit is written
+    dof3 = load_family("dof3")
+    plain = read_urdf(write_urdf(dof3, dof3.dh_table(np.array([0.5, 0.3, 0.2])), tmp_path / "d3.urdf", "d3"))
+    assert {j.type for j in plain.joints if j.type != "fixed"} == {"continuous"}
