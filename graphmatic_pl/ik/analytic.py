@@ -9,7 +9,8 @@ and the refinement stand alone (:func:`graphmatic_pl.solve`'s ``method="auto"`` 
 What this module adds to EAIK's answer: the D-H offsets (EAIK's angles include ``theta_off``), the joint limits
 (a periodic joint wrapped into its turn; a multi-turn joint, whose range exceeds a turn, in the copy
 ``theta + 2 pi k`` within its range nearest to the current joints ``near``, else to zero; a solution with no copy
-within the limits dropped), EAIK's least-squares answers of unreachable poses dropped, every solution's
+within the limits dropped), EAIK's least-squares answers kept only for a pose out of reach (its closest
+attempts, unconverged, as the multi-solution solver reports a target without a solution), every solution's
 errors checked by this package's own forward kinematics against the tolerances, and repeats merged
 (:func:`graphmatic_pl.ik.solutions.collect`).
 """
@@ -136,6 +137,12 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     position = torch.as_tensor(position, dtype=torch.float64).cpu()
     rotation = torch.as_tensor(rotation, dtype=torch.float64).cpu()
     size = position.shape[0]
+    if size == 0:
+        n = raw["a"].shape[-1]
+        empty, angles = torch.zeros(0, 1, dtype=torch.float64), torch.zeros(0, 1, n, dtype=torch.float64)
+        return MultiSolution(theta=angles, pos_err=empty, rot_err=empty.clone(), converged=empty.bool(),
+                             count=torch.zeros(0, dtype=torch.long), distinct=empty.bool(), start=angles.clone(),
+                             iterations=torch.zeros(0, dtype=torch.long), method="analytic")
     n = raw["a"].shape[-1]
     rows = {k: np.broadcast_to(v, (size, n)) for k, v in raw.items()}
     poses = np.zeros((size, 4, 4))
@@ -158,7 +165,11 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     counts = np.fromiter(map(len, exact), dtype=np.int64, count=size)
     q = np.concatenate(q_sets).reshape(-1, n) if size else np.empty((0, n))
     owner = np.repeat(np.arange(size), counts)
-    keep = ~np.concatenate(exact).astype(bool) if len(q) else np.zeros(0, dtype=bool)
+    solved = ~np.concatenate(exact).astype(bool) if len(q) else np.zeros(0, dtype=bool)
+    # a target with no exact answer (out of reach) keeps EAIK's least-squares ones: its closest attempts, unconverged
+    has_exact = np.zeros(size, dtype=bool)
+    np.logical_or.at(has_exact, owner, solved)
+    keep = solved | ~has_exact[owner]
     q, owner = np.ascontiguousarray(q[keep]), owner[keep]
     near = None if near is None else torch.as_tensor(near, dtype=torch.float64).cpu()
     if backend == "reference" or not _compiled.AVAILABLE:
@@ -264,7 +275,8 @@ class AnalyticIK:
         pose[:3, :3], pose[:3, 3] = rotation, position
         found = self.robot.IK(pose)
         q, ls = found.Q, found.is_LS
-        q = np.ascontiguousarray(q[~ls] if ls.any() else q, dtype=np.float64).reshape(-1, self.dof)
+        # exact answers; out of reach (all least-squares), EAIK's closest attempts, which stay unconverged
+        q = np.ascontiguousarray(q[~ls] if ls.any() and not ls.all() else q, dtype=np.float64).reshape(-1, self.dof)
         if len(q) > self._width:
             self._buffers(len(q))
         self._position[0], self._rotation[0] = position, rotation

@@ -197,3 +197,23 @@ def test_the_compiled_sets_equal_the_tensor_reference_and_the_prepared_arm(name)
                 np.testing.assert_allclose(one.theta, fast.theta[b, :len(one.theta)].numpy(), rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="AnalyticIK: EAIK knows no decomposition"):
         AnalyticIK(arm("dof6")[1], full)
+
+
+def test_a_pose_out_of_reach_gets_its_closest_attempts_unconverged_and_an_empty_batch_an_empty_set():
+    from graphmatic_pl.ik.analytic import AnalyticIK, solve_analytic
+
+    fam, table, dh = arm("ur5")
+    limits = JointLimits.of_family(fam)
+    reach = float(np.hypot(table.a, table.d).sum())
+    far = torch.tensor([[5.0, 0.0, 0.0], [0.0, 3.0, 1.0]], dtype=torch.float64)
+    rotation = torch.eye(3, dtype=torch.float64).repeat(2, 1, 1)
+    for backend in ("auto", "reference"):
+        out = solve_analytic(far, rotation, dh, limits, backend=backend)
+        assert (out.count == 0).all() and not out.converged.any()
+        seen = torch.isfinite(out.pos_err)
+        assert seen[:, 0].all()  # EAIK's least-squares answers, the closest attempts: finite, no nearer than the reach
+        assert (out.pos_err[seen] >= (far.norm(dim=-1)[:, None].expand_as(out.pos_err)[seen] - reach - 1e-9)).all()
+    one = AnalyticIK(table, limits)(far[0].numpy(), rotation[0].numpy())
+    assert one.count == 0 and not one.converged.any() and np.isfinite(one.pos_err).all()
+    empty = solve_analytic(far[:0], rotation[:0], dh, limits)
+    assert empty.theta.shape == (0, 1, 6) and empty.count.shape == (0,)
