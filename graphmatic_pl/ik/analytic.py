@@ -137,6 +137,8 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     position = torch.as_tensor(position, dtype=torch.float64).cpu()
     rotation = torch.as_tensor(rotation, dtype=torch.float64).cpu()
     size = position.shape[0]
+    limits.check(raw["a"].shape[-1])
+    near = _check_near(near, size, raw["a"].shape[-1])
     if size == 0:
         n = raw["a"].shape[-1]
         empty, angles = torch.zeros(0, 1, dtype=torch.float64), torch.zeros(0, 1, n, dtype=torch.float64)
@@ -171,10 +173,20 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     np.logical_or.at(has_exact, owner, solved)
     keep = solved | ~has_exact[owner]
     q, owner = np.ascontiguousarray(q[keep]), owner[keep]
-    near = None if near is None else torch.as_tensor(near, dtype=torch.float64).cpu()
     if backend == "reference" or not _compiled.AVAILABLE:
         return _sets_reference(q, owner, size, rows, position, rotation, limits, pos_tol, rot_tol, near)
     return _sets_compiled(q, owner, size, rows, position, rotation, limits, pos_tol, rot_tol, near)
+
+
+def _check_near(near, size: int, n: int) -> Tensor | None:
+    """``near`` as (B, n) float64 CPU, refused unless of that shape and finite."""
+    if near is None:
+        return None
+    near = torch.as_tensor(near, dtype=torch.float64).cpu()
+    if tuple(near.shape) != (size, n) or not torch.isfinite(near).all():
+        raise ValueError(f"near of shape {tuple(near.shape)}: expected ({size}, {n}) finite joint angles, the current "
+                         "joints of each target")
+    return near
 
 
 def _sets_compiled(q: np.ndarray, owner: np.ndarray, size: int, rows: dict[str, np.ndarray], position: Tensor,
@@ -250,6 +262,7 @@ class AnalyticIK:
         if any(v.ndim != 1 for v in rows.values()):
             raise ValueError("AnalyticIK: expected the D-H rows of one arm, each field (n,)")
         self.fields = [np.ascontiguousarray(rows[k].reshape(1, -1)) for k in DH_FIELDS]
+        limits.check(len(rows["a"]))
         self.robot = _robot(rows["a"], rows["d"], rows["alpha"])
         self.limits, self.dof = limits.packed, len(rows["a"])
         self.copies, self.turn = _turns(limits)
@@ -281,7 +294,12 @@ class AnalyticIK:
             self._buffers(len(q))
         self._position[0], self._rotation[0] = position, rotation
         self._offsets[1] = len(q)
-        toward = self._none if near is None else np.asarray(near, dtype=np.float64).reshape(1, self.dof)
+        toward = self._none
+        if near is not None:
+            toward = np.asarray(near, dtype=np.float64)
+            if toward.shape != (self.dof,) or not np.isfinite(toward).all():
+                raise ValueError(f"near of shape {toward.shape}: expected ({self.dof},) finite joint angles")
+            toward = toward.reshape(1, self.dof)
         _sets_serial(q, self._offsets, *self.fields, self._position, self._rotation, self.limits, self.copies,
                      self.turn, toward, *self.tolerances, SAME_ATOL, self._theta, self._errors, self._converged,
                      self._count, self._valid)

@@ -85,6 +85,12 @@ class JointLimits:
         wrapped = self.lower + torch.remainder(theta - self.lower, _TWO_PI)
         return torch.where(self.periodic, wrapped, torch.minimum(torch.maximum(theta, self.lower), self.upper))
 
+    def check(self, n: int) -> None:
+        """Refuse limits of another number of joints than the arm's ``n`` (the compiled kernels index them per
+        joint and do not check bounds)."""
+        if not len(self.lower) == len(self.upper) == len(self.periodic) == n:
+            raise ValueError(f"limits of {len(self.lower)} joints for an arm of {n}: expected one range per joint")
+
     def multi_turn(self) -> Tensor:
         """(n,) bool: the interval joints whose range holds a full turn or more (a UR's +-2 pi): each of their
         angles has copies 2 pi apart within the limits, all the same pose."""
@@ -99,7 +105,9 @@ class JointLimits:
         lowest = torch.ceil((self.lower - theta) / _TWO_PI - 1e-12)
         highest = torch.floor((self.upper - theta) / _TWO_PI + 1e-12)
         turns = torch.minimum(torch.maximum(turns, lowest), highest)
-        return torch.where(self.multi_turn(), theta + _TWO_PI * turns, theta)
+        # the rounding slack above may put a copy a hair past a bound: the limits hold exactly
+        moved = torch.minimum(torch.maximum(theta + _TWO_PI * turns, self.lower), self.upper)
+        return torch.where(self.multi_turn(), moved, theta)
 
     def sample(self, size: int, generator: torch.Generator | None = None) -> Tensor:
         """(size, n) angles uniform in the limits: random starts."""
@@ -231,6 +239,8 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
         shape = tuple(getattr(dh[k], "shape", None) or np.shape(dh[k]))
         if shape not in ((n,), (size, n)):
             raise ValueError(f"dh.{k} of shape {shape}: expected ({n},) or ({size}, {n})")
+    if limits is not None:
+        limits.check(n)
     on_cpu = isinstance(theta, np.ndarray) or theta.device.type == "cpu"
     compiled_ok = on_cpu and _compiled.AVAILABLE
     if backend == "compiled" and not compiled_ok:
@@ -329,6 +339,8 @@ class Refiner:
                              "use refine()")
         self.fields = [f.reshape(1, n) for f in self.fields]
         self.dof = n
+        if limits is not None:
+            limits.check(n)
         self.bounds = _compiled.pack_limits(None, None, None, n) if limits is None else limits.packed
         tol, box = tolerances(pos_tol, rot_tol)
         self.settings = _compiled.pack_settings(tol, box, damping, max_iterations)
@@ -391,7 +403,7 @@ def _refine_torch(theta: Tensor, target_position: Tensor, target_rotation: Tenso
     tol = torch.as_tensor(tol_array, dtype=dtype, device=device)
     weight = 1.0 / tol
 
-    seed = project(theta.to(dtype))
+    seed = project(theta.to(dtype)).clone()  # never the caller's tensor (`to` and no limits return it)
     position, rotation, jacobian = dh_kinematics(seed, **dh)
     error, pos_err, rot_err = pose_error(position, rotation, target_position, target_rotation)
     out_theta, out_pos, out_rot = seed.clone(), pos_err, rot_err

@@ -308,6 +308,15 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
         if family is None:
             raise ValueError("frame 'robot' needs the family's base and tool: pass a model or family=")
         poses, pos_tol, rot_tol = robot_targets(family, poses, pos_tol, rot_tol)
+    size = torch.as_tensor(poses).shape[0]
+    n = len(dh.a) if isinstance(dh, DHTable) else torch.as_tensor(dh["a"]).shape[-1]
+    if family is not None and family.dof != n:
+        raise ValueError(f"dh has {n} joints; the family '{family.name}' has {family.dof}")
+    for name, given in (("near", near), ("reference", reference)):
+        if given is not None and (tuple(torch.as_tensor(given).shape) != (size, n)
+                                  or not torch.isfinite(torch.as_tensor(given)).all()):
+            raise ValueError(f"{name} of shape {tuple(torch.as_tensor(given).shape)}: expected ({size}, {n}) finite "
+                             "joint angles, one row per target")
     if method != "learned":
         from graphmatic_pl.ik import analytic
 
@@ -316,13 +325,11 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
             raise ValueError(f"method 'analytic': {reason}")
         if reason is None:
             device = model.device if model is not None else torch.device("cpu")
-            size = torch.as_tensor(poses).shape[0]
-            n = len(dh.a) if isinstance(dh, DHTable) else torch.as_tensor(dh["a"]).shape[-1]
             limits = (JointLimits.of_family(family) if family is not None else
                       JointLimits(torch.full((n,), -math.pi, dtype=torch.float64),
                                   torch.full((n,), math.pi, dtype=torch.float64), torch.ones(n, dtype=torch.bool)))
             position, rotation = target_frames(torch.as_tensor(poses))
-            order = near if near is not None else (reference if method == "auto" else None)
+            order = near if near is not None else reference  # the current joints: the order and the turns
             every = analytic.solve_analytic(position, rotation, dh_rows(dh, size, torch.device("cpu"))[0], limits,
                                             pos_tol=pos_tol, rot_tol=rot_tol,
                                             near=None if order is None else torch.as_tensor(order).double())
@@ -333,7 +340,6 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
     if model is None:
         raise ValueError("method 'learned' needs a model (a LearnedIK or a checkpoint path)")
     device = model.device
-    size = torch.as_tensor(poses).shape[0]
     rows, _ = dh_rows(dh, size, device)
     if rows["a"].shape[-1] != model.dof:
         raise ValueError(f"dh has {rows['a'].shape[-1]} joints; the model's family '{model.family.name}' has "
@@ -343,9 +349,6 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
     if solutions is not None:
         return _solve_all(model, poses, rows, reference, iterations, pos_tol, rot_tol, restarts, seed, solutions,
                           near)
-    if near is not None and tuple(torch.as_tensor(near).shape) != (size, model.dof):
-        raise ValueError(f"near of shape {tuple(torch.as_tensor(near).shape)}: expected ({size}, {model.dof}), the "
-                         "current joints of each target")
     learned = model.predict(poses, rows, reference)
     position, rotation = target_frames(torch.as_tensor(poses).to(device))
     limits = model.limits()

@@ -67,7 +67,10 @@ __all__ = ["JointSpec", "Family", "DHTable", "load_family", "bundled_families", 
 _LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _JOINT_KEYS = {"theta", "theta_off", "a", "d", "alpha", "length"}
-_OPTIONAL_JOINT_KEYS = {"scale", "radius", "name", "effort", "velocity"}
+_OPTIONAL_JOINT_KEYS = {"scale", "radius", "name", "effort", "velocity", "type"}
+#: Names a joint may not take: the columns ``solve`` writes or reads beside the joints' own.
+RESERVED_NAMES = frozenset({"target", "solution", "pos_err_mm", "rot_err_rad", "converged", "iterations", "x", "y",
+                            "z", "roll", "pitch", "yaw", "qw", "qx", "qy", "qz"})
 #: The widest joint range a family takes, in full turns (a UR's +-360 degrees is 2; an IRB 120's J6 +-400, 2.2):
 #: a range of exactly one turn is periodic (wraps), any other, multi-turn ones included, is an interval.
 MAX_TURNS = 4
@@ -117,6 +120,9 @@ class JointSpec:
     #: them back.
     effort: float | None = None
     velocity: float | None = None
+    #: The URDF joint type it came from (``"revolute"`` or ``"continuous"``), which ``to-urdf`` writes back;
+    #: ``None``: continuous for a full turn, else revolute.
+    joint_type: str | None = None
 
     @property
     def nominal_length(self) -> float:
@@ -281,6 +287,8 @@ class Family:
             for key in ("name", "effort", "velocity"):
                 if getattr(j, key) is not None:
                     row[key] = getattr(j, key)
+            if j.joint_type is not None:
+                row["type"] = j.joint_type
             out["joints"].append(row)
         for key in ("base", "tool"):
             if getattr(self, key) is not None:
@@ -521,6 +529,10 @@ def _parse_family(raw: Any, source: str) -> Family:
                                            and re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.\-]*", joint_name)):
             raise fail(f"{where}.name", "the joint's name: letters, digits, '_', '.', '-', not starting with a digit",
                        joint_name)
+        if joint_name is not None and (joint_name in RESERVED_NAMES or re.fullmatch(r"(theta|near|theta_ref)_\d+",
+                                                                                     joint_name)):
+            raise fail(f"{where}.name", "a name that is not one of solve's own columns "
+                       f"({', '.join(sorted(RESERVED_NAMES))}, theta_i, near_i, theta_ref_i)", joint_name)
         limits_of_row = {}
         for key in ("effort", "velocity"):
             if key in row:
@@ -528,8 +540,13 @@ def _parse_family(raw: Any, source: str) -> Family:
                 if not value > 0:
                     raise fail(f"{where}.{key}", f"the joint's {key} limit > 0", row[key])
                 limits_of_row[key] = value
+        joint_type = row.get("type")
+        if joint_type is not None and joint_type not in ("revolute", "continuous"):
+            raise fail(f"{where}.type", "revolute or continuous (the URDF joint type)", joint_type)
+        if joint_type == "continuous" and abs(width - _TWO_PI) > 1e-6:
+            raise fail(f"{where}.theta", "one full turn for a continuous joint", row["theta"])
         rows.append(dict(
-            name=joint_name, **limits_of_row,
+            name=joint_name, joint_type=joint_type, **limits_of_row,
             theta_range=(theta[0] * to_rad, theta[1] * to_rad),
             theta_off=number(row["theta_off"], f"{where}.theta_off") * to_rad,
             a=(a[0] * to_m, a[1] * to_m),

@@ -28,7 +28,7 @@ import torch
 
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.dh import dh_frames
-from graphmatic_pl.kinematics.family import DHTable, Family, JointSpec, transform_matrix, xyz_rpy
+from graphmatic_pl.kinematics.family import MAX_TURNS, DHTable, Family, JointSpec, transform_matrix, xyz_rpy
 
 __all__ = ["UrdfJoint", "UrdfModel", "UrdfChain", "read_urdf", "dh_from_chain", "family_from_urdf",
            "family_yaml", "robot_frames", "write_urdf", "urdf_text", "FK_TOLERANCE"]
@@ -186,14 +186,21 @@ class UrdfChain:
 
     def limits(self) -> list[tuple[float, float]]:
         """Each moving joint's limits, radians, as the robot has them: a revolute joint's ``<limit>`` (a UR's
-        +-2 pi, multi-turn, kept), [-pi, pi] (one periodic turn) for a continuous joint."""
+        +-2 pi, multi-turn, kept), [-pi, pi] (one periodic turn) for a continuous joint or for a range wider than
+        :data:`~graphmatic_pl.kinematics.family.MAX_TURNS` turns (a URDF's way of writing "unlimited")."""
         out = []
         for j in self.moving:
-            if j.type == "continuous" or j.lower is None:
+            if _one_turn(j):  # continuous, or "unlimited" in all but name (+-100 rad): one periodic turn
                 out.append((-math.pi, math.pi))
             else:
                 out.append((j.lower, j.upper))
         return out
+
+
+def _one_turn(joint: UrdfJoint) -> bool:
+    """Whether a URDF joint becomes one periodic turn: continuous, unlimited, or limited wider than
+    :data:`~graphmatic_pl.kinematics.family.MAX_TURNS` turns."""
+    return joint.type == "continuous" or joint.lower is None or joint.upper - joint.lower > MAX_TURNS * 2 * math.pi
 
 
 def _axis_rotation(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
@@ -425,7 +432,8 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
     joints = tuple(JointSpec(theta_range=limit, theta_off=float(off), a=(float(a), float(a)),
                              d=(float(d), float(d)), alpha=float(al), length="ad", scale=(float(lo), float(hi)),
                              name=joint.name, effort=joint.effort if joint.effort else None,
-                             velocity=joint.velocity if joint.velocity else None)
+                             velocity=joint.velocity if joint.velocity else None,
+                             joint_type="continuous" if _one_turn(joint) else "revolute")
                    for limit, off, a, d, al, joint in zip(limits, table.theta_off, table.a, table.d, table.alpha,
                                                           chain.moving))
     identity = np.eye(4)
@@ -508,6 +516,8 @@ def family_yaml(family: Family, source: str | None = None) -> str:
             extra += f", scale: {row(j.scale)}"
         if j.name is not None:
             extra += f", name: {json.dumps(j.name)}"
+        if j.joint_type is not None:
+            extra += f", type: {j.joint_type}"
         for key in ("effort", "velocity"):
             if getattr(j, key) is not None:
                 extra += f", {key}: {_number(getattr(j, key))}"
@@ -556,7 +566,7 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
         joint_name = family.joints[i].name or f"joint_{i + 1}"  # the robot's own name where the family keeps it
         # continuous: a full-turn joint the URDF did not limit (the paper's families; a URDF's continuous joint);
         # revolute with its range otherwise, a URDF's revolute joint of one turn (its effort known) included
-        continuous = joint.is_periodic and joint.effort is None
+        continuous = joint.joint_type == "continuous" if joint.joint_type else joint.is_periodic
         element = ET.SubElement(robot, "joint", name=joint_name, type="continuous" if continuous else "revolute")
         ET.SubElement(element, "parent", link=parent)
         ET.SubElement(element, "child", link=f"link_{i + 1}")
@@ -565,6 +575,9 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
         if not continuous:  # a multi-turn joint too: revolute, with its whole range
             ET.SubElement(element, "limit", lower=repr(joint.theta_range[0]), upper=repr(joint.theta_range[1]),
                           effort=repr(joint.effort) if joint.effort else _PLACEHOLDER,
+                          velocity=repr(joint.velocity) if joint.velocity else _PLACEHOLDER)
+        elif joint.effort or joint.velocity:  # a continuous joint's limit holds effort and velocity only
+            ET.SubElement(element, "limit", effort=repr(joint.effort) if joint.effort else _PLACEHOLDER,
                           velocity=repr(joint.velocity) if joint.velocity else _PLACEHOLDER)
         ca, sa = math.cos(table.alpha[i]), math.sin(table.alpha[i])
         previous_tail = np.array([[1, 0, 0, a], [0, ca, -sa, 0], [0, sa, ca, d], [0, 0, 0, 1]], dtype=np.float64)

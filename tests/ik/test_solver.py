@@ -122,7 +122,7 @@ def test_wrong_arguments_are_refused(rg_fit, de_fit, tmp_path):
         solve(rg, data["pose"], data["dh"])
     with pytest.raises(ValueError, match="takes none"):
         solve(de, data["pose"], data["dh"], reference=data["theta_ref"])
-    with pytest.raises(ValueError, match="dh has 4 joints; the model's family 'dof3' has 3"):
+    with pytest.raises(ValueError, match="dh has 4 joints; the family 'dof3' has 3"):
         solve(de, data["pose"], {k: torch.cat([v, v[:1]]) for k, v in data["dh"].items()})
     with pytest.raises(UserInputError, match="does not exist"):
         LearnedIK.from_checkpoint(tmp_path / "none.ckpt")

@@ -121,3 +121,60 @@ def test_the_learned_solver_answers_in_the_turn_of_near(tmp_path):
     torch.testing.assert_close(alone.theta, q, rtol=0, atol=1e-6)
     every = solve(model, pose, dh, reference=q + 0.01, solutions=2, pos_tol=1e-8, rot_tol=1e-8, near=near)
     torch.testing.assert_close(every.theta[0, 0], near[0], rtol=0, atol=1e-6)
+
+
+def test_wrong_limits_near_and_reference_are_refused_before_any_kernel_runs(tmp_path):
+    """The compiled kernels index the limits and `near` per joint without bounds checks: shapes that do not match
+    the arm, or angles that are not finite, get one sentence instead of memory read past an array."""
+    from graphmatic_pl.ik.analytic import AnalyticIK, solve_analytic
+    from graphmatic_pl.kinematics import load_family
+
+    family, table, dh = ur5_all_turns(tmp_path)
+    limits = JointLimits.of_family(family)
+    three = JointLimits.of_family(load_family("dof3"))
+    q = torch.tensor([[3.4, -1.0, 1.2, -1.5, 4.0, -5.0], [0.1, -1.2, 1.0, -0.5, 1.0, 0.5]], dtype=torch.float64)
+    position, rotation = dh_pose(q, **dh)
+    for backend in ("compiled", "torch"):
+        with pytest.raises(ValueError, match="limits of 3 joints for an arm of 6"):
+            refine(q, position, rotation, dh, three, backend=backend)
+    with pytest.raises(ValueError, match="limits of 3 joints for an arm of 6"):
+        Refiner(table, three)
+    pose = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+    pose[:, :3, :3], pose[:, :3, 3] = rotation, position
+    with pytest.raises(ValueError, match="dh has 6 joints; the family 'dof3' has 3"):
+        solve(None, pose, dh, method="analytic", family="dof3")
+    if pytest.importorskip("eaik"):
+        with pytest.raises(ValueError, match="limits of 3 joints for an arm of 6"):
+            solve_analytic(position, rotation, dh, three)
+        with pytest.raises(ValueError, match="limits of 3 joints for an arm of 6"):
+            AnalyticIK(table, three)
+        nan = q.clone()
+        nan[0, 2] = math.nan
+        for bad in (q[0], q[:, :5], q[:1], nan):
+            for method in ("analytic", "auto"):
+                with pytest.raises(ValueError, match=r"near of shape .*: expected \(2, 6\) finite joint angles"):
+                    solve(None, pose, dh, method=method, family=family, near=bad)
+            with pytest.raises(ValueError, match=r"near of shape .*: expected \(2, 6\) finite"):
+                solve_analytic(position, rotation, dh, limits, near=bad)
+        with pytest.raises(ValueError, match=r"reference of shape \(2, 5\)"):
+            solve(None, pose, dh, method="auto", family=family, reference=q[:, :5])
+        with pytest.raises(ValueError, match=r"near of shape \(5,\): expected \(6,\) finite"):
+            AnalyticIK(table, limits)(position[0].numpy(), rotation[0].numpy(), q[0, :5].numpy())
+        # analytic orders and turns by the reference where no `near` is given, as auto does
+        every = solve(None, pose, dh, method="analytic", family=family, reference=q)
+        torch.testing.assert_close(every.theta[:, 0], q, rtol=0, atol=1e-9)
+
+
+def test_the_nearest_turn_never_leaves_the_limits_and_torch_never_returns_the_callers_tensor():
+    limits = JointLimits(torch.full((1,), -TWO_PI, dtype=torch.float64), torch.full((1,), TWO_PI, dtype=torch.float64),
+                         torch.tensor([False]))
+    moved = limits.nearest_turn(torch.tensor([[1e-13]], dtype=torch.float64), torch.tensor([[10.0]]))
+    assert moved.item() <= TWO_PI and moved.item() == pytest.approx(TWO_PI, abs=1e-12)
+    from tests.ik.test_refine import arm
+
+    _, _, dh = arm("dof3")
+    theta = torch.zeros(2, 3, dtype=torch.float64)
+    position, rotation = dh_pose(theta, **dh)
+    for backend in ("compiled", "torch"):
+        sol = refine(theta, position, rotation, dh, None, backend=backend)
+        assert sol.start is not theta and sol.start.data_ptr() != theta.data_ptr()

@@ -334,3 +334,42 @@ def test_the_export_writes_the_robots_limits_effort_and_velocity_back(tmp_path):
     dof3 = load_family("dof3")
     plain = read_urdf(write_urdf(dof3, dof3.dh_table(np.array([0.5, 0.3, 0.2])), tmp_path / "d3.urdf", "d3"))
     assert {j.type for j in plain.joints if j.type != "fixed"} == {"continuous"}
+
+
+def test_review_cases_of_the_urdf_path(tmp_path):
+    """A continuous joint with effort and velocity stays continuous on export; a revolute range of +-100 rad (an
+    "unlimited" joint) becomes one periodic turn; a base below the common ancestor through two non-symmetric fixed
+    joints (a half turn is its own inverse and cannot tell T from T^-1); joint names that are solve's own columns."""
+    from graphmatic_pl.kinematics.family import Family
+
+    wrist = '<origin xyz="0 0 0.09465" rpy="0 0 0"/>\n    <axis xyz="0 1 0"/>\n'
+    text = UR5_ROS.read_text().replace(wrist + "  </joint>",
+                                       wrist + '    <limit effort="28" velocity="3.2"/>\n  </joint>')
+    text = text.replace('<limit lower="-3.141592653589793" upper="3.141592653589793" effort="150" velocity="3.15"/>',
+                        '<limit lower="-100" upper="100" effort="150" velocity="3.15"/>', 1)
+    text = text.replace('<link name="tool0"/>', '<link name="tool0"/><link name="mid"/><link name="base"/>').replace(
+        "</robot>", '<joint name="to_mid" type="fixed"><parent link="base_link"/><child link="mid"/>'
+                    '<origin xyz="0.1 -0.2 0.05" rpy="0.3 0 0.7"/></joint>'
+                    '<joint name="to_base" type="fixed"><parent link="mid"/><child link="base"/>'
+                    '<origin xyz="0 0.1 0" rpy="0 0.4 0"/></joint></robot>')
+    path = tmp_path / "ur5_cases.urdf"
+    path.write_text(text)
+    family = family_from_urdf(path, "base_link", "tool0")
+    assert family.joints[1].theta_range == pytest.approx((-math.pi, math.pi)) and family.joints[1].is_periodic
+    table = family.dh_table(np.array([j.nominal_length for j in family.joints]))
+    exported = {j.name: j for j in read_urdf(write_urdf(family, table, tmp_path / "out.urdf", "out")).joints}
+    assert exported["wrist_3_joint"].type == "continuous" and exported["wrist_3_joint"].effort == 28.0
+    assert exported["shoulder_lift_joint"].type == "continuous"  # +-100 rad: "unlimited"
+    assert exported["elbow_joint"].type == "revolute"
+    # the base two fixed joints below base_link
+    hung = family_from_urdf(path, "base", "tool0")
+    model = read_urdf(path)
+    mid = next(j for j in model.joints if j.name == "to_mid").origin()
+    base = next(j for j in model.joints if j.name == "to_base").origin()
+    q = _q(hung, count=200, seed=6)
+    expected = torch.from_numpy(np.linalg.inv(mid @ base)) @ model.chain("base_link", "tool0").forward(q)
+    assert (_tip(hung, q) - expected).abs().max() < 1e-9
+    for reserved in ("converged", "target", "theta_2", "near_1", "x"):
+        rows = family.to_dict()["joints"]
+        with pytest.raises(UserInputError, match="a name that is not one of solve's own columns"):
+            Family.from_dict({**family.to_dict(), "joints": [{**rows[0], "name": reserved}, *rows[1:]]})
