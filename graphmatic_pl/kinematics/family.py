@@ -68,6 +68,8 @@ _LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _JOINT_KEYS = {"theta", "theta_off", "a", "d", "alpha", "length"}
 _OPTIONAL_JOINT_KEYS = {"scale", "radius", "name", "effort", "velocity", "type"}
+#: Joint keys that describe the robot but change no sample (left out of digests).
+_DESCRIPTIVE_JOINT_KEYS = ("name", "effort", "velocity", "type")
 #: Names a joint may not take: the columns ``solve`` writes or reads beside the joints' own.
 RESERVED_NAMES = frozenset({"target", "solution", "pos_err_mm", "rot_err_rad", "converged", "iterations", "x", "y",
                             "z", "roll", "pitch", "yaw", "qw", "qx", "qy", "qz"})
@@ -297,7 +299,8 @@ class Family:
         return out
 
     def content(self) -> dict[str, Any]:
-        """What digests hash: :meth:`to_dict`, without the sampling of the legacy reading.
+        """What digests hash: :meth:`to_dict`, without the sampling of the legacy reading and without the joints'
+        names, types, effort and velocity (they change no sample).
 
         Datasets made before ``length_rule.sampling`` existed used the ``clipped`` reading and hashed no
         sampling key; leaving it out for that reading keeps their folder digests, so they stay valid.
@@ -305,6 +308,10 @@ class Family:
         out = self.to_dict()
         if self.length_sampling == _LEGACY_LENGTH_SAMPLING:
             del out["length_rule"]["sampling"]
+        # what names and drives a joint does not change the samples: renaming a joint keeps the datasets
+        for row in out["joints"]:
+            for key in _DESCRIPTIVE_JOINT_KEYS:
+                row.pop(key, None)
         return out
 
     def digest(self) -> str:

@@ -373,3 +373,16 @@ def test_review_cases_of_the_urdf_path(tmp_path):
         rows = family.to_dict()["joints"]
         with pytest.raises(UserInputError, match="a name that is not one of solve's own columns"):
             Family.from_dict({**family.to_dict(), "joints": [{**rows[0], "name": reserved}, *rows[1:]]})
+
+
+def test_renaming_a_joint_keeps_the_familys_digest():
+    """Names, types, effort and velocity describe the robot and change no sample: the digest that names datasets
+    leaves them out (so a renamed joint keeps its data); the D-H rows and limits stay in."""
+    from graphmatic_pl.kinematics.family import Family
+
+    family = family_from_urdf(UR5_ROS, "base_link", "tool0")
+    rows = family.to_dict()["joints"]
+    renamed = Family.from_dict({**family.to_dict(), "joints": [{**rows[0], "name": "pan", "effort": 1.0}, *rows[1:]]})
+    assert renamed.joints[0].name == "pan" and renamed.digest() == family.digest()
+    moved = Family.from_dict({**family.to_dict(), "joints": [{**rows[0], "theta": [-3.0, 3.0]}, *rows[1:]]})
+    assert moved.digest() != family.digest()
