@@ -39,6 +39,8 @@ AVAILABLE = importlib.util.find_spec("eaik") is not None
 _TWO_PI = 2.0 * math.pi
 #: EAIK robots by their D-H rows (building one finds the decomposition: ~50 us); bounded, cleared when full.
 _ROBOTS: dict[bytes, Any] = {}
+#: Whether EAIK decomposes an arm, by its (a, d, alpha) rows.
+_DECOMPOSES: dict[bytes, bool] = {}
 
 
 def _rows(dh: DHTable | Mapping[str, Any]) -> dict[str, np.ndarray]:
@@ -86,7 +88,12 @@ def _why_not(rows: dict[str, np.ndarray]) -> str | None:
     if n != 6:
         return f"EAIK solves whole poses of 6-joint arms; this arm has {n}"
     for arm in _arms(rows)[0]:
-        if not _robot(arm[:n], arm[n:2 * n], arm[2 * n:]).hasKnownDecomposition():
+        key = arm.tobytes()
+        if key not in _DECOMPOSES:
+            if len(_DECOMPOSES) > 256:
+                _DECOMPOSES.clear()
+            _DECOMPOSES[key] = bool(_robot(arm[:n], arm[n:2 * n], arm[2 * n:]).hasKnownDecomposition())
+        if not _DECOMPOSES[key]:
             return "EAIK knows no decomposition of this arm (its joint axes are neither three parallel nor a " \
                    "spherical wrist, as the paper's dof6)"
     return None
@@ -222,11 +229,15 @@ def _sets_compiled(q: np.ndarray, owner: np.ndarray, size: int, rows: dict[str, 
 
 def _turns(limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
     """Per joint: how many turns of it the limits hold (1: periodic, or a range under a turn), and whether it is
-    compared modulo 2 pi (:func:`graphmatic_pl.ik.solutions.full_turn`)."""
-    lower, upper, periodic = limits.packed
-    copies = np.array([1 if p else int(math.floor((hi - lo) / _TWO_PI + 1e-12)) + 1
-                       for lo, hi, p in zip(lower, upper, periodic)], dtype=np.int64)
-    return copies, (upper - lower) >= _TWO_PI - 1e-6
+    compared modulo 2 pi (:func:`graphmatic_pl.ik.solutions.full_turn`); kept on the limits (they are frozen), as
+    their packed form is."""
+    cached = limits.__dict__.get("_analytic_turns")
+    if cached is None:
+        lower, upper, periodic = limits.packed
+        copies = np.where(periodic != 0, 1, np.floor((upper - lower) / _TWO_PI + 1e-12).astype(np.int64) + 1)
+        cached = (np.ascontiguousarray(copies, dtype=np.int64), (upper - lower) >= _TWO_PI - 1e-6)
+        limits.__dict__["_analytic_turns"] = cached
+    return cached
 
 
 class AnalyticResult(NamedTuple):
