@@ -45,7 +45,7 @@ from torch_geometric.data import Batch
 
 from graphmatic_pl._compat import DataBatch, set_num_graphs
 from graphmatic_pl.errors import UserInputError
-from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family
+from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family, dh_fields
 from graphmatic_pl.kinematics.pose import matrix_to_quat, matrix_to_rpy, rpy_to_matrix
 
 __all__ = [
@@ -335,12 +335,7 @@ def dh_rows(dh: DHTable | Mapping[str, Tensor | np.ndarray], size: int,
         size: B, the number of poses.
         device: where the tensors go.
     """
-    if isinstance(dh, DHTable):
-        values = {k: getattr(dh, k) for k in DH_FIELDS}
-    elif isinstance(dh, Mapping) and set(DH_FIELDS) <= set(dh):
-        values = {k: dh[k] for k in DH_FIELDS}
-    else:
-        raise ValueError(f"dh: expected a DHTable or a mapping with keys {', '.join(DH_FIELDS)}")
+    values = dh_fields(dh)
     rows = {k: torch.as_tensor(v, dtype=torch.float64, device=device) for k, v in values.items()}
     n = rows["a"].shape[-1] if rows["a"].dim() else 0
     for k, v in rows.items():

@@ -28,7 +28,7 @@ import torch
 from torch import Tensor
 
 from graphmatic_pl.ik import compiled as _compiled
-from graphmatic_pl.ik.refine import IKSolution, JointLimits, refine
+from graphmatic_pl.ik.refine import IKSolution, JointLimits, dh_arrays, refine
 from graphmatic_pl.ik.solutions import SAME_ATOL, MultiSolution, collect
 from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable
 
@@ -41,13 +41,6 @@ _TWO_PI = 2.0 * math.pi
 _ROBOTS: dict[bytes, Any] = {}
 #: Whether EAIK decomposes an arm, by its (a, d, alpha) rows.
 _DECOMPOSES: dict[bytes, bool] = {}
-
-
-def _rows(dh: DHTable | Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """The D-H fields as float64 NumPy arrays, each (n,) or (B, n) as they come."""
-    get = (lambda k: getattr(dh, k)) if isinstance(dh, DHTable) else dh.__getitem__
-    return {k: get(k).detach().cpu().numpy().astype(np.float64, copy=False) if isinstance(get(k), Tensor)
-            else np.asarray(get(k), dtype=np.float64) for k in DH_FIELDS}
 
 
 def _robot(a: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> Any:
@@ -80,7 +73,7 @@ def why_not(dh: Mapping[str, Any]) -> str | None:
     known decomposition."""
     if not AVAILABLE:
         return "EAIK is not installed (pip install 'graphmatic_pl[analytic]')"
-    return _why_not(_rows(dh))
+    return _why_not(dh_arrays(dh))
 
 
 def _why_not(rows: dict[str, np.ndarray]) -> str | None:
@@ -104,13 +97,10 @@ def decomposes(dh: Mapping[str, Any]) -> bool:
     return why_not(dh) is None
 
 
-def _copies(lower: np.ndarray, upper: np.ndarray, periodic: np.ndarray) -> list[tuple[int, ...]]:
+def _copies(limits: JointLimits) -> list[tuple[int, ...]]:
     """The turns ``k`` (per joint) whose ``theta + 2 pi k`` may lie in the limits (above the smallest copy at or
-    above ``lower``), as every combination: one for a periodic joint or a range under a turn, up to
-    ``floor(range / 2 pi) + 1`` for a multi-turn joint."""
-    turns = [1 if p else int(math.floor((hi - lo) / _TWO_PI + 1e-12)) + 1
-             for lo, hi, p in zip(lower, upper, periodic)]
-    return list(itertools.product(*(range(t) for t in turns)))
+    above ``lower``), as every combination of :func:`_turns`' counts."""
+    return list(itertools.product(*(range(int(t)) for t in _turns(limits)[0])))
 
 
 def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], limits: JointLimits, *,
@@ -137,7 +127,7 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     Raises:
         ValueError: EAIK missing, or an arm it cannot solve (:func:`why_not`'s reason).
     """
-    raw = _rows(dh)
+    raw = dh_arrays(dh)
     reason = _why_not(raw) if AVAILABLE else why_not(dh)
     if reason is not None:
         raise ValueError(f"method 'analytic': {reason}")
@@ -235,7 +225,7 @@ def _turns(limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
     if cached is None:
         lower, upper, periodic = limits.packed
         copies = np.where(periodic != 0, 1, np.floor((upper - lower) / _TWO_PI + 1e-12).astype(np.int64) + 1)
-        cached = (np.ascontiguousarray(copies, dtype=np.int64), (upper - lower) >= _TWO_PI - 1e-6)
+        cached = (np.ascontiguousarray(copies, dtype=np.int64), limits.full_turn().cpu().numpy())
         limits.__dict__["_analytic_turns"] = cached
     return cached
 
@@ -269,7 +259,7 @@ class AnalyticIK:
         reason = why_not(dh)
         if reason is not None or not _compiled.AVAILABLE:
             raise ValueError(f"AnalyticIK: {reason or 'numba does not import'}")
-        rows = _rows(dh)
+        rows = dh_arrays(dh)
         if any(v.ndim != 1 for v in rows.values()):
             raise ValueError("AnalyticIK: expected the D-H rows of one arm, each field (n,)")
         self.fields = [np.ascontiguousarray(rows[k].reshape(1, -1)) for k in DH_FIELDS]
@@ -450,7 +440,7 @@ def _sets_reference(q: np.ndarray, owner: np.ndarray, size: int, rows: dict[str,
     q = q - rows["theta_off"][owner]
     lower, upper = limits.lower.cpu().numpy(), limits.upper.cpu().numpy()
     periodic = limits.periodic.cpu().numpy().astype(bool)
-    turns = np.array(_copies(lower, upper, periodic), dtype=np.float64) * _TWO_PI  # (C, n)
+    turns = np.array(_copies(limits), dtype=np.float64) * _TWO_PI  # (C, n)
     first = lower + np.mod(q - lower, _TWO_PI)  # the smallest copy >= lower (a periodic joint's only one)
     copies = first[:, None, :] + turns[None]  # (S, C, n)
     inside = ((copies <= upper) | periodic).all(-1)

@@ -34,7 +34,7 @@ import torch
 from torch import Tensor
 
 from graphmatic_pl.ik import compiled as _compiled
-from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family
+from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family, dh_fields
 from graphmatic_pl.kinematics.jacobian import dh_kinematics, pose_error
 
 __all__ = ["JointLimits", "IKSolution", "Refiner", "RefineResult", "refine", "tolerances", "closeness", "BACKENDS",
@@ -91,10 +91,14 @@ class JointLimits:
         if not len(self.lower) == len(self.upper) == len(self.periodic) == n:
             raise ValueError(f"limits of {len(self.lower)} joints for an arm of {n}: expected one range per joint")
 
+    def full_turn(self) -> Tensor:
+        """(n,) bool: the joints whose range is a full turn or more, whose angles are compared modulo 2 pi."""
+        return (self.upper - self.lower) >= _TWO_PI - 1e-6
+
     def multi_turn(self) -> Tensor:
         """(n,) bool: the interval joints whose range holds a full turn or more (a UR's +-2 pi): each of their
         angles has copies 2 pi apart within the limits, all the same pose."""
-        return ~self.periodic & ((self.upper - self.lower) >= _TWO_PI - 1e-9)
+        return ~self.periodic & self.full_turn()
 
     def nearest_turn(self, theta: Tensor, toward: Tensor) -> Tensor:
         """``theta`` (..., n) in the limits with each multi-turn joint moved by whole turns to the copy nearest
@@ -225,8 +229,7 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
         theta = torch.as_tensor(theta)
     if theta.ndim != 2:
         raise ValueError(f"theta of shape {tuple(theta.shape)}: expected (B, n)")
-    if isinstance(dh, DHTable):
-        dh = {k: getattr(dh, k) for k in DH_FIELDS}
+    dh = dh_fields(dh)
     if max_iterations < 0:
         raise ValueError(f"max_iterations {max_iterations}: expected >= 0")
     if time_limit is not None and not time_limit > 0:
@@ -330,9 +333,7 @@ class Refiner:
                              "backend='torch'))")
         if max_iterations < 0:
             raise ValueError(f"max_iterations {max_iterations}: expected >= 0")
-        get = (lambda k: getattr(dh, k)) if isinstance(dh, DHTable) else dh.__getitem__
-        self.fields = [np.ascontiguousarray(np.asarray(get(k).detach().cpu() if isinstance(get(k), Tensor) else
-                                                       get(k), dtype=np.float64)) for k in DH_FIELDS]
+        self.fields = [np.ascontiguousarray(v) for v in dh_arrays(dh).values()]
         n = self.fields[0].shape[-1] if self.fields[0].ndim == 1 else 0
         if n == 0 or any(f.shape != (n,) for f in self.fields):
             raise ValueError("Refiner: expected the D-H rows of one arm, each field (n,); for one arm per target "
@@ -361,6 +362,12 @@ class Refiner:
         if one:
             return RefineResult(out[0], converged[0], report[0, 0], report[1, 0], steps[0])
         return RefineResult(out, converged, report[0], report[1], steps)
+
+
+def dh_arrays(dh: DHTable | Mapping[str, Tensor]) -> dict[str, np.ndarray]:
+    """The D-H fields as float64 NumPy arrays, each (n,) or (B, n) as it comes."""
+    return {k: v.detach().cpu().numpy().astype(np.float64, copy=False) if isinstance(v, Tensor)
+            else np.asarray(v, dtype=np.float64) for k, v in dh_fields(dh).items()}
 
 
 def _numpy(x, shape: tuple[int, ...] | None = None) -> np.ndarray:

@@ -80,8 +80,9 @@ class MultiSolution:
 
 
 def full_turn(limits: JointLimits) -> Tensor:
-    """(n,) bool: the joints whose range is a full turn or more, whose angles are compared modulo 2 pi."""
-    return (limits.upper - limits.lower) >= _TWO_PI - 1e-6
+    """(n,) bool: the joints whose range is a full turn or more, whose angles are compared modulo 2 pi
+    (:meth:`JointLimits.full_turn`)."""
+    return limits.full_turn()
 
 
 def _difference(a: Tensor, b: Tensor, turn: Tensor) -> Tensor:

@@ -31,12 +31,12 @@ from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness
 from graphmatic_pl.ik.refine import refine as dls_refine
 from graphmatic_pl.ik.solutions import MultiSolution, refine_all
-from graphmatic_pl.kinematics.family import DHTable, Family, load_family
+from graphmatic_pl.kinematics.family import DHTable, Family, dh_fields, load_family
 from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
 from graphmatic_pl.models.module import LEGACY_HPARAMS, GraphMaticModule
 
-__all__ = ["LearnedIK", "solve", "target_frames", "robot_targets", "METHODS", "FRAMES", "DEFAULT_ITERATIONS",
-           "DEFAULT_REFINE"]
+__all__ = ["LearnedIK", "solve", "target_frames", "robot_targets", "robot_tolerances", "METHODS", "FRAMES",
+           "DEFAULT_ITERATIONS", "DEFAULT_REFINE"]
 
 #: Refinement iterations at most per target, unless told otherwise.
 DEFAULT_ITERATIONS = 30
@@ -309,14 +309,14 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
             raise ValueError("frame 'robot' needs the family's base and tool: pass a model or family=")
         poses, pos_tol, rot_tol = robot_targets(family, poses, pos_tol, rot_tol)
     size = torch.as_tensor(poses).shape[0]
-    n = len(dh.a) if isinstance(dh, DHTable) else torch.as_tensor(dh["a"]).shape[-1]
+    n = torch.as_tensor(dh_fields(dh)["a"]).shape[-1]
     if family is not None and family.dof != n:
         raise ValueError(f"dh has {n} joints; the family '{family.name}' has {family.dof}")
     for name, given in (("near", near), ("reference", reference)):
-        if given is not None and (tuple(torch.as_tensor(given).shape) != (size, n)
-                                  or not torch.isfinite(torch.as_tensor(given)).all()):
-            raise ValueError(f"{name} of shape {tuple(torch.as_tensor(given).shape)}: expected ({size}, {n}) finite "
-                             "joint angles, one row per target")
+        given = None if given is None else torch.as_tensor(given)
+        if given is not None and (tuple(given.shape) != (size, n) or not torch.isfinite(given).all()):
+            raise ValueError(f"{name} of shape {tuple(given.shape)}: expected ({size}, {n}) finite joint angles, "
+                             "one row per target")
     if method != "learned":
         from graphmatic_pl.ik import analytic
 
@@ -399,10 +399,16 @@ def robot_targets(family: Family, poses: Tensor, pos_tol: float, rot_tol: float)
     target[:, :3, :3], target[:, :3, 3] = rotation, position
     base = torch.from_numpy(np.linalg.inv(family.base_matrix())).to(target)
     tool = torch.from_numpy(np.linalg.inv(family.tool_matrix())).to(target)
+    return (base @ target @ tool, *robot_tolerances(family, pos_tol, rot_tol))
+
+
+def robot_tolerances(family: Family, pos_tol: float, rot_tol: float) -> tuple[float, float]:
+    """The chain's tolerances that keep the family's tool within ``pos_tol`` and ``rot_tol`` (:func:`robot_targets`):
+    ``(pos_tol / 2, min(rot_tol, pos_tol / 2t))`` for a tool at distance t from D-H frame n, else unchanged."""
     reach = float(np.linalg.norm(family.tool_matrix()[:3, 3]))
     if reach > 0:
-        pos_tol, rot_tol = pos_tol / 2, min(rot_tol, pos_tol / (2 * reach))
-    return base @ target @ tool, pos_tol, rot_tol
+        return pos_tol / 2, min(rot_tol, pos_tol / (2 * reach))
+    return pos_tol, rot_tol
 
 
 def _to(every: MultiSolution, device: torch.device) -> MultiSolution:

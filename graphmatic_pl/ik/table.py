@@ -34,7 +34,7 @@ import pyarrow as pa
 import torch
 
 from graphmatic_pl.errors import UserInputError
-from graphmatic_pl.ik.solver import DEFAULT_ITERATIONS, LearnedIK, robot_targets, solve
+from graphmatic_pl.ik.solver import DEFAULT_ITERATIONS, LearnedIK, robot_tolerances, solve
 from graphmatic_pl.kinematics.family import DH_FIELDS, Family
 from graphmatic_pl.kinematics.jacobian import dh_pose
 from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
@@ -84,9 +84,7 @@ def check_table(table: pa.Table, dof: int, mode: str, family: str, source: str, 
     """
     names = set(table.column_names)
     needed = input_columns(dof, mode)
-    joints = 0
-    while f"a_{joints + 1}" in names or f"alpha_{joints + 1}" in names:
-        joints += 1
+    joints = table_dof(table)
     if joints != dof:
         raise UserInputError(f"{source}: D-H columns of {joints} joints (a_1 .. a_{joints}); the family "
                              f"'{family}' has {dof} (a_1 .. a_{dof}, d_i, alpha_i, theta_off_i)")
@@ -238,8 +236,7 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
     robot = frame == "robot" and family is not None and (family.base is not None or family.tool is not None)
     chain_pos_tol, chain_rot_tol = pos_tol, rot_tol
     if robot:
-        _, chain_pos_tol, chain_rot_tol = robot_targets(family, torch.zeros(0, 6, dtype=torch.float64), pos_tol,
-                                                        rot_tol)
+        chain_pos_tol, chain_rot_tol = robot_tolerances(family, pos_tol, rot_tol)
     mode = model.mode if model is not None and method == "learned" else "de"
     # x, y, z and roll, pitch, yaw and / or qw, qx, qy, qz: the (B, 6), (B, 7) or stored (B, 10) layout
     pose_names = check_table(table, dof, mode, family.name if family is not None else "of the table", source,
@@ -259,8 +256,8 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
         poses = _matrix(chunk, pose_names).to(device)
         targets = _chain_targets(family, poses, pose_names) if robot else poses
         reference = _matrix(chunk, columns["theta_ref"]).to(device) if mode == "rg" else None
+        current = _matrix(chunk, near_columns(dof)).to(device) if near else None
         if every_solution:
-            current = _matrix(chunk, near_columns(dof)).to(device) if near else None
             every = solve(model, targets, dh, reference=reference, iterations=iterations, pos_tol=chain_pos_tol,
                           rot_tol=chain_rot_tol, restarts=restarts, seed=start, solutions=solutions, near=current,
                           method=method, family=family)
@@ -269,7 +266,6 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
             if progress is not None:
                 progress(chunk.num_rows)
             continue
-        current = _matrix(chunk, near_columns(dof)).to(device) if near else None
         solution = solve(model, targets, dh, reference=reference, iterations=iterations, pos_tol=chain_pos_tol,
                          rot_tol=chain_rot_tol, restarts=restarts, seed=start, near=current)
         pos_err, rot_err, converged = solution.pos_err, solution.rot_err, solution.converged

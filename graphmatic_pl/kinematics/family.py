@@ -51,6 +51,7 @@ import hashlib
 import json
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
@@ -61,8 +62,8 @@ import yaml
 
 from graphmatic_pl.errors import UserInputError
 
-__all__ = ["JointSpec", "Family", "DHTable", "load_family", "bundled_families", "LENGTH_SAMPLINGS", "CONVENTIONS",
-           "transform_matrix", "xyz_rpy"]
+__all__ = ["JointSpec", "Family", "DHTable", "dh_fields", "load_family", "bundled_families", "LENGTH_SAMPLINGS",
+           "CONVENTIONS", "transform_matrix", "xyz_rpy"]
 
 _LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
@@ -323,6 +324,19 @@ class Family:
     def from_dict(cls, raw: Any, source: str = "<dict>") -> Family:
         """Build a family from the parsed YAML layout of the module docstring, validating every key."""
         return _parse_family(raw, source)
+
+
+def dh_fields(dh: DHTable | Mapping[str, Any]) -> dict[str, Any]:
+    """The D-H fields ``a, d, alpha, theta_off`` of a :class:`DHTable` or a mapping, as they are.
+
+    Raises:
+        ValueError: neither, or a mapping without one of the four keys.
+    """
+    if isinstance(dh, DHTable):
+        return {k: getattr(dh, k) for k in DH_FIELDS}
+    if isinstance(dh, Mapping) and set(DH_FIELDS) <= set(dh):
+        return {k: dh[k] for k in DH_FIELDS}
+    raise ValueError(f"dh: expected a DHTable or a mapping with keys {', '.join(DH_FIELDS)}")
 
 
 def bundled_families() -> list[str]:
