@@ -18,11 +18,13 @@ import os
 import platform
 import shutil
 import tempfile
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import yaml
 from torch_geometric.data import Batch
@@ -67,6 +69,16 @@ def set_threads(threads: int) -> int:
     """``torch.set_num_threads(threads)``; returns what torch reports afterwards."""
     torch.set_num_threads(threads)
     return torch.get_num_threads()
+
+
+def timed(run: Callable[[], Any], repeats: int) -> tuple[Any, float]:
+    """The result of the last of ``repeats`` runs and the median of their wall times."""
+    times, result = [], None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = run()
+        times.append(time.perf_counter() - started)
+    return result, float(np.median(times))
 
 
 def context() -> dict[str, Any]:

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from benchmarks._common import timed
 from graphmatic_pl.ik import JointLimits, Refiner, refine, solve
 from graphmatic_pl.ik.analytic import AnalyticIK
 from graphmatic_pl.kinematics import DHTable, load_family
@@ -61,14 +62,9 @@ def _arm(name: str, nominal: bool):
 
 
 def _time(run, repeats: int) -> float:
-    """The median wall time of ``repeats`` runs, after one warm-up."""
+    """The median wall time of ``repeats`` runs (:func:`benchmarks._common.timed`), after one warm-up."""
     run()
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - started)
-    return float(np.median(times))
+    return timed(run, repeats)[1]
 
 
 def _per_call(run, calls: int) -> float:

@@ -51,7 +51,7 @@ import torch
 if __package__ in (None, ""):  # run as a script: make the repository root importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import context, open_split, set_threads, write_json  # noqa: E402
+from benchmarks._common import context, open_split, set_threads, timed, write_json  # noqa: E402
 from benchmarks._solutions import bench_solutions, compare_models, markdown_solutions  # noqa: E402
 from graphmatic_pl.ik import LearnedIK, refine, solve, target_frames  # noqa: E402
 from graphmatic_pl.ik.refine import JointLimits, closeness  # noqa: E402
@@ -102,16 +102,6 @@ def summarize(theta: torch.Tensor, iterations: torch.Tensor | float, seconds: fl
             "pos_err_mm_median": float(pos_mm.median()), "pos_err_mm_p95": float(pos_mm.quantile(0.95)),
             "rot_err_rad_median": float(rot_err.median()), "rot_err_rad_p95": float(rot_err.quantile(0.95)),
             "iterations_mean": float(torch.as_tensor(iterations, dtype=torch.float64).mean())}
-
-
-def timed(run: Callable[[], Any], repeats: int) -> tuple[Any, float]:
-    """The result of the last of ``repeats`` runs and the median of their wall times."""
-    times, result = [], None
-    for _ in range(repeats):
-        started = time.perf_counter()
-        result = run()
-        times.append(time.perf_counter() - started)
-    return result, float(np.median(times))
 
 
 def dls_random(targets: dict[str, Any], limits: JointLimits, budget: float, refine_steps: int, pos_tol: float,
