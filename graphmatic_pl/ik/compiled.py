@@ -294,9 +294,10 @@ if AVAILABLE:
     _kinematics, _jacobian, _pose_error = _jit(_kinematics), _jit(_jacobian), _jit(_pose_error)
     _project, _converged, _cost, _solve = _jit(_project), _jit(_converged), _jit(_cost), _jit(_solve)
     #: The kernel serial (one or a few targets: no thread start-up) and parallel (a batch over the cores), compiled
-    #: from two copies of the function under their own names: numba's disk cache is keyed by the function's name,
-    #: and one function compiled both ways would load the parallel code for the serial kernel (3x slower for one
-    #: target: measured, docs/performance.md).
+    #: from two copies of the function under their own names: numba's disk cache files are named by the function's
+    #: qualified name and line and its entries keyed by signature, target and bytecode, not by the options
+    #: (numba/core/caching.py, ``_index_key``), so one function compiled both ways loaded the parallel code for the
+    #: serial kernel (4.8 us against 1.7 for one target, measured by hand).
     refine_serial = _jit(_renamed(_refine, "_refine_serial"))
     refine_parallel = numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)(
         _renamed(_refine, "_refine_parallel"))
