@@ -12,6 +12,14 @@ anything else, torch's OpenMP barriers make the vectorized backend one to two or
 slower; ``--threads 2`` shows it.
 
     python benchmarks/collision.py --family dof6 --samples 20000 --json collision.json
+
+A family with the robot's own shapes (``family from-urdf`` of a URDF with ``<collision>`` elements) is also checked
+by python-fcl on the shapes themselves (``FclChecker(exact=True)``): ``exact_per_s``, and how the capsules' verdicts
+compare with the shapes' (``missed``: in collision by the shapes, free by the capsules, which must be 0; ``extra``:
+the other way round, the capsules' price).
+
+    python -m graphmatic_pl family from-urdf examples/ur5e/urdf/ur5e.urdf --base base --tip tool0 -o ur5e.yaml
+    python benchmarks/collision.py --family ur5e.yaml --samples 20000 --json collision-ur5e.json
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from graphmatic_pl.data.collision import LinkGeometry, make_checker
+from graphmatic_pl.data.collision import FREE, FclChecker, LinkGeometry, make_checker
 from graphmatic_pl.data.generate import BLOCK, GenerationSpec, _candidates, plan_configurations
 from graphmatic_pl.kinematics.family import load_family
 
@@ -116,6 +124,17 @@ def main(argv: list[str] | None = None) -> dict:
         "cpu_model": _common.cpu_model(),
         "python": platform.python_version(),
     }
+    if geometry.shapes:
+        exact = FclChecker(geometry, exact=True)
+        exact.check(blocks[0][:100])
+        exact_seconds, exact_out = _time_pass(exact, blocks)
+        result.update(exact_per_s=args.samples / exact_seconds, exact_seconds=exact_seconds,
+                      missed=int(((exact_out != FREE) & (vec_out == FREE)).sum()),
+                      extra=int(((exact_out == FREE) & (vec_out != FREE)).sum()),
+                      exact_outcomes=dict(zip(("free", "ground", "self"), map(int, np.bincount(exact_out,
+                                                                                            minlength=3)))))
+        print(f"{family.name}: fcl on the shapes themselves {result['exact_per_s']:,.0f}/s; the capsules missed "
+              f"{result['missed']} of their collisions and added {result['extra']:,}")
     print(f"{family.name}: fcl {fcl_per_s:,.0f}/s, vectorized {vectorized_per_s:,.0f}/s "
           f"(x{result['ratio']:.0f}), agreement {result['agreement']:.6f} on {args.samples:,} candidates, "
           f"{result['torch_threads']} torch threads")

@@ -1,7 +1,10 @@
-"""Your own robot in four commands, run end to end on a URDF: from-urdf, fit, solve (in the URDF's frames), to-urdf.
+"""Your own robot in four commands, run end to end on a URDF: from-urdf, fit, solve (in the URDF's frames, every
+answer checked for collisions), to-urdf.
 
-The URDF is ROS's UR5 as the tests have it (``tests/kinematics/robots/ur5_ros.urdf``: axes along y, quarter turns in
-the origins, base_link turned by 180 degrees against UR's D-H base, so the family has a ``base`` and a ``tool``).
+The URDF is the example UR5e (``examples/ur5e/urdf/ur5e.urdf``: ROS's layout, the controller's ``base`` below
+``base_link`` by half a turn, so the family has a ``tool``; multi-turn joints of +-2 pi; collision shapes of its own,
+three of them meshes), taken as the robot itself (``--scale 1 1``, which keeps its shapes); ``--urdf`` and
+``--scale`` take another (ROS's UR5 of the tests, ``--scale 0.8 1.2``, was the first run's).
 The targets of ``solve --frame robot`` are the fit's extrapolation targets (``predictions.parquet``, chain frames)
 turned into the URDF's frames by the family's base and tool, with the current joint state of a user (the dataset's
 theta_ref, within 10 degrees) as the RG reference. Each step is skipped when its output exists, so a rerun resumes
@@ -23,7 +26,7 @@ from pathlib import Path
 from graphmatic_pl.run_folder import evaluation_file
 
 REPO = Path(__file__).resolve().parents[1]
-URDF = REPO / "tests" / "kinematics" / "robots" / "ur5_ros.urdf"
+URDF = REPO / "examples" / "ur5e" / "urdf" / "ur5e.urdf"
 
 
 def _run(args: list[str], folder: Path) -> tuple[float, str]:
@@ -64,6 +67,10 @@ def main(argv: list[str] | None = None) -> str:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--folder", type=Path, default=Path("runs/studies/own_robot"))
     parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
+    parser.add_argument("--urdf", type=Path, default=URDF, help="the robot")
+    parser.add_argument("--base", default="base", help="its base link")
+    parser.add_argument("--tip", default="tool0", help="its tip link")
+    parser.add_argument("--scale", nargs=2, default=["1", "1"], help="from-urdf's --scale")
     args = parser.parse_args(argv)
     folder = args.folder.resolve()
     folder.mkdir(parents=True, exist_ok=True)
@@ -72,8 +79,9 @@ def main(argv: list[str] | None = None) -> str:
     seconds = json.loads(timings.read_text()) if timings.is_file() else {}
     logs = {}
     steps = [
-        ("from-urdf", folder / "arm.yaml", ["family", "from-urdf", str(URDF), "--base", "base_link", "--tip", "tool0",
-                                           "--scale", "0.8", "1.2", "--name", "my_ur5", "-o", "arm.yaml"]),
+        ("from-urdf", folder / "arm.yaml", ["family", "from-urdf", str(args.urdf.resolve()), "--base", args.base,
+                                           "--tip", args.tip, "--scale", *args.scale, "--name", "my_robot", "-o",
+                                           "arm.yaml"]),
         ("fit", evaluation_file(folder / "runs" / "quickstart-ur5" / "version_0", "metrics.json"),
          ["fit", "--config", "quickstart-ur5.yaml", "--data.family", "arm.yaml", "--trainer.enable_progress_bar=false"]
          + (["--ckpt_path", "last"] if (folder / "runs" / "quickstart-ur5").is_dir() else [])),
@@ -88,7 +96,7 @@ def main(argv: list[str] | None = None) -> str:
         robot_targets(evaluation_file(run, "predictions.parquet"), folder / "arm.yaml", targets)
     for name, output, command in [
         ("solve", folder / "solutions.parquet", ["solve", "--ckpt_path", str(run), "--frame", "robot", "--input",
-                                                 targets.name, "--output", "solutions.parquet"]),
+                                                 targets.name, "--output", "solutions.parquet", "--check-collision"]),
         ("to-urdf", folder / "arm_3.urdf", ["family", "to-urdf", "arm.yaml", "--config-id", "3", "-o", "arm_3.urdf"]),
     ]:
         if not output.is_file():
@@ -106,7 +114,8 @@ def main(argv: list[str] | None = None) -> str:
                   "median_pos_err_mm": float(solved["pos_err_mm"].median()),
                   "max_pos_err_mm": float(solved["pos_err_mm"].max()),
                   "median_rot_err_rad": float(solved["rot_err_rad"].median()),
-                  "mean_iterations": float(solved["iterations"].mean())},
+                  "mean_iterations": float(solved["iterations"].mean()),
+                  "collision": solved["collision"].value_counts().to_dict()},
         "solve_log": logs.get("solve", "").strip().splitlines()[-2:] if "solve" in logs else None,
     }
     lines = ["| step | seconds (- where an earlier run did it before the times were kept) |", "|---|---|"]
@@ -118,7 +127,8 @@ def main(argv: list[str] | None = None) -> str:
     s = result["solve"]
     lines.append(f"\nsolve --frame robot: {s['targets']} targets, {s['converged']:.2%} within 1 mm and 0.01 rad of the "
                  f"tool's pose, median {s['median_pos_err_mm']:.3g} mm / {s['median_rot_err_rad']:.3g} rad, "
-                 f"{s['mean_iterations']:.2f} iterations on average")
+                 f"{s['mean_iterations']:.2f} iterations on average; --check-collision: "
+                 + ", ".join(f"{v:,} {k}" for k, v in sorted(s["collision"].items())))
     out = "\n".join(lines)
     print(out)
     if args.out:

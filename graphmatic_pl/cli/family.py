@@ -44,7 +44,16 @@ def _parser() -> argparse.ArgumentParser:
                       help="every row's a and d scaled by a factor in [LO, HI] per configuration (1 1: the robot "
                            "alone)")
     read.add_argument("--name", default=None, help="the family's name (default: the URDF's robot name)")
-    read.add_argument("--link-radius", type=float, default=0.05, help="collision capsule radius, metres")
+    read.add_argument("--link-radius", type=float, default=0.05,
+                      help="collision capsule radius around the D-H segments, metres (--collision capsules)")
+    read.add_argument("--collision", choices=("urdf", "capsules"), default=None,
+                      help="the collision model: urdf, the links' own <collision> shapes (box, cylinder, sphere, "
+                           "capsule; a mesh as the capsule of its vertices, with the 'mesh' extra), which fit the "
+                           "robot itself (--scale 1 1); capsules, of --link-radius around the D-H segments; default: "
+                           "urdf where the links have shapes and --scale is 1 1, else capsules")
+    read.add_argument("--mesh-dir", type=Path, default=None,
+                      help="where package:// meshes are found (DIR/PKG/... or DIR/...); default: a folder named PKG "
+                           "at or above the URDF's")
     read.add_argument("-o", "--output", required=True, type=Path, help="the family YAML file to write")
 
     write = commands.add_parser("to-urdf", help="one configuration of a family or dataset as a mesh-free URDF",
@@ -80,11 +89,27 @@ def _from_urdf(args: argparse.Namespace) -> int:
     output = _output(args.output)
     if not (args.link_radius > 0 and math.isfinite(args.link_radius)):
         raise UserInputError(f"--link-radius {args.link_radius:g}: expected a radius > 0 (metres)")
+    if args.mesh_dir is not None and not args.mesh_dir.is_dir():
+        raise UserInputError(f"--mesh-dir '{args.mesh_dir}' is not a folder")
     family = family_from_urdf(args.urdf, args.base, args.tip, tuple(args.scale), name=args.name,
-                              link_radius=args.link_radius)
+                              link_radius=args.link_radius, collision=args.collision, mesh_dir=args.mesh_dir)
     _atomic_write(output, family_yaml(family, source=args.urdf.name))
+    if family.shapes:
+        meshes = sum(shape.source is not None for shape in family.shapes)
+        collision = (f"collision: the URDF's {len(family.shapes)} shapes"
+                     + (f" ({meshes} meshes as the capsules of their vertices)" if meshes else ""))
+    else:
+        collision = f"collision: capsules of {args.link_radius:g} m around the D-H segments"
+        if args.collision is None and tuple(args.scale) != (1.0, 1.0):
+            from graphmatic_pl.kinematics.urdf import chain_bodies, read_urdf
+
+            model = read_urdf(args.urdf)
+            bodies = chain_bodies(model, model.chain(args.base, args.tip))
+            if any(c.link in bodies for c in model.collisions):
+                collision += (" (the URDF's own shapes fit the robot itself, which --scale varies; --scale 1 1 keeps "
+                              "them)")
     print(f"{output}: {family.dof} joints from '{args.base}' to '{args.tip}', FK within 1e-9 of the URDF's; "
-          f"scale {args.scale[0]:g}-{args.scale[1]:g}")
+          f"scale {args.scale[0]:g}-{args.scale[1]:g}; {collision}")
     return 0
 
 

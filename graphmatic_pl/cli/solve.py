@@ -61,6 +61,11 @@ def _parser() -> argparse.ArgumentParser:
                         help="the arms' family where no checkpoint gives it (--method analytic): its joint limits "
                              "and, with --frame robot, its base and tool; default: the checkpoint's, else a full "
                              "periodic turn per joint")
+    parser.add_argument("--check-collision", "--check_collision", dest="check_collision", nargs="?",
+                        const="flag", choices=("flag", "drop"), default=None,
+                        help="check every answer for self-collision and for links below the ground, by the family's "
+                             "collision model (the robot's own shapes where it has them): flag adds the column "
+                             "collision (free, ground, self); drop leaves the colliding rows out")
     parser.add_argument("--pos-tol", type=float, default=1e-3, help="position tolerance, metres")
     parser.add_argument("--rot-tol", type=float, default=1e-2, help="rotation tolerance (geodesic), radians")
     parser.add_argument("--batch-size", type=int, default=10_000, help="targets solved at once")
@@ -172,6 +177,9 @@ def main(argv: Sequence[str]) -> int:
     if model is not None and model.family is not family and family.dof != model.dof:
         raise UserInputError(f"--family '{args.family}' has {family.dof} joints; the checkpoint's family "
                              f"'{model.family.name}' has {model.dof}")
+    if args.check_collision is not None and family is None:
+        raise UserInputError("--check-collision needs the arms' family (its collision shapes or link radii, its "
+                             "base): pass --family, or a checkpoint")
     check_table(table, dof, model.mode if model is not None and method == "learned" else "de",
                 family.name if family is not None else "of the input", source, near=args.near_columns)
     if args.plot is not None and not 0 <= args.plot_target < table.num_rows:
@@ -183,6 +191,11 @@ def main(argv: Sequence[str]) -> int:
                           frame=args.frame, solutions=args.solutions, near=args.near_columns, method=method,
                           family=family)
     every_solution = args.solutions is not None or method == "analytic"
+    outcome, solved = None, out  # the summary counts every answer, the dropped ones too
+    if args.check_collision is not None:
+        from graphmatic_pl.ik.table import check_collisions
+
+        out, outcome = check_collisions(out, family, dof, drop=args.check_collision == "drop")
     seconds = time.perf_counter() - started
     write_parquet(out, args.output)
     if args.plot is not None:
@@ -190,7 +203,15 @@ def main(argv: Sequence[str]) -> int:
 
         plot_solutions(out, table, dof, args.plot_target, args.plot, frame=args.frame, family=family)
     if not args.quiet:
-        (_summary_solutions if every_solution else _summary)(out, table.num_rows, seconds, args, method)
+        if outcome is not None:
+            import numpy as np
+
+            counts = np.bincount(outcome, minlength=3)
+            print(f"collision: {int(counts[1:].sum())} of {len(outcome)} answers collide ({int(counts[1])} below the "
+                  f"ground, {int(counts[2])} with themselves), "
+                  + ("dropped" if args.check_collision == "drop" else "flagged in column 'collision'")
+                  + (" (the robot's own shapes)" if family.shapes else " (capsules around the D-H segments)"))
+        (_summary_solutions if every_solution else _summary)(solved, table.num_rows, seconds, args, method)
     return 0
 
 

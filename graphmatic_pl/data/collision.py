@@ -12,12 +12,19 @@ with M_i = O_(i-1) + d_i z_(i-1) and O_i = M_i + a_i x_i; zero-length segments a
 
 The tool and the base are not links: they carry no capsule.
 
+A family with the robot's own shapes (its ``collision`` key, a URDF's ``<collision>`` elements:
+:mod:`graphmatic_pl.kinematics.shapes`) has instead one capsule per shape, containing it, fixed in its body's D-H
+frame (body 0 the base, body i the link joint i moves): the same rules with bodies for links (bodies i and j are
+checked when |i - j| >= 2, bodies from 2 against the ground), and the base's shapes checked too.
+
 Backends:
 
 * ``vectorized`` (default): exact closest-point distance of segment pairs (Ericson, *Real-Time
   Collision Detection*, 5.1.9), batched in torch float64.
 * ``fcl``: python-fcl capsules and a half-space, one sample at a time; the reference the fast
-  backend is tested against.
+  backend is tested against. ``FclChecker(geometry, exact=True)`` checks a family's own shapes as they are
+  (python-fcl's box, cylinder, sphere, capsule) instead of their capsules: the reference the capsules must not
+  miss a collision of.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import torch
 
 from graphmatic_pl.kinematics.dh import dh_frame_components
 from graphmatic_pl.kinematics.family import DHTable, Family
+from graphmatic_pl.kinematics.shapes import Shape, frame_along
 
 __all__ = ["FREE", "GROUND", "SELF", "LinkGeometry", "CollisionChecker", "make_checker", "BACKENDS"]
 
@@ -49,7 +57,8 @@ class LinkGeometry:
         table: D-H rows of the configuration.
         radius: capsule radius of every link, metres (one number, or one per link, link 1 first).
         segments: ``(link, kind)`` per kept segment; ``kind`` is ``"d"`` (O_(i-1) -> M_i) or
-            ``"a"`` (M_i -> O_i); links are numbered from 1.
+            ``"a"`` (M_i -> O_i), links numbered from 1; or ``(body, "s")`` for a capsule of the robot's own
+            shapes (``shapes``), fixed in D-H frame ``body``.
         pairs: (P, 2) indices into ``segments`` of segments of non-adjacent links.
         ground: indices into ``segments`` of the segments checked against the ground (links >= 2).
         ground_plane: ``(n, h)``: the height above the ground of a point x of frame 0 is ``n . x + h``;
@@ -62,6 +71,29 @@ class LinkGeometry:
     pairs: np.ndarray
     ground: np.ndarray
     ground_plane: tuple[tuple[float, float, float], float] | None = None
+    #: The robot's own shapes, one per ``"s"`` segment, and their capsules: (S, 2, 3) axis end points in their
+    #: body's D-H frame and (S,) radii; empty and ``None`` for the D-H segments.
+    shapes: tuple[Shape, ...] = ()
+    local: np.ndarray | None = None
+    local_radius: np.ndarray | None = None
+
+    @classmethod
+    def from_shapes(cls, table: DHTable, shapes: Sequence[Shape], base: np.ndarray | None = None) -> LinkGeometry:
+        """The geometry of the robot's own ``shapes`` (each replaced by its capsule, :meth:`Shape.capsule`)."""
+        capsules = [shape.capsule() for shape in shapes]
+        segments = tuple((shape.body, "s") for shape in shapes)
+        pairs = [(s, t) for s in range(len(segments)) for t in range(s + 1, len(segments))
+                 if abs(segments[s][0] - segments[t][0]) >= 2]
+        plane = None
+        if base is not None and not np.array_equal(base, np.eye(4)):
+            plane = (tuple(float(v) for v in base[2, :3]), float(base[2, 3]))
+        return cls(
+            table=table, radius=0.0, segments=segments,
+            pairs=np.array(pairs, dtype=np.int64).reshape(-1, 2),
+            ground=np.array([s for s, (body, _) in enumerate(segments) if body >= 2], dtype=np.int64),
+            ground_plane=plane, shapes=tuple(shapes),
+            local=np.array([[start, end] for start, end, _ in capsules], dtype=np.float64).reshape(-1, 2, 3),
+            local_radius=np.array([radius for _, _, radius in capsules], dtype=np.float64))
 
     @classmethod
     def from_table(cls, table: DHTable, radius: float | Sequence[float],
@@ -107,9 +139,12 @@ class LinkGeometry:
         of the paper's families is dropped (their links are longer than 4 cm, their capsules 2 cm thick; the
         tests check it), so their datasets are unchanged.
         """
-        radii = family.link_radii
-        radius = radii[0] if len(set(radii)) == 1 else radii
-        geometry = cls.from_table(table, radius, family.base_matrix() if family.base else None)
+        base = family.base_matrix() if family.base else None
+        if family.shapes:
+            geometry = cls.from_shapes(table, family.shapes, base)
+        else:
+            radii = family.link_radii
+            geometry = cls.from_table(table, radii[0] if len(set(radii)) == 1 else radii, base)
         if not len(geometry.pairs):
             return geometry
         gen = torch.Generator().manual_seed(0)
@@ -119,22 +154,30 @@ class LinkGeometry:
         start, end = geometry.endpoint_components(theta)
         one, two = torch.as_tensor(geometry.pairs[:, 0]), torch.as_tensor(geometry.pairs[:, 1])
         dist_sq = segment_distance_sq_components([c[one] for c in start], [c[one] for c in end],
-                                                 [c[two] for c in start], [c[two] for c in end])
+                                                 [c[two] for c in start], [c[two] for c in end], geometry.has_points)
         seg = torch.as_tensor(geometry.segment_radii())
-        always = (dist_sq < ((seg[one] + seg[two]) ** 2)[:, None]).all(1).numpy()
+        always = (dist_sq < ((seg[one] + seg[two]) ** 2)[:, None]).all(1).numpy()  # (P,): one verdict per pair
         if not always.any():
             return geometry
         return replace(geometry, pairs=geometry.pairs[~always])
 
+    @property
+    def has_points(self) -> bool:
+        """Whether a segment has zero length (a sphere's capsule)."""
+        return self.local is not None and bool((self.local[:, 0] == self.local[:, 1]).all(1).any())
+
     def skipped_pairs(self) -> list[tuple[int, int]]:
-        """The link pairs (i, j) with a segment pair left unchecked by :meth:`for_family`."""
-        full = LinkGeometry.from_table(self.table, self.radius)
+        """The link (or body) pairs (i, j) with a segment pair left unchecked by :meth:`for_family`."""
+        full = (LinkGeometry.from_shapes(self.table, self.shapes) if self.shapes
+                else LinkGeometry.from_table(self.table, self.radius))
         kept = {tuple(p) for p in self.pairs.tolist()}
         return sorted({(self.segments[s][0], self.segments[t][0]) for s, t in full.pairs.tolist()
                        if (s, t) not in kept})
 
     def segment_radii(self) -> np.ndarray:
-        """The capsule radius of every segment (its link's), metres."""
+        """The capsule radius of every segment (its link's, or its shape's capsule's), metres."""
+        if self.local_radius is not None:
+            return self.local_radius
         if isinstance(self.radius, float):
             return np.full(len(self.segments), self.radius)
         return np.array([self.radius[link - 1] for link, _ in self.segments])
@@ -155,7 +198,14 @@ class LinkGeometry:
             return value if torch.is_tensor(value) else torch.full((size,), float(value), dtype=theta.dtype)
 
         starts, ends = [], []
-        for link, kind in self.segments:
+        for k, (link, kind) in enumerate(self.segments):
+            if kind == "s":  # a capsule of the robot's own shapes, fixed in frame `link` (its body)
+                rot, origin = frames[link]
+                for out, local in ((starts, self.local[k, 0]), (ends, self.local[k, 1])):
+                    # R p + o, without the terms of p's zero coordinates (most shapes sit on a frame's axis)
+                    out.append([sum((rot[3 * r + c] * float(local[c]) for c in range(3) if local[c] != 0.0),
+                                    origin[r]) for r in range(3)])
+                continue
             rot, origin = frames[link - 1]  # frame link-1: origin O_(i-1), z axis z_(i-1) = column 2
             d = float(self.table.d[link - 1])
             middle = [origin[r] + d * rot[3 * r + 2] for r in range(3)]
@@ -181,16 +231,19 @@ class LinkGeometry:
 
 
 def segment_distance_sq(p1: torch.Tensor, q1: torch.Tensor, p2: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
-    """Squared distance between segments [p1, q1] and [p2, q2], all of shape (..., 3), non-degenerate."""
-    return segment_distance_sq_components(p1.unbind(-1), q1.unbind(-1), p2.unbind(-1), q2.unbind(-1))
+    """Squared distance between segments [p1, q1] and [p2, q2], all of shape (..., 3); a segment may be a point."""
+    return segment_distance_sq_components(p1.unbind(-1), q1.unbind(-1), p2.unbind(-1), q2.unbind(-1), points=True)
 
 
-def segment_distance_sq_components(p1, q1, p2, q2) -> torch.Tensor:
+def segment_distance_sq_components(p1, q1, p2, q2, points: bool = False) -> torch.Tensor:
     """:func:`segment_distance_sq` on points given as (x, y, z) triples of equally shaped tensors.
 
     Ericson's closest-point algorithm: the unconstrained minimiser on the first segment is clamped,
     the second parameter recomputed from it and clamped, and the first recomputed once more. Written on
-    separate coordinates so that every operation runs on contiguous tensors.
+    separate coordinates so that every operation runs on contiguous tensors. ``points=True`` allows segments of
+    zero length (a sphere's capsule), which are points: the parameter of a point is 0 and the other's the clamped
+    projection onto it (Ericson's degenerate cases). The D-H segments never have one and leave it False, the
+    computation they always had.
     """
     d1 = [q - p for p, q in zip(p1, q1)]
     d2 = [q - p for p, q in zip(p2, q2)]
@@ -200,6 +253,10 @@ def segment_distance_sq_components(p1, q1, p2, q2) -> torch.Tensor:
         return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
 
     a, e, b, c, f = dot(d1, d1), dot(d2, d2), dot(d1, d2), dot(d1, r), dot(d2, r)
+    if points:
+        # A point (d = 0, so b = 0 and c or f = 0): with its a or e taken as 1, the formulas below give its
+        # parameter 0 and the other's the clamped projection onto it, Ericson's degenerate cases.
+        a, e = torch.where(a == 0.0, 1.0, a), torch.where(e == 0.0, 1.0, e)
     denom = a * e - b * b
     # Parallel segments (denom ~ 0): any s works; pick s = 0 as Ericson does.
     parallel = denom <= 1e-14 * a * e
@@ -240,7 +297,7 @@ class VectorizedChecker(CollisionChecker):
         theta = torch.as_tensor(theta, dtype=torch.float64)
         start, end = geo.endpoint_components(theta)  # per coordinate (S, B)
         ground = torch.zeros(theta.shape[0], dtype=torch.bool)
-        uniform = isinstance(geo.radius, float)
+        uniform = isinstance(geo.radius, float) and geo.local_radius is None
         radii = None if uniform else torch.as_tensor(geo.segment_radii())
         if len(geo.ground):
             index = torch.as_tensor(geo.ground)
@@ -250,7 +307,7 @@ class VectorizedChecker(CollisionChecker):
         if len(geo.pairs):
             one, two = torch.as_tensor(geo.pairs[:, 0]), torch.as_tensor(geo.pairs[:, 1])
             dist_sq = segment_distance_sq_components([c[one] for c in start], [c[one] for c in end],
-                                                     [c[two] for c in start], [c[two] for c in end])
+                                                     [c[two] for c in start], [c[two] for c in end], geo.has_points)
             reach = 2.0 * geo.radius if uniform else (radii[one] + radii[two])[:, None]
             self_hit = (dist_sq < reach ** 2).any(0)
         out = torch.where(ground, GROUND, torch.where(self_hit, SELF, FREE))
@@ -258,21 +315,33 @@ class VectorizedChecker(CollisionChecker):
 
 
 class FclChecker(CollisionChecker):
-    """python-fcl reference: one capsule per segment and the ground half-space, per sample."""
+    """python-fcl reference: one capsule per segment and the ground half-space, per sample.
 
-    def __init__(self, geometry: LinkGeometry) -> None:
+    With ``exact=True`` (a geometry of the robot's own shapes), each shape is python-fcl's own primitive of it (box,
+    cylinder, sphere, capsule) placed by its body's frame, instead of the capsule that contains it: the collisions
+    of the shapes themselves, which the capsules' must include.
+    """
+
+    def __init__(self, geometry: LinkGeometry, exact: bool = False) -> None:
         super().__init__(geometry)
         import fcl  # imported here so that the fast path does not pay for it
 
+        if exact and not geometry.shapes:
+            raise ValueError("FclChecker(exact=True): the geometry has no shapes of its own (a family's 'collision')")
         self._fcl = fcl
+        self._exact = exact
         self._request = fcl.CollisionRequest()
-        zero = torch.zeros(1, self.geometry.table.dof, dtype=torch.float64)
-        ends = geometry.endpoints(zero)[0]  # segment lengths are fixed within a configuration
-        lengths = (ends[:, 1] - ends[:, 0]).norm(dim=-1)
-        self._capsules = [
-            fcl.CollisionObject(fcl.Capsule(float(radius), float(length)))
-            for radius, length in zip(geometry.segment_radii(), lengths)
-        ]
+        if exact:
+            self._objects = [fcl.CollisionObject(_fcl_shape(fcl, shape)) for shape in geometry.shapes]
+            self._poses = np.stack([shape.matrix() for shape in geometry.shapes])
+        else:
+            zero = torch.zeros(1, self.geometry.table.dof, dtype=torch.float64)
+            ends = geometry.endpoints(zero)[0]  # segment lengths are fixed within a configuration
+            lengths = (ends[:, 1] - ends[:, 0]).norm(dim=-1)
+            self._objects = [
+                fcl.CollisionObject(fcl.Capsule(float(radius), float(length)))
+                for radius, length in zip(geometry.segment_radii(), lengths)
+            ]
         # The ground {x: n . x + h <= 0} of frame 0 is fcl's half-space {x: n . x <= -h}.
         normal, height = geometry.ground_plane or ((0.0, 0.0, 1.0), 0.0)
         self._ground = fcl.CollisionObject(fcl.Halfspace(np.array(normal), -height))
@@ -280,33 +349,54 @@ class FclChecker(CollisionChecker):
     def _collide(self, one, two) -> bool:
         return self._fcl.collide(one, two, self._request, self._fcl.CollisionResult()) > 0
 
+    def _place(self, theta: torch.Tensor):
+        """Per sample, the fcl transform of every object."""
+        fcl = self._fcl
+        if self._exact:
+            from graphmatic_pl.kinematics.dh import dh_frames
+
+            bodies = [body for body, _ in self.geometry.segments]
+            poses = dh_frames(theta, self.geometry.table)[:, bodies].numpy() @ self._poses  # (B, S, 4, 4)
+            for sample in poses:
+                yield [fcl.Transform(pose[:3, :3], pose[:3, 3]) for pose in sample]
+        else:
+            for sample in self.geometry.endpoints(theta).numpy():
+                yield [_capsule_transform(fcl, start, end) for start, end in sample]
+
     def check(self, theta: np.ndarray | torch.Tensor) -> np.ndarray:
         geo = self.geometry
-        ends = geo.endpoints(torch.as_tensor(theta, dtype=torch.float64)).numpy()
-        out = np.zeros(len(ends), dtype=np.uint8)
-        for k, sample in enumerate(ends):
-            for capsule, (start, end) in zip(self._capsules, sample):
-                capsule.setTransform(_capsule_transform(self._fcl, start, end))
-            if any(self._collide(self._capsules[s], self._ground) for s in geo.ground):
+        theta = torch.as_tensor(theta, dtype=torch.float64)
+        out = np.zeros(theta.shape[0], dtype=np.uint8)
+        for k, transforms in enumerate(self._place(theta)):
+            for obj, transform in zip(self._objects, transforms):
+                obj.setTransform(transform)
+            if any(self._collide(self._objects[s], self._ground) for s in geo.ground):
                 out[k] = GROUND
-            elif any(self._collide(self._capsules[s], self._capsules[t]) for s, t in geo.pairs):
+            elif any(self._collide(self._objects[s], self._objects[t]) for s, t in geo.pairs):
                 out[k] = SELF
         return out
 
 
+def _fcl_shape(fcl, shape: Shape):
+    """python-fcl's primitive of a shape, centred at its origin as URDF's are."""
+    if shape.kind == "box":
+        return fcl.Box(*shape.size)
+    if shape.kind == "cylinder":
+        return fcl.Cylinder(shape.radius, shape.length)
+    if shape.kind == "sphere":
+        return fcl.Sphere(shape.radius)
+    return fcl.Capsule(shape.radius, shape.length)
+
+
 def _capsule_transform(fcl, start: np.ndarray, end: np.ndarray):
     """fcl transform placing a z-aligned capsule centred at the origin onto segment start -> end."""
-    axis = end - start
-    z = axis / np.linalg.norm(axis)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return fcl.Transform(np.stack([x, y, z], axis=1), 0.5 * (start + end))
+    pose = frame_along(start, end)
+    return fcl.Transform(pose[:3, :3], pose[:3, 3])
 
 
 def make_checker(geometry: LinkGeometry, backend: Literal["vectorized", "fcl"] = "vectorized") -> CollisionChecker:
-    """The collision checker of ``backend`` (``"vectorized"`` or ``"fcl"``) for one configuration."""
+    """The collision checker of ``backend`` (``"vectorized"`` or ``"fcl"``, both on capsules) for one
+    configuration."""
     if backend == "vectorized":
         return VectorizedChecker(geometry)
     if backend == "fcl":

@@ -23,6 +23,10 @@ row per distinct converged solution, with ``target`` (the input row's index), ``
 solver's order: by distance to ``near_1 .. near_n`` where those columns are read, else by error), ``theta_1 ..
 theta_n``, ``pos_err_mm``, ``rot_err_rad`` and ``converged``, beside the input row's columns; a target without a
 solution has one row, its closest attempt, with ``converged`` false.
+
+:func:`check_collisions` (``solve --check-collision``) adds ``collision``: ``free``, ``ground`` (a link below the
+ground) or ``self`` (two links in contact), by the family's collision model (:mod:`graphmatic_pl.data.collision`:
+the robot's own shapes where the family has them), or drops the rows that collide.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ from graphmatic_pl.kinematics.jacobian import dh_pose
 from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
 
 __all__ = ["input_columns", "output_columns", "solutions_columns", "check_table", "solve_table", "table_dof",
-           "table_method", "INPUT_SUFFIX", "FRAMES"]
+           "table_method", "check_collisions", "INPUT_SUFFIX", "FRAMES", "COLLISION_OUTCOMES"]
 
 #: Added to an input column's name where the output has a column of that name.
 INPUT_SUFFIX = "_input"
@@ -293,6 +297,45 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
         values = np.concatenate(results[name]) if results[name] else np.empty(0, dtype=types.get(name, np.float64))
         carried = carried.append_column(name, pa.array(values))
     return carried
+
+
+#: The values of the ``collision`` column, by :mod:`graphmatic_pl.data.collision`'s outcome codes.
+COLLISION_OUTCOMES = ("free", "ground", "self")
+
+
+def check_collisions(out: pa.Table, family: Family, dof: int, drop: bool = False) -> tuple[pa.Table, np.ndarray]:
+    """Check every row of ``solve``'s output for collisions, by the family's collision model.
+
+    Args:
+        out: :func:`solve_table`'s output (one row per target or per solution): its ``theta_i`` and the arm's D-H
+            columns.
+        family: the arms' family: its own shapes or its links' capsules, and its base (the ground).
+        dof: the number of joints.
+        drop: drop the rows that collide instead of flagging them.
+
+    Returns:
+        ``(table, outcome)``: the table with the column ``collision`` (:data:`COLLISION_OUTCOMES`; without the
+        colliding rows where ``drop``), and the (rows,) outcome codes of the rows checked (0 free, 1 ground, 2 self).
+    """
+    from graphmatic_pl.data.collision import LinkGeometry, make_checker
+    from graphmatic_pl.kinematics.family import DHTable
+
+    theta = np.stack([out.column(f"theta_{i}").to_numpy() for i in range(1, dof + 1)], 1) if out.num_rows else \
+        np.empty((0, dof))
+    dh = np.stack([out.column(f"{k}_{i}").to_numpy() for i in range(1, dof + 1) for k in DH_FIELDS], 1) \
+        if out.num_rows else np.empty((0, dof * len(DH_FIELDS)))
+    outcome = np.zeros(out.num_rows, dtype=np.uint8)
+    # one geometry per arm (its pairs always in collision found once): the rows of one configuration together
+    arms, which = np.unique(dh, axis=0, return_inverse=True)
+    for k, row in enumerate(arms):
+        rows = np.flatnonzero(which.reshape(-1) == k)
+        values = row.reshape(dof, len(DH_FIELDS))
+        table = DHTable(**{name: values[:, j] for j, name in enumerate(DH_FIELDS)})
+        outcome[rows] = make_checker(LinkGeometry.for_family(family, table)).check(theta[rows])
+    if drop:
+        return out.filter(pa.array(outcome == 0)), outcome
+    labels = np.array(COLLISION_OUTCOMES, dtype=object)[outcome]
+    return out.append_column("collision", pa.array(labels.tolist(), type=pa.string())), outcome
 
 
 def _long_rows(results: dict[str, list[np.ndarray]], every, start: int, dof: int, family, dh: dict,

@@ -24,6 +24,10 @@ Real robots (``docs/robots.md``) add, all optional, so that the paper's files an
                                         # default standard. Converted on load to standard rows and a base.
     base: {xyz: [0, 0, 0], rpy: [0, 0, 0]}   # fixed transforms D-H cannot express: robot base -> D-H frame 0,
     tool: {xyz: [0, 0, 10.7], rpy: [0, 0, 0]}  # and D-H frame n -> tool (lengths and angles in ``units``)
+    collision:                          # the robot's own collision shapes (a URDF's), each on a body (0: the
+                                        # base, i: the link joint i moves), posed in that body's D-H frame
+                                        # (graphmatic_pl.kinematics.shapes)
+      - {body: 2, shape: cylinder, radius: 6, length: 42, xyz: [-21, 0, 13], rpy: [0, 90, 0]}
     length_rule: {sampling: scale, scale: [0.8, 1.2]}   # lengths relative to the nominal robot
     joints:
       - {theta: [-166, 166], theta_off: 0, a: -42.5, d: 0, alpha: 0, scale: [0.9, 1.1], radius: 4}
@@ -38,7 +42,9 @@ limits (a range of exactly one turn wraps around; a wider one, up to :data:`MAX_
 multi-turn range, kept as it is), ``radius`` the row's collision capsule radius (default ``link_radius``), ``name``
 the robot's own name of
 joint (a URDF's; ``solve`` writes its angles under it too, ``to-urdf`` names the joint by it), ``effort`` (N m) and
-``velocity`` (rad/s) its limits (a URDF's, written back by ``to-urdf``).
+``velocity`` (rad/s) its limits (a URDF's, written back by ``to-urdf``). ``collision`` replaces the capsules around
+the D-H segments by the robot's own shapes (box, cylinder, sphere, capsule; a key ``source`` may say where one came
+from): they fit one robot, so a family with them has fixed lengths (``scale: 1``).
 
 The paper's link-length rule, U_(i+1) = max(0.75 U_i +- 0.15 U_i, 5 cm), contradicts its own tables
 (it gives U_2 in [24, 54] cm where Table III says 24-36), so ``length_rule.sampling`` names how it is
@@ -61,8 +67,10 @@ import numpy as np
 import yaml
 
 from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.kinematics.shapes import SHAPE_KINDS, Shape
 
-__all__ = ["JointSpec", "Family", "DHTable", "dh_fields", "load_family", "bundled_families", "LENGTH_SAMPLINGS",
+__all__ = ["JointSpec", "Family", "Shape",
+           "DHTable", "dh_fields", "load_family", "bundled_families", "LENGTH_SAMPLINGS",
            "CONVENTIONS", "transform_matrix", "xyz_rpy"]
 
 _LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -77,7 +85,7 @@ RESERVED_NAMES = frozenset({"target", "solution", "pos_err_mm", "rot_err_rad", "
 #: The widest joint range a family takes, in full turns (a UR's +-360 degrees is 2; an IRB 120's J6 +-400, 2.2):
 #: a range of exactly one turn is periodic (wraps), any other, multi-turn ones included, is an interval.
 MAX_TURNS = 4
-_TOP_KEYS = {"name", "units", "link_radius", "length_rule", "joints", "convention", "base", "tool"}
+_TOP_KEYS = {"name", "units", "link_radius", "length_rule", "joints", "convention", "base", "tool", "collision"}
 CONVENTIONS = ("standard", "modified")
 #: Readings of the link-length rule, by name:
 #:
@@ -189,6 +197,9 @@ class Family:
     #: radians (``R = Rz(yaw) Ry(pitch) Rx(roll)``, URDF's), or ``None`` for the identity.
     base: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     tool: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    #: The robot's own collision shapes (:mod:`graphmatic_pl.kinematics.shapes`); empty: capsules of the links'
+    #: radii around the D-H segments.
+    shapes: tuple[Shape, ...] = ()
 
     def __post_init__(self) -> None:
         if self.length_sampling not in LENGTH_SAMPLINGS:
@@ -201,6 +212,13 @@ class Family:
         if nominal != {True} and self.length_sampling == "scale":
             raise UserInputError(f"family '{self.name}': length_rule.sampling 'scale': its rows name their link "
                                  "length ('length' key), which only rule, clipped and uniform read")
+        if self.shapes and any(j.length_range[0] != j.length_range[1] for j in self.joints):
+            raise UserInputError(f"family '{self.name}': collision: the robot's own shapes fit one robot, and its "
+                                 "link lengths vary; expected fixed lengths (scale: 1) or no collision key (capsules "
+                                 "of link_radius around the D-H segments)")
+        if self.shapes and max(s.body for s in self.shapes) > self.dof:
+            raise UserInputError(f"family '{self.name}': collision: a shape on body "
+                                 f"{max(s.body for s in self.shapes)}; expected bodies 0 (the base) to {self.dof}")
 
     @property
     def dof(self) -> int:
@@ -297,6 +315,8 @@ class Family:
             if getattr(self, key) is not None:
                 xyz, rpy = getattr(self, key)
                 out[key] = {"xyz": list(xyz), "rpy": list(rpy)}
+        if self.shapes:
+            out["collision"] = [_shape_dict(shape) for shape in self.shapes]
         return out
 
     def content(self) -> dict[str, Any]:
@@ -313,6 +333,8 @@ class Family:
         for row in out["joints"]:
             for key in _DESCRIPTIVE_JOINT_KEYS:
                 row.pop(key, None)
+        for shape in out.get("collision", ()):
+            shape.pop("source", None)
         return out
 
     def digest(self) -> str:
@@ -402,6 +424,22 @@ def xyz_rpy(matrix: np.ndarray) -> tuple[tuple[float, float, float], tuple[float
     pitch = math.atan2(-rot[2, 0], cy * rot[0, 0] + sy * rot[1, 0])
     roll = math.atan2(sy * rot[0, 2] - cy * rot[1, 2], cy * rot[1, 1] - sy * rot[0, 1])
     return tuple(float(v) for v in m[:3, 3]), (roll, pitch, yaw)
+
+
+def _shape_dict(shape: Shape) -> dict[str, Any]:
+    """A shape as :meth:`Family.to_dict` stores it: metres, radians, the pose as xyz and rpy."""
+    xyz, rpy = xyz_rpy(shape.matrix())
+    out: dict[str, Any] = {"body": shape.body, "shape": shape.kind}
+    if shape.kind == "box":
+        out["size"] = list(shape.size)
+    else:
+        out["radius"] = shape.radius
+        if shape.kind != "sphere":
+            out["length"] = shape.length
+    out.update(xyz=list(xyz), rpy=list(rpy))
+    if shape.source is not None:
+        out["source"] = shape.source
+    return out
 
 
 def _rx_tx(alpha: float, a: float) -> np.ndarray:
@@ -580,6 +618,10 @@ def _parse_family(raw: Any, source: str) -> Family:
         ))
 
     base, tool = frame("base"), frame("tool")
+    shapes = _parse_shapes(raw.get("collision"), fail, number, to_m, to_rad, len(rows))
+    if shapes and convention == "modified":
+        raise fail("collision", "shapes in a standard D-H family's frames (convention: standard; a modified "
+                   "table's frames are not the standard rows it becomes)", "convention: modified")
     if convention == "modified":
         # Craig's row i holds alpha_(i-1), a_(i-1), d_i, theta_i. The product
         # prod_i Rx(alpha_(i-1)) Tx(a_(i-1)) Rz(theta_i) Tz(d_i) regroups into Rx(alpha_0) Tx(a_0) (a fixed base)
@@ -605,4 +647,48 @@ def _parse_family(raw: Any, source: str) -> Family:
     if min_length < 0:
         raise fail("length_rule.min", "a length >= 0", rule.get("min"))
     return Family(name=name, joints=tuple(joints), link_radius=radius, length_ratio=ratio,
-                  min_length=min_length, length_sampling=sampling, base=base, tool=tool)
+                  min_length=min_length, length_sampling=sampling, base=base, tool=tool, shapes=shapes)
+
+
+def _parse_shapes(raw: Any, fail, number, to_m: float, to_rad: float, dof: int) -> tuple[Shape, ...]:
+    """The ``collision`` list of a family file as :class:`Shape` objects (metres, radians)."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        raise fail("collision", "a non-empty list of shapes {body, shape, size or radius [and length], xyz, rpy}", raw)
+    shapes = []
+    for k, entry in enumerate(raw):
+        where = f"collision[{k}]"
+        kind = entry.get("shape") if isinstance(entry, dict) else None
+        if kind not in SHAPE_KINDS:
+            raise fail(f"{where}.shape", f"one of {', '.join(SHAPE_KINDS)}", kind if isinstance(entry, dict)
+                       else entry)
+        allowed = {"body", "shape", "xyz", "rpy", "source", *SHAPE_KINDS[kind]}
+        if set(entry) - allowed or not {"body", *SHAPE_KINDS[kind]} <= set(entry):
+            raise fail(where, f"the keys body, shape, {', '.join(SHAPE_KINDS[kind])}, optionally xyz, rpy, source "
+                       f"(a {kind})", sorted(entry))
+        body = entry["body"]
+        if isinstance(body, bool) or not isinstance(body, int) or not 0 <= body <= dof:
+            raise fail(f"{where}.body", f"a body 0 (the base) to {dof} (the link joint {dof} moves)", body)
+        sizes = {}
+        for key in SHAPE_KINDS[kind]:
+            values = entry[key] if key == "size" else [entry[key]]
+            if not isinstance(values, list) or len(values) != (3 if key == "size" else 1):
+                raise fail(f"{where}.{key}", "three edge lengths [x, y, z]" if key == "size" else "a number",
+                           entry[key])
+            values = [number(v, f"{where}.{key}") * to_m for v in values]
+            if not all(v > 0 for v in values) and not (key == "length" and kind == "capsule" and values[0] == 0):
+                raise fail(f"{where}.{key}", "sizes > 0", entry[key])
+            sizes[key] = tuple(values) if key == "size" else values[0]
+        parts = []
+        for part, unit in (("xyz", to_m), ("rpy", to_rad)):
+            given = entry.get(part, [0, 0, 0])
+            if not isinstance(given, list) or len(given) != 3:
+                raise fail(f"{where}.{part}", "a list of 3 numbers", given)
+            parts.append([number(v, f"{where}.{part}") * unit for v in given])
+        source = entry.get("source")
+        if source is not None and not isinstance(source, str):
+            raise fail(f"{where}.source", "a text (where the shape came from)", source)
+        pose = tuple(map(tuple, transform_matrix(*parts)))
+        shapes.append(Shape(body=body, kind=kind, pose=pose, source=source, **sizes))
+    return tuple(shapes)

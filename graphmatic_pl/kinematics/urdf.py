@@ -20,7 +20,7 @@ import json
 import math
 import re
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +29,11 @@ import torch
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.dh import dh_frames
 from graphmatic_pl.kinematics.family import MAX_TURNS, DHTable, Family, JointSpec, transform_matrix, xyz_rpy
+from graphmatic_pl.kinematics.shapes import Shape, frame_along, mesh_capsule
 
-__all__ = ["UrdfJoint", "UrdfModel", "UrdfChain", "read_urdf", "dh_from_chain", "family_from_urdf",
-           "family_yaml", "robot_frames", "write_urdf", "urdf_text", "FK_TOLERANCE"]
+__all__ = ["UrdfJoint", "UrdfCollision", "UrdfModel", "UrdfChain", "read_urdf", "dh_from_chain", "chain_bodies",
+           "chain_shapes", "family_from_urdf", "family_yaml", "robot_frames", "write_urdf", "urdf_text",
+           "FK_TOLERANCE", "COLLISION_MODELS"]
 
 #: Accepting an extracted family: its FK against the URDF walk's, metres and radians, on CHECK_SAMPLES vectors.
 FK_TOLERANCE = 1e-9
@@ -50,6 +52,14 @@ _LARGEST = 1e6
 _ILL_CONDITIONED = 10.0
 #: The xacro namespace, as ElementTree spells its tags (``<xacro:macro>``).
 _XACRO = "{http://www.ros.org/wiki/xacro}"
+#: The ``<collision><geometry>`` elements read (``capsule``: Drake's and Gazebo's extension, which
+#: pytorch_kinematics' parser reads too).
+_GEOMETRIES = ("box", "cylinder", "sphere", "capsule", "mesh")
+#: Where a cylinder and two spheres of its radius at its ends (how :func:`urdf_text` writes a capsule) are read back
+#: as one capsule: their centres within this of the cylinder's ends, radii within it of each other (metres).
+_CAPSULE_MATCH = 1e-9
+#: How ``from-urdf`` models collisions: the URDF's own shapes, or capsules around the D-H segments.
+COLLISION_MODELS = ("urdf", "capsules")
 
 
 @dataclass(frozen=True)
@@ -75,13 +85,33 @@ class UrdfJoint:
 
 
 @dataclass(frozen=True)
+class UrdfCollision:
+    """One ``<collision>`` element of a link: its origin in the link's frame and its geometry.
+
+    ``kind`` is box, cylinder, sphere, capsule or mesh; ``size`` the box's edges or the mesh's ``scale``; ``file``
+    the mesh's ``filename`` as written.
+    """
+
+    link: str
+    kind: str
+    origin: np.ndarray
+    size: tuple[float, ...] = ()
+    radius: float = 0.0
+    length: float = 0.0
+    file: str | None = None
+
+
+@dataclass(frozen=True)
 class UrdfModel:
-    """The links and joints of a URDF file."""
+    """The links and joints of a URDF file, and each link's collision elements."""
 
     name: str
     links: tuple[str, ...]
     joints: tuple[UrdfJoint, ...]
     source: str
+    collisions: tuple[UrdfCollision, ...] = ()
+    #: The file's path, where mesh file names are resolved from.
+    path: Path | None = None
 
     def chain(self, base: str, tip: str) -> UrdfChain:
         """The joints from link ``base`` down to link ``tip``.
@@ -255,6 +285,43 @@ def read_urdf(path: str | Path) -> UrdfModel:
     links = tuple(link.get("name") for link in root.findall("link"))
     if not all(links):
         raise UserInputError(f"{source}: a <link> without a name")
+    collisions = []
+    for link in root.findall("link"):
+        for k, element in enumerate(link.findall("collision")):
+            where = f"link '{link.get('name')}' collision {k}"
+            origin = element.find("origin")
+            matrix = transform_matrix(
+                numbers(origin.get("xyz") if origin is not None else None, f"{where} origin xyz", (0.0,) * 3),
+                numbers(origin.get("rpy") if origin is not None else None, f"{where} origin rpy", (0.0,) * 3))
+            geometry = element.find("geometry")
+            shapes = list(geometry) if geometry is not None else []
+            if len(shapes) != 1 or shapes[0].tag not in _GEOMETRIES:
+                raise UserInputError(f"{source}: {where}: expected <geometry> holding one of "
+                                     f"{', '.join(f'<{g}>' for g in _GEOMETRIES)}")
+            shape, kind = shapes[0], shapes[0].tag
+
+            def size(key: str, count: int = 1, default: str | None = None, shape=shape, where=where,
+                     kind=kind) -> tuple[float, ...]:
+                text = shape.get(key, default)
+                if text is None:
+                    raise UserInputError(f"{source}: {where}: <{kind}> without '{key}'")
+                values = numbers(text, f"{where} {kind} {key}", (0.0,) * count)
+                if not all(v > 0 for v in values) and not (kind == "capsule" and key == "length" and values[0] == 0):
+                    raise UserInputError(f"{source}: {where}: <{kind}> {key} '{text}': expected sizes > 0")
+                return values
+
+            if kind == "box":
+                collisions.append(UrdfCollision(link.get("name"), kind, matrix, size=size("size", 3)))
+            elif kind == "sphere":
+                collisions.append(UrdfCollision(link.get("name"), kind, matrix, radius=size("radius")[0]))
+            elif kind == "mesh":
+                if not shape.get("filename"):
+                    raise UserInputError(f"{source}: {where}: <mesh> without 'filename'")
+                collisions.append(UrdfCollision(link.get("name"), kind, matrix, size=size("scale", 3, "1 1 1"),
+                                                file=shape.get("filename")))
+            else:
+                collisions.append(UrdfCollision(link.get("name"), kind, matrix, radius=size("radius")[0],
+                                                length=size("length")[0]))
     joints, children = [], set()
     for element in root.findall("joint"):
         name = element.get("name")
@@ -293,7 +360,125 @@ def read_urdf(path: str | Path) -> UrdfModel:
         joints.append(UrdfJoint(name, kind, parent.get("link"), child.get("link"), xyz, rpy,
                                 tuple(float(v) for v in axis), lower, upper, element.find("mimic") is not None,
                                 effort, velocity))
-    return UrdfModel(root.get("name", path.stem), links, tuple(joints), source)
+    return UrdfModel(root.get("name", path.stem), links, tuple(joints), source, tuple(collisions), path)
+
+
+def chain_bodies(model: UrdfModel, chain: UrdfChain) -> dict[str, tuple[int, np.ndarray]]:
+    """Every link that moves with a body of the chain: ``{link: (body, pose)}``, the pose (4x4) its frame's in the
+    base link's frame at q = 0.
+
+    Body 0 is the base link and every link joined to it by fixed joints (up or down the tree: ROS's `base`, a
+    pedestal, a mounting plate); body i the child link of the chain's moving joint i and every link fixed below it
+    or above it short of that joint (a tool flange, a camera mount). A link beyond another moving joint (a gripper's
+    finger) belongs to no body.
+    """
+    index = {joint.name: k + 1 for k, joint in enumerate(chain.moving)}
+    out = {chain.base: (0, np.eye(4))}
+    todo = [chain.base]
+    while todo:
+        link = todo.pop()
+        body, pose = out[link]
+        for joint in model.joints:
+            if joint.parent == link and joint.child not in out and (joint.type == "fixed" or joint.name in index):
+                # at q = 0 a moving joint's child frame is its origin
+                out[joint.child] = (body if joint.type == "fixed" else index[joint.name], pose @ joint.origin())
+                todo.append(joint.child)
+            elif joint.child == link and joint.parent not in out and joint.type == "fixed":
+                out[joint.parent] = (body, pose @ np.linalg.inv(joint.origin()))
+                todo.append(joint.parent)
+    return out
+
+
+def _mesh_file(model: UrdfModel, collision: UrdfCollision, mesh_dir: Path | None) -> Path:
+    """The file of a ``<mesh filename>``: ``file://`` as it is, a relative name from the URDF's folder,
+    ``package://PKG/REST`` from ``mesh_dir`` (``mesh_dir/PKG/REST`` or ``mesh_dir/REST``) or from a folder named PKG
+    at or above the URDF's (a ROS package's layout: PKG/urdf/robot.urdf beside PKG/meshes)."""
+    name = collision.file
+    here = model.path.parent if model.path is not None else Path(".")
+    candidates: list[Path] = []
+    if name.startswith("package://"):
+        package, _, rest = name[len("package://"):].partition("/")
+        if mesh_dir is not None:
+            candidates += [mesh_dir / package / rest, mesh_dir / rest]
+        for folder in (here, *here.resolve().parents):
+            if folder.name == package:
+                candidates.append(folder / rest)
+            candidates.append(folder / package / rest)
+    elif name.startswith("file://"):
+        candidates.append(Path(name[len("file://"):]))
+    else:
+        candidates += [here / name] + ([mesh_dir / name] if mesh_dir is not None else [])
+    found = next((c for c in candidates if c.is_file()), None)
+    if found is None:
+        raise UserInputError(f"{model.source}: link '{collision.link}': mesh '{name}' not found (looked at "
+                             f"{', '.join(str(c) for c in candidates[:3])}{' ...' if len(candidates) > 3 else ''}); "
+                             "pass the folder that holds it with --mesh-dir, or --collision capsules")
+    return found
+
+
+def chain_shapes(model: UrdfModel, chain: UrdfChain, frames: np.ndarray,
+                 mesh_dir: Path | None = None) -> tuple[Shape, ...]:
+    """The chain's collision shapes, each on its body and posed in that body's D-H frame.
+
+    Args:
+        model: the URDF, with its links' ``<collision>`` elements.
+        chain: the chain from its base link to its tip.
+        frames: (n + 1, 4, 4) D-H frames 0..n at q = 0 in the base link's frame (the family's ``base`` times its
+            D-H frames).
+        mesh_dir: where ``package://`` meshes are looked for first.
+
+    A mesh becomes the capsule of its vertices (:func:`~graphmatic_pl.kinematics.shapes.mesh_capsule`, the
+    ``mesh`` extra); a cylinder with two spheres of its radius at its ends (:func:`urdf_text`'s way of writing a
+    capsule) becomes that capsule again.
+
+    Raises:
+        UserInputError: a mesh file is missing or unreadable, or trimesh is not installed.
+    """
+    bodies = chain_bodies(model, chain)
+    inverse = np.linalg.inv(frames)
+    on_chain = [c for c in model.collisions if c.link in bodies]
+    poses = [inverse[bodies[c.link][0]] @ bodies[c.link][1] @ c.origin for c in on_chain]
+    # A cylinder with a sphere of its radius at each end, on its link (urdf_text's capsule): one capsule.
+    capsules, used = set(), set()
+    for k, collision in enumerate(on_chain):
+        if collision.kind != "cylinder":
+            continue
+        found = []
+        for z in (-collision.length / 2, collision.length / 2):
+            end = poses[k] @ np.array([0.0, 0.0, z, 1.0])
+            found.append(next((m for m, other in enumerate(on_chain)
+                               if m not in used and m not in found and other.kind == "sphere"
+                               and other.link == collision.link
+                               and abs(other.radius - collision.radius) <= _CAPSULE_MATCH
+                               and np.linalg.norm(poses[m][:, 3] - end) <= _CAPSULE_MATCH), None))
+        if None not in found:
+            capsules.add(k)
+            used.update(found)
+    shapes = []
+    for k, collision in enumerate(on_chain):
+        if k in used:
+            continue
+        body, pose = bodies[collision.link][0], poses[k]
+        kind = "capsule" if k in capsules else collision.kind
+        if collision.kind == "mesh":
+            path = _mesh_file(model, collision, mesh_dir)
+            try:
+                start, end, radius = mesh_capsule(str(path), tuple(collision.size))
+            except ImportError:
+                raise UserInputError(f"{model.source}: link '{collision.link}' has a mesh collision shape; reading it "
+                                     "needs trimesh: pip install 'graphmatic-pl[mesh]' (or pass --collision "
+                                     "capsules)") from None
+            except ValueError as err:
+                raise UserInputError(f"{model.source}: link '{collision.link}': mesh '{path}' is {err}") from None
+            pose = pose @ frame_along(start, end)
+            kind, extra = "capsule", {"radius": radius, "length": float(np.linalg.norm(end - start)),
+                                      "source": collision.file}
+        elif kind == "box":
+            extra = {"size": tuple(collision.size)}
+        else:
+            extra = {"radius": collision.radius, "length": collision.length if kind != "sphere" else 0.0}
+        shapes.append(Shape(body=body, kind=kind, pose=tuple(map(tuple, pose)), **extra))
+    return tuple(shapes)
 
 
 def dh_from_chain(chain: UrdfChain) -> tuple[DHTable, np.ndarray, np.ndarray]:
@@ -409,9 +594,14 @@ def _mismatch(family: Family, table: DHTable, chain: UrdfChain, q: torch.Tensor)
 
 
 def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, float] = (1.0, 1.0),
-                     name: str | None = None, link_radius: float = 0.05, seed: int = 0) -> Family:
+                     name: str | None = None, link_radius: float = 0.05, seed: int = 0,
+                     collision: str | None = None, mesh_dir: str | Path | None = None) -> Family:
     """The family of a URDF's chain from ``base`` to ``tip``: its D-H rows scaled by ``scale`` (the ``scale``
-    sampling), its joint limits, ``base`` and ``tool``.
+    sampling), its joint limits, ``base`` and ``tool``, and its collision model.
+
+    ``collision``: ``"urdf"`` keeps the chain's own ``<collision>`` shapes (:func:`chain_shapes`; they fit one
+    robot, so ``scale`` must be (1, 1)); ``"capsules"`` takes capsules of ``link_radius`` around the D-H segments;
+    ``None`` the first where the chain's links have shapes and ``scale`` is (1, 1), else the second.
 
     Accepted only when the family's forward kinematics, as :func:`family_yaml` writes it and
     :func:`~graphmatic_pl.kinematics.family.load_family` reads it back, matches the URDF walk within
@@ -425,8 +615,20 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
     lo, hi = scale
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
         raise UserInputError(f"--scale {lo:g} {hi:g}: expected factors 0 < lo <= hi (a scaled range never crosses 0)")
+    if collision is not None and collision not in COLLISION_MODELS:
+        raise UserInputError(f"--collision '{collision}': expected one of {', '.join(COLLISION_MODELS)}")
     model = read_urdf(path)
     chain = model.chain(base, tip)
+    bodies = chain_bodies(model, chain)
+    has_shapes = any(c.link in bodies for c in model.collisions)
+    if collision == "urdf" and not has_shapes:
+        raise UserInputError(f"{model.source}: --collision urdf, and no link from '{base}' to '{tip}' has a "
+                             "<collision> element; expected some, or --collision capsules")
+    if collision == "urdf" and (lo, hi) != (1.0, 1.0):
+        raise UserInputError(f"--collision urdf with --scale {lo:g} {hi:g}: the URDF's shapes fit the robot itself, "
+                             "and --scale varies its links; expected --scale 1 1, or --collision capsules")
+    if collision is None:
+        collision = "urdf" if has_shapes and (lo, hi) == (1.0, 1.0) else "capsules"
     table, base_matrix, tool_matrix = dh_from_chain(chain)
     limits = chain.limits()
     joints = tuple(JointSpec(theta_range=limit, theta_off=float(off), a=(float(a), float(a)),
@@ -453,6 +655,11 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
         raise UserInputError(f"{model.source}: the D-H family's forward kinematics differs from the URDF's at {wrong} "
                              f"by more than {FK_TOLERANCE:g} m / rad; the chain cannot be written as D-H rows"
                              + _near_parallel_hint(chain))
+    if collision == "urdf":
+        frames = family.base_matrix() @ dh_frames(torch.zeros(1, family.dof, dtype=torch.float64), nominal)[0].numpy()
+        shapes = chain_shapes(model, chain, frames, Path(mesh_dir) if mesh_dir is not None else None)
+        family = Family.from_dict(_yaml_load(family_yaml(replace(family, shapes=shapes), source=str(path))),
+                                  source=str(path))
     return family
 
 
@@ -524,6 +731,18 @@ def family_yaml(family: Family, source: str | None = None) -> str:
         lines.append(f"  - {{theta: {row(np.array(j.theta_range) * deg, 1e-10)}, "
                      f"theta_off: {_number(j.theta_off * deg, 1e-10)}, a: {_number(j.a[0])}, d: {_number(j.d[0])}, "
                      f"alpha: {_number(j.alpha * deg, 1e-10)}{extra}}}")
+    if family.shapes:
+        lines.append("# The robot's own collision shapes, each on a body (0: the base, i: the link joint i moves),")
+        lines.append("# posed in that body's D-H frame; a mesh is the capsule containing its vertices (source: the")
+        lines.append("# mesh).")
+        lines.append("collision:")
+    for shape in family.shapes:
+        xyz, rpy = xyz_rpy(shape.matrix())
+        size = (f"size: {row(shape.size)}" if shape.kind == "box" else f"radius: {_number(shape.radius)}"
+                + ("" if shape.kind == "sphere" else f", length: {_number(shape.length)}"))
+        source = "" if shape.source is None else f", source: {json.dumps(shape.source)}"
+        lines.append(f"  - {{body: {shape.body}, shape: {shape.kind}, {size}, xyz: {row(xyz)}, "
+                     f"rpy: {row(np.array(rpy) * deg, 1e-10)}{source}}}")
     return "\n".join(lines) + "\n"
 
 
@@ -536,21 +755,44 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
         xyz, rpy = xyz_rpy(matrix)
         ET.SubElement(parent, "origin", xyz=" ".join(map(repr, xyz)), rpy=" ".join(map(repr, rpy)))
 
-    def capsule(link: ET.Element, start: np.ndarray, end: np.ndarray, radius: float) -> None:
-        length = float(np.linalg.norm(end - start))
-        axis = (end - start) / length
-        # a cylinder along z turned onto the segment: rotation about y (pitch) then z (yaw)
-        pitch, yaw = math.acos(max(-1.0, min(1.0, axis[2]))), math.atan2(axis[1], axis[0])
-        centre = transform_matrix((start + end) / 2, (0.0, pitch, yaw))
-        for geometry, where in (("cylinder", centre), ("sphere", transform_matrix(start, (0, 0, 0))),
-                                ("sphere", transform_matrix(end, (0, 0, 0)))):
-            collision = ET.SubElement(link, "collision")
-            origin(collision, where)
-            shape = ET.SubElement(ET.SubElement(collision, "geometry"), geometry, radius=repr(radius))
-            if geometry == "cylinder":
-                shape.set("length", repr(length))
+    def draw(link: ET.Element, where: np.ndarray, geometry: str, **size: float | str) -> None:
+        """A ``<collision>`` and the same ``<visual>`` (what RViz and MoveIt draw) on ``link``."""
+        for tag in ("collision", "visual"):
+            part = ET.SubElement(link, tag)
+            origin(part, where)
+            ET.SubElement(ET.SubElement(part, "geometry"), geometry,
+                          **{k: v if isinstance(v, str) else repr(float(v)) for k, v in size.items()})
 
-    ET.SubElement(robot, "link", name="base_link")
+    def capsule(link: ET.Element, start: np.ndarray, end: np.ndarray, radius: float,
+                centre: np.ndarray | None = None) -> None:
+        """A capsule as URDF can write it: a cylinder (posed by ``centre``, else turned onto the segment) and a
+        sphere at each end."""
+        length = float(np.linalg.norm(end - start))
+        if centre is None:
+            axis = (end - start) / length
+            # a cylinder along z turned onto the segment: rotation about y (pitch) then z (yaw)
+            pitch, yaw = math.acos(max(-1.0, min(1.0, axis[2]))), math.atan2(axis[1], axis[0])
+            centre = transform_matrix((start + end) / 2, (0.0, pitch, yaw))
+        draw(link, centre, "cylinder", radius=radius, length=length)
+        for point in (start, end):
+            draw(link, transform_matrix(point, (0, 0, 0)), "sphere", radius=radius)
+
+    def shapes(link: ET.Element, body: int, to_link: np.ndarray) -> None:
+        """The family's own shapes on ``body``, posed in the link's frame by ``to_link`` (link <- D-H frame)."""
+        for shape in (s for s in family.shapes if s.body == body):
+            where = to_link @ shape.matrix()
+            if shape.kind == "box":
+                draw(link, where, "box", size=" ".join(repr(float(v)) for v in shape.size))
+            elif shape.kind == "sphere" or shape.length == 0:  # a capsule of no length (a round mesh's) is a sphere
+                draw(link, where, "sphere", radius=shape.radius)
+            elif shape.kind == "cylinder":
+                draw(link, where, "cylinder", radius=shape.radius, length=shape.length)
+            else:
+                half = np.array([0.0, 0.0, shape.length / 2, 1.0])
+                start, end = (where @ (half * [1, 1, -1, 1]))[:3], (where @ half)[:3]
+                capsule(link, start, end, shape.radius, centre=where)
+
+    shapes(ET.SubElement(robot, "link", name="base_link"), 0, family.base_matrix())
     parent, previous_tail = "base_link", family.base_matrix()
     for i in range(table.dof):
         joint = family.joints[i]
@@ -559,9 +801,9 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
         # link's segments run O_(i-1) -> (0, 0, d_i) -> (a_i, 0, d_i) = O_i.
         a, d = float(table.a[i]), float(table.d[i])
         middle = np.array([0.0, 0.0, d])
-        if d != 0.0:
+        if d != 0.0 and not family.shapes:
             capsule(link, np.zeros(3), middle, radii[i])
-        if a != 0.0:
+        if a != 0.0 and not family.shapes:
             capsule(link, middle, np.array([a, 0.0, d]), radii[i])
         joint_name = family.joints[i].name or f"joint_{i + 1}"  # the robot's own name where the family keeps it
         # continuous: a full-turn joint the URDF did not limit (the paper's families; a URDF's continuous joint);
@@ -581,6 +823,7 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
                           velocity=repr(joint.velocity) if joint.velocity else _PLACEHOLDER)
         ca, sa = math.cos(table.alpha[i]), math.sin(table.alpha[i])
         previous_tail = np.array([[1, 0, 0, a], [0, ca, -sa, 0], [0, sa, ca, d], [0, 0, 0, 1]], dtype=np.float64)
+        shapes(link, i + 1, previous_tail)  # D-H frame i is link_i's frame times the row's tail
         parent = f"link_{i + 1}"
     ET.SubElement(robot, "link", name="tool0")
     element = ET.SubElement(robot, "joint", name="tool0_fixed", type="fixed")
@@ -588,8 +831,11 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
     ET.SubElement(element, "child", link="tool0")
     origin(element, previous_tail @ family.tool_matrix())
     ET.indent(robot)
-    return ('<?xml version="1.0"?>\n<!-- Written by python -m graphmatic_pl family to-urdf: no meshes; each link is '
-            'a capsule (a cylinder and two spheres) of the family\'s radius; the joint limits are the family\'s, '
+    collision = ("the family's own collision shapes (a capsule as a cylinder and two spheres), as collision and "
+                 "visual" if family.shapes else "each link a capsule (a cylinder and two spheres) of the family's "
+                 "radius, as collision and visual")
+    return ('<?xml version="1.0"?>\n<!-- Written by python -m graphmatic_pl family to-urdf: no meshes and no '
+            f'inertial (a family holds no masses); {collision}; the joint limits are the family\'s, '
             f'effort and velocity the family\'s where it keeps them (a family from a URDF), else placeholders '
             f'({_PLACEHOLDER}). -->\n'
             + ET.tostring(robot, encoding="unicode") + "\n")

@@ -134,7 +134,9 @@ def test_export_has_one_capsule_per_segment():
     table = family.dh_table(np.array([j.nominal_length for j in family.joints]))
     text = urdf_text(family, table, "ur5")
     segments = int(np.count_nonzero(table.a) + np.count_nonzero(table.d))
-    assert text.count("<cylinder") == segments and text.count("<sphere") == 2 * segments
+    # each as collision and as the same visual
+    assert text.count("<cylinder") == 2 * segments and text.count("<sphere") == 4 * segments
+    assert text.count("<collision>") == text.count("<visual>") == 3 * segments
     assert f'radius="{family.link_radius!r}"' in text and "mesh" not in text.split("-->", 1)[1]
 
 
