@@ -1,5 +1,9 @@
 """Throughput of the two collision backends (python-fcl vs. batched torch) on the same candidates.
 
+Beside the two rates, the vectorized backend's share of the machine's measured peak for its kind of work: its
+arithmetic per candidate (``flops_per_candidate``, counted by hand from the code) times its rate, over the same run's
+rate of float64 fused multiply-adds on tensors of the check's width (``elementwise_peak``).
+
 The candidates are the generator's own: blocks of the candidate stream (``generate._candidates``) of
 the first configuration that ``plan_configurations`` draws for the family, checked block by block as
 the generator does. fcl checks every candidate once; the vectorized backend checks the same candidate
@@ -59,6 +63,28 @@ def _time_pass(checker, blocks: list[np.ndarray]) -> tuple[float, np.ndarray]:
     return time.perf_counter() - start, np.concatenate(out)
 
 
+def flops_per_candidate(geometry: LinkGeometry) -> int:
+    """The float64 arithmetic of one candidate's vectorized check, counted by hand from the code: the D-H frames
+    (``dh_frame_components``: 45 multiply-adds of the rotation, 12 of the origin, cos and sin counted as 1 each: 120
+    per joint), each segment end (R p + o: up to 18 per end of a shape, 6 for a D-H end), each ground check (the
+    plane: 6 per end) and each pair (``segment_distance_sq_components``: 9 differences, 5 dot products of 5, the
+    denominator, the parameters and their clamps, the gap: 70)."""
+    ends = 2 * len(geometry.segments) * (18 if geometry.shapes else 6)
+    return 120 * geometry.table.dof + ends + 12 * len(geometry.ground) + 70 * len(geometry.pairs)
+
+
+def elementwise_peak(width: int, repeats: int = 200) -> float:
+    """The machine's float64 rate, flop/s, for the work the vectorized check is made of: fused multiply-adds
+    (``torch.addcmul``) on tensors of the check's width (one value per candidate), in this process's threads."""
+    a, b, c = (torch.rand(width, dtype=torch.float64) for _ in range(3))
+    for _ in range(10):
+        torch.addcmul(c, a, b)
+    started = time.perf_counter()
+    for _ in range(repeats):
+        torch.addcmul(c, a, b)
+    return 2.0 * width * repeats / (time.perf_counter() - started)
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -99,12 +125,17 @@ def main(argv: list[str] | None = None) -> dict:
 
     fcl_per_s = args.samples / fcl_seconds
     vectorized_per_s = args.samples / vec_seconds
+    peak = elementwise_peak(BLOCK)
+    flops = flops_per_candidate(geometry)
     counts = np.bincount(fcl_out, minlength=3)
     result = {
         "fcl_per_s": fcl_per_s,
         "vectorized_per_s": vectorized_per_s,
         "ratio": vectorized_per_s / fcl_per_s,
         "agreement": float(np.mean(fcl_out == vec_out)),
+        "flops_per_candidate": flops,
+        "elementwise_peak_gflops": peak / 1e9,
+        "share_of_peak": vectorized_per_s * flops / peak,
         "family": family.name,
         "samples": args.samples,
         "config_id": plan.config_id,
@@ -137,7 +168,8 @@ def main(argv: list[str] | None = None) -> dict:
               f"{result['missed']} of their collisions and added {result['extra']:,}")
     print(f"{family.name}: fcl {fcl_per_s:,.0f}/s, vectorized {vectorized_per_s:,.0f}/s "
           f"(x{result['ratio']:.0f}), agreement {result['agreement']:.6f} on {args.samples:,} candidates, "
-          f"{result['torch_threads']} torch threads")
+          f"{result['torch_threads']} torch threads; {flops:,} flop a candidate: {result['share_of_peak']:.1%} of "
+          f"the same run's {peak / 1e9:.2f} GFLOP/s of float64 fused multiply-adds on {BLOCK:,}-wide tensors")
     _common.write_json(args.json, result)
     return result
 

@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> str:
     for name, output, command in [
         ("solve", folder / "solutions.parquet", ["solve", "--ckpt_path", str(run), "--frame", "robot", "--input",
                                                  targets.name, "--output", "solutions.parquet", "--check-collision"]),
-        ("to-urdf", folder / "arm_3.urdf", ["family", "to-urdf", "arm.yaml", "--config-id", "3", "-o", "arm_3.urdf"]),
+        ("to-urdf", folder / "arm.urdf", ["family", "to-urdf", "arm.yaml", "-o", "arm.urdf"]),
     ]:
         if not output.is_file():
             seconds[name], logs[name] = _run(command, folder)
