@@ -91,8 +91,10 @@ def _from_urdf(args: argparse.Namespace) -> int:
         raise UserInputError(f"--link-radius {args.link_radius:g}: expected a radius > 0 (metres)")
     if args.mesh_dir is not None and not args.mesh_dir.is_dir():
         raise UserInputError(f"--mesh-dir '{args.mesh_dir}' is not a folder")
+    notes: list[str] = []
     family = family_from_urdf(args.urdf, args.base, args.tip, tuple(args.scale), name=args.name,
-                              link_radius=args.link_radius, collision=args.collision, mesh_dir=args.mesh_dir)
+                              link_radius=args.link_radius, collision=args.collision, mesh_dir=args.mesh_dir,
+                              notes=notes)
     _atomic_write(output, family_yaml(family, source=args.urdf.name))
     if family.shapes:
         meshes = sum(shape.source is not None for shape in family.shapes)
@@ -100,14 +102,7 @@ def _from_urdf(args: argparse.Namespace) -> int:
                      + (f" ({meshes} meshes as the capsules of their vertices)" if meshes else ""))
     else:
         collision = f"collision: capsules of {args.link_radius:g} m around the D-H segments"
-        if args.collision is None and tuple(args.scale) != (1.0, 1.0):
-            from graphmatic_pl.kinematics.urdf import chain_bodies, read_urdf
-
-            model = read_urdf(args.urdf)
-            bodies = chain_bodies(model, model.chain(args.base, args.tip))
-            if any(c.link in bodies for c in model.collisions):
-                collision += (" (the URDF's own shapes fit the robot itself, which --scale varies; --scale 1 1 keeps "
-                              "them)")
+    collision += "".join(f" ({note})" for note in notes)
     print(f"{output}: {family.dof} joints from '{args.base}' to '{args.tip}', FK within 1e-9 of the URDF's; "
           f"scale {args.scale[0]:g}-{args.scale[1]:g}; {collision}")
     return 0

@@ -71,17 +71,24 @@ class LinkGeometry:
     pairs: np.ndarray
     ground: np.ndarray
     ground_plane: tuple[tuple[float, float, float], float] | None = None
-    #: The robot's own shapes, one per ``"s"`` segment, and their capsules: (S, 2, 3) axis end points in their
-    #: body's D-H frame and (S,) radii; empty and ``None`` for the D-H segments.
+    #: The robot's own shapes (the family's), the shape of each ``"s"`` segment (a flat box has a few), and their
+    #: capsules: (S, 2, 3) axis end points in their body's D-H frame and (S,) radii; empty and ``None`` for the D-H
+    #: segments.
+    sources: tuple[Shape, ...] = ()
     shapes: tuple[Shape, ...] = ()
     local: np.ndarray | None = None
     local_radius: np.ndarray | None = None
 
     @classmethod
     def from_shapes(cls, table: DHTable, shapes: Sequence[Shape], base: np.ndarray | None = None) -> LinkGeometry:
-        """The geometry of the robot's own ``shapes`` (each replaced by its capsule, :meth:`Shape.capsule`)."""
-        capsules = [shape.capsule() for shape in shapes]
-        segments = tuple((shape.body, "s") for shape in shapes)
+        """The geometry of the robot's own ``shapes``, each replaced by the capsules that contain it
+        (:meth:`Shape.capsules`)."""
+        per_segment, capsules = [], []
+        for shape in shapes:
+            for capsule in shape.capsules():
+                per_segment.append(shape)
+                capsules.append(capsule)
+        segments = tuple((shape.body, "s") for shape in per_segment)
         pairs = [(s, t) for s in range(len(segments)) for t in range(s + 1, len(segments))
                  if abs(segments[s][0] - segments[t][0]) >= 2]
         plane = None
@@ -91,7 +98,7 @@ class LinkGeometry:
             table=table, radius=0.0, segments=segments,
             pairs=np.array(pairs, dtype=np.int64).reshape(-1, 2),
             ground=np.array([s for s, (body, _) in enumerate(segments) if body >= 2], dtype=np.int64),
-            ground_plane=plane, shapes=tuple(shapes),
+            ground_plane=plane, sources=tuple(shapes), shapes=tuple(per_segment),
             local=np.array([[start, end] for start, end, _ in capsules], dtype=np.float64).reshape(-1, 2, 3),
             local_radius=np.array([radius for _, _, radius in capsules], dtype=np.float64))
 
@@ -137,7 +144,8 @@ class LinkGeometry:
         touch through the short link between them): checking it would reject every sample, where the real links
         are shaped not to collide. MoveIt's setup assistant disables the same "always in collision" pairs. No pair
         of the paper's families is dropped (their links are longer than 4 cm, their capsules 2 cm thick; the
-        tests check it), so their datasets are unchanged.
+        tests check it), so their datasets are unchanged. Of the robot's own shapes, a pair is dropped where the
+        shapes themselves (python-fcl) collide in every sample.
         """
         base = family.base_matrix() if family.base else None
         if family.shapes:
@@ -151,6 +159,11 @@ class LinkGeometry:
         low = torch.tensor([j.theta_range[0] for j in family.joints], dtype=torch.float64)
         width = torch.tensor([j.theta_range[1] - j.theta_range[0] for j in family.joints], dtype=torch.float64)
         theta = low + width * torch.rand(ALWAYS_SAMPLES, family.dof, generator=gen, dtype=torch.float64)
+        if geometry.shapes:
+            # the robot's own shapes: "always in collision" as the shapes are (python-fcl), not as their capsules,
+            # which may be larger (a pair whose capsules always meet but whose shapes do not stays checked)
+            always = FclChecker(geometry, exact=True).pair_hits(theta).all(1)
+            return geometry if not always.any() else replace(geometry, pairs=geometry.pairs[~always])
         start, end = geometry.endpoint_components(theta)
         one, two = torch.as_tensor(geometry.pairs[:, 0]), torch.as_tensor(geometry.pairs[:, 1])
         dist_sq = segment_distance_sq_components([c[one] for c in start], [c[one] for c in end],
@@ -163,12 +176,13 @@ class LinkGeometry:
 
     @property
     def has_points(self) -> bool:
-        """Whether a segment has zero length (a sphere's capsule)."""
-        return self.local is not None and bool((self.local[:, 0] == self.local[:, 1]).all(1).any())
+        """Whether a segment may have zero length (a sphere's capsule): the robot's own shapes (a capsule a hair long
+        may put both its ends on one float in the world), not the D-H segments (zero ones are dropped)."""
+        return self.local is not None
 
     def skipped_pairs(self) -> list[tuple[int, int]]:
         """The link (or body) pairs (i, j) with a segment pair left unchecked by :meth:`for_family`."""
-        full = (LinkGeometry.from_shapes(self.table, self.shapes) if self.shapes
+        full = (LinkGeometry.from_shapes(self.table, self.sources) if self.sources
                 else LinkGeometry.from_table(self.table, self.radius))
         kept = {tuple(p) for p in self.pairs.tolist()}
         return sorted({(self.segments[s][0], self.segments[t][0]) for s, t in full.pairs.tolist()
@@ -362,6 +376,18 @@ class FclChecker(CollisionChecker):
         else:
             for sample in self.geometry.endpoints(theta).numpy():
                 yield [_capsule_transform(fcl, start, end) for start, end in sample]
+
+    def pair_hits(self, theta: np.ndarray | torch.Tensor) -> np.ndarray:
+        """(P, B) bool: whether each of the geometry's pairs collides in each sample."""
+        pairs = self.geometry.pairs
+        theta = torch.as_tensor(theta, dtype=torch.float64)
+        out = np.zeros((len(pairs), theta.shape[0]), dtype=bool)
+        for k, transforms in enumerate(self._place(theta)):
+            for obj, transform in zip(self._objects, transforms):
+                obj.setTransform(transform)
+            for p, (s, t) in enumerate(pairs):
+                out[p, k] = self._collide(self._objects[s], self._objects[t])
+        return out
 
     def check(self, theta: np.ndarray | torch.Tensor) -> np.ndarray:
         geo = self.geometry

@@ -316,6 +316,9 @@ def check_collisions(out: pa.Table, family: Family, dof: int, drop: bool = False
     Returns:
         ``(table, outcome)``: the table with the column ``collision`` (:data:`COLLISION_OUTCOMES`; without the
         colliding rows where ``drop``), and the (rows,) outcome codes of the rows checked (0 free, 1 ground, 2 self).
+
+    Raises:
+        UserInputError: a family with its own shapes, and a row of another arm (the shapes fit its robot alone).
     """
     from graphmatic_pl.data.collision import LinkGeometry, make_checker
     from graphmatic_pl.kinematics.family import DHTable
@@ -327,8 +330,16 @@ def check_collisions(out: pa.Table, family: Family, dof: int, drop: bool = False
     outcome = np.zeros(out.num_rows, dtype=np.uint8)
     # one geometry per arm (its pairs always in collision found once): the rows of one configuration together
     arms, which = np.unique(dh, axis=0, return_inverse=True)
+    own = None
+    if family.shapes:  # the robot's own shapes fit the robot alone: every row must be its arm
+        nominal = family.dh_table(np.array([j.nominal_length for j in family.joints]))
+        own = np.stack([getattr(nominal, name) for name in DH_FIELDS], 1).reshape(-1)
     for k, row in enumerate(arms):
         rows = np.flatnonzero(which.reshape(-1) == k)
+        if own is not None and not np.abs(row - own).max() <= 1e-9:
+            raise UserInputError(f"--check-collision: row {int(rows[0])}'s D-H columns are not the arm of family "
+                                 f"'{family.name}', whose own collision shapes fit that robot alone; expected its "
+                                 "rows (within 1e-9), or a family of capsules around the D-H segments")
         values = row.reshape(dof, len(DH_FIELDS))
         table = DHTable(**{name: values[:, j] for j, name in enumerate(DH_FIELDS)})
         outcome[rows] = make_checker(LinkGeometry.for_family(family, table)).check(theta[rows])

@@ -216,9 +216,10 @@ class Family:
             raise UserInputError(f"family '{self.name}': collision: the robot's own shapes fit one robot, and its "
                                  "link lengths vary; expected fixed lengths (scale: 1) or no collision key (capsules "
                                  "of link_radius around the D-H segments)")
-        if self.shapes and max(s.body for s in self.shapes) > self.dof:
-            raise UserInputError(f"family '{self.name}': collision: a shape on body "
-                                 f"{max(s.body for s in self.shapes)}; expected bodies 0 (the base) to {self.dof}")
+        wrong = [s.body for s in self.shapes if not 0 <= s.body <= self.dof]
+        if wrong:
+            raise UserInputError(f"family '{self.name}': collision: a shape on body {wrong[0]}; expected bodies 0 "
+                                 f"(the base) to {self.dof}")
 
     @property
     def dof(self) -> int:

@@ -13,9 +13,9 @@ for the base, frame i for body i: :func:`graphmatic_pl.kinematics.dh_frames`), s
   length/2].
 
 The fast collision backend (:mod:`graphmatic_pl.data.collision`) checks capsules only, so every shape is replaced
-by a capsule that contains it (:meth:`Shape.capsule`): a check on the capsules finds every collision of the shapes
-themselves, and may report a few more where the capsule is larger than the shape (a box's corners, a cylinder's
-rounded ends). python-fcl checks the shapes as they are (:class:`~graphmatic_pl.data.collision.FclChecker` with
+by a capsule that contains it (:meth:`Shape.capsule`; a flat box by a few, :meth:`Shape.capsules`): a check on the
+capsules finds every collision of the shapes themselves, and may report a few more where the capsule is larger than
+the shape (a box's corners, a cylinder's rounded ends). python-fcl checks the shapes as they are (:class:`~graphmatic_pl.data.collision.FclChecker` with
 ``exact=True``), the reference the capsules are tested against. A mesh is turned into a capsule at import
 (:func:`mesh_capsule`, with the ``mesh`` extra's trimesh), which is what the family keeps.
 """
@@ -27,8 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Shape", "SHAPE_KINDS", "mesh_capsule", "capsule_containing", "frame_along"]
+__all__ = ["Shape", "SHAPE_KINDS", "MAX_SLABS", "mesh_capsule", "capsule_containing", "frame_along"]
 
+#: A flat box is covered by this many capsules at most (slabs across its middle edge; a cube by one).
+MAX_SLABS = 8
 #: The shape kinds a family holds, with the size keys each takes.
 SHAPE_KINDS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",),
                "capsule": ("radius", "length")}
@@ -60,6 +62,32 @@ class Shape:
         """The pose as a 4x4 float64 array."""
         return np.array(self.pose, dtype=np.float64)
 
+    def capsules(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """Capsules that together contain the shape, ``(start, end, radius)`` each, in the body's frame.
+
+        One (:meth:`capsule`), but for a flat box: its one capsule's radius is the half diagonal of the box's
+        cross-section, far more than a plate's thickness, so a box whose middle edge is longer than its shortest is
+        cut across the middle edge into ``k = ceil(middle / shortest)`` slabs (at most :data:`MAX_SLABS`), each
+        covered by the capsule of a box of its own: a 1.2 x 0.8 x 0.04 m table by 8 capsules of radius 0.054 m
+        instead of one of 0.4 m.
+        """
+        if self.kind != "box":
+            return [self.capsule()]
+        size = np.asarray(self.size, dtype=np.float64)
+        order = np.argsort(-size, kind="stable")  # longest, middle, shortest edge
+        count = int(min(MAX_SLABS, max(1, math.ceil(size[order[1]] / size[order[2]] - 1e-9))))
+        if count == 1:
+            return [self.capsule()]
+        slab = size.copy()
+        slab[order[1]] /= count
+        out = []
+        for k in range(count):
+            offset = np.zeros(3)
+            offset[order[1]] = (k + 0.5) * slab[order[1]] - size[order[1]] / 2
+            pose = self.matrix() @ transform_of(offset)
+            out.append(Shape(self.body, "box", tuple(map(tuple, pose)), size=tuple(slab)).capsule())
+        return out
+
     def capsule(self) -> tuple[np.ndarray, np.ndarray, float]:
         """``(start, end, radius)``: a capsule containing the shape, its axis's end points in the body's frame.
 
@@ -79,6 +107,13 @@ class Shape:
             local_start, local_end, radius = np.array([0, 0, -half]), np.array([0, 0, half]), self.radius
         pose = self.matrix()
         return pose[:3, :3] @ local_start + pose[:3, 3], pose[:3, :3] @ local_end + pose[:3, 3], float(radius)
+
+
+def transform_of(offset: np.ndarray) -> np.ndarray:
+    """The 4x4 translation by ``offset``."""
+    out = np.eye(4)
+    out[:3, 3] = offset
+    return out
 
 
 def frame_along(start: np.ndarray, end: np.ndarray) -> np.ndarray:

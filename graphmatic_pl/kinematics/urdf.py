@@ -109,9 +109,24 @@ class UrdfModel:
     links: tuple[str, ...]
     joints: tuple[UrdfJoint, ...]
     source: str
-    collisions: tuple[UrdfCollision, ...] = ()
     #: The file's path, where mesh file names are resolved from.
     path: Path | None = None
+    #: ``(link, k, element)``: each link's ``<collision>`` elements, as XML (read by :meth:`collisions_of`).
+    collision_elements: tuple = ()
+
+    def collisions_of(self, links) -> tuple[UrdfCollision, ...]:
+        """The ``<collision>`` elements of ``links``, read and checked (in the file's order).
+
+        Raises:
+            UserInputError: an element without a geometry, of another geometry, or of sizes that are not > 0.
+        """
+        return tuple(_collision(self.source, link, k, element) for link, k, element in self.collision_elements
+                     if link in links)
+
+    @property
+    def collisions(self) -> tuple[UrdfCollision, ...]:
+        """Every link's ``<collision>`` elements, read and checked."""
+        return self.collisions_of(set(self.links))
 
     def chain(self, base: str, tip: str) -> UrdfChain:
         """The joints from link ``base`` down to link ``tip``.
@@ -248,6 +263,61 @@ def _axis_rotation(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
     return out
 
 
+def _numbers(source: str, text: str | None, where: str, default: tuple[float, ...]) -> tuple[float, ...]:
+    """The numbers of an attribute (``default`` where it is missing), refused by name unless there are as many as
+    ``default`` has, finite and of magnitude at most :data:`_LARGEST`."""
+    if text is None:
+        return default
+    try:
+        values = tuple(float(v) for v in text.split())
+    except ValueError:
+        values = ()
+    if len(values) != len(default) or not all(math.isfinite(v) and abs(v) <= _LARGEST for v in values):
+        raise UserInputError(f"{source}: {where} '{text}': expected {len(default)} numbers of magnitude at "
+                             f"most {_LARGEST:g}")
+    return values
+
+
+def _collision(source: str, link: str, k: int, element: ET.Element) -> UrdfCollision:
+    """Link ``link``'s ``k``-th ``<collision>`` element, read (only where the chain's shapes are asked for: a
+    gripper's finger beyond the tip is never read)."""
+    where = f"link '{link}' collision {k}"
+    origin = element.find("origin")
+    matrix = transform_matrix(
+        _numbers(source, origin.get("xyz") if origin is not None else None, f"{where} origin xyz", (0.0,) * 3),
+        _numbers(source, origin.get("rpy") if origin is not None else None, f"{where} origin rpy", (0.0,) * 3))
+    geometry = element.find("geometry")
+    shapes = list(geometry) if geometry is not None else []
+    if len(shapes) != 1 or shapes[0].tag not in _GEOMETRIES:
+        raise UserInputError(f"{source}: {where}: expected <geometry> holding one of "
+                             f"{', '.join(f'<{g}>' for g in _GEOMETRIES)}")
+    shape, kind = shapes[0], shapes[0].tag
+
+    def size(key: str, count: int = 1, default: str | None = None) -> tuple[float, ...]:
+        text = shape.get(key, default)
+        if text is None:
+            raise UserInputError(f"{source}: {where}: <{kind}> without '{key}'")
+        values = _numbers(source, text, f"{where} {kind} {key}", (0.0,) * count)
+        if key == "scale":  # a mesh's scale may mirror it (a left finger's -1), not flatten it
+            ok = all(v != 0 for v in values)
+        else:
+            ok = all(v > 0 for v in values) or (kind == "capsule" and key == "length" and values[0] == 0)
+        if not ok:
+            raise UserInputError(f"{source}: {where}: <{kind}> {key} '{text}': expected "
+                                 + ("factors other than 0" if key == "scale" else "sizes > 0"))
+        return values
+
+    if kind == "box":
+        return UrdfCollision(link, kind, matrix, size=size("size", 3))
+    if kind == "sphere":
+        return UrdfCollision(link, kind, matrix, radius=size("radius")[0])
+    if kind == "mesh":
+        if not shape.get("filename"):
+            raise UserInputError(f"{source}: {where}: <mesh> without 'filename'")
+        return UrdfCollision(link, kind, matrix, size=size("scale", 3, "1 1 1"), file=shape.get("filename"))
+    return UrdfCollision(link, kind, matrix, radius=size("radius")[0], length=size("length")[0])
+
+
 def read_urdf(path: str | Path) -> UrdfModel:
     """Parse a URDF file. Raises :class:`UserInputError` naming the file when it is missing, not XML or not a
     ``<robot>``, or when an element lacks what the URDF specification requires."""
@@ -271,57 +341,14 @@ def read_urdf(path: str | Path) -> UrdfModel:
         raise UserInputError(f"{source}: the root element is <{root.tag}>; expected <robot>")
 
     def numbers(text: str | None, where: str, default: tuple[float, ...]) -> tuple[float, ...]:
-        if text is None:
-            return default
-        try:
-            values = tuple(float(v) for v in text.split())
-        except ValueError:
-            values = ()
-        if len(values) != len(default) or not all(math.isfinite(v) and abs(v) <= _LARGEST for v in values):
-            raise UserInputError(f"{source}: {where} '{text}': expected {len(default)} numbers of magnitude at "
-                                 f"most {_LARGEST:g}")
-        return values
+        return _numbers(source, text, where, default)
 
     links = tuple(link.get("name") for link in root.findall("link"))
     if not all(links):
         raise UserInputError(f"{source}: a <link> without a name")
-    collisions = []
-    for link in root.findall("link"):
-        for k, element in enumerate(link.findall("collision")):
-            where = f"link '{link.get('name')}' collision {k}"
-            origin = element.find("origin")
-            matrix = transform_matrix(
-                numbers(origin.get("xyz") if origin is not None else None, f"{where} origin xyz", (0.0,) * 3),
-                numbers(origin.get("rpy") if origin is not None else None, f"{where} origin rpy", (0.0,) * 3))
-            geometry = element.find("geometry")
-            shapes = list(geometry) if geometry is not None else []
-            if len(shapes) != 1 or shapes[0].tag not in _GEOMETRIES:
-                raise UserInputError(f"{source}: {where}: expected <geometry> holding one of "
-                                     f"{', '.join(f'<{g}>' for g in _GEOMETRIES)}")
-            shape, kind = shapes[0], shapes[0].tag
-
-            def size(key: str, count: int = 1, default: str | None = None, shape=shape, where=where,
-                     kind=kind) -> tuple[float, ...]:
-                text = shape.get(key, default)
-                if text is None:
-                    raise UserInputError(f"{source}: {where}: <{kind}> without '{key}'")
-                values = numbers(text, f"{where} {kind} {key}", (0.0,) * count)
-                if not all(v > 0 for v in values) and not (kind == "capsule" and key == "length" and values[0] == 0):
-                    raise UserInputError(f"{source}: {where}: <{kind}> {key} '{text}': expected sizes > 0")
-                return values
-
-            if kind == "box":
-                collisions.append(UrdfCollision(link.get("name"), kind, matrix, size=size("size", 3)))
-            elif kind == "sphere":
-                collisions.append(UrdfCollision(link.get("name"), kind, matrix, radius=size("radius")[0]))
-            elif kind == "mesh":
-                if not shape.get("filename"):
-                    raise UserInputError(f"{source}: {where}: <mesh> without 'filename'")
-                collisions.append(UrdfCollision(link.get("name"), kind, matrix, size=size("scale", 3, "1 1 1"),
-                                                file=shape.get("filename")))
-            else:
-                collisions.append(UrdfCollision(link.get("name"), kind, matrix, radius=size("radius")[0],
-                                                length=size("length")[0]))
+    # each link's <collision> elements, read when the chain's shapes are asked for (UrdfModel.collisions_of)
+    elements = tuple((link.get("name"), k, element) for link in root.findall("link")
+                     for k, element in enumerate(link.findall("collision")))
     joints, children = [], set()
     for element in root.findall("joint"):
         name = element.get("name")
@@ -360,7 +387,7 @@ def read_urdf(path: str | Path) -> UrdfModel:
         joints.append(UrdfJoint(name, kind, parent.get("link"), child.get("link"), xyz, rpy,
                                 tuple(float(v) for v in axis), lower, upper, element.find("mimic") is not None,
                                 effort, velocity))
-    return UrdfModel(root.get("name", path.stem), links, tuple(joints), source, tuple(collisions), path)
+    return UrdfModel(root.get("name", path.stem), links, tuple(joints), source, path, elements)
 
 
 def chain_bodies(model: UrdfModel, chain: UrdfChain) -> dict[str, tuple[int, np.ndarray]]:
@@ -410,7 +437,7 @@ def _mesh_file(model: UrdfModel, collision: UrdfCollision, mesh_dir: Path | None
         candidates += [here / name] + ([mesh_dir / name] if mesh_dir is not None else [])
     found = next((c for c in candidates if c.is_file()), None)
     if found is None:
-        raise UserInputError(f"{model.source}: link '{collision.link}': mesh '{name}' not found (looked at "
+        raise _UnreadableMesh(f"{model.source}: link '{collision.link}': mesh '{name}' not found (looked at "
                              f"{', '.join(str(c) for c in candidates[:3])}{' ...' if len(candidates) > 3 else ''}); "
                              "pass the folder that holds it with --mesh-dir, or --collision capsules")
     return found
@@ -436,7 +463,7 @@ def chain_shapes(model: UrdfModel, chain: UrdfChain, frames: np.ndarray,
     """
     bodies = chain_bodies(model, chain)
     inverse = np.linalg.inv(frames)
-    on_chain = [c for c in model.collisions if c.link in bodies]
+    on_chain = list(model.collisions_of(bodies))
     poses = [inverse[bodies[c.link][0]] @ bodies[c.link][1] @ c.origin for c in on_chain]
     # A cylinder with a sphere of its radius at each end, on its link (urdf_text's capsule): one capsule.
     capsules, used = set(), set()
@@ -465,11 +492,14 @@ def chain_shapes(model: UrdfModel, chain: UrdfChain, frames: np.ndarray,
             try:
                 start, end, radius = mesh_capsule(str(path), tuple(collision.size))
             except ImportError:
-                raise UserInputError(f"{model.source}: link '{collision.link}' has a mesh collision shape; reading it "
-                                     "needs trimesh: pip install 'graphmatic-pl[mesh]' (or pass --collision "
-                                     "capsules)") from None
+                raise _UnreadableMesh(f"{model.source}: link '{collision.link}' has a mesh collision shape; reading "
+                                      "it needs trimesh: pip install 'graphmatic-pl[mesh]' (or pass --collision "
+                                      "capsules)") from None
             except ValueError as err:
-                raise UserInputError(f"{model.source}: link '{collision.link}': mesh '{path}' is {err}") from None
+                raise _UnreadableMesh(f"{model.source}: link '{collision.link}': mesh '{path}' is {err}") from None
+            if not radius > 0:
+                raise _UnreadableMesh(f"{model.source}: link '{collision.link}': mesh '{path}' has all its vertices "
+                                      "at one point; expected a mesh of some size")
             pose = pose @ frame_along(start, end)
             kind, extra = "capsule", {"radius": radius, "length": float(np.linalg.norm(end - start)),
                                       "source": collision.file}
@@ -595,13 +625,17 @@ def _mismatch(family: Family, table: DHTable, chain: UrdfChain, q: torch.Tensor)
 
 def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, float] = (1.0, 1.0),
                      name: str | None = None, link_radius: float = 0.05, seed: int = 0,
-                     collision: str | None = None, mesh_dir: str | Path | None = None) -> Family:
+                     collision: str | None = None, mesh_dir: str | Path | None = None,
+                     notes: list[str] | None = None) -> Family:
     """The family of a URDF's chain from ``base`` to ``tip``: its D-H rows scaled by ``scale`` (the ``scale``
     sampling), its joint limits, ``base`` and ``tool``, and its collision model.
 
     ``collision``: ``"urdf"`` keeps the chain's own ``<collision>`` shapes (:func:`chain_shapes`; they fit one
     robot, so ``scale`` must be (1, 1)); ``"capsules"`` takes capsules of ``link_radius`` around the D-H segments;
-    ``None`` the first where the chain's links have shapes and ``scale`` is (1, 1), else the second.
+    ``None`` the first where the chain's links have shapes, ``scale`` is (1, 1) and the shapes can be read (a mesh
+    found, trimesh installed), else the second. ``notes``, where given, receives a sentence for each choice the
+    caller should hear of: why the capsules were taken, which moving bodies of some length have no shape (nothing is
+    checked there).
 
     Accepted only when the family's forward kinematics, as :func:`family_yaml` writes it and
     :func:`~graphmatic_pl.kinematics.family.load_family` reads it back, matches the URDF walk within
@@ -619,17 +653,27 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
         raise UserInputError(f"--collision '{collision}': expected one of {', '.join(COLLISION_MODELS)}")
     model = read_urdf(path)
     chain = model.chain(base, tip)
+    table, base_matrix, tool_matrix = dh_from_chain(chain)
     bodies = chain_bodies(model, chain)
-    has_shapes = any(c.link in bodies for c in model.collisions)
-    if collision == "urdf" and not has_shapes:
+    shaped = {bodies[link][0] for link, _, _ in model.collision_elements if link in bodies}
+    # moving bodies without a shape, of those the D-H model gives a capsule (a row of some length: the link between
+    # two joints that meet, as a spherical wrist's, has none in either model)
+    bare = [k for k in range(1, chain.dof + 1) if k not in shaped and (table.a[k - 1] or table.d[k - 1])]
+    notes = [] if notes is None else notes
+    if collision == "urdf" and not shaped:
         raise UserInputError(f"{model.source}: --collision urdf, and no link from '{base}' to '{tip}' has a "
                              "<collision> element; expected some, or --collision capsules")
     if collision == "urdf" and (lo, hi) != (1.0, 1.0):
         raise UserInputError(f"--collision urdf with --scale {lo:g} {hi:g}: the URDF's shapes fit the robot itself, "
                              "and --scale varies its links; expected --scale 1 1, or --collision capsules")
+    asked = collision
     if collision is None:
-        collision = "urdf" if has_shapes and (lo, hi) == (1.0, 1.0) else "capsules"
-    table, base_matrix, tool_matrix = dh_from_chain(chain)
+        collision = "urdf" if shaped and (lo, hi) == (1.0, 1.0) else "capsules"
+        if shaped and (lo, hi) != (1.0, 1.0):
+            notes.append("the URDF's own shapes fit the robot itself, which --scale varies; --scale 1 1 keeps them")
+    if collision == "urdf" and bare:
+        notes.append(f"{_bodies(chain, bare)} {'has' if len(bare) == 1 else 'have'} no shape: no collision is checked "
+                     "there; --collision capsules puts capsules around every link instead")
     limits = chain.limits()
     joints = tuple(JointSpec(theta_range=limit, theta_off=float(off), a=(float(a), float(a)),
                              d=(float(d), float(d)), alpha=float(al), length="ad", scale=(float(lo), float(hi)),
@@ -657,10 +701,28 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
                              + _near_parallel_hint(chain))
     if collision == "urdf":
         frames = family.base_matrix() @ dh_frames(torch.zeros(1, family.dof, dtype=torch.float64), nominal)[0].numpy()
-        shapes = chain_shapes(model, chain, frames, Path(mesh_dir) if mesh_dir is not None else None)
+        try:
+            shapes = chain_shapes(model, chain, frames, Path(mesh_dir) if mesh_dir is not None else None)
+        except _UnreadableMesh as err:
+            if asked == "urdf":
+                raise UserInputError(str(err)) from None
+            notes.append(f"the URDF's shapes were not read ({err}), so the capsules cover every link")
+            return family
         family = Family.from_dict(_yaml_load(family_yaml(replace(family, shapes=shapes), source=str(path))),
                                   source=str(path))
     return family
+
+
+class _UnreadableMesh(UserInputError):
+    """A mesh that is not found or not read (or trimesh missing): refused where the shapes were asked for, else
+    the reason the capsules were taken."""
+
+
+def _bodies(chain: UrdfChain, bodies: list[int]) -> str:
+    """Moving bodies by their joints: "the links of joints 'wrist_2_joint' (5) and 'wrist_3_joint' (6)"."""
+    named = [f"'{chain.moving[k - 1].name}' ({k})" for k in bodies]
+    return (f"the link of joint {named[0]}" if len(named) == 1
+            else f"the links of joints {', '.join(named[:-1])} and {named[-1]}")
 
 
 def _near_parallel_hint(chain: UrdfChain) -> str:

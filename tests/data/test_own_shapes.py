@@ -20,6 +20,7 @@ import pytest
 import torch
 
 from graphmatic_pl.data.collision import FREE, GROUND, SELF, FclChecker, LinkGeometry, make_checker, segment_distance_sq
+from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.family import DH_FIELDS, Family
 from graphmatic_pl.kinematics.urdf import family_from_urdf
 
@@ -83,6 +84,17 @@ def test_the_planar_arm_at_the_threshold(backend):
     assert outcome.tolist() == [SELF, FREE]
 
 
+def test_a_pair_the_shapes_always_collide_in_is_left_out():
+    """A base sphere of 2 m around the arm holds body 2's and body 3's spheres in every pose (their centres stay within
+    0.5 + 0.4 + 0.3 = 1.2 m of the base): the pairs (0, 2) and (0, 3) are always in collision, as the shapes are,
+    and are not checked; body 2 and 3's own pair is not one (adjacent)."""
+    family = Family.from_dict({**_planar().to_dict(), "collision": [
+        {"body": 0, "shape": "sphere", "radius": 2.0},
+        {"body": 2, "shape": "sphere", "radius": RADIUS}, {"body": 3, "shape": "sphere", "radius": RADIUS}]})
+    geometry = LinkGeometry.for_family(family, _table(family))
+    assert geometry.skipped_pairs() == [(0, 2), (0, 3)] and len(geometry.pairs) == 0
+
+
 def test_the_capsule_of_a_box_finds_more_than_the_box():
     """A cube of 0.1 m on body 3 at O_3: its capsule (radius 0.0707, around an edge-long axis) reaches further than
     the cube's faces. Straight out along x (t2 = t3 = 0, O_3 = (0.7, 0, 0.5)) a sphere on the base at (0.7, 0, 0.39)
@@ -108,7 +120,8 @@ def example():
 
 def test_both_backends_agree_on_the_robots_own_capsules(example):
     _, geometry, theta = example
-    assert len(geometry.shapes) == 9 and len(geometry.pairs) > 20
+    assert len(geometry.sources) == 9 and len(geometry.shapes) == 10  # the gripper box in two slabs
+    assert len(geometry.pairs) > 20
     vectorized = make_checker(geometry).check(theta[:1000])
     assert np.array_equal(vectorized, make_checker(geometry, "fcl").check(theta[:1000]))
     assert set(np.unique(vectorized)) == {FREE, GROUND, SELF}
@@ -127,6 +140,30 @@ def test_the_capsules_find_every_collision_of_the_shapes(example):
     # what the capsules add over the shapes (their larger corners and ends): a few percent
     extra = ((capsules != FREE) & (shapes == FREE)).mean()
     assert 0 < extra < 0.05
+
+
+def test_a_table_plate_is_covered_tightly_and_pruned_by_its_shape():
+    """The example on a 1.2 x 0.8 x 0.04 m table (a box on the base, its top 2 cm below the robot's base): one capsule
+    would have a radius of 0.4 m and meet the upper arm's in every sample, so pairs would be pruned as "always in
+    collision" by the capsules though the shapes are not; in 8 slabs of 0.054 m the capsules stay close to the box,
+    no pair is pruned, and they find every collision python-fcl finds on the shapes."""
+    pytest.importorskip("trimesh")
+    family = family_from_urdf(EXAMPLE, "base", "tool0")
+    table_box = {"body": 0, "shape": "box", "size": [1.2, 0.8, 0.04], "xyz": [0.3, 0, -0.04]}
+    raw = family.to_dict()
+    raw["collision"].append(table_box)
+    with_table = Family.from_dict(raw)
+    geometry = LinkGeometry.for_family(with_table, _table(with_table))
+    plate = [r for shape, r in zip(geometry.shapes, geometry.local_radius) if shape.size == (1.2, 0.8, 0.04)]
+    assert len(plate) == 8 and max(plate) == pytest.approx(math.hypot(0.05, 0.02), abs=1e-12)
+    assert geometry.skipped_pairs() == []
+    rng = np.random.default_rng(3)
+    low = np.array([j.theta_range[0] for j in with_table.joints])
+    high = np.array([j.theta_range[1] for j in with_table.joints])
+    theta = torch.from_numpy(rng.uniform(low, high, (2000, 6)))
+    capsules, shapes = make_checker(geometry).check(theta), FclChecker(geometry, exact=True).check(theta)
+    assert not ((shapes != FREE) & (capsules == FREE)).any()
+    assert ((capsules != FREE) & (shapes == FREE)).mean() < 0.05
 
 
 def _solved(family, theta: np.ndarray) -> pa.Table:
@@ -151,6 +188,11 @@ def test_check_collisions_flags_and_drops():
     assert dropped.num_rows == 1 and dropped.column("theta_2").to_pylist() == [0.0]
     empty, outcome = check_collisions(_solved(family, theta[:0]), family, family.dof)
     assert empty.num_rows == 0 and len(outcome) == 0
+    # the shapes fit the planar arm alone: a row of a longer arm is refused, not checked with shapes that do not fit
+    other = _solved(family, theta).to_pydict()
+    other["a_2"] = [0.4, 0.4, 0.8]
+    with pytest.raises(UserInputError, match="row 2's D-H columns are not the arm of family 'planar'"):
+        check_collisions(pa.table(other), family, family.dof)
 
 
 def test_check_collisions_takes_each_rows_arm():
@@ -201,3 +243,24 @@ def test_solve_check_collision_on_the_example(tmp_path, capsys, example):
                            "--quiet"], capsys)
     free = pq.read_table(tmp_path / "free.parquet")
     assert code == 0 and free.num_rows == (labels == "free").sum() and "collision" not in free.column_names
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur5", "ur5e", "ur10", "ur10e", "panda", "iiwa14", "puma560", "irb120"])
+def test_the_capsules_find_every_collision_of_each_bundled_robots_export(tmp_path, name):
+    """Every bundled robot through to-urdf and from-urdf (its capsules become shapes, cylinders and spheres merged
+    back), on 10,000 random configurations: python-fcl on the shapes as they are finds nothing the capsules miss."""
+    from graphmatic_pl.kinematics import load_family
+    from graphmatic_pl.kinematics.urdf import write_urdf
+
+    bundled = load_family(name)
+    path = write_urdf(bundled, _table(bundled), tmp_path / f"{name}.urdf", name)
+    family = family_from_urdf(path, "base_link", "tool0")
+    geometry = LinkGeometry.for_family(family, _table(family))
+    rng = np.random.default_rng(11)
+    low = np.array([j.theta_range[0] for j in family.joints])
+    high = np.array([j.theta_range[1] for j in family.joints])
+    theta = torch.from_numpy(rng.uniform(low, high, (10_000, family.dof)))
+    capsules = make_checker(geometry).check(theta)
+    shapes = FclChecker(geometry, exact=True).check(theta)
+    assert (shapes != FREE).any() and not ((shapes != FREE) & (capsules == FREE)).any()

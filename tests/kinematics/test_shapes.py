@@ -69,6 +69,26 @@ def test_every_capsule_contains_its_shape_and_touches_it(kind, size):
     assert radius == pytest.approx(expected_radius, rel=1e-12)
 
 
+@pytest.mark.parametrize("size, count", [((1.2, 0.8, 0.04), 8), ((0.3, 0.1, 0.05), 2), ((0.1, 0.1, 0.1), 1),
+                                         ((0.02, 0.5, 0.2), 8), ((0.3, 0.2, 0.07), 3)])
+def test_a_flat_box_is_covered_by_slabs(size, count):
+    rng = np.random.default_rng(4)
+    pose = transform_matrix((0.2, 0.0, -0.1), (0.3, 0.2, -0.7))
+    shape = Shape(body=0, kind="box", pose=tuple(map(tuple, pose)), size=size)
+    capsules = shape.capsules()
+    assert len(capsules) == count
+    local = _inside("box", rng, count=20000, size=size)
+    world = local @ pose[:3, :3].T + pose[:3, 3]
+    # every point of the box in one of the capsules
+    inside = np.zeros(len(world), dtype=bool)
+    for start, end, radius in capsules:
+        inside |= _distance_to_segment(world, start, end) <= radius + 1e-12
+    assert inside.all()
+    # each slab's radius: the half diagonal of its cross-section, the middle edge cut in `count`
+    edges = sorted(size, reverse=True)
+    assert max(r for _, _, r in capsules) == pytest.approx(math.hypot(edges[1] / count / 2, edges[2] / 2))
+
+
 def test_the_capsule_of_points_contains_them_with_its_ends_pulled_in():
     rng = np.random.default_rng(1)
     # a long cloud along a tilted axis: the first principal direction's capsule

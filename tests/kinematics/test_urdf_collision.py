@@ -187,14 +187,17 @@ def test_unreadable_shapes_are_refused_by_name(tmp_path, change, expected):
     path = folder / "urdf" / "ur5e.urdf"
     path.write_text(EXAMPLE.read_text().replace(*change))
     with pytest.raises(UserInputError, match=expected):
-        family_from_urdf(path, "base", "tool0")
+        family_from_urdf(path, "base", "tool0", collision="urdf")
 
 
 def test_meshes_are_found_by_mesh_dir_and_need_trimesh(tmp_path, monkeypatch):
     path = tmp_path / "robot.urdf"  # not in a folder named ur5e: package://ur5e/ needs --mesh-dir
     path.write_text(EXAMPLE.read_text())
-    with pytest.raises(UserInputError, match="not found"):
-        family_from_urdf(path, "base", "tool0")
+    with pytest.raises(UserInputError, match="mesh 'package://ur5e/meshes/base.stl' not found"):
+        family_from_urdf(path, "base", "tool0", collision="urdf")
+    notes: list[str] = []  # not asked for: the capsules, and why
+    assert not family_from_urdf(path, "base", "tool0", notes=notes).shapes
+    assert len(notes) == 1 and "the URDF's shapes were not read" in notes[0] and "not found" in notes[0]
     family = family_from_urdf(path, "base", "tool0", mesh_dir=EXAMPLE.parents[2])  # examples/ holds ur5e/
     assert family.shapes == family_from_urdf(EXAMPLE, "base", "tool0").shapes
 
@@ -203,8 +206,38 @@ def test_meshes_are_found_by_mesh_dir_and_need_trimesh(tmp_path, monkeypatch):
 
     monkeypatch.setattr("graphmatic_pl.kinematics.urdf.mesh_capsule", no_trimesh)
     with pytest.raises(UserInputError, match=r"needs trimesh: pip install 'graphmatic-pl\[mesh\]'"):
-        family_from_urdf(EXAMPLE, "base", "tool0")
+        family_from_urdf(EXAMPLE, "base", "tool0", collision="urdf")
     assert not family_from_urdf(EXAMPLE, "base", "tool0", collision="capsules").shapes  # no mesh read
+
+
+def test_what_cannot_be_read_off_the_chain_is_not_read(tmp_path):
+    """A mirrored mesh (scale -1: a left finger) and even a malformed element on a link off the chain (a finger
+    beyond the tip, through a prismatic joint) do not stop the import; a flat mesh is refused by name."""
+    model = EXAMPLE.read_text().replace('<link name="base"/>', """<link name="base"/>
+  <link name="finger"><collision><geometry><mesh filename="../meshes/wrist3.stl" scale="1 -1 1"/></geometry>
+  </collision><collision><geometry><cone/></geometry></collision></link>
+  <joint name="finger_joint" type="prismatic"><parent link="tool0"/><child link="finger"/><axis xyz="0 1 0"/>
+  <limit lower="0" upper="0.04" effort="1" velocity="1"/></joint>""")
+    folder = tmp_path / "ur5e" / "urdf"
+    folder.mkdir(parents=True)
+    (folder.parent / "meshes").symlink_to(EXAMPLE.parents[1] / "meshes")
+    (folder / "robot.urdf").write_text(model)
+    family = family_from_urdf(folder / "robot.urdf", "base", "tool0")
+    assert len(family.shapes) == 9
+    # the mirrored mesh on the chain: read, mirrored (scale -1 keeps the capsule's size)
+    (folder / "mirrored.urdf").write_text(EXAMPLE.read_text().replace(
+        '<mesh filename="package://ur5e/meshes/wrist3.stl"/>',
+        '<mesh filename="package://ur5e/meshes/wrist3.stl" scale="1 -1 1"/>'))
+    mirrored = family_from_urdf(folder / "mirrored.urdf", "base", "tool0")
+    assert mirrored.shapes[7].radius == pytest.approx(family.shapes[7].radius, abs=1e-12)
+    import trimesh
+
+    point = trimesh.Trimesh(vertices=[[0.1, 0.1, 0.1]] * 3, faces=[[0, 1, 2]], process=False)  # a mesh of no size
+    point.export(folder.parent / "point.stl")
+    (folder / "flat.urdf").write_text(EXAMPLE.read_text().replace("package://ur5e/meshes/wrist3.stl",
+                                                                  "../point.stl"))
+    with pytest.raises(UserInputError, match="has all its vertices at one point"):
+        family_from_urdf(folder / "flat.urdf", "base", "tool0", collision="urdf")
 
 
 def test_the_collision_model_is_chosen_by_scale_and_refused_where_it_cannot_hold(tmp_path, capsys):
