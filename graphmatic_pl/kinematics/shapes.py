@@ -12,12 +12,13 @@ for the base, frame i for body i: :func:`graphmatic_pl.kinematics.dh_frames`), s
   read; python-fcl's ``Capsule(radius, lz)``): the points within ``radius`` of the segment z in [-length/2,
   length/2].
 
-The fast collision backend (:mod:`graphmatic_pl.data.collision`) checks capsules only, so every shape is replaced
-by a capsule that contains it (:meth:`Shape.capsule`; a flat box by a few, :meth:`Shape.capsules`): a check on the
+The fast collision backend (:mod:`graphmatic_pl.data.collision`) checks capsules only, so every shape is replaced by
+a capsule that contains it (:meth:`Shape.capsule`; a flat box by a few, :meth:`Shape.capsules`): a check on the
 capsules finds every collision of the shapes themselves, and may report a few more where the capsule is larger than
-the shape (a box's corners, a cylinder's rounded ends). python-fcl checks the shapes as they are (:class:`~graphmatic_pl.data.collision.FclChecker` with
-``exact=True``), the reference the capsules are tested against. A mesh is turned into a capsule at import
-(:func:`mesh_capsule`, with the ``mesh`` extra's trimesh), which is what the family keeps.
+the shape (a box's corners, a cylinder's rounded ends). python-fcl checks the shapes as they are
+(:class:`~graphmatic_pl.data.collision.FclChecker` with ``exact=True``), the reference the capsules are tested
+against. A mesh is turned into a capsule at import (:func:`mesh_capsule`, with the ``mesh`` extra's trimesh), which
+is what the family keeps.
 """
 
 from __future__ import annotations
