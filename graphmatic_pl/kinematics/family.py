@@ -28,6 +28,9 @@ Real robots (``docs/robots.md``) add, all optional, so that the paper's files an
                                         # base, i: the link joint i moves), posed in that body's D-H frame
                                         # (graphmatic_pl.kinematics.shapes)
       - {body: 2, shape: cylinder, radius: 6, length: 42, xyz: [-21, 0, 13], rpy: [0, 90, 0]}
+    inertial:                           # the robot's masses (a URDF's), per body, in its D-H frame: kg, the centre
+      - {body: 2, mass: 8.058, com: [-21, 0, 13], inertia: [1000, 0, 0, 1000, 0, 300]}  # of mass in `length`,
+                                        # ixx ixy ixz iyy iyz izz in kg length^2 (graphmatic_pl.kinematics.inertia)
     length_rule: {sampling: scale, scale: [0.8, 1.2]}   # lengths relative to the nominal robot
     joints:
       - {theta: [-166, 166], theta_off: 0, a: -42.5, d: 0, alpha: 0, scale: [0.9, 1.1], radius: 4}
@@ -67,6 +70,7 @@ import numpy as np
 import yaml
 
 from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.kinematics.inertia import BodyInertia, inertia_matrix
 from graphmatic_pl.kinematics.shapes import SHAPE_KINDS, Shape
 
 __all__ = ["JointSpec", "Family", "Shape",
@@ -85,7 +89,8 @@ RESERVED_NAMES = frozenset({"target", "solution", "pos_err_mm", "rot_err_rad", "
 #: The widest joint range a family takes, in full turns (a UR's +-360 degrees is 2; an IRB 120's J6 +-400, 2.2):
 #: a range of exactly one turn is periodic (wraps), any other, multi-turn ones included, is an interval.
 MAX_TURNS = 4
-_TOP_KEYS = {"name", "units", "link_radius", "length_rule", "joints", "convention", "base", "tool", "collision"}
+_TOP_KEYS = {"name", "units", "link_radius", "length_rule", "joints", "convention", "base", "tool", "collision",
+             "inertial"}
 CONVENTIONS = ("standard", "modified")
 #: Readings of the link-length rule, by name:
 #:
@@ -200,6 +205,9 @@ class Family:
     #: The robot's own collision shapes (:mod:`graphmatic_pl.kinematics.shapes`); empty: capsules of the links'
     #: radii around the D-H segments.
     shapes: tuple[Shape, ...] = ()
+    #: The robot's masses, one per body that has any (:mod:`graphmatic_pl.kinematics.inertia`); ``to-urdf`` writes
+    #: them back.
+    inertias: tuple[BodyInertia, ...] = ()
 
     def __post_init__(self) -> None:
         if self.length_sampling not in LENGTH_SAMPLINGS:
@@ -216,6 +224,13 @@ class Family:
             raise UserInputError(f"family '{self.name}': collision: the robot's own shapes fit one robot, and its "
                                  "link lengths vary; expected fixed lengths (scale: 1) or no collision key (capsules "
                                  "of link_radius around the D-H segments)")
+        if self.inertias and any(j.length_range[0] != j.length_range[1] for j in self.joints):
+            raise UserInputError(f"family '{self.name}': inertial: the robot's masses fit one robot, and its link "
+                                 "lengths vary; expected fixed lengths (scale: 1) or no inertial key")
+        bodies = [m.body for m in self.inertias]
+        if len(set(bodies)) != len(bodies) or not all(0 <= b <= self.dof for b in bodies):
+            raise UserInputError(f"family '{self.name}': inertial: bodies {bodies}; expected each body 0 (the base) "
+                                 f"to {self.dof} once at most")
         wrong = [s.body for s in self.shapes if not 0 <= s.body <= self.dof]
         if wrong:
             raise UserInputError(f"family '{self.name}': collision: a shape on body {wrong[0]}; expected bodies 0 "
@@ -318,6 +333,9 @@ class Family:
                 out[key] = {"xyz": list(xyz), "rpy": list(rpy)}
         if self.shapes:
             out["collision"] = [_shape_dict(shape) for shape in self.shapes]
+        if self.inertias:
+            out["inertial"] = [{"body": m.body, "mass": m.mass, "com": list(m.com), "inertia": list(m.inertia)}
+                               for m in self.inertias]
         return out
 
     def content(self) -> dict[str, Any]:
@@ -336,6 +354,7 @@ class Family:
                 row.pop(key, None)
         for shape in out.get("collision", ()):
             shape.pop("source", None)
+        out.pop("inertial", None)  # masses change no sample
         return out
 
     def digest(self) -> str:
@@ -620,6 +639,7 @@ def _parse_family(raw: Any, source: str) -> Family:
 
     base, tool = frame("base"), frame("tool")
     shapes = _parse_shapes(raw.get("collision"), fail, number, to_m, to_rad, len(rows))
+    inertias = _parse_inertias(raw.get("inertial"), fail, number, to_m, len(rows))
     if shapes and convention == "modified":
         raise fail("collision", "shapes in a standard D-H family's frames (convention: standard; a modified "
                    "table's frames are not the standard rows it becomes)", "convention: modified")
@@ -648,7 +668,38 @@ def _parse_family(raw: Any, source: str) -> Family:
     if min_length < 0:
         raise fail("length_rule.min", "a length >= 0", rule.get("min"))
     return Family(name=name, joints=tuple(joints), link_radius=radius, length_ratio=ratio,
-                  min_length=min_length, length_sampling=sampling, base=base, tool=tool, shapes=shapes)
+                  min_length=min_length, length_sampling=sampling, base=base, tool=tool, shapes=shapes,
+                  inertias=inertias)
+
+
+def _parse_inertias(raw: Any, fail, number, to_m: float, dof: int) -> tuple[BodyInertia, ...]:
+    """The ``inertial`` list of a family file as :class:`BodyInertia` objects (kg, metres, kg m^2)."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        raise fail("inertial", "a non-empty list of {body, mass, com: [x, y, z], inertia: [ixx, ixy, ixz, iyy, iyz, "
+                   "izz]}", raw)
+    out = []
+    for k, entry in enumerate(raw):
+        where = f"inertial[{k}]"
+        if not isinstance(entry, dict) or set(entry) != {"body", "mass", "com", "inertia"}:
+            raise fail(where, "the keys body, mass, com, inertia", sorted(entry) if isinstance(entry, dict) else entry)
+        body = entry["body"]
+        if isinstance(body, bool) or not isinstance(body, int) or not 0 <= body <= dof:
+            raise fail(f"{where}.body", f"a body 0 (the base) to {dof}", body)
+        mass = number(entry["mass"], f"{where}.mass")
+        if not mass > 0:
+            raise fail(f"{where}.mass", "a mass > 0 (kg)", entry["mass"])
+        for key, count in (("com", 3), ("inertia", 6)):
+            if not isinstance(entry[key], list) or len(entry[key]) != count:
+                raise fail(f"{where}.{key}", f"a list of {count} numbers", entry[key])
+        com = tuple(number(v, f"{where}.com") * to_m for v in entry["com"])
+        inertia = tuple(number(v, f"{where}.inertia") * to_m * to_m for v in entry["inertia"])
+        if np.linalg.eigvalsh(inertia_matrix(inertia)).min() < -1e-12 * max(1.0, max(map(abs, inertia))):
+            raise fail(f"{where}.inertia", "a positive semi-definite inertia (ixx, ixy, ixz, iyy, iyz, izz)",
+                       entry["inertia"])
+        out.append(BodyInertia(body=body, mass=mass, com=com, inertia=inertia))
+    return tuple(out)
 
 
 def _parse_shapes(raw: Any, fail, number, to_m: float, to_rad: float, dof: int) -> tuple[Shape, ...]:

@@ -29,11 +29,12 @@ import torch
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.dh import dh_frames
 from graphmatic_pl.kinematics.family import MAX_TURNS, DHTable, Family, JointSpec, transform_matrix, xyz_rpy
+from graphmatic_pl.kinematics.inertia import BodyInertia, combine, inertia_entries, inertia_matrix
 from graphmatic_pl.kinematics.shapes import Shape, frame_along, mesh_capsule
 
 __all__ = ["UrdfJoint", "UrdfCollision", "UrdfModel", "UrdfChain", "read_urdf", "dh_from_chain", "chain_bodies",
-           "chain_shapes", "family_from_urdf", "family_yaml", "robot_frames", "write_urdf", "urdf_text",
-           "FK_TOLERANCE", "COLLISION_MODELS"]
+           "chain_shapes", "chain_inertias", "family_from_urdf", "family_yaml", "robot_frames", "write_urdf",
+           "urdf_text", "FK_TOLERANCE", "COLLISION_MODELS"]
 
 #: Accepting an extracted family: its FK against the URDF walk's, metres and radians, on CHECK_SAMPLES vectors.
 FK_TOLERANCE = 1e-9
@@ -113,6 +114,39 @@ class UrdfModel:
     path: Path | None = None
     #: ``(link, k, element)``: each link's ``<collision>`` elements, as XML (read by :meth:`collisions_of`).
     collision_elements: tuple = ()
+    #: ``(link, element)``: each link's ``<inertial>``, as XML (read by :meth:`inertials_of`).
+    inertial_elements: tuple = ()
+
+    def inertials_of(self, links) -> list[tuple[str, float, np.ndarray, np.ndarray]]:
+        """``(link, mass, origin, inertia)`` of the ``<inertial>`` of each of ``links`` that has one: kg, its
+        centre-of-mass frame in the link's (4x4), its inertia about that centre along that frame's axes (3x3).
+
+        Raises:
+            UserInputError: a mass that is not > 0, an inertia without its six entries.
+        """
+        out = []
+        for link, element in self.inertial_elements:
+            if link not in links:
+                continue
+            where = f"link '{link}' inertial"
+            origin = element.find("origin")
+            matrix = transform_matrix(
+                _numbers(self.source, origin.get("xyz") if origin is not None else None, f"{where} origin xyz",
+                         (0.0,) * 3),
+                _numbers(self.source, origin.get("rpy") if origin is not None else None, f"{where} origin rpy",
+                         (0.0,) * 3))
+            mass_element, inertia_element = element.find("mass"), element.find("inertia")
+            if mass_element is None or inertia_element is None:
+                raise UserInputError(f"{self.source}: {where}: expected <mass value> and <inertia ixx ... izz>")
+            mass = _numbers(self.source, mass_element.get("value"), f"{where} mass", (0.0,))[0]
+            if mass < 0:
+                raise UserInputError(f"{self.source}: {where}: mass {mass:g}: expected a mass >= 0 (kg)")
+            keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+            entries = [_numbers(self.source, inertia_element.get(key, "0"), f"{where} inertia {key}", (0.0,))[0]
+                       for key in keys]
+            if mass > 0:  # a massless link (a frame) adds nothing
+                out.append((link, mass, matrix, inertia_matrix(entries)))
+        return out
 
     def collisions_of(self, links) -> tuple[UrdfCollision, ...]:
         """The ``<collision>`` elements of ``links``, read and checked (in the file's order).
@@ -349,6 +383,8 @@ def read_urdf(path: str | Path) -> UrdfModel:
     # each link's <collision> elements, read when the chain's shapes are asked for (UrdfModel.collisions_of)
     elements = tuple((link.get("name"), k, element) for link in root.findall("link")
                      for k, element in enumerate(link.findall("collision")))
+    inertials = tuple((link.get("name"), link.find("inertial")) for link in root.findall("link")
+                      if link.find("inertial") is not None)
     joints, children = [], set()
     for element in root.findall("joint"):
         name = element.get("name")
@@ -387,7 +423,7 @@ def read_urdf(path: str | Path) -> UrdfModel:
         joints.append(UrdfJoint(name, kind, parent.get("link"), child.get("link"), xyz, rpy,
                                 tuple(float(v) for v in axis), lower, upper, element.find("mimic") is not None,
                                 effort, velocity))
-    return UrdfModel(root.get("name", path.stem), links, tuple(joints), source, path, elements)
+    return UrdfModel(root.get("name", path.stem), links, tuple(joints), source, path, elements, inertials)
 
 
 def chain_bodies(model: UrdfModel, chain: UrdfChain) -> dict[str, tuple[int, np.ndarray]]:
@@ -510,6 +546,18 @@ def chain_shapes(model: UrdfModel, chain: UrdfChain, frames: np.ndarray,
         shapes.append(Shape(body=body, kind=kind, pose=tuple(map(tuple, pose)), **extra))
     return tuple(shapes)
 
+
+def chain_inertias(model: UrdfModel, chain: UrdfChain, frames: np.ndarray) -> tuple[BodyInertia, ...]:
+    """The chain's masses, one per body that has any (:func:`~graphmatic_pl.kinematics.inertia.combine` of its
+    links' ``<inertial>``), in that body's D-H frame; ``frames`` as :func:`chain_shapes` takes them."""
+    bodies = chain_bodies(model, chain)
+    inverse = np.linalg.inv(frames)
+    parts: dict[int, list] = {}
+    for link, mass, origin, inertia in model.inertials_of(bodies):
+        body, link_pose = bodies[link]
+        pose = inverse[body] @ link_pose @ origin
+        parts.setdefault(body, []).append((mass, pose[:3, 3], pose[:3, :3] @ inertia @ pose[:3, :3].T))
+    return tuple(combine(body, parts[body]) for body in sorted(parts))
 
 def dh_from_chain(chain: UrdfChain) -> tuple[DHTable, np.ndarray, np.ndarray]:
     """Standard D-H rows of a URDF chain, and the fixed ``base`` and ``tool`` transforms around them.
@@ -699,17 +747,22 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
         raise UserInputError(f"{model.source}: the D-H family's forward kinematics differs from the URDF's at {wrong} "
                              f"by more than {FK_TOLERANCE:g} m / rad; the chain cannot be written as D-H rows"
                              + _near_parallel_hint(chain))
+    frames = family.base_matrix() @ dh_frames(torch.zeros(1, family.dof, dtype=torch.float64), nominal)[0].numpy()
+    if model.inertial_elements and (lo, hi) == (1.0, 1.0):  # the robot's masses, for to-urdf
+        family = replace(family, inertias=chain_inertias(model, chain, frames))
+    elif model.inertial_elements and any(link in bodies for link, _ in model.inertial_elements):
+        notes.append("the URDF's masses fit the robot itself, which --scale varies: they are not kept")
     if collision == "urdf":
-        frames = family.base_matrix() @ dh_frames(torch.zeros(1, family.dof, dtype=torch.float64), nominal)[0].numpy()
         try:
             shapes = chain_shapes(model, chain, frames, Path(mesh_dir) if mesh_dir is not None else None)
         except _UnreadableMesh as err:
             if asked == "urdf":
                 raise UserInputError(str(err)) from None
             notes.append(f"the URDF's shapes were not read ({err}), so the capsules cover every link")
-            return family
-        family = Family.from_dict(_yaml_load(family_yaml(replace(family, shapes=shapes), source=str(path))),
-                                  source=str(path))
+            shapes = ()
+        family = replace(family, shapes=shapes)
+    if family.shapes or family.inertias:  # the file as family_yaml writes it is the family
+        family = Family.from_dict(_yaml_load(family_yaml(family, source=str(path))), source=str(path))
     return family
 
 
@@ -805,6 +858,13 @@ def family_yaml(family: Family, source: str | None = None) -> str:
         source = "" if shape.source is None else f", source: {json.dumps(shape.source)}"
         lines.append(f"  - {{body: {shape.body}, shape: {shape.kind}, {size}, xyz: {row(xyz)}, "
                      f"rpy: {row(np.array(rpy) * deg, 1e-10)}{source}}}")
+    if family.inertias:
+        lines.append("# The robot's masses, per body, in its D-H frame: kg, the centre of mass in m, the inertia about")
+        lines.append("# it (ixx, ixy, ixz, iyy, iyz, izz) in kg m^2.")
+        lines.append("inertial:")
+    for m in family.inertias:
+        lines.append(f"  - {{body: {m.body}, mass: {_number(m.mass)}, com: {row(m.com)}, "
+                     f"inertia: {row(m.inertia, 1e-15)}}}")
     return "\n".join(lines) + "\n"
 
 
@@ -839,8 +899,19 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
         for point in (start, end):
             draw(link, transform_matrix(point, (0, 0, 0)), "sphere", radius=radius)
 
+    def masses(link: ET.Element, body: int, to_link: np.ndarray) -> None:
+        """The body's ``<inertial>``: its centre of mass and inertia moved into the link's frame."""
+        for inertia in (m for m in family.inertias if m.body == body):
+            com, matrix = inertia.moved(to_link)
+            element = ET.SubElement(link, "inertial")
+            ET.SubElement(element, "origin", xyz=" ".join(map(repr, map(float, com))), rpy="0 0 0")
+            ET.SubElement(element, "mass", value=repr(inertia.mass))
+            ET.SubElement(element, "inertia", **dict(zip(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"),
+                                                         map(repr, inertia_entries(matrix)))))
+
     def shapes(link: ET.Element, body: int, to_link: np.ndarray) -> None:
         """The family's own shapes on ``body``, posed in the link's frame by ``to_link`` (link <- D-H frame)."""
+        masses(link, body, to_link)
         for shape in (s for s in family.shapes if s.body == body):
             where = to_link @ shape.matrix()
             if shape.kind == "box":
@@ -896,8 +967,10 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
     collision = ("the family's own collision shapes (a capsule as a cylinder and two spheres), as collision and "
                  "visual" if family.shapes else "each link a capsule (a cylinder and two spheres) of the family's "
                  "radius, as collision and visual")
-    return ('<?xml version="1.0"?>\n<!-- Written by python -m graphmatic_pl family to-urdf: no meshes and no '
-            f'inertial (a family holds no masses); {collision}; the joint limits are the family\'s, '
+    inertial = ("the robot's masses where the family keeps them (a family from a URDF)" if family.inertias
+                else "no inertial (the family holds no masses)")
+    return ('<?xml version="1.0"?>\n<!-- Written by python -m graphmatic_pl family to-urdf: no meshes; '
+            f'{inertial}; {collision}; the joint limits are the family\'s, '
             f'effort and velocity the family\'s where it keeps them (a family from a URDF), else placeholders '
             f'({_PLACEHOLDER}). -->\n'
             + ET.tostring(robot, encoding="unicode") + "\n")

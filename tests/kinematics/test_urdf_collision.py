@@ -119,6 +119,10 @@ def _same_family(one, two, tol: float = 1e-9) -> None:
         assert (a.name, a.effort, a.velocity) == (b.name, b.effort, b.velocity)
     if one.shapes:
         _same_shapes(one, two, tol)
+    assert len(one.inertias) == len(two.inertias)
+    for a, b in zip(one.inertias, two.inertias):
+        assert a.body == b.body and a.mass == pytest.approx(b.mass, abs=tol)
+        assert np.allclose(a.com, b.com, atol=tol, rtol=0) and np.allclose(a.inertia, b.inertia, atol=tol, rtol=0)
     _same_collision(one, two, tol)
 
 
@@ -167,7 +171,7 @@ def test_the_export_writes_every_shape_as_collision_and_visual():
     # 2 capsules (the upper arm's, the shoulder mesh's) as a cylinder and two spheres; 3 cylinders; 3 spheres (the
     # forearm's and the round base and wrist 3 meshes' capsules of no length); 1 box: 2 x 3 + 7 elements, twice
     assert body.count("<collision>") == body.count("<visual>") == 13
-    assert body.count("<box") == 2 and "<mesh" not in body and "<inertial" not in body
+    assert body.count("<box") == 2 and "<mesh" not in body and body.count("<inertial>") == 7
 
 
 @pytest.mark.parametrize("change, expected", [
