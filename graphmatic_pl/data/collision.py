@@ -78,6 +78,9 @@ class LinkGeometry:
     shapes: tuple[Shape, ...] = ()
     local: np.ndarray | None = None
     local_radius: np.ndarray | None = None
+    #: Body pairs whose capsules meet in every one of :data:`ALWAYS_SAMPLES` random joint vectors though their shapes
+    #: do not (a capsule far larger than its shape): checked, so that every sample collides (:meth:`for_family`).
+    coarse: tuple[tuple[int, int], ...] = ()
 
     @classmethod
     def from_shapes(cls, table: DHTable, shapes: Sequence[Shape], base: np.ndarray | None = None) -> LinkGeometry:
@@ -159,17 +162,20 @@ class LinkGeometry:
         low = torch.tensor([j.theta_range[0] for j in family.joints], dtype=torch.float64)
         width = torch.tensor([j.theta_range[1] - j.theta_range[0] for j in family.joints], dtype=torch.float64)
         theta = low + width * torch.rand(ALWAYS_SAMPLES, family.dof, generator=gen, dtype=torch.float64)
-        if geometry.shapes:
-            # the robot's own shapes: "always in collision" as the shapes are (python-fcl), not as their capsules,
-            # which may be larger (a pair whose capsules always meet but whose shapes do not stays checked)
-            always = FclChecker(geometry, exact=True).pair_hits(theta).all(1)
-            return geometry if not always.any() else replace(geometry, pairs=geometry.pairs[~always])
         start, end = geometry.endpoint_components(theta)
         one, two = torch.as_tensor(geometry.pairs[:, 0]), torch.as_tensor(geometry.pairs[:, 1])
         dist_sq = segment_distance_sq_components([c[one] for c in start], [c[one] for c in end],
                                                  [c[two] for c in start], [c[two] for c in end], geometry.has_points)
         seg = torch.as_tensor(geometry.segment_radii())
         always = (dist_sq < ((seg[one] + seg[two]) ** 2)[:, None]).all(1).numpy()  # (P,): one verdict per pair
+        if geometry.shapes:
+            # the robot's own shapes: "always in collision" as the shapes are (python-fcl), not as their capsules,
+            # which may be larger; a pair whose capsules always meet but whose shapes do not stays checked, and is
+            # named (`coarse`): every sample would be rejected for it
+            capsules, always = always, FclChecker(geometry, exact=True).pair_hits(theta).all(1)
+            coarse = tuple(sorted({(geometry.segments[s][0], geometry.segments[t][0])
+                                   for s, t in geometry.pairs[capsules & ~always].tolist()}))
+            geometry = replace(geometry, coarse=coarse)
         if not always.any():
             return geometry
         return replace(geometry, pairs=geometry.pairs[~always])
@@ -346,9 +352,15 @@ class FclChecker(CollisionChecker):
         self._exact = exact
         self._request = fcl.CollisionRequest()
         if exact:
-            self._objects = [fcl.CollisionObject(_fcl_shape(fcl, shape)) for shape in geometry.shapes]
-            self._poses = np.stack([shape.matrix() for shape in geometry.shapes])
+            # one object per shape (a flat box's slabs are one box), each pair of shapes tested once
+            unique = list(dict.fromkeys(geometry.shapes))
+            member = {shape: k for k, shape in enumerate(unique)}
+            self._member = np.array([member[shape] for shape in geometry.shapes], dtype=np.int64)
+            self._objects = [fcl.CollisionObject(_fcl_shape(fcl, shape)) for shape in unique]
+            self._poses = np.stack([shape.matrix() for shape in unique])
+            self._bodies = [shape.body for shape in unique]
         else:
+            self._member = np.arange(len(geometry.segments))
             zero = torch.zeros(1, self.geometry.table.dof, dtype=torch.float64)
             ends = geometry.endpoints(zero)[0]  # segment lengths are fixed within a configuration
             lengths = (ends[:, 1] - ends[:, 0]).norm(dim=-1)
@@ -359,6 +371,11 @@ class FclChecker(CollisionChecker):
         # The ground {x: n . x + h <= 0} of frame 0 is fcl's half-space {x: n . x <= -h}.
         normal, height = geometry.ground_plane or ((0.0, 0.0, 1.0), 0.0)
         self._ground = fcl.CollisionObject(fcl.Halfspace(np.array(normal), -height))
+        # the objects' pairs and ground checks, each once, and which of them each of the geometry's pairs is
+        pairs = [(int(self._member[s]), int(self._member[t])) for s, t in geometry.pairs]
+        self._pairs = list(dict.fromkeys(pairs))
+        self._pair_of = np.array([self._pairs.index(p) for p in pairs], dtype=np.int64)
+        self._grounded = list(dict.fromkeys(int(self._member[s]) for s in geometry.ground))
 
     def _collide(self, one, two) -> bool:
         return self._fcl.collide(one, two, self._request, self._fcl.CollisionResult()) > 0
@@ -369,8 +386,7 @@ class FclChecker(CollisionChecker):
         if self._exact:
             from graphmatic_pl.kinematics.dh import dh_frames
 
-            bodies = [body for body, _ in self.geometry.segments]
-            poses = dh_frames(theta, self.geometry.table)[:, bodies].numpy() @ self._poses  # (B, S, 4, 4)
+            poses = dh_frames(theta, self.geometry.table)[:, self._bodies].numpy() @ self._poses  # (B, S, 4, 4)
             for sample in poses:
                 yield [fcl.Transform(pose[:3, :3], pose[:3, 3]) for pose in sample]
         else:
@@ -379,26 +395,24 @@ class FclChecker(CollisionChecker):
 
     def pair_hits(self, theta: np.ndarray | torch.Tensor) -> np.ndarray:
         """(P, B) bool: whether each of the geometry's pairs collides in each sample."""
-        pairs = self.geometry.pairs
         theta = torch.as_tensor(theta, dtype=torch.float64)
-        out = np.zeros((len(pairs), theta.shape[0]), dtype=bool)
+        out = np.zeros((len(self._pairs), theta.shape[0]), dtype=bool)
         for k, transforms in enumerate(self._place(theta)):
             for obj, transform in zip(self._objects, transforms):
                 obj.setTransform(transform)
-            for p, (s, t) in enumerate(pairs):
+            for p, (s, t) in enumerate(self._pairs):
                 out[p, k] = self._collide(self._objects[s], self._objects[t])
-        return out
+        return out[self._pair_of]
 
     def check(self, theta: np.ndarray | torch.Tensor) -> np.ndarray:
-        geo = self.geometry
         theta = torch.as_tensor(theta, dtype=torch.float64)
         out = np.zeros(theta.shape[0], dtype=np.uint8)
         for k, transforms in enumerate(self._place(theta)):
             for obj, transform in zip(self._objects, transforms):
                 obj.setTransform(transform)
-            if any(self._collide(self._objects[s], self._ground) for s in geo.ground):
+            if any(self._collide(self._objects[s], self._ground) for s in self._grounded):
                 out[k] = GROUND
-            elif any(self._collide(self._objects[s], self._objects[t]) for s, t in geo.pairs):
+            elif any(self._collide(self._objects[s], self._objects[t]) for s, t in self._pairs):
                 out[k] = SELF
         return out
 

@@ -640,6 +640,9 @@ def _parse_family(raw: Any, source: str) -> Family:
     base, tool = frame("base"), frame("tool")
     shapes = _parse_shapes(raw.get("collision"), fail, number, to_m, to_rad, len(rows))
     inertias = _parse_inertias(raw.get("inertial"), fail, number, to_m, len(rows))
+    if inertias and convention == "modified":
+        raise fail("inertial", "masses in a standard D-H family's frames (convention: standard; a modified table's "
+                   "frames are not the standard rows it becomes)", "convention: modified")
     if shapes and convention == "modified":
         raise fail("collision", "shapes in a standard D-H family's frames (convention: standard; a modified "
                    "table's frames are not the standard rows it becomes)", "convention: modified")

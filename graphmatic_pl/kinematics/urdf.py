@@ -144,8 +144,12 @@ class UrdfModel:
             keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
             entries = [_numbers(self.source, inertia_element.get(key, "0"), f"{where} inertia {key}", (0.0,))[0]
                        for key in keys]
+            inertia = inertia_matrix(entries)
+            if np.linalg.eigvalsh(inertia).min() < -1e-12 * max(1.0, float(np.abs(inertia).max())):
+                raise UserInputError(f"{self.source}: {where}: inertia {entries}: expected a positive semi-definite "
+                                     "inertia (ixx, ixy, ixz, iyy, iyz, izz)")
             if mass > 0:  # a massless link (a frame) adds nothing
-                out.append((link, mass, matrix, inertia_matrix(entries)))
+                out.append((link, mass, matrix, inertia))
         return out
 
     def collisions_of(self, links) -> tuple[UrdfCollision, ...]:
@@ -537,8 +541,10 @@ def chain_shapes(model: UrdfModel, chain: UrdfChain, frames: np.ndarray,
                 raise _UnreadableMesh(f"{model.source}: link '{collision.link}': mesh '{path}' has all its vertices "
                                       "at one point; expected a mesh of some size")
             pose = pose @ frame_along(start, end)
-            kind, extra = "capsule", {"radius": radius, "length": float(np.linalg.norm(end - start)),
-                                      "source": collision.file}
+            length = float(np.linalg.norm(end - start))
+            # a round mesh's capsule of no length is a sphere (what to-urdf writes, and reads back)
+            kind = "capsule" if length > 1e-12 else "sphere"  # (the family file's rounding step)
+            extra = {"radius": radius, "length": length, "source": collision.file}
         elif kind == "box":
             extra = {"size": tuple(collision.size)}
         else:
@@ -749,7 +755,10 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
                              + _near_parallel_hint(chain))
     frames = family.base_matrix() @ dh_frames(torch.zeros(1, family.dof, dtype=torch.float64), nominal)[0].numpy()
     if model.inertial_elements and (lo, hi) == (1.0, 1.0):  # the robot's masses, for to-urdf
-        family = replace(family, inertias=chain_inertias(model, chain, frames))
+        try:
+            family = replace(family, inertias=chain_inertias(model, chain, frames))
+        except UserInputError as err:  # optional: the chain and its shapes stand without them
+            notes.append(f"the URDF's masses are not kept ({err})")
     elif model.inertial_elements and any(link in bodies for link, _ in model.inertial_elements):
         notes.append("the URDF's masses fit the robot itself, which --scale varies: they are not kept")
     if collision == "urdf":
@@ -761,6 +770,14 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
             notes.append(f"the URDF's shapes were not read ({err}), so the capsules cover every link")
             shapes = ()
         family = replace(family, shapes=shapes)
+        if shapes:
+            from graphmatic_pl.data.collision import LinkGeometry
+
+            coarse = LinkGeometry.for_family(family, nominal).coarse
+            if coarse:
+                notes.append(f"the capsules of bodies {', '.join(f'{i}-{j}' for i, j in coarse)} meet in every pose "
+                             "though their shapes do not (a capsule far larger than its shape): every sample would "
+                             "collide; split that shape into smaller ones, or --collision capsules")
     if family.shapes or family.inertias:  # the file as family_yaml writes it is the family
         family = Family.from_dict(_yaml_load(family_yaml(family, source=str(path))), source=str(path))
     return family
@@ -798,11 +815,12 @@ def _yaml_load(text: str):
     return yaml.safe_load(text)
 
 
-def _number(value: float, step: float = 1e-12) -> str:
-    """``value`` rounded to a multiple of ``step`` (the extraction's round-off: 0.39225000000000004 is 0.39225), as
-    the shortest text that reads back as that float64, without a trailing ``.0``. The FK check runs on the file as
-    written, so the rounding is part of what it accepts."""
-    text = repr(round(float(value) / step) * step)
+def _number(value: float, step: float | None = 1e-12) -> str:
+    """``value`` rounded to a multiple of ``step`` (the extraction's round-off: 0.39225000000000004 is 0.39225; None:
+    to 15 significant digits only, for a mass of any size), as the shortest text that reads back as that float64,
+    without a trailing ``.0``. The FK check runs on the file as written, so the rounding is part of what it
+    accepts."""
+    text = repr(float(value) if step is None else round(float(value) / step) * step)
     text = repr(float(f"{float(text):.15g}"))
     text = "0" if text in ("0.0", "-0.0") else text
     if "e" in text:  # YAML 1.1 reads a float only with a dot in the mantissa: 5e-05 would be a string
@@ -863,7 +881,7 @@ def family_yaml(family: Family, source: str | None = None) -> str:
         lines.append("# it (ixx, ixy, ixz, iyy, iyz, izz) in kg m^2.")
         lines.append("inertial:")
     for m in family.inertias:
-        lines.append(f"  - {{body: {m.body}, mass: {_number(m.mass)}, com: {row(m.com)}, "
+        lines.append(f"  - {{body: {m.body}, mass: {_number(m.mass, None)}, com: {row(m.com)}, "
                      f"inertia: {row(m.inertia, 1e-15)}}}")
     return "\n".join(lines) + "\n"
 
@@ -910,8 +928,10 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
                                                          map(repr, inertia_entries(matrix)))))
 
     def shapes(link: ET.Element, body: int, to_link: np.ndarray) -> None:
-        """The family's own shapes on ``body``, posed in the link's frame by ``to_link`` (link <- D-H frame)."""
-        masses(link, body, to_link)
+        """The family's own shapes on ``body``, posed in the link's frame by ``to_link`` (link <- D-H frame), and
+        (but the base's, on a link of its own) its mass."""
+        if body:
+            masses(link, body, to_link)
         for shape in (s for s in family.shapes if s.body == body):
             where = to_link @ shape.matrix()
             if shape.kind == "box":
@@ -926,6 +946,15 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
                 capsule(link, start, end, shape.radius, centre=where)
 
     shapes(ET.SubElement(robot, "link", name="base_link"), 0, family.base_matrix())
+    if any(m.body == 0 for m in family.inertias):
+        # the base's mass on a child of the root (KDL, behind robot_state_publisher and MoveIt, ignores a root
+        # link's inertia; UR's own description does the same), fixed to it: still body 0 when read back
+        holder = ET.SubElement(robot, "link", name="base_link_inertia")
+        masses(holder, 0, family.base_matrix())
+        fixed = ET.SubElement(robot, "joint", name="base_link-base_link_inertia", type="fixed")
+        ET.SubElement(fixed, "parent", link="base_link")
+        ET.SubElement(fixed, "child", link="base_link_inertia")
+        origin(fixed, np.eye(4))
     parent, previous_tail = "base_link", family.base_matrix()
     for i in range(table.dof):
         joint = family.joints[i]

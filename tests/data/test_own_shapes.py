@@ -95,6 +95,23 @@ def test_a_pair_the_shapes_always_collide_in_is_left_out():
     assert geometry.skipped_pairs() == [(0, 2), (0, 3)] and len(geometry.pairs) == 0
 
 
+def test_a_pair_only_the_capsules_always_collide_in_is_kept_and_named():
+    """A 0.2 m cube on body 1 (its capsule: radius 0.141 m) and a 2 cm sphere on body 3, 0.13 m along body 3's z
+    (the planar arm's joint axes, 1 cm from body 1's origin at most): the cube's faces are 0.1 m from its centre, so
+    the shapes never meet (0.13 - 0.01 - 0.02 > 0.1 along z is their gap's lower bound), but the capsules always do.
+    The pair stays checked (pruning it would miss real collisions elsewhere) and is named in ``coarse``."""
+    family = Family.from_dict({
+        "name": "p", "units": {"length": "m", "angle": "deg"}, "length_rule": {"sampling": "scale"},
+        "joints": [{"theta": [-180, 180], "theta_off": 0, "a": 0, "d": 0.5, "alpha": 90},
+                   {"theta": [-180, 180], "theta_off": 0, "a": 0.06, "d": 0, "alpha": 0},
+                   {"theta": [-180, 180], "theta_off": 0, "a": 0.01, "d": 0, "alpha": 0}],
+        "collision": [{"body": 1, "shape": "box", "size": [0.2, 0.2, 0.2]},
+                      {"body": 3, "shape": "sphere", "radius": 0.02, "xyz": [0, 0, 0.13]}]})
+    geometry = LinkGeometry.for_family(family, _table(family))
+    assert geometry.coarse == ((1, 3),) and geometry.pairs.tolist() == [[0, 1]]
+    assert LinkGeometry.for_family(_planar(), _table(_planar())).coarse == ()
+
+
 def test_the_capsule_of_a_box_finds_more_than_the_box():
     """A cube of 0.1 m on body 3 at O_3: its capsule (radius 0.0707, around an edge-long axis) reaches further than
     the cube's faces. Straight out along x (t2 = t3 = 0, O_3 = (0.7, 0, 0.5)) a sphere on the base at (0.7, 0, 0.39)

@@ -62,6 +62,9 @@ def test_the_export_writes_the_masses_pytorch_kinematics_reads(tmp_path):
     table = family.dh_table(np.array([j.nominal_length for j in family.joints]))
     text = urdf_text(family, table, "ur5e")
     assert text.count("<inertial>") == 7 and "no inertial" not in text
+    # the base's mass on a child of the root link, which KDL would ignore
+    root = text.split('<link name="base_link">', 1)[1].split("</link>", 1)[0]
+    assert "<inertial>" not in root and '<link name="base_link_inertia">' in text
     chain = pk.build_serial_chain_from_urdf(text, "tool0", "base_link")
     assert len(chain.get_joint_parameter_names()) == 6
     plain = urdf_text(load_family("ur5"), table, "ur5")
@@ -103,6 +106,32 @@ def test_a_family_file_reads_masses_in_its_units_and_keeps_them_out_of_the_diges
 def test_malformed_masses_are_refused_by_name(inertial, expected):
     with pytest.raises(UserInputError, match=expected):
         Family.from_dict(_fixed(inertial=inertial))
+
+
+def test_bad_or_tiny_masses_and_modified_tables(tmp_path):
+    """An inertia that is not positive semi-definite on a chain link: the masses are not kept, the link named in the
+    note (the import stands); a body of 1e-13 kg is written to the family file and read back as it is; a modified
+    table's file with masses is refused (its frames are not the standard ones it becomes)."""
+    pytest.importorskip("trimesh")
+    folder = tmp_path / "ur5e" / "urdf"
+    folder.mkdir(parents=True)
+    (folder.parent / "meshes").symlink_to(EXAMPLE.parents[1] / "meshes")
+    bad = folder / "bad.urdf"
+    bad.write_text(EXAMPLE.read_text().replace('ixx="0.00147275" ixy="0"', 'ixx="0.00147275" ixy="0.5"'))
+    notes: list[str] = []
+    family = family_from_urdf(bad, "base", "tool0", notes=notes)
+    assert not family.inertias and len(family.shapes) == 9
+    assert any("link 'wrist_1_link' inertial: inertia" in note and "positive semi-definite" in note for note in notes)
+    tiny = folder / "tiny.urdf"
+    tiny.write_text(EXAMPLE.read_text().replace('<mass value="1.37"/>', '<mass value="1e-13"/>'))
+    assert family_from_urdf(tiny, "base", "tool0").inertias[4].mass == 1e-13
+    raw = load_family("panda").to_dict()  # standard rows and a base, as the manifest stores it
+    raw.update(convention="modified", length_rule={"sampling": "scale", "scale": [1, 1]})
+    for row in raw["joints"]:
+        row["scale"] = [1, 1]
+    raw["inertial"] = [{"body": 1, "mass": 1, "com": [0, 0, 0], "inertia": [1, 0, 0, 1, 0, 1]}]
+    with pytest.raises(UserInputError, match="inertial: expected masses in a standard D-H family's frames"):
+        Family.from_dict(raw)
 
 
 def test_masses_need_one_robot():

@@ -66,8 +66,9 @@ def test_the_shapes_move_with_their_links_as_the_urdf_says():
     model = read_urdf(EXAMPLE)
     family = family_from_urdf(EXAMPLE, "base", "tool0")
     assert len(family.shapes) == len(model.collisions) == 9
-    assert [s.kind for s in family.shapes] == ["capsule", "capsule", "capsule", "cylinder", "sphere", "cylinder",
-                                               "cylinder", "capsule", "box"]  # meshes and the Drake capsule
+    # the meshes (the round base and wrist 3 as spheres) and the Drake capsule
+    assert [s.kind for s in family.shapes] == ["sphere", "capsule", "capsule", "cylinder", "sphere", "cylinder",
+                                               "cylinder", "sphere", "box"]
     table, base = _nominal(family), torch.from_numpy(family.base_matrix())
     rng = np.random.default_rng(0)
     names = [j.name for j in family.joints]
