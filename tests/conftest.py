@@ -113,6 +113,19 @@ def ik_fit(tmp_path_factory) -> Path:
                     "--model.hypotheses=4", "--model.pose_loss=1")
 
 
+def fixed_family(name: str = "ur5e", **extra) -> dict:
+    """A bundled robot's family as a dict (metres, radians) with its lengths fixed (``scale: 1``, one robot, which
+    the ``collision`` and ``inertial`` keys need), updated by ``extra``."""
+    from graphmatic_pl.kinematics import load_family
+
+    raw = load_family(name).to_dict()
+    raw["length_rule"] = {"sampling": "scale", "scale": [1, 1]}
+    for row in raw["joints"]:
+        row["scale"] = [1, 1]
+    raw.update(extra)
+    return raw
+
+
 def run_main(args: list[str], capsys) -> tuple[int, str, str]:
     """``python -m graphmatic_pl ARGS`` in-process: (exit code, the last line of stderr, stdout)."""
     from graphmatic_pl.cli import main

@@ -95,6 +95,16 @@ def _from_urdf(args: argparse.Namespace) -> int:
     family = family_from_urdf(args.urdf, args.base, args.tip, tuple(args.scale), name=args.name,
                               link_radius=args.link_radius, collision=args.collision, mesh_dir=args.mesh_dir,
                               notes=notes)
+    if family.shapes:  # a pair only the capsules always meet: every sample would collide (docs/robots.md)
+        import numpy as np
+
+        from graphmatic_pl.data.collision import LinkGeometry
+
+        coarse = LinkGeometry.for_family(family, family.dh_table(np.array([j.nominal_length for j in family.joints])))
+        if coarse.coarse:
+            notes.append(f"the capsules of bodies {', '.join(f'{i}-{j}' for i, j in coarse.coarse)} meet in every "
+                         "pose though their shapes do not (a capsule far larger than its shape): every sample would "
+                         "collide; split that shape into smaller ones, or --collision capsules")
     _atomic_write(output, family_yaml(family, source=args.urdf.name))
     if family.shapes:
         meshes = sum(shape.source is not None for shape in family.shapes)

@@ -770,14 +770,6 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
             notes.append(f"the URDF's shapes were not read ({err}), so the capsules cover every link")
             shapes = ()
         family = replace(family, shapes=shapes)
-        if shapes:
-            from graphmatic_pl.data.collision import LinkGeometry
-
-            coarse = LinkGeometry.for_family(family, nominal).coarse
-            if coarse:
-                notes.append(f"the capsules of bodies {', '.join(f'{i}-{j}' for i, j in coarse)} meet in every pose "
-                             "though their shapes do not (a capsule far larger than its shape): every sample would "
-                             "collide; split that shape into smaller ones, or --collision capsules")
     if family.shapes or family.inertias:  # the file as family_yaml writes it is the family
         family = Family.from_dict(_yaml_load(family_yaml(family, source=str(path))), source=str(path))
     return family

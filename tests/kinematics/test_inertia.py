@@ -15,6 +15,7 @@ from graphmatic_pl.kinematics import load_family
 from graphmatic_pl.kinematics.family import Family
 from graphmatic_pl.kinematics.inertia import combine, inertia_matrix
 from graphmatic_pl.kinematics.urdf import family_from_urdf, urdf_text
+from tests.conftest import fixed_family
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "ur5e" / "urdf" / "ur5e.urdf"
 
@@ -71,17 +72,8 @@ def test_the_export_writes_the_masses_pytorch_kinematics_reads(tmp_path):
     assert "<inertial>" not in plain and "no inertial (the family holds no masses)" in plain
 
 
-def _fixed(**extra):
-    raw = load_family("ur5e").to_dict()
-    raw["length_rule"] = {"sampling": "scale", "scale": [1, 1]}
-    for row in raw["joints"]:
-        row["scale"] = [1, 1]
-    raw.update(extra)
-    return raw
-
-
 def test_a_family_file_reads_masses_in_its_units_and_keeps_them_out_of_the_digest():
-    raw = _fixed(units={"length": "cm", "angle": "rad"}, inertial=[
+    raw = fixed_family(units={"length": "cm", "angle": "rad"}, inertial=[
         {"body": 2, "mass": 8.058, "com": [-21.25, 0, 13.8], "inertia": [100, 0, 0, 1200, 0, 1200]}])
     for row in raw["joints"]:
         row.update(a=row["a"] * 100, d=row["d"] * 100)
@@ -105,7 +97,7 @@ def test_a_family_file_reads_masses_in_its_units_and_keeps_them_out_of_the_diges
 ])
 def test_malformed_masses_are_refused_by_name(inertial, expected):
     with pytest.raises(UserInputError, match=expected):
-        Family.from_dict(_fixed(inertial=inertial))
+        Family.from_dict(fixed_family(inertial=inertial))
 
 
 def test_bad_or_tiny_masses_and_modified_tables(tmp_path):
@@ -125,11 +117,8 @@ def test_bad_or_tiny_masses_and_modified_tables(tmp_path):
     tiny = folder / "tiny.urdf"
     tiny.write_text(EXAMPLE.read_text().replace('<mass value="1.37"/>', '<mass value="1e-13"/>'))
     assert family_from_urdf(tiny, "base", "tool0").inertias[4].mass == 1e-13
-    raw = load_family("panda").to_dict()  # standard rows and a base, as the manifest stores it
-    raw.update(convention="modified", length_rule={"sampling": "scale", "scale": [1, 1]})
-    for row in raw["joints"]:
-        row["scale"] = [1, 1]
-    raw["inertial"] = [{"body": 1, "mass": 1, "com": [0, 0, 0], "inertia": [1, 0, 0, 1, 0, 1]}]
+    raw = fixed_family("panda", convention="modified",  # its rows, read as a modified table's
+                       inertial=[{"body": 1, "mass": 1, "com": [0, 0, 0], "inertia": [1, 0, 0, 1, 0, 1]}])
     with pytest.raises(UserInputError, match="inertial: expected masses in a standard D-H family's frames"):
         Family.from_dict(raw)
 

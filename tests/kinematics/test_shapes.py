@@ -12,6 +12,7 @@ import pytest
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.family import Family, load_family, transform_matrix
 from graphmatic_pl.kinematics.shapes import Shape, capsule_containing, frame_along, mesh_capsule
+from tests.conftest import fixed_family
 
 
 def _distance_to_segment(points: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
@@ -146,17 +147,8 @@ def test_a_mesh_becomes_the_capsule_of_its_vertices(tmp_path):
         mesh_capsule(str(tmp_path / "bad.stl"))
 
 
-def _fixed_ur5(**extra) -> dict:
-    raw = load_family("ur5e").to_dict()
-    raw["length_rule"] = {"sampling": "scale", "scale": [1, 1]}
-    for row in raw["joints"]:
-        row["scale"] = [1, 1]
-    raw.update(extra)
-    return raw
-
-
 def test_a_family_reads_its_shapes_in_its_units():
-    raw = _fixed_ur5()
+    raw = fixed_family()
     raw["units"] = {"length": "cm", "angle": "deg"}
     for row in raw["joints"]:  # the rows in cm and degrees too
         row.update(theta=[math.degrees(v) for v in row["theta"]], theta_off=math.degrees(row["theta_off"]),
@@ -173,7 +165,7 @@ def test_a_family_reads_its_shapes_in_its_units():
     again = Family.from_dict(family.to_dict())  # the manifest's form: metres and radians
     assert again.shapes == family.shapes
     # the shapes change the samples (the digest), where they came from does not
-    plain = Family.from_dict(_fixed_ur5())
+    plain = Family.from_dict(fixed_family())
     assert family.digest() != plain.digest()
     raw["collision"][2]["source"] = "elsewhere.stl"
     assert Family.from_dict(raw).digest() == family.digest()
@@ -191,7 +183,7 @@ def test_a_family_reads_its_shapes_in_its_units():
 ])
 def test_malformed_shapes_are_refused_by_name(collision, expected):
     with pytest.raises(UserInputError, match=expected):
-        Family.from_dict(_fixed_ur5(collision=collision))
+        Family.from_dict(fixed_family(collision=collision))
 
 
 def test_shapes_need_one_robot():

@@ -263,3 +263,21 @@ def test_the_collision_model_is_chosen_by_scale_and_refused_where_it_cannot_hold
                              str(tmp_path / "nope"), "-o", str(tmp_path / "b.yaml")], capsys)
     assert code == 2 and err.strip().count("\n") == 0 and "--mesh-dir" in err
     assert not (tmp_path / "b.yaml").exists()
+
+
+def test_from_urdf_names_a_pair_only_the_capsules_always_meet(tmp_path, capsys):
+    """A 1 m disc, 1 cm thick, on the base: its capsule (a ball of 0.5 m) holds the upper arm's near end in every pose,
+    the disc itself not; every sample would collide, and the command's line says which bodies."""
+    folder = tmp_path / "ur5e" / "urdf"
+    folder.mkdir(parents=True)
+    (folder.parent / "meshes").symlink_to(EXAMPLE.parents[1] / "meshes")
+    path = folder / "disc.urdf"
+    path.write_text(EXAMPLE.read_text().replace('<link name="base_link"/>', '<link name="base_link"><collision>'
+                                                '<origin xyz="0 0 0.005"/><geometry><cylinder radius="0.5" '
+                                                'length="0.01"/></geometry></collision></link>'))
+    code, _, out = run_main(["family", "from-urdf", str(path), "--base", "base", "--tip", "tool0", "-o",
+                             str(tmp_path / "disc.yaml")], capsys)
+    assert code == 0 and "the capsules of bodies 0-2 meet in every pose though their shapes do not" in out
+    code, _, out = run_main(["family", "from-urdf", str(EXAMPLE), "--base", "base", "--tip", "tool0", "-o",
+                             str(tmp_path / "plain.yaml")], capsys)
+    assert code == 0 and "meet in every pose" not in out
