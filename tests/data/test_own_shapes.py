@@ -260,6 +260,11 @@ def test_solve_check_collision_on_the_example(tmp_path, capsys, example):
                            "--quiet"], capsys)
     free = pq.read_table(tmp_path / "free.parquet")
     assert code == 0 and free.num_rows == (labels == "free").sum() and "collision" not in free.column_names
+    # without a family (no checkpoint, no --family) there is no collision model: one line, exit 2, nothing written
+    code, line, _ = run_main(["solve", "--method", "analytic", "--input", str(tmp_path / "targets.parquet"),
+                              "--output", str(tmp_path / "none.parquet"), "--check-collision"], capsys)
+    assert code == 2 and "--check-collision needs the arms' family" in line
+    assert not (tmp_path / "none.parquet").exists()
 
 
 @pytest.mark.slow
