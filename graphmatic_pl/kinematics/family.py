@@ -71,7 +71,7 @@ import yaml
 
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.inertia import BodyInertia, inertia_matrix
-from graphmatic_pl.kinematics.shapes import SHAPE_KINDS, Shape
+from graphmatic_pl.kinematics.shapes import SHAPE_KINDS, VISUAL_KINDS, Shape, Visual
 
 __all__ = ["JointSpec", "Family", "Shape",
            "DHTable", "dh_fields", "load_family", "bundled_families", "LENGTH_SAMPLINGS",
@@ -90,7 +90,7 @@ RESERVED_NAMES = frozenset({"target", "solution", "pos_err_mm", "rot_err_rad", "
 #: a range of exactly one turn is periodic (wraps), any other, multi-turn ones included, is an interval.
 MAX_TURNS = 4
 _TOP_KEYS = {"name", "units", "link_radius", "length_rule", "joints", "convention", "base", "tool", "collision",
-             "inertial"}
+             "inertial", "visual"}
 CONVENTIONS = ("standard", "modified")
 #: Readings of the link-length rule, by name:
 #:
@@ -208,6 +208,8 @@ class Family:
     #: The robot's masses, one per body that has any (:mod:`graphmatic_pl.kinematics.inertia`); ``to-urdf`` writes
     #: them back.
     inertias: tuple[BodyInertia, ...] = ()
+    #: The robot's ``<visual>`` elements (:class:`~graphmatic_pl.kinematics.shapes.Visual`), for ``to-urdf``.
+    visuals: tuple[Visual, ...] = ()
 
     def __post_init__(self) -> None:
         if self.length_sampling not in LENGTH_SAMPLINGS:
@@ -224,9 +226,12 @@ class Family:
             raise UserInputError(f"family '{self.name}': collision: the robot's own shapes fit one robot, and its "
                                  "link lengths vary; expected fixed lengths (scale: 1) or no collision key (capsules "
                                  "of link_radius around the D-H segments)")
-        if self.inertias and any(j.length_range[0] != j.length_range[1] for j in self.joints):
-            raise UserInputError(f"family '{self.name}': inertial: the robot's masses fit one robot, and its link "
-                                 "lengths vary; expected fixed lengths (scale: 1) or no inertial key")
+        for key, what, held in (("inertial", "masses", self.inertias), ("visual", "visuals", self.visuals)):
+            if held and any(j.length_range[0] != j.length_range[1] for j in self.joints):
+                raise UserInputError(f"family '{self.name}': {key}: the robot's {what} fit one robot, and its link "
+                                     f"lengths vary; expected fixed lengths (scale: 1) or no {key} key")
+        if any(not 0 <= v.body <= self.dof for v in self.visuals):
+            raise UserInputError(f"family '{self.name}': visual: a body out of 0 (the base) to {self.dof}")
         bodies = [m.body for m in self.inertias]
         if len(set(bodies)) != len(bodies) or not all(0 <= b <= self.dof for b in bodies):
             raise UserInputError(f"family '{self.name}': inertial: bodies {bodies}; expected each body 0 (the base) "
@@ -336,6 +341,8 @@ class Family:
         if self.inertias:
             out["inertial"] = [{"body": m.body, "mass": m.mass, "com": list(m.com), "inertia": list(m.inertia)}
                                for m in self.inertias]
+        if self.visuals:
+            out["visual"] = [_visual_dict(v) for v in self.visuals]
         return out
 
     def content(self) -> dict[str, Any]:
@@ -354,7 +361,8 @@ class Family:
                 row.pop(key, None)
         for shape in out.get("collision", ()):
             shape.pop("source", None)
-        out.pop("inertial", None)  # masses change no sample
+        out.pop("inertial", None)  # masses and looks change no sample
+        out.pop("visual", None)
         return out
 
     def digest(self) -> str:
@@ -444,6 +452,22 @@ def xyz_rpy(matrix: np.ndarray) -> tuple[tuple[float, float, float], tuple[float
     pitch = math.atan2(-rot[2, 0], cy * rot[0, 0] + sy * rot[1, 0])
     roll = math.atan2(sy * rot[0, 2] - cy * rot[1, 2], cy * rot[1, 1] - sy * rot[0, 1])
     return tuple(float(v) for v in m[:3, 3]), (roll, pitch, yaw)
+
+
+def _visual_dict(visual: Visual) -> dict[str, Any]:
+    """A visual as :meth:`Family.to_dict` stores it (metres, radians)."""
+    xyz, rpy = xyz_rpy(visual.matrix())
+    out: dict[str, Any] = {"body": visual.body, "shape": visual.kind}
+    if visual.kind == "mesh":
+        out.update(file=visual.file, scale=list(visual.scale))
+    elif visual.kind == "box":
+        out["size"] = list(visual.size)
+    else:
+        out["radius"] = visual.radius
+        if visual.kind != "sphere":
+            out["length"] = visual.length
+    out.update(xyz=list(xyz), rpy=list(rpy))
+    return out
 
 
 def _shape_dict(shape: Shape) -> dict[str, Any]:
@@ -640,6 +664,9 @@ def _parse_family(raw: Any, source: str) -> Family:
     base, tool = frame("base"), frame("tool")
     shapes = _parse_shapes(raw.get("collision"), fail, number, to_m, to_rad, len(rows))
     inertias = _parse_inertias(raw.get("inertial"), fail, number, to_m, len(rows))
+    visuals = _parse_visuals(raw.get("visual"), fail, number, to_m, to_rad, len(rows))
+    if visuals and convention == "modified":
+        raise fail("visual", "visuals in a standard D-H family's frames (convention: standard)", "convention: modified")
     if inertias and convention == "modified":
         raise fail("inertial", "masses in a standard D-H family's frames (convention: standard; a modified table's "
                    "frames are not the standard rows it becomes)", "convention: modified")
@@ -672,7 +699,50 @@ def _parse_family(raw: Any, source: str) -> Family:
         raise fail("length_rule.min", "a length >= 0", rule.get("min"))
     return Family(name=name, joints=tuple(joints), link_radius=radius, length_ratio=ratio,
                   min_length=min_length, length_sampling=sampling, base=base, tool=tool, shapes=shapes,
-                  inertias=inertias)
+                  inertias=inertias, visuals=visuals)
+
+
+def _parse_visuals(raw: Any, fail, number, to_m: float, to_rad: float, dof: int) -> tuple[Visual, ...]:
+    """The ``visual`` list of a family file: shapes as ``collision``'s (read by :func:`_parse_shapes`) and meshes
+    ``{body, shape: mesh, file, scale, xyz, rpy}``."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not raw:
+        raise fail("visual", "a non-empty list of visuals {body, shape, ...}", raw)
+    out = []
+    for k, entry in enumerate(raw):
+        where = f"visual[{k}]"
+        if not isinstance(entry, dict) or entry.get("shape") not in VISUAL_KINDS:
+            raise fail(f"{where}.shape", f"one of {', '.join(VISUAL_KINDS)}",
+                       entry.get("shape") if isinstance(entry, dict) else entry)
+        if entry["shape"] != "mesh":
+            (shape,) = _parse_shapes([entry], lambda w, e, g, where=where: fail(w.replace("collision[0]", where), e,
+                                                                                   g), number, to_m, to_rad, dof)
+            out.append(Visual(body=shape.body, kind=shape.kind, pose=shape.pose, size=shape.size,
+                              radius=shape.radius, length=shape.length))
+            continue
+        if set(entry) - {"body", "shape", "file", "scale", "xyz", "rpy"} or not {"body", "file"} <= set(entry):
+            raise fail(where, "the keys body, shape, file, optionally scale, xyz, rpy (a mesh)", sorted(entry))
+        body = entry["body"]
+        if isinstance(body, bool) or not isinstance(body, int) or not 0 <= body <= dof:
+            raise fail(f"{where}.body", f"a body 0 (the base) to {dof}", body)
+        if not isinstance(entry["file"], str) or not entry["file"]:
+            raise fail(f"{where}.file", "the mesh's file name", entry["file"])
+        scale = entry.get("scale", [1, 1, 1])
+        if not isinstance(scale, list) or len(scale) != 3:
+            raise fail(f"{where}.scale", "three factors [x, y, z]", scale)
+        scale = tuple(number(v, f"{where}.scale") for v in scale)
+        if 0.0 in scale:
+            raise fail(f"{where}.scale", "factors other than 0", entry["scale"])
+        parts = []
+        for part, unit in (("xyz", to_m), ("rpy", to_rad)):
+            given = entry.get(part, [0, 0, 0])
+            if not isinstance(given, list) or len(given) != 3:
+                raise fail(f"{where}.{part}", "a list of 3 numbers", given)
+            parts.append([number(v, f"{where}.{part}") * unit for v in given])
+        out.append(Visual(body=body, kind="mesh", pose=tuple(map(tuple, transform_matrix(*parts))),
+                          file=entry["file"], scale=scale))
+    return tuple(out)
 
 
 def _parse_inertias(raw: Any, fail, number, to_m: float, dof: int) -> tuple[BodyInertia, ...]:

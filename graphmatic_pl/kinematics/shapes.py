@@ -28,7 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Shape", "SHAPE_KINDS", "MAX_SLABS", "mesh_capsule", "capsule_containing", "frame_along"]
+__all__ = ["Shape", "Visual", "SHAPE_KINDS", "VISUAL_KINDS", "MAX_SLABS", "mesh_capsule", "capsule_containing",
+           "frame_along"]
 
 #: A flat box is covered by this many capsules at most (slabs across its middle edge; a cube by one).
 MAX_SLABS = 8
@@ -108,6 +109,31 @@ class Shape:
             local_start, local_end, radius = np.array([0, 0, -half]), np.array([0, 0, half]), self.radius
         pose = self.matrix()
         return pose[:3, :3] @ local_start + pose[:3, 3], pose[:3, :3] @ local_end + pose[:3, 3], float(radius)
+
+
+#: What a visual may be: a shape, or a mesh file (kept by name, drawn by RViz and MoveIt, never read here).
+VISUAL_KINDS = {**SHAPE_KINDS, "mesh": ("file",)}
+
+
+@dataclass(frozen=True)
+class Visual:
+    """One ``<visual>`` of the robot on one body, posed in that body's D-H frame (metres): what ``to-urdf`` writes
+    back for RViz and MoveIt to draw. The sizes as :class:`Shape`'s; a mesh's ``file`` as the URDF wrote it (a
+    ``package://`` name stays valid wherever the exported URDF lies; a relative one is relative to the URDF's folder)
+    and its ``scale``. Materials are not kept."""
+
+    body: int
+    kind: str
+    pose: tuple
+    size: tuple[float, ...] = ()
+    radius: float = 0.0
+    length: float = 0.0
+    file: str | None = None
+    scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def matrix(self) -> np.ndarray:
+        """The pose as a 4x4 float64 array."""
+        return np.array(self.pose, dtype=np.float64)
 
 
 def transform_of(offset: np.ndarray) -> np.ndarray:

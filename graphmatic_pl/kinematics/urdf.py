@@ -30,11 +30,11 @@ from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.kinematics.dh import dh_frames
 from graphmatic_pl.kinematics.family import MAX_TURNS, DHTable, Family, JointSpec, transform_matrix, xyz_rpy
 from graphmatic_pl.kinematics.inertia import BodyInertia, combine, inertia_entries, inertia_matrix
-from graphmatic_pl.kinematics.shapes import Shape, frame_along, mesh_capsule
+from graphmatic_pl.kinematics.shapes import Shape, Visual, frame_along, mesh_capsule
 
 __all__ = ["UrdfJoint", "UrdfCollision", "UrdfModel", "UrdfChain", "read_urdf", "dh_from_chain", "chain_bodies",
-           "chain_shapes", "chain_inertias", "family_from_urdf", "family_yaml", "robot_frames", "write_urdf",
-           "urdf_text", "FK_TOLERANCE", "COLLISION_MODELS"]
+           "chain_shapes", "chain_inertias", "chain_visuals", "family_from_urdf", "family_yaml", "robot_frames",
+           "write_urdf", "urdf_text", "FK_TOLERANCE", "COLLISION_MODELS"]
 
 #: Accepting an extracted family: its FK against the URDF walk's, metres and radians, on CHECK_SAMPLES vectors.
 FK_TOLERANCE = 1e-9
@@ -116,6 +116,14 @@ class UrdfModel:
     collision_elements: tuple = ()
     #: ``(link, element)``: each link's ``<inertial>``, as XML (read by :meth:`inertials_of`).
     inertial_elements: tuple = ()
+    #: ``(link, k, element)``: each link's ``<visual>`` elements, as XML (read by :meth:`visuals_of`).
+    visual_elements: tuple = ()
+
+    def visuals_of(self, links) -> tuple[UrdfCollision, ...]:
+        """The ``<visual>`` elements of ``links``, read as :meth:`collisions_of` reads collisions (materials are not
+        kept)."""
+        return tuple(_collision(self.source, link, k, element, "visual") for link, k, element in self.visual_elements
+                     if link in links)
 
     def inertials_of(self, links) -> list[tuple[str, float, np.ndarray, np.ndarray]]:
         """``(link, mass, origin, inertia)`` of the ``<inertial>`` of each of ``links`` that has one: kg, its
@@ -316,10 +324,10 @@ def _numbers(source: str, text: str | None, where: str, default: tuple[float, ..
     return values
 
 
-def _collision(source: str, link: str, k: int, element: ET.Element) -> UrdfCollision:
-    """Link ``link``'s ``k``-th ``<collision>`` element, read (only where the chain's shapes are asked for: a
-    gripper's finger beyond the tip is never read)."""
-    where = f"link '{link}' collision {k}"
+def _collision(source: str, link: str, k: int, element: ET.Element, tag: str = "collision") -> UrdfCollision:
+    """Link ``link``'s ``k``-th ``<collision>`` (or ``<visual>``: ``tag``) element, read (only where the chain's
+    shapes are asked for: a gripper's finger beyond the tip is never read)."""
+    where = f"link '{link}' {tag} {k}"
     origin = element.find("origin")
     matrix = transform_matrix(
         _numbers(source, origin.get("xyz") if origin is not None else None, f"{where} origin xyz", (0.0,) * 3),
@@ -389,6 +397,8 @@ def read_urdf(path: str | Path) -> UrdfModel:
                      for k, element in enumerate(link.findall("collision")))
     inertials = tuple((link.get("name"), link.find("inertial")) for link in root.findall("link")
                       if link.find("inertial") is not None)
+    visuals = tuple((link.get("name"), k, element) for link in root.findall("link")
+                    for k, element in enumerate(link.findall("visual")))
     joints, children = [], set()
     for element in root.findall("joint"):
         name = element.get("name")
@@ -427,7 +437,7 @@ def read_urdf(path: str | Path) -> UrdfModel:
         joints.append(UrdfJoint(name, kind, parent.get("link"), child.get("link"), xyz, rpy,
                                 tuple(float(v) for v in axis), lower, upper, element.find("mimic") is not None,
                                 effort, velocity))
-    return UrdfModel(root.get("name", path.stem), links, tuple(joints), source, path, elements, inertials)
+    return UrdfModel(root.get("name", path.stem), links, tuple(joints), source, path, elements, inertials, visuals)
 
 
 def chain_bodies(model: UrdfModel, chain: UrdfChain) -> dict[str, tuple[int, np.ndarray]]:
@@ -564,6 +574,22 @@ def chain_inertias(model: UrdfModel, chain: UrdfChain, frames: np.ndarray) -> tu
         pose = inverse[body] @ link_pose @ origin
         parts.setdefault(body, []).append((mass, pose[:3, 3], pose[:3, :3] @ inertia @ pose[:3, :3].T))
     return tuple(combine(body, parts[body]) for body in sorted(parts))
+
+def chain_visuals(model: UrdfModel, chain: UrdfChain, frames: np.ndarray) -> tuple[Visual, ...]:
+    """The chain's ``<visual>`` elements, each on its body and posed in its D-H frame (``frames`` as
+    :func:`chain_shapes` takes them); a mesh kept by its file name and scale."""
+    bodies = chain_bodies(model, chain)
+    inverse = np.linalg.inv(frames)
+    out = []
+    for element in model.visuals_of(bodies):
+        body, link_pose = bodies[element.link]
+        pose = tuple(map(tuple, inverse[body] @ link_pose @ element.origin))
+        if element.kind == "mesh":
+            out.append(Visual(body, "mesh", pose, file=element.file, scale=tuple(element.size)))
+        else:
+            out.append(Visual(body, element.kind, pose, size=tuple(element.size), radius=element.radius,
+                              length=element.length if element.kind != "sphere" else 0.0))
+    return tuple(out)
 
 def dh_from_chain(chain: UrdfChain) -> tuple[DHTable, np.ndarray, np.ndarray]:
     """Standard D-H rows of a URDF chain, and the fixed ``base`` and ``tool`` transforms around them.
@@ -761,6 +787,14 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
             notes.append(f"the URDF's masses are not kept ({err})")
     elif model.inertial_elements and any(link in bodies for link, _ in model.inertial_elements):
         notes.append("the URDF's masses fit the robot itself, which --scale varies: they are not kept")
+    if any(link in bodies for link, _, _ in model.visual_elements):
+        if (lo, hi) != (1.0, 1.0):
+            notes.append("the URDF's visuals fit the robot itself, which --scale varies: they are not kept")
+        else:
+            try:
+                family = replace(family, visuals=chain_visuals(model, chain, frames))
+            except UserInputError as err:  # optional, as the masses
+                notes.append(f"the URDF's visuals are not kept ({err})")
     if collision == "urdf":
         try:
             shapes = chain_shapes(model, chain, frames, Path(mesh_dir) if mesh_dir is not None else None)
@@ -770,7 +804,7 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
             notes.append(f"the URDF's shapes were not read ({err}), so the capsules cover every link")
             shapes = ()
         family = replace(family, shapes=shapes)
-    if family.shapes or family.inertias:  # the file as family_yaml writes it is the family
+    if family.shapes or family.inertias or family.visuals:  # the file as family_yaml writes it is the family
         family = Family.from_dict(_yaml_load(family_yaml(family, source=str(path))), source=str(path))
     return family
 
@@ -868,6 +902,20 @@ def family_yaml(family: Family, source: str | None = None) -> str:
         source = "" if shape.source is None else f", source: {json.dumps(shape.source)}"
         lines.append(f"  - {{body: {shape.body}, shape: {shape.kind}, {size}, xyz: {row(xyz)}, "
                      f"rpy: {row(np.array(rpy) * deg, 1e-10)}{source}}}")
+    if family.visuals:
+        lines.append("# The robot's visuals (what to-urdf writes back for RViz and MoveIt), posed as the collision")
+        lines.append("# shapes; a mesh by its file name as the URDF wrote it.")
+        lines.append("visual:")
+    for v in family.visuals:
+        xyz, rpy = xyz_rpy(v.matrix())
+        if v.kind == "mesh":
+            size = f"file: {json.dumps(v.file)}, scale: {row(v.scale)}"
+        elif v.kind == "box":
+            size = f"size: {row(v.size)}"
+        else:
+            size = f"radius: {_number(v.radius)}" + ("" if v.kind == "sphere" else f", length: {_number(v.length)}")
+        lines.append(f"  - {{body: {v.body}, shape: {v.kind}, {size}, xyz: {row(xyz)}, "
+                     f"rpy: {row(np.array(rpy) * deg, 1e-10)}}}")
     if family.inertias:
         lines.append("# The robot's masses, per body, in its D-H frame: kg, the centre of mass in m, the inertia about")
         lines.append("# it (ixx, ixy, ixz, iyy, iyz, izz) in kg m^2.")
@@ -887,9 +935,11 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
         xyz, rpy = xyz_rpy(matrix)
         ET.SubElement(parent, "origin", xyz=" ".join(map(repr, xyz)), rpy=" ".join(map(repr, rpy)))
 
-    def draw(link: ET.Element, where: np.ndarray, geometry: str, **size: float | str) -> None:
-        """A ``<collision>`` and the same ``<visual>`` (what RViz and MoveIt draw) on ``link``."""
-        for tag in ("collision", "visual"):
+    def draw(link: ET.Element, where: np.ndarray, geometry: str, tags: tuple[str, ...] | None = None,
+             **size: float | str) -> None:
+        """A ``<collision>`` and the same ``<visual>`` (what RViz and MoveIt draw) on ``link``; only the
+        collision where the family keeps the robot's own visuals (``tags``: which to write)."""
+        for tag in tags or (("collision",) if family.visuals else ("collision", "visual")):
             part = ET.SubElement(link, tag)
             origin(part, where)
             ET.SubElement(ET.SubElement(part, "geometry"), geometry,
@@ -919,9 +969,24 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
             ET.SubElement(element, "inertia", **dict(zip(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"),
                                                          map(repr, inertia_entries(matrix)))))
 
+    def looks(link: ET.Element, body: int, to_link: np.ndarray) -> None:
+        """The family's own visuals on ``body`` (a mesh by its file name), posed in the link's frame."""
+        for visual in (v for v in family.visuals if v.body == body):
+            where = to_link @ visual.matrix()
+            if visual.kind == "mesh":
+                draw(link, where, "mesh", ("visual",), filename=visual.file,
+                     scale=" ".join(repr(float(v)) for v in visual.scale))
+            elif visual.kind == "box":
+                draw(link, where, "box", ("visual",), size=" ".join(repr(float(v)) for v in visual.size))
+            elif visual.kind == "sphere":
+                draw(link, where, "sphere", ("visual",), radius=visual.radius)
+            else:
+                draw(link, where, visual.kind, ("visual",), radius=visual.radius, length=visual.length)
+
     def shapes(link: ET.Element, body: int, to_link: np.ndarray) -> None:
-        """The family's own shapes on ``body``, posed in the link's frame by ``to_link`` (link <- D-H frame), and
-        (but the base's, on a link of its own) its mass."""
+        """The family's own shapes on ``body``, posed in the link's frame by ``to_link`` (link <- D-H frame), its
+        visuals, and (but the base's, on a link of its own) its mass."""
+        looks(link, body, to_link)
         if body:
             masses(link, body, to_link)
         for shape in (s for s in family.shapes if s.body == body):
@@ -985,9 +1050,9 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
     ET.SubElement(element, "child", link="tool0")
     origin(element, previous_tail @ family.tool_matrix())
     ET.indent(robot)
-    collision = ("the family's own collision shapes (a capsule as a cylinder and two spheres), as collision and "
-                 "visual" if family.shapes else "each link a capsule (a cylinder and two spheres) of the family's "
-                 "radius, as collision and visual")
+    collision = ("the family's own collision shapes (a capsule as a cylinder and two spheres)" if family.shapes
+                 else "each link a capsule (a cylinder and two spheres) of the family's radius")
+    collision += (", and the robot's own visuals" if family.visuals else ", as collision and visual")
     inertial = ("the robot's masses where the family keeps them (a family from a URDF)" if family.inertias
                 else "no inertial (the family holds no masses)")
     return ('<?xml version="1.0"?>\n<!-- Written by python -m graphmatic_pl family to-urdf: no meshes; '

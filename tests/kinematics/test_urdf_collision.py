@@ -120,6 +120,12 @@ def _same_family(one, two, tol: float = 1e-9) -> None:
         assert (a.name, a.effort, a.velocity) == (b.name, b.effort, b.velocity)
     if one.shapes:
         _same_shapes(one, two, tol)
+    if one.visuals:  # (a family without: the export draws its collisions, which the import then keeps as visuals)
+        assert [(v.kind, v.body, v.file, v.scale, v.size) for v in one.visuals] == \
+            [(v.kind, v.body, v.file, v.scale, v.size) for v in two.visuals]
+    for a, b in zip(one.visuals, two.visuals):
+        assert np.abs(a.matrix() - b.matrix()).max() < tol
+        assert a.radius == pytest.approx(b.radius, abs=tol) and a.length == pytest.approx(b.length, abs=tol)
     assert len(one.inertias) == len(two.inertias)
     for a, b in zip(one.inertias, two.inertias):
         assert a.body == b.body and a.mass == pytest.approx(b.mass, abs=tol)
@@ -165,14 +171,17 @@ def test_from_urdf_to_urdf_from_urdf_within_1e_9(tmp_path, source):
     _same_family(first, second)
 
 
-def test_the_export_writes_every_shape_as_collision_and_visual():
+def test_the_export_writes_every_shape_and_the_robots_visuals():
     family = family_from_urdf(EXAMPLE, "base", "tool0")
     text = urdf_text(family, _nominal(family), "ur5e")
     body = text.split("-->", 1)[1]
     # 2 capsules (the upper arm's, the shoulder mesh's) as a cylinder and two spheres; 3 cylinders; 3 spheres (the
-    # forearm's and the round base and wrist 3 meshes' capsules of no length); 1 box: 2 x 3 + 7 elements, twice
-    assert body.count("<collision>") == body.count("<visual>") == 13
-    assert body.count("<box") == 2 and "<mesh" not in body and body.count("<inertial>") == 7
+    # forearm's and the round base and wrist 3 meshes' capsules of no length); 1 box: 2 x 3 + 7 elements; and the
+    # URDF's own 5 visuals (3 meshes by name), not copies of the collisions
+    assert body.count("<collision>") == 13 and body.count("<visual>") == 5 and body.count("<mesh") == 3
+    assert body.count("<box") == 2 and body.count("<inertial>") == 7
+    plain = urdf_text(load_family("ur5"), _nominal(load_family("ur5")), "ur5").split("-->", 1)[1]
+    assert plain.count("<collision>") == plain.count("<visual>") > 0  # no visuals of its own: the collisions
 
 
 @pytest.mark.parametrize("change, expected", [

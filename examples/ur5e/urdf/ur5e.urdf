@@ -5,10 +5,14 @@
      (multi-turn; the elbow +-pi), UR's effort and velocity, UR's published link masses. The collision shapes are
      stand-ins shaped like the UR5e's links (three meshes made by ../make_meshes.py, the rest primitives and a gripper
      box on tool0), not UR's meshes; the centres of mass and inertias are those of solid cylinders of those shapes
-     (and of a 0.5 kg gripper box), stand-ins too; there are no visuals. -->
+     (and of a 0.5 kg gripper box), stand-ins too; five links have visuals (the three meshes, a cylinder and a box),
+     the rest none. -->
 <robot name="ur5e">
   <link name="base_link"/>
   <link name="base_link_inertia">
+    <visual>
+      <geometry><mesh filename="package://ur5e/meshes/base.stl"/></geometry>
+    </visual>
     <inertial>
       <origin xyz="0 0 0.043" rpy="0 0 0"/>
       <mass value="4.0"/>
@@ -20,6 +24,9 @@
     </collision>
   </link>
   <link name="shoulder_link">
+    <visual>
+      <geometry><mesh filename="package://ur5e/meshes/shoulder.stl"/></geometry>
+    </visual>
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <mass value="3.761"/>
@@ -30,6 +37,10 @@
     </collision>
   </link>
   <link name="upper_arm_link">
+    <visual>
+      <origin xyz="-0.2125 0 0.138" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.054" length="0.425"/></geometry>
+    </visual>
     <inertial>
       <origin xyz="-0.2125 0 0.138" rpy="0 1.5707963267948966 0"/>
       <mass value="8.058"/>
@@ -78,6 +89,9 @@
     </collision>
   </link>
   <link name="wrist_3_link">
+    <visual>
+      <geometry><mesh filename="package://ur5e/meshes/wrist3.stl" scale="1 1 1"/></geometry>
+    </visual>
     <inertial>
       <origin xyz="0 0 -0.02" rpy="0 0 0"/>
       <mass value="0.365"/>
@@ -89,6 +103,10 @@
   </link>
   <link name="flange"/>
   <link name="tool0">
+    <visual>
+      <origin xyz="0 0 0.06" rpy="0 0 0.5"/>
+      <geometry><box size="0.06 0.09 0.12"/></geometry>
+    </visual>
     <inertial>
       <origin xyz="0 0 0.06" rpy="0 0 0"/>
       <mass value="0.5"/>
