@@ -337,12 +337,12 @@ class Family:
                 xyz, rpy = getattr(self, key)
                 out[key] = {"xyz": list(xyz), "rpy": list(rpy)}
         if self.shapes:
-            out["collision"] = [_shape_dict(shape) for shape in self.shapes]
+            out["collision"] = [_placed_dict(shape) for shape in self.shapes]
         if self.inertias:
             out["inertial"] = [{"body": m.body, "mass": m.mass, "com": list(m.com), "inertia": list(m.inertia)}
                                for m in self.inertias]
         if self.visuals:
-            out["visual"] = [_visual_dict(v) for v in self.visuals]
+            out["visual"] = [_placed_dict(v) for v in self.visuals]
         return out
 
     def content(self) -> dict[str, Any]:
@@ -454,35 +454,21 @@ def xyz_rpy(matrix: np.ndarray) -> tuple[tuple[float, float, float], tuple[float
     return tuple(float(v) for v in m[:3, 3]), (roll, pitch, yaw)
 
 
-def _visual_dict(visual: Visual) -> dict[str, Any]:
-    """A visual as :meth:`Family.to_dict` stores it (metres, radians)."""
-    xyz, rpy = xyz_rpy(visual.matrix())
-    out: dict[str, Any] = {"body": visual.body, "shape": visual.kind}
-    if visual.kind == "mesh":
-        out.update(file=visual.file, scale=list(visual.scale))
-    elif visual.kind == "box":
-        out["size"] = list(visual.size)
+def _placed_dict(item: Shape | Visual) -> dict[str, Any]:
+    """A shape or a visual as :meth:`Family.to_dict` stores it: metres, radians, the pose as xyz and rpy."""
+    xyz, rpy = xyz_rpy(item.matrix())
+    out: dict[str, Any] = {"body": item.body, "shape": item.kind}
+    if item.kind == "mesh":
+        out.update(file=item.file, scale=list(item.scale))
+    elif item.kind == "box":
+        out["size"] = list(item.size)
     else:
-        out["radius"] = visual.radius
-        if visual.kind != "sphere":
-            out["length"] = visual.length
+        out["radius"] = item.radius
+        if item.kind != "sphere":
+            out["length"] = item.length
     out.update(xyz=list(xyz), rpy=list(rpy))
-    return out
-
-
-def _shape_dict(shape: Shape) -> dict[str, Any]:
-    """A shape as :meth:`Family.to_dict` stores it: metres, radians, the pose as xyz and rpy."""
-    xyz, rpy = xyz_rpy(shape.matrix())
-    out: dict[str, Any] = {"body": shape.body, "shape": shape.kind}
-    if shape.kind == "box":
-        out["size"] = list(shape.size)
-    else:
-        out["radius"] = shape.radius
-        if shape.kind != "sphere":
-            out["length"] = shape.length
-    out.update(xyz=list(xyz), rpy=list(rpy))
-    if shape.source is not None:
-        out["source"] = shape.source
+    if getattr(item, "source", None) is not None:
+        out["source"] = item.source
     return out
 
 
@@ -723,9 +709,7 @@ def _parse_visuals(raw: Any, fail, number, to_m: float, to_rad: float, dof: int)
             continue
         if set(entry) - {"body", "shape", "file", "scale", "xyz", "rpy"} or not {"body", "file"} <= set(entry):
             raise fail(where, "the keys body, shape, file, optionally scale, xyz, rpy (a mesh)", sorted(entry))
-        body = entry["body"]
-        if isinstance(body, bool) or not isinstance(body, int) or not 0 <= body <= dof:
-            raise fail(f"{where}.body", f"a body 0 (the base) to {dof}", body)
+        body = _body(entry, where, fail, dof)
         if not isinstance(entry["file"], str) or not entry["file"]:
             raise fail(f"{where}.file", "the mesh's file name", entry["file"])
         scale = entry.get("scale", [1, 1, 1])
@@ -734,13 +718,7 @@ def _parse_visuals(raw: Any, fail, number, to_m: float, to_rad: float, dof: int)
         scale = tuple(number(v, f"{where}.scale") for v in scale)
         if 0.0 in scale:
             raise fail(f"{where}.scale", "factors other than 0", entry["scale"])
-        parts = []
-        for part, unit in (("xyz", to_m), ("rpy", to_rad)):
-            given = entry.get(part, [0, 0, 0])
-            if not isinstance(given, list) or len(given) != 3:
-                raise fail(f"{where}.{part}", "a list of 3 numbers", given)
-            parts.append([number(v, f"{where}.{part}") * unit for v in given])
-        out.append(Visual(body=body, kind="mesh", pose=tuple(map(tuple, transform_matrix(*parts))),
+        out.append(Visual(body=body, kind="mesh", pose=_pose(entry, where, fail, number, to_m, to_rad),
                           file=entry["file"], scale=scale))
     return tuple(out)
 
@@ -775,6 +753,25 @@ def _parse_inertias(raw: Any, fail, number, to_m: float, dof: int) -> tuple[Body
     return tuple(out)
 
 
+def _body(entry: dict, where: str, fail, dof: int) -> int:
+    """A shape's or visual's ``body``: 0 (the base) to ``dof``."""
+    body = entry["body"]
+    if isinstance(body, bool) or not isinstance(body, int) or not 0 <= body <= dof:
+        raise fail(f"{where}.body", f"a body 0 (the base) to {dof} (the link joint {dof} moves)", body)
+    return body
+
+
+def _pose(entry: dict, where: str, fail, number, to_m: float, to_rad: float) -> tuple:
+    """A shape's or visual's pose from its ``xyz`` and ``rpy`` (in the file's units; default 0), as nested tuples."""
+    parts = []
+    for part, unit in (("xyz", to_m), ("rpy", to_rad)):
+        given = entry.get(part, [0, 0, 0])
+        if not isinstance(given, list) or len(given) != 3:
+            raise fail(f"{where}.{part}", "a list of 3 numbers", given)
+        parts.append([number(v, f"{where}.{part}") * unit for v in given])
+    return tuple(map(tuple, transform_matrix(*parts)))
+
+
 def _parse_shapes(raw: Any, fail, number, to_m: float, to_rad: float, dof: int) -> tuple[Shape, ...]:
     """The ``collision`` list of a family file as :class:`Shape` objects (metres, radians)."""
     if raw is None:
@@ -792,9 +789,7 @@ def _parse_shapes(raw: Any, fail, number, to_m: float, to_rad: float, dof: int) 
         if set(entry) - allowed or not {"body", *SHAPE_KINDS[kind]} <= set(entry):
             raise fail(where, f"the keys body, shape, {', '.join(SHAPE_KINDS[kind])}, optionally xyz, rpy, source "
                        f"(a {kind})", sorted(entry))
-        body = entry["body"]
-        if isinstance(body, bool) or not isinstance(body, int) or not 0 <= body <= dof:
-            raise fail(f"{where}.body", f"a body 0 (the base) to {dof} (the link joint {dof} moves)", body)
+        body = _body(entry, where, fail, dof)
         sizes = {}
         for key in SHAPE_KINDS[kind]:
             values = entry[key] if key == "size" else [entry[key]]
@@ -805,15 +800,9 @@ def _parse_shapes(raw: Any, fail, number, to_m: float, to_rad: float, dof: int) 
             if not all(v > 0 for v in values) and not (key == "length" and kind == "capsule" and values[0] == 0):
                 raise fail(f"{where}.{key}", "sizes > 0", entry[key])
             sizes[key] = tuple(values) if key == "size" else values[0]
-        parts = []
-        for part, unit in (("xyz", to_m), ("rpy", to_rad)):
-            given = entry.get(part, [0, 0, 0])
-            if not isinstance(given, list) or len(given) != 3:
-                raise fail(f"{where}.{part}", "a list of 3 numbers", given)
-            parts.append([number(v, f"{where}.{part}") * unit for v in given])
         source = entry.get("source")
         if source is not None and not isinstance(source, str):
             raise fail(f"{where}.source", "a text (where the shape came from)", source)
-        pose = tuple(map(tuple, transform_matrix(*parts)))
-        shapes.append(Shape(body=body, kind=kind, pose=pose, source=source, **sizes))
+        shapes.append(Shape(body=body, kind=kind, pose=_pose(entry, where, fail, number, to_m, to_rad), source=source,
+                            **sizes))
     return tuple(shapes)

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Shape", "Visual", "SHAPE_KINDS", "VISUAL_KINDS", "MAX_SLABS", "mesh_capsule", "capsule_containing",
-           "frame_along"]
+__all__ = ["Placed", "Shape", "Visual", "SHAPE_KINDS", "VISUAL_KINDS", "MAX_SLABS", "mesh_capsule",
+           "capsule_containing", "frame_along"]
 
 #: A flat box is covered by this many capsules at most (slabs across its middle edge; a cube by one).
 MAX_SLABS = 8
@@ -39,7 +39,23 @@ SHAPE_KINDS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("r
 
 
 @dataclass(frozen=True)
-class Shape:
+class Placed:
+    """What :class:`Shape` and :class:`Visual` share: a geometry on one body, posed in that body's D-H frame."""
+
+    body: int
+    kind: str
+    pose: tuple
+    size: tuple[float, ...] = ()
+    radius: float = 0.0
+    length: float = 0.0
+
+    def matrix(self) -> np.ndarray:
+        """The pose as a 4x4 float64 array."""
+        return np.array(self.pose, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Shape(Placed):
     """One collision shape on one body, in that body's D-H frame (metres).
 
     Attributes:
@@ -52,17 +68,7 @@ class Shape:
         source: where it came from, such as the mesh file a capsule was fitted to (described only: not in digests).
     """
 
-    body: int
-    kind: str
-    pose: tuple
-    size: tuple[float, ...] = ()
-    radius: float = 0.0
-    length: float = 0.0
     source: str | None = None
-
-    def matrix(self) -> np.ndarray:
-        """The pose as a 4x4 float64 array."""
-        return np.array(self.pose, dtype=np.float64)
 
     def capsules(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """Capsules that together contain the shape, ``(start, end, radius)`` each, in the body's frame.
@@ -116,24 +122,14 @@ VISUAL_KINDS = {**SHAPE_KINDS, "mesh": ("file",)}
 
 
 @dataclass(frozen=True)
-class Visual:
+class Visual(Placed):
     """One ``<visual>`` of the robot on one body, posed in that body's D-H frame (metres): what ``to-urdf`` writes
     back for RViz and MoveIt to draw. The sizes as :class:`Shape`'s; a mesh's ``file`` as the URDF wrote it (a
     ``package://`` name stays valid wherever the exported URDF lies; a relative one is relative to the URDF's folder)
     and its ``scale``. Materials are not kept."""
 
-    body: int
-    kind: str
-    pose: tuple
-    size: tuple[float, ...] = ()
-    radius: float = 0.0
-    length: float = 0.0
     file: str | None = None
     scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
-
-    def matrix(self) -> np.ndarray:
-        """The pose as a 4x4 float64 array."""
-        return np.array(self.pose, dtype=np.float64)
 
 
 def transform_of(offset: np.ndarray) -> np.ndarray:

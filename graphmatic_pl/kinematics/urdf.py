@@ -895,27 +895,26 @@ def family_yaml(family: Family, source: str | None = None) -> str:
         lines.append("# posed in that body's D-H frame; a mesh is the capsule containing its vertices (source: the")
         lines.append("# mesh).")
         lines.append("collision:")
-    for shape in family.shapes:
-        xyz, rpy = xyz_rpy(shape.matrix())
-        size = (f"size: {row(shape.size)}" if shape.kind == "box" else f"radius: {_number(shape.radius)}"
-                + ("" if shape.kind == "sphere" else f", length: {_number(shape.length)}"))
-        source = "" if shape.source is None else f", source: {json.dumps(shape.source)}"
-        lines.append(f"  - {{body: {shape.body}, shape: {shape.kind}, {size}, xyz: {row(xyz)}, "
-                     f"rpy: {row(np.array(rpy) * deg, 1e-10)}{source}}}")
+    def placed(item) -> str:
+        """A shape's or a visual's line: body, kind, sizes (a mesh's file and scale), pose, where it came from."""
+        xyz, rpy = xyz_rpy(item.matrix())
+        if item.kind == "mesh":
+            size = f"file: {json.dumps(item.file)}, scale: {row(item.scale)}"
+        elif item.kind == "box":
+            size = f"size: {row(item.size)}"
+        else:
+            size = f"radius: {_number(item.radius)}" + ("" if item.kind == "sphere" else
+                                                        f", length: {_number(item.length)}")
+        source = "" if getattr(item, "source", None) is None else f", source: {json.dumps(item.source)}"
+        return (f"  - {{body: {item.body}, shape: {item.kind}, {size}, xyz: {row(xyz)}, "
+                f"rpy: {row(np.array(rpy) * deg, 1e-10)}{source}}}")
+
+    lines += [placed(shape) for shape in family.shapes]
     if family.visuals:
         lines.append("# The robot's visuals (what to-urdf writes back for RViz and MoveIt), posed as the collision")
         lines.append("# shapes; a mesh by its file name as the URDF wrote it.")
         lines.append("visual:")
-    for v in family.visuals:
-        xyz, rpy = xyz_rpy(v.matrix())
-        if v.kind == "mesh":
-            size = f"file: {json.dumps(v.file)}, scale: {row(v.scale)}"
-        elif v.kind == "box":
-            size = f"size: {row(v.size)}"
-        else:
-            size = f"radius: {_number(v.radius)}" + ("" if v.kind == "sphere" else f", length: {_number(v.length)}")
-        lines.append(f"  - {{body: {v.body}, shape: {v.kind}, {size}, xyz: {row(xyz)}, "
-                     f"rpy: {row(np.array(rpy) * deg, 1e-10)}}}")
+    lines += [placed(visual) for visual in family.visuals]
     if family.inertias:
         lines.append("# The robot's masses, per body, in its D-H frame: kg, the centre of mass in m, the inertia about")
         lines.append("# it (ixx, ixy, ixz, iyy, iyz, izz) in kg m^2.")
