@@ -648,9 +648,9 @@ def _parse_family(raw: Any, source: str) -> Family:
         ))
 
     base, tool = frame("base"), frame("tool")
-    shapes = _parse_shapes(raw.get("collision"), fail, number, to_m, to_rad, len(rows))
+    shapes = _parse_placed(raw.get("collision"), "collision", fail, number, to_m, to_rad, len(rows))
     inertias = _parse_inertias(raw.get("inertial"), fail, number, to_m, len(rows))
-    visuals = _parse_visuals(raw.get("visual"), fail, number, to_m, to_rad, len(rows))
+    visuals = _parse_placed(raw.get("visual"), "visual", fail, number, to_m, to_rad, len(rows))
     if visuals and convention == "modified":
         raise fail("visual", "visuals in a standard D-H family's frames (convention: standard)", "convention: modified")
     if inertias and convention == "modified":
@@ -688,41 +688,6 @@ def _parse_family(raw: Any, source: str) -> Family:
                   inertias=inertias, visuals=visuals)
 
 
-def _parse_visuals(raw: Any, fail, number, to_m: float, to_rad: float, dof: int) -> tuple[Visual, ...]:
-    """The ``visual`` list of a family file: shapes as ``collision``'s (read by :func:`_parse_shapes`) and meshes
-    ``{body, shape: mesh, file, scale, xyz, rpy}``."""
-    if raw is None:
-        return ()
-    if not isinstance(raw, list) or not raw:
-        raise fail("visual", "a non-empty list of visuals {body, shape, ...}", raw)
-    out = []
-    for k, entry in enumerate(raw):
-        where = f"visual[{k}]"
-        if not isinstance(entry, dict) or entry.get("shape") not in VISUAL_KINDS:
-            raise fail(f"{where}.shape", f"one of {', '.join(VISUAL_KINDS)}",
-                       entry.get("shape") if isinstance(entry, dict) else entry)
-        if entry["shape"] != "mesh":
-            (shape,) = _parse_shapes([entry], lambda w, e, g, where=where: fail(w.replace("collision[0]", where), e,
-                                                                                   g), number, to_m, to_rad, dof)
-            out.append(Visual(body=shape.body, kind=shape.kind, pose=shape.pose, size=shape.size,
-                              radius=shape.radius, length=shape.length))
-            continue
-        if set(entry) - {"body", "shape", "file", "scale", "xyz", "rpy"} or not {"body", "file"} <= set(entry):
-            raise fail(where, "the keys body, shape, file, optionally scale, xyz, rpy (a mesh)", sorted(entry))
-        body = _body(entry, where, fail, dof)
-        if not isinstance(entry["file"], str) or not entry["file"]:
-            raise fail(f"{where}.file", "the mesh's file name", entry["file"])
-        scale = entry.get("scale", [1, 1, 1])
-        if not isinstance(scale, list) or len(scale) != 3:
-            raise fail(f"{where}.scale", "three factors [x, y, z]", scale)
-        scale = tuple(number(v, f"{where}.scale") for v in scale)
-        if 0.0 in scale:
-            raise fail(f"{where}.scale", "factors other than 0", entry["scale"])
-        out.append(Visual(body=body, kind="mesh", pose=_pose(entry, where, fail, number, to_m, to_rad),
-                          file=entry["file"], scale=scale))
-    return tuple(out)
-
-
 def _parse_inertias(raw: Any, fail, number, to_m: float, dof: int) -> tuple[BodyInertia, ...]:
     """The ``inertial`` list of a family file as :class:`BodyInertia` objects (kg, metres, kg m^2)."""
     if raw is None:
@@ -735,9 +700,7 @@ def _parse_inertias(raw: Any, fail, number, to_m: float, dof: int) -> tuple[Body
         where = f"inertial[{k}]"
         if not isinstance(entry, dict) or set(entry) != {"body", "mass", "com", "inertia"}:
             raise fail(where, "the keys body, mass, com, inertia", sorted(entry) if isinstance(entry, dict) else entry)
-        body = entry["body"]
-        if isinstance(body, bool) or not isinstance(body, int) or not 0 <= body <= dof:
-            raise fail(f"{where}.body", f"a body 0 (the base) to {dof}", body)
+        body = _body(entry, where, fail, dof)
         mass = number(entry["mass"], f"{where}.mass")
         if not mass > 0:
             raise fail(f"{where}.mass", "a mass > 0 (kg)", entry["mass"])
@@ -772,37 +735,53 @@ def _pose(entry: dict, where: str, fail, number, to_m: float, to_rad: float) -> 
     return tuple(map(tuple, transform_matrix(*parts)))
 
 
-def _parse_shapes(raw: Any, fail, number, to_m: float, to_rad: float, dof: int) -> tuple[Shape, ...]:
-    """The ``collision`` list of a family file as :class:`Shape` objects (metres, radians)."""
+def _parse_placed(raw: Any, key: str, fail, number, to_m: float, to_rad: float, dof: int) -> tuple:
+    """The ``collision`` list of a family file as :class:`Shape` objects, or its ``visual`` list as :class:`Visual`
+    ones (also meshes ``{body, shape: mesh, file, scale, xyz, rpy}``), in metres and radians."""
     if raw is None:
         return ()
+    kinds = SHAPE_KINDS if key == "collision" else VISUAL_KINDS
     if not isinstance(raw, list) or not raw:
-        raise fail("collision", "a non-empty list of shapes {body, shape, size or radius [and length], xyz, rpy}", raw)
-    shapes = []
+        raise fail(key, "a non-empty list of shapes {body, shape, size or radius [and length], xyz, rpy}"
+                   if key == "collision" else "a non-empty list of visuals {body, shape, ...}", raw)
+    out = []
     for k, entry in enumerate(raw):
-        where = f"collision[{k}]"
+        where = f"{key}[{k}]"
         kind = entry.get("shape") if isinstance(entry, dict) else None
-        if kind not in SHAPE_KINDS:
-            raise fail(f"{where}.shape", f"one of {', '.join(SHAPE_KINDS)}", kind if isinstance(entry, dict)
-                       else entry)
-        allowed = {"body", "shape", "xyz", "rpy", "source", *SHAPE_KINDS[kind]}
-        if set(entry) - allowed or not {"body", *SHAPE_KINDS[kind]} <= set(entry):
-            raise fail(where, f"the keys body, shape, {', '.join(SHAPE_KINDS[kind])}, optionally xyz, rpy, source "
+        if kind not in kinds:
+            raise fail(f"{where}.shape", f"one of {', '.join(kinds)}", kind if isinstance(entry, dict) else entry)
+        optional = ("scale", "xyz", "rpy") if kind == "mesh" else ("xyz", "rpy", "source")
+        if set(entry) - {"body", "shape", *optional, *kinds[kind]} or not {"body", *kinds[kind]} <= set(entry):
+            raise fail(where, f"the keys body, shape, {', '.join(kinds[kind])}, optionally {', '.join(optional)} "
                        f"(a {kind})", sorted(entry))
         body = _body(entry, where, fail, dof)
+        pose = _pose(entry, where, fail, number, to_m, to_rad)
+        if kind == "mesh":
+            if not isinstance(entry["file"], str) or not entry["file"]:
+                raise fail(f"{where}.file", "the mesh's file name", entry["file"])
+            scale = entry.get("scale", [1, 1, 1])
+            if not isinstance(scale, list) or len(scale) != 3:
+                raise fail(f"{where}.scale", "three factors [x, y, z]", scale)
+            scale = tuple(number(v, f"{where}.scale") for v in scale)
+            if 0.0 in scale:
+                raise fail(f"{where}.scale", "factors other than 0", entry["scale"])
+            out.append(Visual(body=body, kind="mesh", pose=pose, file=entry["file"], scale=scale))
+            continue
         sizes = {}
-        for key in SHAPE_KINDS[kind]:
-            values = entry[key] if key == "size" else [entry[key]]
-            if not isinstance(values, list) or len(values) != (3 if key == "size" else 1):
-                raise fail(f"{where}.{key}", "three edge lengths [x, y, z]" if key == "size" else "a number",
-                           entry[key])
-            values = [number(v, f"{where}.{key}") * to_m for v in values]
-            if not all(v > 0 for v in values) and not (key == "length" and kind == "capsule" and values[0] == 0):
-                raise fail(f"{where}.{key}", "sizes > 0", entry[key])
-            sizes[key] = tuple(values) if key == "size" else values[0]
+        for size in kinds[kind]:
+            values = entry[size] if size == "size" else [entry[size]]
+            if not isinstance(values, list) or len(values) != (3 if size == "size" else 1):
+                raise fail(f"{where}.{size}", "three edge lengths [x, y, z]" if size == "size" else "a number",
+                           entry[size])
+            values = [number(v, f"{where}.{size}") * to_m for v in values]
+            if not all(v > 0 for v in values) and not (size == "length" and kind == "capsule" and values[0] == 0):
+                raise fail(f"{where}.{size}", "sizes > 0", entry[size])
+            sizes[size] = tuple(values) if size == "size" else values[0]
         source = entry.get("source")
         if source is not None and not isinstance(source, str):
             raise fail(f"{where}.source", "a text (where the shape came from)", source)
-        shapes.append(Shape(body=body, kind=kind, pose=_pose(entry, where, fail, number, to_m, to_rad), source=source,
-                            **sizes))
-    return tuple(shapes)
+        if key == "collision":
+            out.append(Shape(body=body, kind=kind, pose=pose, source=source, **sizes))
+        else:  # a visual keeps no source
+            out.append(Visual(body=body, kind=kind, pose=pose, **sizes))
+    return tuple(out)
