@@ -36,7 +36,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from graphmatic_pl.kinematics.dh import dh_frame_components
+from graphmatic_pl.kinematics.dh import dh_frame_components, dh_frames
 from graphmatic_pl.kinematics.family import DHTable, Family
 from graphmatic_pl.kinematics.shapes import Shape, frame_along
 
@@ -92,16 +92,9 @@ class LinkGeometry:
                 per_segment.append(shape)
                 capsules.append(capsule)
         segments = tuple((shape.body, "s") for shape in per_segment)
-        pairs = [(s, t) for s in range(len(segments)) for t in range(s + 1, len(segments))
-                 if abs(segments[s][0] - segments[t][0]) >= 2]
-        plane = None
-        if base is not None and not np.array_equal(base, np.eye(4)):
-            plane = (tuple(float(v) for v in base[2, :3]), float(base[2, 3]))
         return cls(
-            table=table, radius=0.0, segments=segments,
-            pairs=np.array(pairs, dtype=np.int64).reshape(-1, 2),
-            ground=np.array([s for s, (body, _) in enumerate(segments) if body >= 2], dtype=np.int64),
-            ground_plane=plane, sources=tuple(shapes), shapes=tuple(per_segment),
+            table=table, radius=0.0, segments=segments, **_checks(segments, base),
+            sources=tuple(shapes), shapes=tuple(per_segment),
             local=np.array([[start, end] for start, end, _ in capsules], dtype=np.float64).reshape(-1, 2, 3),
             local_radius=np.array([radius for _, _, radius in capsules], dtype=np.float64))
 
@@ -115,27 +108,15 @@ class LinkGeometry:
                 segments.append((i + 1, "d"))
             if table.a[i] != 0.0:
                 segments.append((i + 1, "a"))
-        pairs = [
-            (s, t)
-            for s in range(len(segments))
-            for t in range(s + 1, len(segments))
-            if abs(segments[s][0] - segments[t][0]) >= 2
-        ]
-        ground = [s for s, (link, _) in enumerate(segments) if link >= 2]
         if not isinstance(radius, int | float):
             radius = tuple(float(r) for r in radius)
             if len(radius) != table.dof:
                 raise ValueError(f"{len(radius)} radii for {table.dof} links")
-        plane = None
-        if base is not None and not np.array_equal(base, np.eye(4)):
-            plane = (tuple(float(v) for v in base[2, :3]), float(base[2, 3]))
         return cls(
             table=table,
             radius=radius if isinstance(radius, tuple) else float(radius),
             segments=tuple(segments),
-            pairs=np.array(pairs, dtype=np.int64).reshape(-1, 2),
-            ground=np.array(ground, dtype=np.int64),
-            ground_plane=plane,
+            **_checks(segments, base),
         )
 
     @classmethod
@@ -248,6 +229,20 @@ class LinkGeometry:
         """
         start, end = self.endpoint_components(theta)
         return torch.stack([torch.stack(start, -1), torch.stack(end, -1)], dim=-2).transpose(0, 1)
+
+
+def _checks(segments: Sequence[tuple[int, str]], base: np.ndarray | None) -> dict:
+    """What a geometry checks, the same for D-H segments and the robot's own shapes: ``pairs`` of segments of links
+    (bodies) at least two apart, the ``ground`` checks of links from 2 on, and the ``ground_plane`` of ``base`` (4x4,
+    robot base -> frame 0; ``None`` or the identity: z = 0 of frame 0)."""
+    pairs = [(s, t) for s in range(len(segments)) for t in range(s + 1, len(segments))
+             if abs(segments[s][0] - segments[t][0]) >= 2]
+    plane = None
+    if base is not None and not np.array_equal(base, np.eye(4)):
+        plane = (tuple(float(v) for v in base[2, :3]), float(base[2, 3]))
+    return {"pairs": np.array(pairs, dtype=np.int64).reshape(-1, 2),
+            "ground": np.array([s for s, (link, _) in enumerate(segments) if link >= 2], dtype=np.int64),
+            "ground_plane": plane}
 
 
 def segment_distance_sq(p1: torch.Tensor, q1: torch.Tensor, p2: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
@@ -373,8 +368,9 @@ class FclChecker(CollisionChecker):
         self._ground = fcl.CollisionObject(fcl.Halfspace(np.array(normal), -height))
         # the objects' pairs and ground checks, each once, and which of them each of the geometry's pairs is
         pairs = [(int(self._member[s]), int(self._member[t])) for s, t in geometry.pairs]
-        self._pairs = list(dict.fromkeys(pairs))
-        self._pair_of = np.array([self._pairs.index(p) for p in pairs], dtype=np.int64)
+        index = {p: k for k, p in enumerate(dict.fromkeys(pairs))}
+        self._pairs = list(index)
+        self._pair_of = np.array([index[p] for p in pairs], dtype=np.int64)
         self._grounded = list(dict.fromkeys(int(self._member[s]) for s in geometry.ground))
 
     def _collide(self, one, two) -> bool:
@@ -384,8 +380,6 @@ class FclChecker(CollisionChecker):
         """Per sample, the fcl transform of every object."""
         fcl = self._fcl
         if self._exact:
-            from graphmatic_pl.kinematics.dh import dh_frames
-
             poses = dh_frames(theta, self.geometry.table)[:, self._bodies].numpy() @ self._poses  # (B, S, 4, 4)
             for sample in poses:
                 yield [fcl.Transform(pose[:3, :3], pose[:3, 3]) for pose in sample]
