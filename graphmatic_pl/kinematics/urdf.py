@@ -493,6 +493,20 @@ def _mesh_file(model: UrdfModel, collision: UrdfCollision, mesh_dir: Path | None
     return found
 
 
+def _placer(model: UrdfModel, chain: UrdfChain, frames: np.ndarray):
+    """``(bodies, place)``: :func:`chain_bodies`, and ``place(link, origin)``, the body of a link's element (a
+    collision, inertial or visual at ``origin`` in the link's frame) and its pose in that body's D-H frame
+    (``frames`` (n + 1, 4, 4) at q = 0 in the base link's frame)."""
+    bodies = chain_bodies(model, chain)
+    inverse = np.linalg.inv(frames)
+
+    def place(link: str, origin: np.ndarray) -> tuple[int, np.ndarray]:
+        body, link_pose = bodies[link]
+        return body, inverse[body] @ link_pose @ origin
+
+    return bodies, place
+
+
 def chain_shapes(model: UrdfModel, chain: UrdfChain, frames: np.ndarray,
                  mesh_dir: Path | None = None) -> tuple[Shape, ...]:
     """The chain's collision shapes, each on its body and posed in that body's D-H frame.
@@ -511,10 +525,10 @@ def chain_shapes(model: UrdfModel, chain: UrdfChain, frames: np.ndarray,
     Raises:
         UserInputError: a mesh file is missing or unreadable, or trimesh is not installed.
     """
-    bodies = chain_bodies(model, chain)
-    inverse = np.linalg.inv(frames)
+    bodies, place = _placer(model, chain, frames)
     on_chain = list(model.collisions_of(bodies))
-    poses = [inverse[bodies[c.link][0]] @ bodies[c.link][1] @ c.origin for c in on_chain]
+    placed = [place(c.link, c.origin) for c in on_chain]
+    poses = [pose for _, pose in placed]
     # A cylinder with a sphere of its radius at each end, on its link (urdf_text's capsule): one capsule.
     capsules, used = set(), set()
     for k, collision in enumerate(on_chain):
@@ -535,7 +549,7 @@ def chain_shapes(model: UrdfModel, chain: UrdfChain, frames: np.ndarray,
     for k, collision in enumerate(on_chain):
         if k in used:
             continue
-        body, pose = bodies[collision.link][0], poses[k]
+        body, pose = placed[k]
         kind = "capsule" if k in capsules else collision.kind
         if collision.kind == "mesh":
             path = _mesh_file(model, collision, mesh_dir)
@@ -566,30 +580,29 @@ def chain_shapes(model: UrdfModel, chain: UrdfChain, frames: np.ndarray,
 def chain_inertias(model: UrdfModel, chain: UrdfChain, frames: np.ndarray) -> tuple[BodyInertia, ...]:
     """The chain's masses, one per body that has any (:func:`~graphmatic_pl.kinematics.inertia.combine` of its
     links' ``<inertial>``), in that body's D-H frame; ``frames`` as :func:`chain_shapes` takes them."""
-    bodies = chain_bodies(model, chain)
-    inverse = np.linalg.inv(frames)
+    bodies, place = _placer(model, chain, frames)
     parts: dict[int, list] = {}
     for link, mass, origin, inertia in model.inertials_of(bodies):
-        body, link_pose = bodies[link]
-        pose = inverse[body] @ link_pose @ origin
+        body, pose = place(link, origin)
         parts.setdefault(body, []).append((mass, pose[:3, 3], pose[:3, :3] @ inertia @ pose[:3, :3].T))
     return tuple(combine(body, parts[body]) for body in sorted(parts))
+
 
 def chain_visuals(model: UrdfModel, chain: UrdfChain, frames: np.ndarray) -> tuple[Visual, ...]:
     """The chain's ``<visual>`` elements, each on its body and posed in its D-H frame (``frames`` as
     :func:`chain_shapes` takes them); a mesh kept by its file name and scale."""
-    bodies = chain_bodies(model, chain)
-    inverse = np.linalg.inv(frames)
+    bodies, place = _placer(model, chain, frames)
     out = []
     for element in model.visuals_of(bodies):
-        body, link_pose = bodies[element.link]
-        pose = tuple(map(tuple, inverse[body] @ link_pose @ element.origin))
+        body, pose = place(element.link, element.origin)
+        pose = tuple(map(tuple, pose))
         if element.kind == "mesh":
             out.append(Visual(body, "mesh", pose, file=element.file, scale=tuple(element.size)))
         else:
             out.append(Visual(body, element.kind, pose, size=tuple(element.size), radius=element.radius,
                               length=element.length if element.kind != "sphere" else 0.0))
     return tuple(out)
+
 
 def dh_from_chain(chain: UrdfChain) -> tuple[DHTable, np.ndarray, np.ndarray]:
     """Standard D-H rows of a URDF chain, and the fixed ``base`` and ``tool`` transforms around them.
@@ -780,21 +793,20 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
                              f"by more than {FK_TOLERANCE:g} m / rad; the chain cannot be written as D-H rows"
                              + _near_parallel_hint(chain))
     frames = family.base_matrix() @ dh_frames(torch.zeros(1, family.dof, dtype=torch.float64), nominal)[0].numpy()
-    if model.inertial_elements and (lo, hi) == (1.0, 1.0):  # the robot's masses, for to-urdf
-        try:
-            family = replace(family, inertias=chain_inertias(model, chain, frames))
-        except UserInputError as err:  # optional: the chain and its shapes stand without them
-            notes.append(f"the URDF's masses are not kept ({err})")
-    elif model.inertial_elements and any(link in bodies for link, _ in model.inertial_elements):
-        notes.append("the URDF's masses fit the robot itself, which --scale varies: they are not kept")
-    if any(link in bodies for link, _, _ in model.visual_elements):
+    # the robot's masses and visuals, for to-urdf: of the robot itself only, and optional (the chain and its shapes
+    # stand without them)
+    for what, key, links, read in (
+            ("masses", "inertias", [link for link, _ in model.inertial_elements], chain_inertias),
+            ("visuals", "visuals", [link for link, _, _ in model.visual_elements], chain_visuals)):
+        if not any(link in bodies for link in links):
+            continue
         if (lo, hi) != (1.0, 1.0):
-            notes.append("the URDF's visuals fit the robot itself, which --scale varies: they are not kept")
-        else:
-            try:
-                family = replace(family, visuals=chain_visuals(model, chain, frames))
-            except UserInputError as err:  # optional, as the masses
-                notes.append(f"the URDF's visuals are not kept ({err})")
+            notes.append(f"the URDF's {what} fit the robot itself, which --scale varies: they are not kept")
+            continue
+        try:
+            family = replace(family, **{key: read(model, chain, frames)})
+        except UserInputError as err:
+            notes.append(f"the URDF's {what} are not kept ({err})")
     if collision == "urdf":
         try:
             shapes = chain_shapes(model, chain, frames, Path(mesh_dir) if mesh_dir is not None else None)
