@@ -95,18 +95,16 @@ def _from_urdf(args: argparse.Namespace) -> int:
     family = family_from_urdf(args.urdf, args.base, args.tip, tuple(args.scale), name=args.name,
                               link_radius=args.link_radius, collision=args.collision, mesh_dir=args.mesh_dir,
                               notes=notes)
-    if family.shapes:  # a pair only the capsules always meet: every sample would collide (docs/robots.md)
-        import numpy as np
-
-        from graphmatic_pl.data.collision import LinkGeometry
-
-        coarse = LinkGeometry.for_family(family, family.dh_table(np.array([j.nominal_length for j in family.joints])))
-        if coarse.coarse:
-            notes.append(f"the capsules of bodies {', '.join(f'{i}-{j}' for i, j in coarse.coarse)} meet in every "
-                         "pose though their shapes do not (a capsule far larger than its shape): every sample would "
-                         "collide; split that shape into smaller ones, or --collision capsules")
     _atomic_write(output, family_yaml(family, source=args.urdf.name))
     if family.shapes:
+        from graphmatic_pl.data.collision import LinkGeometry
+
+        # a pair only the capsules always meet: every sample would collide (docs/robots.md)
+        coarse = LinkGeometry.for_family(family, family.nominal_table()).coarse
+        if coarse:
+            notes.append(f"the capsules of bodies {', '.join(f'{i}-{j}' for i, j in coarse)} meet in every pose "
+                         "though their shapes do not (a capsule far larger than its shape): every sample would "
+                         "collide; split that shape into smaller ones, or --collision capsules")
         meshes = sum(shape.source is not None for shape in family.shapes)
         collision = (f"collision: the URDF's {len(family.shapes)} shapes"
                      + (f" ({meshes} meshes as the capsules of their vertices)" if meshes else ""))
@@ -145,9 +143,7 @@ def _source(args: argparse.Namespace):
         return family, table, f"{family.name}_{args.config_id}"
     family = load_family(args.source)
     if args.config_id is None:
-        lengths = np.array([j.nominal_length if j.length == "ad" else sum(j.length_range) / 2
-                            for j in family.joints])
-        return family, family.dh_table(lengths), f"{family.name}_nominal"
+        return family, family.nominal_table(), f"{family.name}_nominal"
     from graphmatic_pl.data.generate import GenerationSpec, plan_configurations
 
     spec = GenerationSpec(family=family, samples_per_config=1, configs=args.configs,
@@ -195,8 +191,7 @@ def _show(args: argparse.Namespace) -> int:
             xyz = [round(float(v), 6) for v in value[0]]
             rpy = [round(float(v), 4) for v in np.degrees(value[1])]
             print(f"{key}: xyz {xyz} m, rpy {rpy} deg")
-    lengths = np.array([j.nominal_length if j.length == "ad" else sum(j.length_range) / 2 for j in family.joints])
-    tip = robot_frames(family, family.dh_table(lengths), torch.zeros(1, family.dof, dtype=torch.float64))[0, -1]
+    tip = robot_frames(family, family.nominal_table(), torch.zeros(1, family.dof, dtype=torch.float64))[0, -1]
     print(f"tool position at theta = 0 ({'nominal' if family.length_sampling == 'scale' else 'middle'} lengths): "
           f"{[round(float(v), 6) + 0.0 for v in tip[:3, 3]]} m")
     return 0

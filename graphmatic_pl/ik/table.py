@@ -332,7 +332,7 @@ def check_collisions(out: pa.Table, family: Family, dof: int, drop: bool = False
     arms, which = np.unique(dh, axis=0, return_inverse=True)
     own = None
     if family.shapes:  # the robot's own shapes fit the robot alone: every row must be its arm
-        nominal = family.dh_table(np.array([j.nominal_length for j in family.joints]))
+        nominal = family.nominal_table()
         own = np.stack([getattr(nominal, name) for name in DH_FIELDS], 1).reshape(-1)
     for k, row in enumerate(arms):
         rows = np.flatnonzero(which.reshape(-1) == k)

@@ -290,6 +290,12 @@ class Family:
                 lengths[i] = min(max(u, lo), hi) if self.length_sampling == "clipped" else u
         return lengths
 
+    def nominal_table(self) -> DHTable:
+        """The D-H rows of the family's nominal robot: a ``scale`` family's rows as written (its robot, for a
+        family of one), every length range's middle for the paper's families."""
+        return self.dh_table(np.array([j.nominal_length if j.length == "ad" else sum(j.length_range) / 2
+                                       for j in self.joints]))
+
     def dh_table(self, lengths: np.ndarray) -> DHTable:
         """The D-H rows of the configuration with link lengths ``lengths`` (shape (n,), metres)."""
         lengths = np.asarray(lengths, dtype=np.float64)

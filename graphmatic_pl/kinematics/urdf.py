@@ -782,7 +782,7 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
                     base=None if np.allclose(base_matrix, identity, rtol=0, atol=1e-15) else xyz_rpy(base_matrix),
                     tool=None if np.allclose(tool_matrix, identity, rtol=0, atol=1e-15) else xyz_rpy(tool_matrix))
     family = Family.from_dict(_yaml_load(family_yaml(family, source=str(path))), source=str(path))
-    nominal = family.dh_table(np.array([j.nominal_length for j in family.joints]))
+    nominal = family.nominal_table()
     gen = torch.Generator().manual_seed(seed)
     low = torch.tensor([j.theta_range[0] for j in family.joints], dtype=torch.float64)
     width = torch.tensor([j.theta_range[1] - j.theta_range[0] for j in family.joints], dtype=torch.float64)
