@@ -980,19 +980,21 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
             ET.SubElement(element, "inertia", **dict(zip(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"),
                                                          map(repr, inertia_entries(matrix)))))
 
+    def element_of(item) -> tuple[str, dict]:
+        """A shape's or visual's URDF geometry element and its attributes (a mesh by its file name)."""
+        if item.kind == "mesh":
+            return "mesh", {"filename": item.file, "scale": " ".join(repr(float(v)) for v in item.scale)}
+        if item.kind == "box":
+            return "box", {"size": " ".join(repr(float(v)) for v in item.size)}
+        if item.kind == "sphere":
+            return "sphere", {"radius": item.radius}
+        return item.kind, {"radius": item.radius, "length": item.length}
+
     def looks(link: ET.Element, body: int, to_link: np.ndarray) -> None:
-        """The family's own visuals on ``body`` (a mesh by its file name), posed in the link's frame."""
+        """The family's own visuals on ``body``, posed in the link's frame."""
         for visual in (v for v in family.visuals if v.body == body):
-            where = to_link @ visual.matrix()
-            if visual.kind == "mesh":
-                draw(link, where, "mesh", ("visual",), filename=visual.file,
-                     scale=" ".join(repr(float(v)) for v in visual.scale))
-            elif visual.kind == "box":
-                draw(link, where, "box", ("visual",), size=" ".join(repr(float(v)) for v in visual.size))
-            elif visual.kind == "sphere":
-                draw(link, where, "sphere", ("visual",), radius=visual.radius)
-            else:
-                draw(link, where, visual.kind, ("visual",), radius=visual.radius, length=visual.length)
+            kind, attributes = element_of(visual)
+            draw(link, to_link @ visual.matrix(), kind, ("visual",), **attributes)
 
     def shapes(link: ET.Element, body: int, to_link: np.ndarray) -> None:
         """The family's own shapes on ``body``, posed in the link's frame by ``to_link`` (link <- D-H frame), its
@@ -1002,16 +1004,14 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
             masses(link, body, to_link)
         for shape in (s for s in family.shapes if s.body == body):
             where = to_link @ shape.matrix()
-            if shape.kind == "box":
-                draw(link, where, "box", size=" ".join(repr(float(v)) for v in shape.size))
-            elif shape.kind == "sphere" or shape.length == 0:  # a capsule of no length (a round mesh's) is a sphere
-                draw(link, where, "sphere", radius=shape.radius)
-            elif shape.kind == "cylinder":
-                draw(link, where, "cylinder", radius=shape.radius, length=shape.length)
-            else:
+            if shape.kind == "capsule" and shape.length > 0:  # as stock URDF tools read it
                 half = np.array([0.0, 0.0, shape.length / 2, 1.0])
                 start, end = (where @ (half * [1, 1, -1, 1]))[:3], (where @ half)[:3]
                 capsule(link, start, end, shape.radius, centre=where)
+                continue
+            # a capsule of no length (a round mesh's) is a sphere
+            kind, attributes = element_of(shape) if shape.kind != "capsule" else ("sphere", {"radius": shape.radius})
+            draw(link, where, kind, **attributes)
 
     shapes(ET.SubElement(robot, "link", name="base_link"), 0, family.base_matrix())
     if any(m.body == 0 for m in family.inertias):
