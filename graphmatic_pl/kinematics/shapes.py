@@ -92,7 +92,8 @@ class Shape(Placed):
         for k in range(count):
             offset = np.zeros(3)
             offset[order[1]] = (k + 0.5) * slab[order[1]] - size[order[1]] / 2
-            pose = self.matrix() @ transform_of(offset)
+            pose = self.matrix()
+            pose[:3, 3] += pose[:3, :3] @ offset  # the slab's centre, moved along the box's own axes
             out.append(Shape(self.body, "box", tuple(map(tuple, pose)), size=tuple(slab)).capsule())
         return out
 
@@ -130,13 +131,6 @@ class Visual(Placed):
 
     file: str | None = None
     scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
-
-
-def transform_of(offset: np.ndarray) -> np.ndarray:
-    """The 4x4 translation by ``offset``."""
-    out = np.eye(4)
-    out[:3, 3] = offset
-    return out
 
 
 def frame_along(start: np.ndarray, end: np.ndarray) -> np.ndarray:
