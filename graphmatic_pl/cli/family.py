@@ -174,11 +174,13 @@ def _show(args: argparse.Namespace) -> int:
     from graphmatic_pl.kinematics.urdf import robot_frames
 
     family = load_family(args.family)
-    print(f"{family.name}: {family.dof} revolute joints, length sampling '{family.length_sampling}', "
-          f"digest {family.digest()}")
-    print("joint  theta (deg)          theta_off   a (m)      d (m)      alpha  varies")
+    slides = sum(j.prismatic for j in family.joints)
+    kinds = f"{family.dof - slides} revolute and {slides} prismatic" if slides else f"{family.dof} revolute"
+    print(f"{family.name}: {kinds} joints, length sampling '{family.length_sampling}', digest {family.digest()}")
+    print("joint  theta (deg)          theta_off   a (m)      d (m)      alpha  varies"
+          + ("   (a prismatic joint: its travel, m)" if slides else ""))
     for i, j in enumerate(family.joints, 1):
-        lo, hi = np.degrees(j.theta_range)
+        lo, hi = j.theta_range if j.prismatic else np.degrees(j.theta_range)
         varies = (f"x [{j.scale[0]:g}, {j.scale[1]:g}]" if j.length == "ad"
                   else f"{j.length} in [{j.length_range[0]:g}, {j.length_range[1]:g}] m")
         a = j.a[0] if j.a[0] == j.a[1] else float("nan")

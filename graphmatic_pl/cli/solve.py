@@ -165,7 +165,7 @@ def main(argv: Sequence[str]) -> int:
         model = LearnedIK.from_checkpoint(_checkpoint(args.ckpt_path, args.runs), map_location=device)
         family = model.family if family is None else family
     dof = family.dof if family is not None else table_dof(table)
-    method, why = table_method(args.method, table, dof, source)
+    method, why = table_method(args.method, table, dof, source, family)
     if method == "learned" and model is None:  # auto, on arms EAIK does not decompose
         if args.ckpt_path is None and not (args.runs.is_dir() and any(args.runs.rglob("*.ckpt"))):
             raise UserInputError(f"--method auto: the learned solver is needed ({why}), and there is no checkpoint: "

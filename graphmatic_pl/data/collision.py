@@ -2,7 +2,8 @@
 
 Geometry (standard D-H, frames from :func:`graphmatic_pl.kinematics.dh_frames`): link i is a capsule of
 radius r_i (the family's ``link_radius``, or the row's ``radius``) around the polyline O_(i-1) -> M_i -> O_i
-with M_i = O_(i-1) + d_i z_(i-1) and O_i = M_i + a_i x_i; zero-length segments are dropped. A sample collides
+with M_i = O_(i-1) + d_i z_(i-1) (d_i + q_i on a prismatic joint) and O_i = M_i + a_i x_i; zero-length segments are
+dropped. A sample collides
 
 * with the ground when any link but the first comes closer than r_i to the ground, the plane z = 0 of the
   robot's base frame (the D-H frame 0 unless the family has a ``base`` transform): the lowest point of a
@@ -103,8 +104,9 @@ class LinkGeometry:
                    base: np.ndarray | None = None) -> LinkGeometry:
         """The geometry of a configuration; ``base`` (4x4) places frame 0 in the robot base frame."""
         segments = []
+        slides = table.prismatic if table.prismatic is not None else np.zeros(table.dof, dtype=bool)
         for i in range(table.dof):
-            if table.d[i] != 0.0:
+            if table.d[i] != 0.0 or slides[i]:  # a slide's d_i + q_i: O_(i-1) to the carriage
                 segments.append((i + 1, "d"))
             if table.a[i] != 0.0:
                 segments.append((i + 1, "a"))
@@ -209,6 +211,8 @@ class LinkGeometry:
                 continue
             rot, origin = frames[link - 1]  # frame link-1: origin O_(i-1), z axis z_(i-1) = column 2
             d = float(self.table.d[link - 1])
+            if self.table.prismatic is not None and self.table.prismatic[link - 1]:
+                d = theta[:, link - 1] + d  # the slide's d_i + q_i
             middle = [origin[r] + d * rot[3 * r + 2] for r in range(3)]
             if kind == "d":
                 starts.append(origin), ends.append(middle)

@@ -100,7 +100,8 @@ class GraphMaticDataModule(L.LightningDataModule):
     # Sizes the model needs, known without loading anything (linked into the model's arguments).
     @property
     def num_node_features(self) -> int:
-        return node_feature_count(self.hparams.mode, self.hparams.orientation, self.hparams.feedback)
+        return node_feature_count(self.hparams.mode, self.hparams.orientation, self.hparams.feedback,
+                                  self.spec().family.prismatic is not None)
 
     @property
     def num_pose_features(self) -> int:

@@ -5,6 +5,10 @@ the target pose and the joint's angular offset, ``[x, y, z, <orientation>, theta
 ``theta_ref_i`` in reference-guided ``rg`` mode); the target is ``theta_i``. The orientation is the
 paper's roll, pitch, yaw or a singularity-free alternative (``orientation``, :data:`ORIENTATIONS`): the
 unit quaternion ``qw, qx, qy, qz`` or the nine entries of the rotation matrix, row by row.
+A family with prismatic joints (SCARA's quill, a linear axis) adds one column after theta_off, ``slides_i``: 1 on
+a node whose joint slides, 0 on the others (families of revolute joints keep the paper's layout); a sliding
+joint's target ``theta_i`` is its travel q_i, metres, added to d_i, its theta_off its fixed angle, and its edges'
+U_i the row's fixed part, ``hypot(a_i, d_i)`` (``docs/robots.md``).
 With ``feedback`` (ours, RG only) every node also carries the pose error of the reference,
 ``[p - p_ref, log(R R_ref^T)]`` (metres, radians, base frame): the target pose against the pose of
 theta_ref on the configuration's chain (:func:`reference_feedback`), placed before theta_ref; the model
@@ -45,7 +49,7 @@ from torch_geometric.data import Batch
 
 from graphmatic_pl._compat import DataBatch, set_num_graphs
 from graphmatic_pl.errors import UserInputError
-from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family, dh_fields
+from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family, dh_fields, joint_kinds
 from graphmatic_pl.kinematics.pose import matrix_to_quat, matrix_to_rpy, rpy_to_matrix
 
 __all__ = [
@@ -53,7 +57,7 @@ __all__ = [
     "EDGE_FEATURES", "DEFAULT_EDGE_FEATURES", "DH_FIELDS", "edge_template", "node_feature_count",
     "orientation_features", "stored_pose", "link_lengths", "edge_table", "node_features", "batch_topology",
     "uniform_batch", "graph_batch", "check_settings", "dh_rows", "reference_feedback", "FEEDBACK_SIZE",
-    "check_feedback", "next_round", "feedback_error",
+    "check_feedback", "next_round", "feedback_error", "chain_rows",
 ]
 
 Mode = Literal["de", "rg"]
@@ -101,10 +105,20 @@ def edge_template(num_nodes: int, connectivity: Connectivity) -> Tensor:
     return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).t().contiguous()
 
 
-def node_feature_count(mode: Mode, orientation: str = "rpy", feedback: bool = False) -> int:
-    """Node feature size: position, orientation, theta_off (the reference's pose error with ``feedback``, and
-    theta_ref in RG mode)."""
-    return 3 + ORIENTATIONS[orientation] + 1 + FEEDBACK_SIZE * bool(feedback) + (mode == "rg")
+def node_feature_count(mode: Mode, orientation: str = "rpy", feedback: bool = False, slides: bool = False) -> int:
+    """Node feature size: position, orientation, theta_off (the joint-type flag where the family ``slides``, the
+    reference's pose error with ``feedback``, and theta_ref in RG mode)."""
+    return 3 + ORIENTATIONS[orientation] + 1 + bool(slides) + FEEDBACK_SIZE * bool(feedback) + (mode == "rg")
+
+
+def chain_rows(dh: Tensor) -> dict[str, Tensor]:
+    """A batch's ``dh`` (B, n, 4 or 5) as the mapping the kinematics take: ``a, d, alpha, theta_off`` (B, n) each,
+    and ``prismatic`` (n,) bool where a fifth column holds the joint types (a family with sliding joints; the
+    types are the family's, so the first graph's are every graph's)."""
+    rows = {k: dh[:, :, j] for j, k in enumerate(DH_FIELDS)}
+    if dh.shape[-1] > len(DH_FIELDS):
+        rows["prismatic"] = dh[0, :, len(DH_FIELDS)] != 0
+    return rows
 
 
 def check_feedback(mode: str, feedback: bool) -> None:
@@ -129,7 +143,10 @@ def reference_feedback(theta_ref: Tensor, dh: Mapping[str, Tensor], pose: Tensor
     from graphmatic_pl.kinematics.pose import quat_to_matrix
 
     rows = {k: torch.as_tensor(dh[k], dtype=torch.float64, device=pose.device) for k in DH_FIELDS}
-    position, rotation, _ = dh_kinematics(theta_ref.double(), **rows)
+    kinds = joint_kinds(dh)
+    position, rotation, _ = dh_kinematics(theta_ref.double(), **rows,
+                                          prismatic=None if kinds is None else torch.as_tensor(kinds,
+                                                                                               device=pose.device))
     error, _, _ = pose_error(position, rotation, pose[:, :3].double(), quat_to_matrix(pose[:, 6:10].double()))
     return error.to(pose.dtype)
 
@@ -236,8 +253,9 @@ def edge_table(alpha: Tensor, length: Tensor, template: Tensor, edge_features: E
 
 
 def node_features(pose: Tensor, theta_off: Tensor, theta_ref: Tensor | None = None, *,
-                  orientation: Orientation, feedback: Tensor | None = None) -> Tensor:
-    """Node features of graphs: ``[x, y, z, <orientation>, theta_off_i(, <feedback>)(, theta_ref_i)]`` on node i.
+                  orientation: Orientation, feedback: Tensor | None = None, slides: Tensor | None = None) -> Tensor:
+    """Node features of graphs: ``[x, y, z, <orientation>, theta_off_i(, slides_i)(, <feedback>)(, theta_ref_i)]``
+    on node i.
 
     Args:
         pose: (B, 10) target poses in the stored layout (see :func:`stored_pose`), metres, radians.
@@ -246,18 +264,23 @@ def node_features(pose: Tensor, theta_off: Tensor, theta_ref: Tensor | None = No
         orientation: the orientation input, one of :data:`ORIENTATIONS`.
         feedback: (B, 6) the references' pose error (:func:`reference_feedback`), the same on every node, or
             ``None`` (default).
+        slides: (n,) bool, the family's sliding joints, or ``None`` (default: every joint revolute, no column).
 
     Returns:
-        (B, n, F) in ``pose``'s dtype, ``F = node_feature_count(mode, orientation, feedback is not None)``;
-        theta_ref, if any, is the last feature.
+        (B, n, F) in ``pose``'s dtype, ``F = node_feature_count(mode, orientation, feedback is not None,
+        slides is not None)``; theta_ref, if any, is the last feature.
     """
     size, n = theta_off.shape
     k = 3 + ORIENTATIONS[orientation]
     extra = 0 if feedback is None else FEEDBACK_SIZE
-    x = torch.empty(size, n, k + 1 + extra + (theta_ref is not None), dtype=pose.dtype, device=pose.device)
+    flag = slides is not None
+    x = torch.empty(size, n, k + 1 + flag + extra + (theta_ref is not None), dtype=pose.dtype, device=pose.device)
     x[:, :, :3] = pose[:, None, :3]
     x[:, :, 3:k] = orientation_features(pose, orientation)[:, None, :]
     x[:, :, k] = theta_off
+    if flag:
+        x[:, :, k + 1] = torch.as_tensor(slides, device=pose.device).to(pose.dtype)
+        k += 1
     if feedback is not None:
         x[:, :, k + 1:k + 1 + extra] = feedback[:, None, :]
     if theta_ref is not None:
@@ -421,6 +444,13 @@ def graph_batch(
         return value
 
     theta_ref, theta = per_joint("theta_ref", theta_ref), per_joint("theta", theta)
+    kinds = joint_kinds(dh) if joint_kinds(dh) is not None else (length.prismatic if isinstance(length, Family)
+                                                                   else None)
+    slides = None if kinds is None else torch.as_tensor(kinds, device=device)
+    if slides is not None:
+        if slides.shape != (n,):
+            raise ValueError(f"prismatic flags of shape {tuple(slides.shape)}: expected ({n},), one per joint")
+        rows["prismatic"] = slides
     # What does not depend on the targets, from the caller's cache where it keeps one. Keys hold the length rule
     # (a family, by identity: one cache per family) and the settings, so a cache never answers for another.
     rule = id(length) if isinstance(length, Family) else tuple(length)
@@ -438,7 +468,7 @@ def graph_batch(
         edge_attr = edge_table(alpha, lengths, template, edge_features).float()
         theta_off = rows["theta_off"].float()
     error = reference_feedback(theta_ref, rows, pose) if feedback else None
-    x = node_features(pose, theta_off, theta_ref, orientation=orientation, feedback=error)
+    x = node_features(pose, theta_off, theta_ref, orientation=orientation, feedback=error, slides=slides)
     config_id = (torch.full((size,), NO_CONFIG, device=device) if config_id is None
                  else torch.as_tensor(config_id, dtype=torch.long, device=device))
     sample = torch.arange(size, device=device) if sample is None else torch.as_tensor(sample, dtype=torch.long,
@@ -446,7 +476,8 @@ def graph_batch(
     for name, value in (("config_id", config_id), ("sample", sample)):
         if value.shape != (size,):
             raise ValueError(f"{name} of shape {tuple(value.shape)}: expected ({size},), one per pose")
-    dh = torch.stack([rows[k].expand(size, n) for k in DH_FIELDS], dim=-1)
+    dh = torch.stack([rows[k].expand(size, n) for k in DH_FIELDS]
+                     + ([] if slides is None else [slides.to(torch.float64).expand(size, n)]), dim=-1)
     topology = _cached(cache, ("topology", n, connectivity, str(device), size),
                        lambda: batch_topology(template, n, size))
     return uniform_batch(x, edge_attr, template, mode=mode, pose=pose, sample=sample, config_id=config_id, y=theta,
@@ -480,7 +511,7 @@ def next_round(batch: Batch, theta: Tensor) -> Batch:
 
     size, n = batch.num_graphs, batch.dh.shape[1]
     reference = theta.detach().to(batch.x.dtype).reshape(size, n)
-    rows = {k: batch.dh[:, :, j] for j, k in enumerate(DH_FIELDS)}
+    rows = chain_rows(batch.dh)
     x = batch.x.reshape(size, n, -1).clone()
     x[:, :, -1] = reference
     x[:, :, -1 - FEEDBACK_SIZE:-1] = reference_feedback(reference, rows, batch.pose)[:, None, :]

@@ -96,7 +96,8 @@ class GenerationSpec:
             raise UserInputError(f"seed {self.seed}: expected an integer >= 0")
         if self.collision not in BACKENDS:
             raise UserInputError(f"collision backend {self.collision!r}: expected one of {', '.join(BACKENDS)}")
-        widths = np.degrees([j.theta_range[1] - j.theta_range[0] for j in self.family.joints])
+        widths = distinct_degrees(self.family, np.array([[j.theta_range[1] - j.theta_range[0]
+                                                          for j in self.family.joints]]))[0]
         capacity = joint_space_capacity(widths, [j.is_periodic for j in self.family.joints])
         largest = max(self.samples_per_config, math.ceil(self.validation_samples / max(self.validation_configs, 1)))
         if largest > capacity:
@@ -233,6 +234,14 @@ def _chain_limit_changes_validation(spec: GenerationSpec) -> bool:
     return validation(True) != validation(False)
 
 
+def distinct_degrees(family, theta: np.ndarray) -> np.ndarray:
+    """Joint values (B, n) in the units the 1-degree distinctness compares: degrees, and for a sliding joint the
+    same share of its travel as a degree is of a turn (``q / travel * 360``: 1 unit is travel / 360)."""
+    scale = np.array([360.0 / (j.theta_range[1] - j.theta_range[0]) if j.prismatic else 180.0 / math.pi
+                      for j in family.joints])
+    return np.asarray(theta, dtype=np.float64) * scale
+
+
 def _candidates(spec: GenerationSpec, config_id: int, block: int) -> np.ndarray:
     """Block ``block`` of the candidate stream of a configuration: (BLOCK, n) angles in radians."""
     joints = spec.family.joints
@@ -261,8 +270,8 @@ def sample_configuration(spec: GenerationSpec, plan: ConfigPlan, report: ReportF
     checker = make_checker(LinkGeometry.for_family(family, table), spec.collision)
     joints = family.joints
     periodic = np.array([j.is_periodic for j in joints])
-    low_deg = np.where(periodic, 0.0, np.degrees([j.theta_range[0] for j in joints]))
-    width_deg = np.degrees([j.theta_range[1] - j.theta_range[0] for j in joints])
+    low_deg = np.where(periodic, 0.0, distinct_degrees(family, np.array([[j.theta_range[0] for j in joints]]))[0])
+    width_deg = distinct_degrees(family, np.array([[j.theta_range[1] - j.theta_range[0] for j in joints]]))[0]
     distinct = DistinctFilter(low_deg, width_deg, periodic)
 
     tally = np.zeros(4, dtype=np.int64)  # candidates by status, up to the last accepted sample
@@ -287,7 +296,7 @@ def sample_configuration(spec: GenerationSpec, plan: ConfigPlan, report: ReportF
         block += n_blocks
         status = np.concatenate(chunk_status)
         free = np.concatenate(chunk_free)
-        keep = distinct.add(np.degrees(free))
+        keep = distinct.add(distinct_degrees(family, free))
         status[np.flatnonzero(status == FREE)[~keep]] = DUPLICATE
         report("duplicate", -int((~keep).sum()))
         new = int(keep.sum())
@@ -330,7 +339,7 @@ def _record_batches(family: Family, parts: list[ConfigSamples], rows: int = 1 <<
             theta = part.theta[start:start + rows]
             pose = pose_from_matrix(dh_frames(torch.from_numpy(theta), table)[:, -1]).numpy()
             dh = {key: np.broadcast_to(getattr(table, key), theta.shape) for key in DH_FIELDS}
-            yield samples_batch(np.full(len(theta), part.plan.config_id), theta, dh, pose)
+            yield samples_batch(np.full(len(theta), part.plan.config_id), theta, dh, pose, family.prismatic)
 
 
 # --- running the tasks ------------------------------------------------------------------------------

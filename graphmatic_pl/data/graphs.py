@@ -46,6 +46,7 @@ from graphmatic_pl.data.features import (
 )
 from graphmatic_pl.data.storage import MANIFEST, POSE_COLUMNS, read_manifest, read_samples
 from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.kinematics.family import Family
 
 __all__ = [
     "ManipulatorGraphs", "SPLIT_ROLES", "IndexLoaderDataset", "BatchIndexSampler", "fast_loader",
@@ -77,7 +78,8 @@ class ManipulatorGraphs(InMemoryDataset):
         orientation (str): the nodes' orientation input, one of :data:`ORIENTATIONS` (default: ``"rpy"``,
             the paper's).
         ref_range_deg (float): RG references are ``theta + U(-ref_range_deg, ref_range_deg)`` degrees,
-            not wrapped, as in the paper (default: ``10.0``).
+            not wrapped, as in the paper (default: ``10.0``); a sliding joint's the same share of its travel as
+            that is of a turn (``ref_range_deg / 360`` of it).
         ref_seed (int): seed of the references (default: ``0``).
         feedback (bool): the nodes also carry the references' pose error (ours, RG only, see
             :mod:`graphmatic_pl.data.features`) (default: ``False``, the paper's graphs).
@@ -110,6 +112,9 @@ class ManipulatorGraphs(InMemoryDataset):
         self.split, self.mode, self.connectivity, self.edge_features = split, mode, connectivity, edge_features
         self.ref_range_deg, self.ref_seed = float(ref_range_deg), int(ref_seed)
         self.manifest = read_manifest(Path(root))
+        #: (n,) bool, the family's sliding joints, or ``None`` (every joint revolute).
+        self.family = Family.from_dict(self.manifest["family"], source=str(root))
+        self.slides = self.family.prismatic
         self.configurations = [c for c in self.manifest["configurations"] if c["role"] == SPLIT_ROLES[split]]
         if not self.configurations:
             raise UserInputError(f"dataset '{root}' has no {split} configurations")
@@ -166,7 +171,12 @@ class ManipulatorGraphs(InMemoryDataset):
             # Seeded per split so that the splits' references are independent draws.
             gen = torch.Generator().manual_seed(self.ref_seed * 1000 + list(SPLIT_ROLES).index(self.split))
             offset = (torch.rand(theta.shape, generator=gen, dtype=torch.float64) * 2 - 1) * self.ref_range_deg
-            store["theta_ref"] = (theta.double() + torch.deg2rad(offset)).float()
+            offset = torch.deg2rad(offset)
+            if self.slides is not None:  # the same share of a slide's travel as ref_range_deg is of a turn
+                travel = torch.tensor([hi - lo for lo, hi in (j.theta_range for j in self.family.joints)],
+                                      dtype=torch.float64)
+                offset = torch.where(torch.from_numpy(self.slides), offset / (2 * np.pi) * travel, offset)
+            store["theta_ref"] = (theta.double() + offset).float()
         confs = sorted(self.configurations, key=lambda c: c["config_id"])
         tables = {
             "config_ids": torch.tensor([c["config_id"] for c in confs]),
@@ -176,6 +186,8 @@ class ManipulatorGraphs(InMemoryDataset):
             "theta_off": torch.tensor([c["dh"]["theta_off"] for c in confs], dtype=torch.float64),
             "length": torch.tensor([c["link_lengths"] for c in confs], dtype=torch.float64),
         }
+        if self.slides is not None:
+            tables["prismatic"] = torch.from_numpy(self.slides)
         # InMemoryDataset.save's layout (data, slices, class) plus the configuration tables, built from whole
         # tensors instead of millions of Data objects. No slices: every graph is one row of each tensor.
         fs.torch_save((store, {}, dict, tables), self.processed_paths[0])
@@ -195,7 +207,9 @@ class ManipulatorGraphs(InMemoryDataset):
         self._node_features: Tensor | None = None
         # (C, n, 4) D-H rows per configuration: batches carry them for the models that evaluate the chain (the
         # feedback rounds, the forward-kinematics loss).
-        self._dh_table = torch.stack([tables[k] for k in DH_FIELDS], dim=-1)
+        slides = tables.get("prismatic")
+        self._dh_table = torch.stack([tables[k] for k in DH_FIELDS] + (
+            [] if slides is None else [slides.to(torch.float64).expand_as(tables["a"])]), dim=-1)
         self._topology: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
 
     @property
@@ -212,9 +226,12 @@ class ManipulatorGraphs(InMemoryDataset):
             error = None
             if self.feedback:
                 rows = {k: self.tables[k][store["config_row"]] for k in DH_FIELDS}
+                if "prismatic" in self.tables:
+                    rows["prismatic"] = self.tables["prismatic"]
                 error = reference_feedback(store["theta_ref"], rows, store["pose"])
             self._node_features = node_features(store["pose"], theta_off, store.get("theta_ref"),
-                                                orientation=self.orientation, feedback=error)
+                                                orientation=self.orientation, feedback=error,
+                                                slides=self.tables.get("prismatic"))
         return self._node_features
 
     def _batch_topology(self, size: int) -> tuple[Tensor, Tensor, Tensor]:
@@ -230,7 +247,7 @@ class ManipulatorGraphs(InMemoryDataset):
 
     @property
     def num_node_features(self) -> int:
-        return node_feature_count(self.mode, self.orientation, self.feedback)
+        return node_feature_count(self.mode, self.orientation, self.feedback, self.slides is not None)
 
     @property
     def num_edge_features(self) -> int:
@@ -280,7 +297,7 @@ class ManipulatorGraphs(InMemoryDataset):
 
     def chain_tables(self) -> dict[str, Tensor]:
         """Per-configuration D-H rows (float64): ``config_ids`` (C,), ``a``, ``d``, ``alpha``, ``theta_off``
-        and ``length`` (C, n)."""
+        and ``length`` (C, n), and ``prismatic`` (n,) bool where the family has sliding joints."""
         return self.tables
 
     def __repr__(self) -> str:

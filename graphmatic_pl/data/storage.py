@@ -32,7 +32,8 @@ __all__ = [
     "read_samples",
 ]
 
-#: Per-joint columns, repeated for i = 1..n as ``theta_i``, ``theta_deg_i``, ...
+#: Per-joint columns, repeated for i = 1..n as ``theta_i``, ``theta_deg_i``, ... A sliding joint's ``theta_i`` is its
+#: travel q_i, metres (its ``d_i`` the offset q_i is added to), and its ``theta_deg_i`` NaN: not an angle.
 JOINT_COLUMNS = ("theta", "theta_deg", "a", "d", "alpha", "theta_off")
 #: End-effector pose columns (metres, radians; quaternion w, x, y, z with w >= 0).
 POSE_COLUMNS = ("x", "y", "z", "roll", "pitch", "yaw", "qw", "qx", "qy", "qz")
@@ -46,7 +47,7 @@ def columns(dof: int) -> list[str]:
 
 
 def samples_batch(config_id: np.ndarray, theta: np.ndarray, dh: dict[str, np.ndarray],
-                  pose: np.ndarray) -> pa.RecordBatch:
+                  pose: np.ndarray, slides: np.ndarray | None = None) -> pa.RecordBatch:
     """Build an Arrow record batch of samples.
 
     Args:
@@ -54,10 +55,12 @@ def samples_batch(config_id: np.ndarray, theta: np.ndarray, dh: dict[str, np.nda
         theta: (N, n) joint angles, radians.
         dh: per-sample D-H parameters ``a``, ``d``, ``alpha``, ``theta_off``, each (N, n).
         pose: (N, 10) end-effector poses in :data:`POSE_COLUMNS` order.
+        slides: (n,) bool, the sliding joints (their ``theta_deg`` NaN), or ``None`` (every joint revolute).
     """
     n = theta.shape[1]
     data: dict[str, Any] = {"config_id": pa.array(config_id.astype(np.int32))}
-    per_joint = {"theta": theta, "theta_deg": np.degrees(theta), **dh}
+    degrees = np.degrees(theta) if slides is None else np.where(slides, np.nan, np.degrees(theta))
+    per_joint = {"theta": theta, "theta_deg": degrees, **dh}
     for i in range(n):
         for name in JOINT_COLUMNS:
             data[f"{name}_{i + 1}"] = pa.array(np.ascontiguousarray(per_joint[name][:, i], dtype=np.float64))

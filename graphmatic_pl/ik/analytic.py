@@ -30,7 +30,7 @@ from torch import Tensor
 from graphmatic_pl.ik import compiled as _compiled
 from graphmatic_pl.ik.refine import IKSolution, JointLimits, dh_arrays, refine
 from graphmatic_pl.ik.solutions import SAME_ATOL, MultiSolution, collect
-from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable
+from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, joint_kinds
 
 __all__ = ["AVAILABLE", "AnalyticIK", "AnalyticResult", "decomposes", "why_not", "solve_analytic"]
 
@@ -73,6 +73,8 @@ def why_not(dh: Mapping[str, Any]) -> str | None:
     known decomposition."""
     if not AVAILABLE:
         return "EAIK is not installed (pip install 'graphmatic_pl[analytic]')"
+    if joint_kinds(dh) is not None:
+        return "the analytic path solves arms of revolute joints; this arm has a prismatic joint (refine solves it)"
     return _why_not(dh_arrays(dh))
 
 
@@ -223,7 +225,7 @@ def _turns(limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
     their packed form is."""
     cached = limits.__dict__.get("_analytic_turns")
     if cached is None:
-        lower, upper, periodic = limits.packed
+        lower, upper, periodic = limits.packed[:3]
         copies = np.where(periodic != 0, 1, np.floor((upper - lower) / _TWO_PI + 1e-12).astype(np.int64) + 1)
         cached = (np.ascontiguousarray(copies, dtype=np.int64), limits.full_turn().cpu().numpy())
         limits.__dict__["_analytic_turns"] = cached
@@ -328,7 +330,7 @@ def _sets_kernel(q, offsets, a, d, alpha, theta_off, position, rotation, limits,
         perr, rerr, close = np.empty(max(m, 1)), np.empty(max(m, 1)), np.empty(max(m, 1))
         ok = np.zeros(max(m, 1), dtype=np.bool_)
         pos, rot, scratch, err = np.empty(3), np.empty(9), np.empty(9), np.empty(6)
-        axes, origins, ct_sa = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, n))
+        axes, origins, ct_sa = np.empty((n, 3)), np.empty((n, 3)), np.zeros((4, n))  # row 3: no joint slides
         la, ld = np.empty(n), np.empty(n)
         for j in range(n):
             la[j], ld[j] = a[b * stride[0], j], d[b * stride[1], j]

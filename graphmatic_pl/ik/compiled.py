@@ -42,13 +42,16 @@ _TWO_PI = 2.0 * math.pi
 def _kinematics(theta, a, d, ct_sa, n, pos, rot, axes, origins):
     """O_n (pos, 3) and R_0^n (rot, 9, row-major) of one chain, with each joint's axis z_(i-1) and origin O_(i-1)
     (axes, origins: (n, 3)): the entrywise formula of :func:`graphmatic_pl.kinematics.jacobian.dh_kinematics`.
-    ``a``, ``d`` (n,) its D-H lengths, ``ct_sa`` (3, n) its ``theta_off``, ``cos alpha``, ``sin alpha``."""
+    ``a``, ``d`` (n,) its D-H lengths, ``ct_sa`` (4, n) its ``theta_off``, ``cos alpha``, ``sin alpha`` and
+    prismatic (0/1: the joint's variable is added to ``d``, its angle is ``theta_off``)."""
     for k in range(9):
         rot[k] = 0.0
     rot[0] = rot[4] = rot[8] = 1.0
     pos[0] = pos[1] = pos[2] = 0.0
     for i in range(n):
-        t = theta[i] + ct_sa[0, i]
+        slide = ct_sa[3, i] != 0.0
+        t = ct_sa[0, i] if slide else theta[i] + ct_sa[0, i]
+        di = d[i] + theta[i] if slide else d[i]
         ct, st, ca, sa = math.cos(t), math.sin(t), ct_sa[1, i], ct_sa[2, i]
         axes[i, 0], axes[i, 1], axes[i, 2] = rot[2], rot[5], rot[8]
         origins[i, 0], origins[i, 1], origins[i, 2] = pos[0], pos[1], pos[2]
@@ -59,13 +62,18 @@ def _kinematics(theta, a, d, ct_sa, n, pos, rot, axes, origins):
             rot[3 * r] = u
             rot[3 * r + 1] = w * ca + r2 * sa
             rot[3 * r + 2] = r2 * ca - w * sa
-            pos[r] = pos[r] + u * a[i] + r2 * d[i]
+            pos[r] = pos[r] + u * a[i] + r2 * di
 
 
-def _jacobian(pos, axes, origins, weight, n, out):
-    """The weighted geometric Jacobian (6, n) into ``out``: rows z x (O_n - O_(i-1)) and z, times ``weight``."""
+def _jacobian(pos, axes, origins, weight, n, out, ct_sa):
+    """The weighted geometric Jacobian (6, n) into ``out``: rows z x (O_n - O_(i-1)) and z, times ``weight`` (a
+    prismatic joint's, ``ct_sa[3]``: z and 0)."""
     for i in range(n):
         zx, zy, zz = axes[i, 0], axes[i, 1], axes[i, 2]
+        if ct_sa[3, i] != 0.0:
+            out[0, i], out[1, i], out[2, i] = zx * weight[0], zy * weight[1], zz * weight[2]
+            out[3, i] = out[4, i] = out[5, i] = 0.0
+            continue
         lx, ly, lz = pos[0] - origins[i, 0], pos[1] - origins[i, 1], pos[2] - origins[i, 2]
         out[0, i] = (zy * lz - zz * ly) * weight[0]
         out[1, i] = (zz * lx - zx * lz) * weight[1]
@@ -173,7 +181,7 @@ def _refine(seed, position, rotation, a, d, alpha, theta_off, limits, settings, 
     ``theta`` (B, n), until it converges, stops, or has taken ``until`` iterations in all.
 
     ``a, d, alpha, theta_off``: (1 or B, n) each (one arm for all, or one per row; each field on its own);
-    ``limits`` (3, n), ``settings`` (15,): see :func:`pack_limits`, :func:`pack_settings`. ``start`` (B, n): the
+    ``limits`` (4, n), ``settings`` (15,): see :func:`pack_limits`, :func:`pack_settings`. ``start`` (B, n): the
     seeds projected into the limits (written where ``fresh``). ``report`` (4, B): position error, rotation error,
     damping, state; ``converged`` (B,) bool, ``steps`` (B,) int64 iterations. ``fresh``: start from ``seed``
     projected into the limits; else continue from ``theta`` and ``report`` (a time limit's next round; the pose
@@ -187,7 +195,9 @@ def _refine(seed, position, rotation, a, d, alpha, theta_off, limits, settings, 
     # the rows in ``chunks`` parts (a few per thread), each with its own scratch arrays, allocated once per part
     for c in numba.prange(chunks):
         pos, rot, scratch = np.empty(3), np.empty(9), np.empty(9)
-        axes, origins, ct_sa = np.empty((n, 3)), np.empty((n, 3)), np.empty((3, n))
+        axes, origins, ct_sa = np.empty((n, 3)), np.empty((n, 3)), np.empty((4, n))
+        for i in range(n):
+            ct_sa[3, i] = limits[3, i]
         lengths_a, lengths_d = np.empty(n), np.empty(n)
         m, delta, candidate = np.empty((n, n)), np.empty(n), np.empty(n)
         err, trial_err, werr, jw = np.empty(6), np.empty(6), np.empty(6), np.empty((6, n))
@@ -205,7 +215,7 @@ def _refine(seed, position, rotation, a, d, alpha, theta_off, limits, settings, 
                 for i in range(n):
                     theta[b, i] = start[b, i]
             _kinematics(theta[b], lengths_a, lengths_d, ct_sa, n, pos, rot, axes, origins)
-            _jacobian(pos, axes, origins, weight, n, jw)
+            _jacobian(pos, axes, origins, weight, n, jw, ct_sa)
             angle = _pose_error(pos, rot, position[b], rotation[b], err, scratch)
             if fresh:
                 taken, lam = 0, damping
@@ -241,7 +251,7 @@ def _refine(seed, position, rotation, a, d, alpha, theta_off, limits, settings, 
                     trial_cost = _cost(trial_err, weight)
                     better = trial_cost < cost
                 if better:
-                    _jacobian(pos, axes, origins, weight, n, jw)
+                    _jacobian(pos, axes, origins, weight, n, jw, ct_sa)
                     for i in range(n):
                         theta[b, i] = candidate[i]
                     for k in range(6):
@@ -261,12 +271,14 @@ def _refine(seed, position, rotation, a, d, alpha, theta_off, limits, settings, 
             converged[b], steps[b] = state == CONVERGED, taken
 
 
-def pack_limits(lower, upper, periodic, n: int) -> np.ndarray:
-    """(3, n) float64: lower, upper, periodic (0/1); no limits is (-inf, inf, 0), which projection leaves alone."""
+def pack_limits(lower, upper, periodic, n: int, prismatic=None) -> np.ndarray:
+    """(4, n) float64: lower, upper, periodic (0/1), prismatic (0/1, default all 0); no limits is (-inf, inf, 0),
+    which projection leaves alone."""
+    kinds = np.zeros(n) if prismatic is None else np.asarray(prismatic, np.float64).reshape(n)
     if lower is None:
-        return np.stack([np.full(n, -np.inf), np.full(n, np.inf), np.zeros(n)])
+        return np.stack([np.full(n, -np.inf), np.full(n, np.inf), np.zeros(n), kinds])
     return np.ascontiguousarray(np.stack([np.asarray(lower, np.float64), np.asarray(upper, np.float64),
-                                          np.asarray(periodic, np.float64)]))
+                                          np.asarray(periodic, np.float64), kinds]))
 
 
 def pack_settings(tol: np.ndarray, box: bool, damping: float, max_iterations: int) -> np.ndarray:

@@ -34,7 +34,7 @@ import torch
 from torch import Tensor
 
 from graphmatic_pl.ik import compiled as _compiled
-from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family, dh_fields
+from graphmatic_pl.kinematics.family import DH_FIELDS, DHTable, Family, dh_fields, joint_kinds
 from graphmatic_pl.kinematics.jacobian import dh_kinematics, pose_error
 
 __all__ = ["JointLimits", "IKSolution", "Refiner", "RefineResult", "refine", "tolerances", "closeness", "BACKENDS",
@@ -51,15 +51,19 @@ _TWO_PI = 2.0 * math.pi
 
 @dataclass(frozen=True)
 class JointLimits:
-    """The joint ranges of a family, per joint: ``lower`` <= theta <= ``upper`` (radians).
+    """The joint ranges of a family, per joint: ``lower`` <= theta <= ``upper`` (radians; metres for a prismatic
+    joint, ``prismatic``).
 
     A periodic joint (a full turn, as every joint of the paper's families) is wrapped into
-    ``[lower, lower + 2 pi)``, which leaves the pose unchanged; any other is clamped.
+    ``[lower, lower + 2 pi)``, which leaves the pose unchanged; any other is clamped. A prismatic joint is never
+    periodic nor multi-turn, whatever its travel.
     """
 
     lower: Tensor
     upper: Tensor
     periodic: Tensor
+    #: (n,) bool, the sliding joints; ``None``: every joint revolute.
+    prismatic: Tensor | None = None
 
     @classmethod
     def of_family(cls, family: Family, dtype: torch.dtype = torch.float64,
@@ -68,17 +72,20 @@ class JointLimits:
         lower = torch.tensor([j.theta_range[0] for j in family.joints], dtype=dtype, device=device)
         upper = torch.tensor([j.theta_range[1] for j in family.joints], dtype=dtype, device=device)
         periodic = torch.tensor([j.is_periodic for j in family.joints], device=device)
-        return cls(lower, upper, periodic)
+        kinds = family.prismatic
+        return cls(lower, upper, periodic, None if kinds is None else torch.as_tensor(kinds, device=device))
 
     @cached_property
     def packed(self) -> np.ndarray:
-        """(3, n) float64 NumPy: lower, upper, periodic (0/1), as the compiled kernel takes them; packed once (the
-        limits are frozen: build new ones rather than change these tensors in place)."""
+        """(4, n) float64 NumPy: lower, upper, periodic (0/1), prismatic (0/1), as the compiled kernel takes them;
+        packed once (the limits are frozen: build new ones rather than change these tensors in place)."""
         return _compiled.pack_limits(self.lower.cpu().numpy(), self.upper.cpu().numpy(),
-                                     self.periodic.cpu().numpy(), len(self.lower))
+                                     self.periodic.cpu().numpy(), len(self.lower),
+                                     None if self.prismatic is None else self.prismatic.cpu().numpy())
 
     def to(self, dtype: torch.dtype, device: torch.device | str) -> JointLimits:
-        return JointLimits(self.lower.to(device, dtype), self.upper.to(device, dtype), self.periodic.to(device))
+        return JointLimits(self.lower.to(device, dtype), self.upper.to(device, dtype), self.periodic.to(device),
+                           None if self.prismatic is None else self.prismatic.to(device))
 
     def project(self, theta: Tensor) -> Tensor:
         """``theta`` (..., n) wrapped (periodic joints) or clamped (the others) into the limits."""
@@ -93,7 +100,8 @@ class JointLimits:
 
     def full_turn(self) -> Tensor:
         """(n,) bool: the joints whose range is a full turn or more, whose angles are compared modulo 2 pi."""
-        return (self.upper - self.lower) >= _TWO_PI - 1e-6
+        wide = (self.upper - self.lower) >= _TWO_PI - 1e-6
+        return wide if self.prismatic is None else wide & ~self.prismatic
 
     def multi_turn(self) -> Tensor:
         """(n,) bool: the interval joints whose range holds a full turn or more (a UR's +-2 pi): each of their
@@ -229,6 +237,7 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
         theta = torch.as_tensor(theta)
     if theta.ndim != 2:
         raise ValueError(f"theta of shape {tuple(theta.shape)}: expected (B, n)")
+    kinds = _kinds(dh, limits)
     dh = dh_fields(dh)
     if max_iterations < 0:
         raise ValueError(f"max_iterations {max_iterations}: expected >= 0")
@@ -251,7 +260,23 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
                          + ("numba does not import" if not _compiled.AVAILABLE else f"theta is on {theta.device}"))
     run = _refine_compiled if backend == "compiled" or (backend == "auto" and compiled_ok) else _refine_torch
     deadline = None if time_limit is None else time.perf_counter() + time_limit
+    if kinds is not None:
+        if len(kinds) != n:
+            raise ValueError(f"prismatic flags of {len(kinds)} joints for an arm of {n}: expected one per joint")
+        dh["prismatic"] = kinds
     return run(theta, target_position, target_rotation, dh, limits, max_iterations, tol, box, damping, deadline)
+
+
+def _kinds(dh, limits: JointLimits | None) -> np.ndarray | None:
+    """The sliding joints, from the D-H rows (a :class:`DHTable`'s ``prismatic``, a mapping's ``"prismatic"``) or
+    else the limits; refused where the two disagree."""
+    kinds = joint_kinds(dh)
+    held = None if limits is None or limits.prismatic is None else joint_kinds({"prismatic": limits.prismatic})
+    if kinds is not None and held is not None and (kinds.shape != held.shape or (kinds != held).any()):
+        raise ValueError("the D-H rows and the limits name different prismatic joints")
+    if kinds is None and held is not None and isinstance(dh, DHTable):
+        raise ValueError("the limits name prismatic joints and the D-H table none")
+    return kinds if kinds is not None else held
 
 
 #: The refinement's implementations (:func:`refine`'s ``backend``).
@@ -273,6 +298,10 @@ def _refine_compiled(theta: Tensor, target_position: Tensor, target_rotation: Te
     position, rotation = _numpy(target_position, (size, 3)), _numpy(target_rotation, (size, 3, 3))
     a, d, alpha, theta_off = (_numpy(dh[k]).reshape(-1, n) for k in DH_FIELDS)
     bounds = _compiled.pack_limits(None, None, None, n) if limits is None else limits.packed
+    kinds = dh.get("prismatic")
+    if kinds is not None and not np.array_equal(bounds[3] != 0, kinds):  # the rows' sliding joints, not the limits'
+        bounds = bounds.copy()
+        bounds[3] = kinds
     key = (tol.tobytes(), box, damping, max_iterations)
     settings = _SETTINGS.get(key)
     if settings is None:
@@ -333,6 +362,7 @@ class Refiner:
                              "backend='torch'))")
         if max_iterations < 0:
             raise ValueError(f"max_iterations {max_iterations}: expected >= 0")
+        kinds = _kinds(dh, limits)
         self.fields = [np.ascontiguousarray(v) for v in dh_arrays(dh).values()]
         n = self.fields[0].shape[-1] if self.fields[0].ndim == 1 else 0
         if n == 0 or any(f.shape != (n,) for f in self.fields):
@@ -343,6 +373,9 @@ class Refiner:
         if limits is not None:
             limits.check(n)
         self.bounds = _compiled.pack_limits(None, None, None, n) if limits is None else limits.packed
+        if kinds is not None:
+            self.bounds = self.bounds.copy()
+            self.bounds[3] = kinds
         tol, box = tolerances(pos_tol, rot_tol)
         self.settings = _compiled.pack_settings(tol, box, damping, max_iterations)
         self.max_iterations = max_iterations
@@ -400,9 +433,12 @@ def _refine_torch(theta: Tensor, target_position: Tensor, target_rotation: Tenso
     theta = torch.as_tensor(theta)
     size, n = theta.shape
     device, dtype = theta.device, torch.float64
+    kinds = dh.get("prismatic")
     dh = {k: torch.as_tensor(dh[k], dtype=dtype, device=device) for k in DH_FIELDS}
     if any(v.dim() == 2 for v in dh.values()):  # one arm per target: every field (B, n), as the kernels index them
         dh = {k: v.expand(size, n) for k, v in dh.items()}
+    if kinds is not None:  # (n,), shared by every row: _rows leaves it whole
+        dh["prismatic"] = torch.as_tensor(kinds, device=device)
     limits = limits.to(dtype, device) if limits is not None else None
     project = limits.project if limits is not None else (lambda t: t)
     target_position = torch.as_tensor(target_position).to(device, dtype).expand(size, 3)

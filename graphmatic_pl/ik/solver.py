@@ -321,6 +321,8 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
         from graphmatic_pl.ik import analytic
 
         reason = analytic.why_not(dh)
+        if reason is None and family is not None and family.prismatic is not None:
+            reason = analytic.why_not({"prismatic": family.prismatic, **dh_fields(dh)})
         if method == "analytic" and reason is not None:
             raise ValueError(f"method 'analytic': {reason}")
         if reason is None:

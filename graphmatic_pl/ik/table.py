@@ -12,9 +12,9 @@ An input row holds one target on one arm:
   ``base T_chain tool``; the two are the same for a family without ``base`` and ``tool``;
 * for an RG model, ``theta_ref_1 .. theta_ref_n`` (radians).
 
-Other columns are carried over. The output adds ``theta_1 .. theta_n`` (radians, within the family's
-joint limits), ``pos_err_mm``, ``rot_err_rad`` (geodesic), ``converged`` and ``iterations``, and where the family
-keeps the robot's joint names (one made from a URDF) the same angles under those names too
+Other columns are carried over. The output adds ``theta_1 .. theta_n`` (radians, a prismatic joint's metres,
+within the family's joint limits), ``pos_err_mm``, ``rot_err_rad`` (geodesic), ``converged`` and ``iterations``,
+and where the family keeps the robot's joint names (one made from a URDF) the same angles under those names too
 (``shoulder_pan_joint``, ...); an input column of one of these names (a dataset file's true ``theta_i``) is kept as
 ``<name>_input``.
 
@@ -142,7 +142,8 @@ def _chain_targets(family, poses: torch.Tensor, names: list[str]) -> torch.Tenso
 
 def _robot_errors(family, theta: torch.Tensor, dh: dict, poses: torch.Tensor, names: list[str]):
     """Position and geodesic errors of the tool in the robot frame against robot-frame targets."""
-    position, rotation = dh_pose(theta.to(poses), *(dh[k].to(poses) for k in DH_FIELDS))
+    position, rotation = dh_pose(theta.to(poses), *(dh[k].to(poses) for k in DH_FIELDS),
+                                 prismatic=dh.get("prismatic"))
     chain = torch.eye(4, dtype=poses.dtype, device=poses.device).repeat(len(poses), 1, 1)
     chain[:, :3, :3], chain[:, :3, 3] = rotation, position
     tool = torch.from_numpy(family.base_matrix()).to(poses) @ chain @ torch.from_numpy(family.tool_matrix()).to(poses)
@@ -163,7 +164,8 @@ def table_dof(table: pa.Table) -> int:
     return joints
 
 
-def table_method(method: str, table: pa.Table, dof: int, source: str = "input") -> tuple[str, str]:
+def table_method(method: str, table: pa.Table, dof: int, source: str = "input",
+                 family: Family | None = None) -> tuple[str, str]:
     """The method a table is solved by and why: ``method`` itself, or for ``"auto"`` ``"analytic"`` where EAIK
     decomposes every arm of the table, else ``"learned"``.
 
@@ -186,7 +188,10 @@ def table_method(method: str, table: pa.Table, dof: int, source: str = "input") 
         reason = f"{source} has no complete D-H columns a_i, d_i, alpha_i, theta_off_i"
     else:
         values = _matrix(table, needed).reshape(-1, dof, len(DH_FIELDS))
-        reason = analytic.why_not({k: values[:, :, j] for j, k in enumerate(DH_FIELDS)}) if table.num_rows else None
+        rows = {k: values[:, :, j] for j, k in enumerate(DH_FIELDS)}
+        if family is not None and family.prismatic is not None:  # the joint types are the family's, not the table's
+            rows["prismatic"] = family.prismatic
+        reason = analytic.why_not(rows) if table.num_rows else None
     if method == "analytic":
         if reason is not None:
             raise UserInputError(f"method 'analytic': {source}: {reason}")
@@ -231,7 +236,7 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
         raise UserInputError(f"solutions {solutions}: expected a number of candidates per target >= 1")
     family = model.family if family is None and model is not None else family
     dof = model.dof if model is not None else (family.dof if family is not None else table_dof(table))
-    method, _ = table_method(method, table, dof, source)
+    method, _ = table_method(method, table, dof, source, family)
     if method == "learned" and model is None:
         raise UserInputError("method 'learned' needs a checkpoint (--ckpt_path)")
     every_solution = solutions is not None or method == "analytic"
@@ -257,6 +262,8 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
         chunk = table.slice(start, batch_size)
         dh_values = _matrix(chunk, columns["dh"]).reshape(-1, dof, len(DH_FIELDS))
         dh = {k: dh_values[:, :, j].to(device) for j, k in enumerate(DH_FIELDS)}
+        if family is not None and family.prismatic is not None:  # the family's sliding joints
+            dh["prismatic"] = torch.as_tensor(family.prismatic, device=device)
         poses = _matrix(chunk, pose_names).to(device)
         targets = _chain_targets(family, poses, pose_names) if robot else poses
         reference = _matrix(chunk, columns["theta_ref"]).to(device) if mode == "rg" else None
@@ -341,7 +348,7 @@ def check_collisions(out: pa.Table, family: Family, dof: int, drop: bool = False
                                  f"'{family.name}', whose own collision shapes fit that robot alone; expected its "
                                  "rows (within 1e-9), or a family of capsules around the D-H segments")
         values = row.reshape(dof, len(DH_FIELDS))
-        table = DHTable(**{name: values[:, j] for j, name in enumerate(DH_FIELDS)})
+        table = DHTable(**{name: values[:, j] for j, name in enumerate(DH_FIELDS)}, prismatic=family.prismatic)
         outcome[rows] = make_checker(LinkGeometry.for_family(family, table)).check(theta[rows])
     if drop:
         return out.filter(pa.array(outcome == 0)), outcome
@@ -362,7 +369,7 @@ def _long_rows(results: dict[str, list[np.ndarray]], every, start: int, dof: int
     pos_err, rot_err, converged = every.pos_err[target, solution], every.rot_err[target, solution], \
         every.converged[target, solution] & every.distinct[target, solution]
     if family is not None:
-        rows_dh = {k: v[target] if v.dim() == 2 else v for k, v in dh.items()}
+        rows_dh = {k: v[target] if v.dim() == 2 else v for k, v in dh.items()}  # "prismatic" (n,) kept whole
         pos_err, rot_err = _robot_errors(family, theta, rows_dh, poses[target], pose_names)
         converged = converged & (pos_err <= pos_tol) & (rot_err <= rot_tol)
     results["target"].append((target + start).cpu().numpy().astype(np.int64))

@@ -6,7 +6,9 @@ Joint i moves frame i-1 to frame i by
 .. math::
     A_i = R_z(\\theta_i + \\theta_{\\mathrm{off},i})\\, T_z(d_i)\\, T_x(a_i)\\, R_x(\\alpha_i),
 
-and the end-effector pose is :math:`T_0^n = A_1 A_2 \\cdots A_n`.
+and the end-effector pose is :math:`T_0^n = A_1 A_2 \\cdots A_n`. A prismatic joint (``DHTable.prismatic``) slides
+instead: its variable q_i, metres, is added to d_i and its angle is theta_off_i,
+:math:`A_i = R_z(\\theta_{\\mathrm{off},i})\\, T_z(d_i + q_i)\\, T_x(a_i)\\, R_x(\\alpha_i)`.
 """
 
 from __future__ import annotations
@@ -19,7 +21,19 @@ import torch
 
 from graphmatic_pl.kinematics.family import DHTable
 
-__all__ = ["dh_matrices", "dh_frames", "dh_frame_components", "dh_chain", "chain_frames"]
+__all__ = ["joint_split", "dh_matrices", "dh_frames", "dh_frame_components", "dh_chain", "chain_frames"]
+
+
+def joint_split(theta: torch.Tensor, d, prismatic) -> tuple[torch.Tensor, torch.Tensor | object]:
+    """The turning and the sliding part of joint variables: ``(angle, d)``, the variables of the revolute joints
+    (0 on the prismatic ones) and ``d`` plus those of the prismatic ones. ``prismatic`` (n,) bool or ``None``
+    (every joint revolute: ``theta`` and ``d`` as they are)."""
+    kinds = None if prismatic is None else torch.as_tensor(prismatic, dtype=torch.bool, device=theta.device)
+    if kinds is None or not bool(kinds.any()):
+        return theta, d
+    zero = torch.zeros((), dtype=theta.dtype, device=theta.device)
+    return torch.where(kinds, zero, theta), torch.where(kinds, theta, zero) + torch.as_tensor(
+        d, dtype=theta.dtype, device=theta.device)
 
 
 def dh_matrices(
@@ -28,17 +42,20 @@ def dh_matrices(
     d: torch.Tensor,
     alpha: torch.Tensor,
     theta_off: torch.Tensor | None = None,
+    prismatic: torch.Tensor | np.ndarray | None = None,
 ) -> torch.Tensor:
     """The standard D-H matrix A_i of every joint.
 
     Args:
-        theta: joint angles, shape (..., n), radians.
+        theta: joint variables, shape (..., n): angles, radians (q, metres, on prismatic joints).
         a, d, alpha, theta_off: D-H parameters broadcastable to ``theta`` (metres, radians);
             ``theta_off`` defaults to zero.
+        prismatic: (n,) bool, the sliding joints (default: ``None``, every joint revolute).
 
     Returns:
         A tensor of shape (..., n, 4, 4): A_i maps frame i coordinates to frame i-1 coordinates.
     """
+    theta, d = joint_split(theta, d, prismatic)
     angle = theta if theta_off is None else theta + theta_off
     a, d, alpha = (torch.as_tensor(x, dtype=theta.dtype, device=theta.device) for x in (a, d, alpha))
     a, d, alpha = torch.broadcast_tensors(a, d, alpha, angle)[:3]
@@ -73,12 +90,14 @@ def dh_frame_components(theta: torch.Tensor, table: DHTable) -> list[tuple[list[
     rot: list = [one, zero, zero, zero, one, zero, zero, zero, one]
     pos: list = [zero, zero, zero]
     frames = [(rot, pos)]
-    angle = theta + torch.as_tensor(table.theta_off, dtype=theta.dtype, device=theta.device)
+    kinds = table.prismatic if table.prismatic is not None else np.zeros(table.dof, dtype=bool)
+    turning, _ = joint_split(theta, table.d, table.prismatic)
+    angle = turning + torch.as_tensor(table.theta_off, dtype=theta.dtype, device=theta.device)
     cos, sin = torch.cos(angle), torch.sin(angle)
     for i in range(table.dof):
         ct, st = cos[:, i].contiguous(), sin[:, i].contiguous()
         ca, sa = float(np.cos(table.alpha[i])), float(np.sin(table.alpha[i]))
-        a, d = float(table.a[i]), float(table.d[i])
+        a, d = float(table.a[i]), (theta[:, i] + float(table.d[i]) if kinds[i] else float(table.d[i]))
         # A_i = [[ct, -st ca, st sa, a ct], [st, ct ca, -ct sa, a st], [0, sa, ca, d]]
         cols = ((ct, st, zero), (-st * ca, ct * ca, sa), (st * sa, -ct * sa, ca))
         new_rot = []
@@ -132,7 +151,8 @@ def dh_chain(
     """Build a pytorch_kinematics ``SerialChain`` from the D-H rows of one configuration.
 
     The chain has frames ``base``, ``link_1`` ... ``link_n`` and a fixed end-effector frame ``ee``.
-    Frame ``link_i`` is driven by the revolute joint ``theta_i`` about its local z axis; its fixed
+    Frame ``link_i`` is driven by the revolute joint ``theta_i`` about its local z axis (a prismatic one,
+    ``table.prismatic``, slides along it: R_z(theta_off) and T_z(q) commute); its fixed
     parent offset is the tail of A_(i-1), so ``theta_off`` is folded into the joint offsets and
     ``chain.forward_kinematics(theta)`` gives T_0^n for the paper's joint angles directly.
 
@@ -157,7 +177,8 @@ def dh_chain(
     for i in range(n):
         offset = None if i == 0 else pk.Transform3d(matrix=tails[i - 1], dtype=dtype)
         bounds = None if limits is None else (float(limits[0][i]), float(limits[1][i]))
-        joint = pk.Joint(f"theta_{i + 1}", offset=offset, joint_type="revolute", axis=(0.0, 0.0, 1.0),
+        kind = "prismatic" if table.prismatic is not None and table.prismatic[i] else "revolute"
+        joint = pk.Joint(f"theta_{i + 1}", offset=offset, joint_type=kind, axis=(0.0, 0.0, 1.0),
                          dtype=dtype, limits=bounds)
         frame = pk.Frame(name=f"link_{i + 1}", link=pk.Link(f"link_{i + 1}"), joint=joint)
         parent.add_child(frame)

@@ -34,6 +34,12 @@ Real robots (``docs/robots.md``) add, all optional, so that the paper's files an
     length_rule: {sampling: scale, scale: [0.8, 1.2]}   # lengths relative to the nominal robot
     joints:
       - {theta: [-166, 166], theta_off: 0, a: -42.5, d: 0, alpha: 0, scale: [0.9, 1.1], radius: 4}
+      - {type: prismatic, travel: [0, 40], theta_off: 0, a: 0, d: 10, alpha: 0}   # a slide (SCARA's z, a rail)
+
+A ``prismatic`` row slides along its z axis: its variable q (a length, in ``travel``'s range, in ``units``) is added
+to its ``d``, and its angle stays ``theta_off`` (A_i = Rz(theta_off) Tz(d + q) Tx(a) Rx(alpha)); it takes ``travel``
+in place of ``theta``. Everywhere the package speaks of joint angles ``theta_i``, a prismatic joint's entry is q_i,
+metres (``docs/robots.md``).
 
 Under the ``scale`` sampling the rows' ``a`` and ``d`` are the nominal robot's, signed, and ``length`` is not
 used: each configuration draws one factor per row, uniform in the row's ``scale`` (or the family's), and
@@ -81,6 +87,8 @@ _LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 _JOINT_KEYS = {"theta", "theta_off", "a", "d", "alpha", "length"}
 _OPTIONAL_JOINT_KEYS = {"scale", "radius", "name", "effort", "velocity", "type"}
+#: The joint types a row may name (``type``); ``prismatic`` rows give ``travel`` in place of ``theta``.
+JOINT_TYPES = ("revolute", "continuous", "prismatic")
 #: Joint keys that describe the robot but change no sample (left out of digests).
 _DESCRIPTIVE_JOINT_KEYS = ("name", "effort", "velocity", "type")
 #: Names a joint may not take: the columns ``solve`` writes or reads beside the joints' own.
@@ -136,9 +144,15 @@ class JointSpec:
     #: them back.
     effort: float | None = None
     velocity: float | None = None
-    #: The URDF joint type it came from (``"revolute"`` or ``"continuous"``), which ``to-urdf`` writes back;
-    #: ``None``: continuous for a full turn, else revolute.
+    #: The URDF joint type it came from (``"revolute"``, ``"continuous"`` or ``"prismatic"``), which ``to-urdf``
+    #: writes back; ``None``: continuous for a full turn, else revolute. A prismatic joint's variable is a length
+    #: added to ``d`` (its ``theta_range`` the travel, metres), its angle fixed at ``theta_off``.
     joint_type: str | None = None
+
+    @property
+    def prismatic(self) -> bool:
+        """Whether the joint slides (its variable ``q`` is added to ``d``, metres) rather than turns."""
+        return self.joint_type == "prismatic"
 
     @property
     def nominal_length(self) -> float:
@@ -157,17 +171,22 @@ class JointSpec:
         """Whether the joint turns a full circle, so that its angle wraps around."""
         lo, hi = self.theta_range
         # 1e-6 rad: a file in radians with 6.283185 means a full turn.
-        return abs((hi - lo) - _TWO_PI) < 1e-6
+        return not self.prismatic and abs((hi - lo) - _TWO_PI) < 1e-6
 
 
 @dataclass(frozen=True)
 class DHTable:
-    """The D-H rows of one configuration: arrays of shape (n,), metres and radians."""
+    """The D-H rows of one configuration: arrays of shape (n,), metres and radians.
+
+    ``prismatic`` (n,) bool marks the sliding joints, whose variable ``q_i`` is added to ``d_i`` (metres) while
+    their angle stays ``theta_off_i``; ``None`` (every joint revolute, the paper's) or all False mean the same.
+    """
 
     a: np.ndarray
     d: np.ndarray
     alpha: np.ndarray
     theta_off: np.ndarray
+    prismatic: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         # Own float64 copies: a table built from a pandas or Arrow column (read-only memory) would otherwise make
@@ -177,6 +196,12 @@ class DHTable:
         if len({len(getattr(self, name)) for name in DH_FIELDS}) != 1:
             raise ValueError("DHTable: a, d, alpha and theta_off must have one entry per joint each, got lengths "
                              + ", ".join(str(len(getattr(self, name))) for name in DH_FIELDS))
+        if self.prismatic is not None:
+            kinds = np.array(self.prismatic, dtype=bool).reshape(-1)
+            if kinds.shape != self.a.shape:
+                raise ValueError(f"DHTable: prismatic of {kinds.size} joints for {self.a.size}: expected one flag "
+                                 "per joint")
+            object.__setattr__(self, "prismatic", kinds if kinds.any() else None)
 
     @property
     def dof(self) -> int:
@@ -185,7 +210,7 @@ class DHTable:
 
 #: The D-H fields of a joint row, in the order of :class:`DHTable`: the one list the package reads them by
 #: (dataset columns ``a_i, d_i, alpha_i, theta_off_i``, manifests, chain tables, predictions).
-DH_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(DHTable))
+DH_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(DHTable) if f.name != "prismatic")
 
 
 @dataclass(frozen=True)
@@ -308,7 +333,13 @@ class Family:
         d = np.array([u if j.length == "d" else j.d[0] * f for u, j, f in zip(lengths, self.joints, factor)])
         alpha = np.array([j.alpha for j in self.joints])
         theta_off = np.array([j.theta_off for j in self.joints])
-        return DHTable(a=a, d=d, alpha=alpha, theta_off=theta_off)
+        return DHTable(a=a, d=d, alpha=alpha, theta_off=theta_off, prismatic=self.prismatic)
+
+    @property
+    def prismatic(self) -> np.ndarray | None:
+        """(n,) bool, the sliding joints, or ``None`` where every joint turns (:class:`DHTable`'s ``prismatic``)."""
+        kinds = np.array([j.prismatic for j in self.joints], dtype=bool)
+        return kinds if kinds.any() else None
 
     def to_dict(self) -> dict[str, Any]:
         """The whole family in metres and radians, standard D-H: what the manifest stores and what hashes name.
@@ -325,7 +356,7 @@ class Family:
             "joints": [],
         }
         for j in self.joints:
-            row: dict[str, Any] = {"theta": list(j.theta_range), "theta_off": j.theta_off}
+            row: dict[str, Any] = {"travel" if j.prismatic else "theta": list(j.theta_range), "theta_off": j.theta_off}
             if j.length == "ad":
                 row.update(a=j.a[0], d=j.d[0], alpha=j.alpha, scale=list(j.scale))
             else:
@@ -364,7 +395,8 @@ class Family:
         # what names and drives a joint does not change the samples: renaming a joint keeps the datasets
         for row in out["joints"]:
             for key in _DESCRIPTIVE_JOINT_KEYS:
-                row.pop(key, None)
+                if not (key == "type" and row.get(key) == "prismatic"):  # a slide changes every sample
+                    row.pop(key, None)
         for shape in out.get("collision", ()):
             shape.pop("source", None)
         out.pop("inertial", None)  # masses and looks change no sample
@@ -393,6 +425,18 @@ def dh_fields(dh: DHTable | Mapping[str, Any]) -> dict[str, Any]:
     if isinstance(dh, Mapping) and set(DH_FIELDS) <= set(dh):
         return {k: dh[k] for k in DH_FIELDS}
     raise ValueError(f"dh: expected a DHTable or a mapping with keys {', '.join(DH_FIELDS)}")
+
+
+def joint_kinds(dh: DHTable | Mapping[str, Any] | None) -> np.ndarray | None:
+    """The sliding joints of D-H rows, (n,) bool: a :class:`DHTable`'s ``prismatic``, a mapping's ``"prismatic"``
+    key; ``None`` where every joint turns (or none is given)."""
+    if dh is None:
+        return None
+    kinds = dh.prismatic if isinstance(dh, DHTable) else (dh.get("prismatic") if isinstance(dh, Mapping) else None)
+    if kinds is None:
+        return None
+    kinds = np.asarray(kinds.detach().cpu() if hasattr(kinds, "detach") else kinds, dtype=bool).reshape(-1)
+    return kinds if kinds.any() else None
 
 
 def bundled_families() -> list[str]:
@@ -583,15 +627,28 @@ def _parse_family(raw: Any, source: str) -> Family:
         where = f"joints[{i}]"
         if not isinstance(row, dict):
             raise fail(where, f"a mapping with keys {', '.join(sorted(required))}", row)
+        slides = row.get("type") == "prismatic"
+        if slides:  # the joint variable's range is the travel, a length; theta_off its fixed angle
+            if "theta" in row:
+                raise fail(f"{where}.theta", "no theta for a prismatic joint (its angle is theta_off, its range "
+                           "travel)", row["theta"])
+            if "travel" not in row:
+                raise fail(f"{where}.travel", "the prismatic joint's range [min, max], in length units", None)
+            row = {("theta" if k == "travel" else k): v for k, v in row.items()}
+        elif "travel" in row:
+            raise fail(f"{where}.travel", "travel only on a joint of type prismatic (a revolute joint's range is "
+                       "theta)", row["travel"])
         missing, extra = required - set(row), set(row) - allowed
         if scaled and "length" in row:
             raise fail(f"{where}.length", "no 'length' key under the scale sampling (every row's a and d scale "
                        "together)", row["length"])
         if missing or extra:
             raise fail(where, f"the keys {sorted(required)}, optionally {sorted(_OPTIONAL_JOINT_KEYS)}", sorted(row))
-        theta = value_range(row["theta"], f"{where}.theta")
+        theta = value_range(row["theta"], f"{where}.{'travel' if slides else 'theta'}")
         width = (theta[1] - theta[0]) * to_rad
-        if not 0 < width <= MAX_TURNS * _TWO_PI + 1e-6:
+        if slides and not theta[1] > theta[0]:
+            raise fail(f"{where}.travel", "[min, max] with max > min", row["theta"])
+        if not slides and not 0 < width <= MAX_TURNS * _TWO_PI + 1e-6:
             raise fail(f"{where}.theta", f"[min, max] with 0 < max - min <= {MAX_TURNS} full turns", row["theta"])
         a = value_range(row["a"], f"{where}.a")
         d = value_range(row["d"], f"{where}.d")
@@ -636,13 +693,16 @@ def _parse_family(raw: Any, source: str) -> Family:
                     raise fail(f"{where}.{key}", f"the joint's {key} limit > 0", row[key])
                 limits_of_row[key] = value
         joint_type = row.get("type")
-        if joint_type is not None and joint_type not in ("revolute", "continuous"):
-            raise fail(f"{where}.type", "revolute or continuous (the URDF joint type)", joint_type)
+        if joint_type is not None and joint_type not in JOINT_TYPES:
+            raise fail(f"{where}.type", f"one of {', '.join(JOINT_TYPES)} (the URDF joint type)", joint_type)
+        if slides and convention == "modified":
+            raise fail(f"{where}.type", "revolute joints in a modified D-H table (prismatic joints are read in "
+                       "standard rows)", joint_type)
         if joint_type == "continuous" and abs(width - _TWO_PI) > 1e-6:
             raise fail(f"{where}.theta", "one full turn for a continuous joint", row["theta"])
         rows.append(dict(
             name=joint_name, joint_type=joint_type, **limits_of_row,
-            theta_range=(theta[0] * to_rad, theta[1] * to_rad),
+            theta_range=(theta[0] * to_m, theta[1] * to_m) if slides else (theta[0] * to_rad, theta[1] * to_rad),
             theta_off=number(row["theta_off"], f"{where}.theta_off") * to_rad,
             a=(a[0] * to_m, a[1] * to_m),
             d=(d[0] * to_m, d[1] * to_m),

@@ -13,7 +13,8 @@ velocities to the end effector's linear velocity (rows 0-2, metres per radian) a
 
 The pose error of a pose (p, R) against a target (p_t, R_t) is ``[p_t - p, log(R_t R^T)]``: the
 rotation vector of the world-frame rotation that takes R to R_t, whose norm is the geodesic angle between
-the two orientations. A step ``J dtheta = error`` moves the end effector towards the target.
+the two orientations. A step ``J dtheta = error`` moves the end effector towards the target. A prismatic joint
+(``prismatic``) slides along z_(i-1): its column is ``[z_(i-1), 0]`` (metres per metre).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from graphmatic_pl.kinematics.dh import dh_matrices
+from graphmatic_pl.kinematics.dh import dh_matrices, joint_split
 
 __all__ = ["dh_kinematics", "dh_pose", "rotation_log", "pose_error", "ENTRYWISE_MIN_ROWS"]
 
@@ -32,25 +33,38 @@ __all__ = ["dh_kinematics", "dh_pose", "rotation_log", "pose_error", "ENTRYWISE_
 ENTRYWISE_MIN_ROWS = 512
 
 
-def dh_kinematics(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor,
-                  theta_off: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def dh_kinematics(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor, theta_off: Tensor,
+                  prismatic: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
     """End-effector position, rotation and geometric Jacobian of standard D-H chains.
 
     Args:
-        theta: (B, n) joint angles, radians.
+        theta: (B, n) joint angles, radians (q, metres, on prismatic joints).
         a, d, alpha, theta_off: D-H parameters (metres, radians), each (n,) (one arm for every row) or
             (B, n) (one arm per row), in ``theta``'s dtype and device.
+        prismatic: (n,) bool, the sliding joints (default: ``None``, every joint revolute).
 
     Returns:
         ``(position, rotation, jacobian)``: (B, 3) O_n, (B, 3, 3) the rotation of T_0^n, and (B, 6, n)
         the geometric Jacobian (linear rows first), all in the base frame.
     """
     if theta.shape[0] >= ENTRYWISE_MIN_ROWS:
-        return _kinematics_entrywise(theta, a, d, alpha, theta_off)
-    return _kinematics_matrices(theta, a, d, alpha, theta_off)
+        return _kinematics_entrywise(theta, a, d, alpha, theta_off, prismatic=prismatic)
+    return _kinematics_matrices(theta, a, d, alpha, theta_off, prismatic)
 
 
-def dh_pose(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor, theta_off: Tensor) -> tuple[Tensor, Tensor]:
+def _slide_columns(jacobian: Tensor, prismatic) -> Tensor:
+    """The Jacobian (B, 6, n) with each prismatic joint's column ``[z, 0]`` in place of ``[z x lever, z]``."""
+    if prismatic is None:
+        return jacobian
+    kinds = torch.as_tensor(prismatic, dtype=torch.bool, device=jacobian.device)
+    if not bool(kinds.any()):
+        return jacobian
+    slide = torch.cat([jacobian[:, 3:], torch.zeros_like(jacobian[:, 3:])], dim=1)
+    return torch.where(kinds, slide, jacobian)
+
+
+def dh_pose(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor, theta_off: Tensor,
+            prismatic: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """End-effector position and rotation of standard D-H chains, without the Jacobian: what a loss on the
     forward kinematics of predicted angles evaluates (differentiable, entry by entry on (B,) tensors).
 
@@ -61,16 +75,16 @@ def dh_pose(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor, theta_off: Tenso
     Returns:
         ``(position, rotation)``: (B, 3) O_n and (B, 3, 3) the rotation of T_0^n, in the base frame.
     """
-    position, rotation, _ = _kinematics_entrywise(theta, a, d, alpha, theta_off, jacobian=False)
+    position, rotation, _ = _kinematics_entrywise(theta, a, d, alpha, theta_off, jacobian=False, prismatic=prismatic)
     return position, rotation
 
 
-def _kinematics_matrices(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor,
-                         theta_off: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def _kinematics_matrices(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor, theta_off: Tensor,
+                         prismatic=None) -> tuple[Tensor, Tensor, Tensor]:
     """:func:`dh_kinematics` by batched 3x3 products: about 60 operations for 6 joints."""
     size, n = theta.shape
     # A_i without its last row: (B, n, 3, 4); the serial product runs on 3x3 rotations and 3-vectors.
-    frames = dh_matrices(theta, a, d, alpha, theta_off)[..., :3, :]
+    frames = dh_matrices(theta, a, d, alpha, theta_off, prismatic)[..., :3, :]
     rot, pos = frames[:, 0, :, :3], frames[:, 0, :, 3]
     axes = [theta.new_tensor([0.0, 0.0, 1.0]).expand(size, 3)]
     origins = [theta.new_zeros(size, 3)]
@@ -82,18 +96,19 @@ def _kinematics_matrices(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor,
     axis = torch.stack(axes, dim=-1)  # (B, 3, n): z_0 .. z_(n-1)
     lever = pos[:, :, None] - torch.stack(origins, dim=-1)  # O_n - O_(i-1)
     jacobian = torch.cat([torch.linalg.cross(axis, lever, dim=1), axis], dim=1)
-    return pos, rot, jacobian
+    return pos, rot, _slide_columns(jacobian, prismatic)
 
 
 def _kinematics_entrywise(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor, theta_off: Tensor,
-                          jacobian: bool = True) -> tuple[Tensor, Tensor, Tensor | None]:
+                          jacobian: bool = True, prismatic=None) -> tuple[Tensor, Tensor, Tensor | None]:
     """:func:`dh_kinematics` entry by entry on contiguous (B,) tensors: about 50 operations per joint, each
     vectorised over the whole batch (batched products of 3x3 matrices run at a fraction of that speed)."""
     size, n = theta.shape
+    theta, d = joint_split(theta, d, prismatic)  # d (B, n) where a joint slides
     cos, sin = torch.cos((theta + theta_off).T), torch.sin((theta + theta_off).T)  # (n, B)
     cos_alpha, sin_alpha = torch.cos(alpha), torch.sin(alpha)
-    if a.dim() == 2:  # one arm per row: joint-major, so that row i of each is contiguous
-        a, d, cos_alpha, sin_alpha = (x.T.contiguous() for x in (a, d, cos_alpha, sin_alpha))
+    if a.dim() == 2 or d.dim() == 2:  # one arm per row: joint-major, so that row i of each is contiguous
+        a, d, cos_alpha, sin_alpha = (x.expand(size, n).T.contiguous() for x in (a, d, cos_alpha, sin_alpha))
     # R_(i-1) A_i, row r of R_(i-1) = (r0, r1, r2), A_i = [[ct, -st ca, st sa], [st, ct ca, -ct sa], [0, sa, ca]]:
     # u = r0 ct + r1 st and w = r1 ct - r0 st give the row (u, w ca + r2 sa, r2 ca - w sa), and the origin moves
     # by R_(i-1) [a ct, a st, d], that is by a u + d r2.
@@ -119,7 +134,7 @@ def _kinematics_entrywise(theta: Tensor, a: Tensor, d: Tensor, alpha: Tensor, th
         lx, ly, lz = pos[0] - ox, pos[1] - oy, pos[2] - oz
         jacobian[0, i], jacobian[1, i], jacobian[2, i] = zy * lz - zz * ly, zz * lx - zx * lz, zx * ly - zy * lx
         jacobian[3, i], jacobian[4, i], jacobian[5, i] = zx, zy, zz
-    return position, rotation, jacobian.permute(2, 0, 1)
+    return position, rotation, _slide_columns(jacobian.permute(2, 0, 1), prismatic)
 
 
 def rotation_log(rot: Tensor) -> tuple[Tensor, Tensor]:

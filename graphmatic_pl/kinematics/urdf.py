@@ -42,7 +42,7 @@ CHECK_SAMPLES = 1000
 #: Effort and velocity of an exported joint's <limit> where the family has none (a family from a URDF keeps the
 #: URDF's): 0 would stop MoveIt's time parameterisation.
 _PLACEHOLDER = "1.0"
-_SUPPORTED = ("revolute", "continuous", "fixed")
+_SUPPORTED = ("revolute", "continuous", "prismatic", "fixed")
 _EPS = 1e-9  # common normals shorter than this (metres) count as intersecting axes
 #: Axes closer than this (the sine of their angle) are parallel. Nearer 1e-8 the closest points of two lines are lost
 #: to round-off; a tilt the parallel construction leaves out makes the FK check fail and names the joint.
@@ -179,7 +179,7 @@ class UrdfModel:
 
         Raises:
             UserInputError: a link is unknown, the tip is not below the base (it is on another branch), or a joint
-                on the way is floating, planar, prismatic or a mimic joint.
+                on the way is floating, planar or a mimic joint.
         """
         for role, link in (("--base", base), ("--tip", tip)):
             if link not in self.links:
@@ -224,10 +224,9 @@ class UrdfModel:
                                      "revolute joints between base and tip")
             if joint.type not in _SUPPORTED:
                 raise UserInputError(f"{self.source}: joint '{joint.name}' is {joint.type}; expected revolute, "
-                                     "continuous or fixed joints between base and tip (prismatic joints are not "
-                                     "supported yet)")
+                                     "continuous, prismatic or fixed joints between base and tip")
         if not any(j.type != "fixed" for j in path):
-            raise UserInputError(f"{self.source}: no revolute joint between '{base}' and '{tip}'")
+            raise UserInputError(f"{self.source}: no moving joint between '{base}' and '{tip}'")
         return UrdfChain(tuple(path), base, tip, tuple(map(tuple, np.linalg.inv(start))))
 
 
@@ -254,11 +253,11 @@ class UrdfChain:
         """The joint frames (before each moving joint's rotation) and the tip's pose, in the base link's frame.
 
         Args:
-            q: (B, n) joint values, radians, float64.
+            q: (B, n) joint values, radians (metres for a prismatic joint), float64.
 
         Returns:
             ``(joint_frames, tip)``: ``joint_frames[i]`` (B, 4, 4) is moving joint i's frame, whose ``axis`` the
-            joint turns about; ``tip`` (B, 4, 4).
+            joint turns about (slides along); ``tip`` (B, 4, 4).
         """
         size = q.shape[0]
         pose = torch.tensor(self.start, dtype=torch.float64).expand(size, 4, 4)
@@ -267,7 +266,9 @@ class UrdfChain:
             pose = pose @ torch.from_numpy(joint.origin())
             if joint.type != "fixed":
                 out.append(pose)
-                pose = pose @ _axis_rotation(torch.tensor(joint.axis, dtype=torch.float64), q[:, k])
+                axis = torch.tensor(joint.axis, dtype=torch.float64)
+                pose = pose @ (_axis_translation(axis, q[:, k]) if joint.type == "prismatic"
+                               else _axis_rotation(axis, q[:, k]))
                 k += 1
         return out, pose
 
@@ -278,7 +279,8 @@ class UrdfChain:
     def limits(self) -> list[tuple[float, float]]:
         """Each moving joint's limits, radians, as the robot has them: a revolute joint's ``<limit>`` (a UR's
         +-2 pi, multi-turn, kept), [-pi, pi] (one periodic turn) for a continuous joint or for a range wider than
-        :data:`~graphmatic_pl.kinematics.family.MAX_TURNS` turns (a URDF's way of writing "unlimited")."""
+        :data:`~graphmatic_pl.kinematics.family.MAX_TURNS` turns (a URDF's way of writing "unlimited"); a prismatic
+        joint's ``<limit>``, metres."""
         out = []
         for j in self.moving:
             if _one_turn(j):  # continuous, or "unlimited" in all but name (+-100 rad): one periodic turn
@@ -291,7 +293,16 @@ class UrdfChain:
 def _one_turn(joint: UrdfJoint) -> bool:
     """Whether a URDF joint becomes one periodic turn: continuous, unlimited, or limited wider than
     :data:`~graphmatic_pl.kinematics.family.MAX_TURNS` turns."""
+    if joint.type == "prismatic":
+        return False
     return joint.type == "continuous" or joint.lower is None or joint.upper - joint.lower > MAX_TURNS * 2 * math.pi
+
+
+def _axis_translation(axis: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+    """(B, 4, 4) translations along the unit ``axis`` by ``length``, float64."""
+    out = torch.eye(4, dtype=torch.float64).repeat(length.shape[0], 1, 1)
+    out[:, :3, 3] = length[:, None] * axis
+    return out
 
 
 def _axis_rotation(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
@@ -427,13 +438,13 @@ def read_urdf(path: str | Path) -> UrdfModel:
                 "effort") else None
             velocity = numbers(limit.get("velocity"), f"joint '{name}' limit velocity", (0.0,))[0] if limit.get(
                 "velocity") else None
-        if limit is not None and kind == "revolute":
+        if limit is not None and kind in ("revolute", "prismatic"):
             lower = numbers(limit.get("lower"), f"joint '{name}' limit lower", (0.0,))[0] if limit.get("lower") else 0.0
             upper = numbers(limit.get("upper"), f"joint '{name}' limit upper", (0.0,))[0] if limit.get("upper") else 0.0
             if not lower < upper:
                 raise UserInputError(f"{source}: joint '{name}' limits [{lower}, {upper}]: expected lower < upper")
-        elif kind == "revolute":
-            raise UserInputError(f"{source}: revolute joint '{name}' has no <limit>")
+        elif kind in ("revolute", "prismatic"):
+            raise UserInputError(f"{source}: {kind} joint '{name}' has no <limit>")
         joints.append(UrdfJoint(name, kind, parent.get("link"), child.get("link"), xyz, rpy,
                                 tuple(float(v) for v in axis), lower, upper, element.find("mimic") is not None,
                                 effort, velocity))
@@ -772,7 +783,7 @@ def family_from_urdf(path: str | Path, base: str, tip: str, scale: tuple[float, 
                              d=(float(d), float(d)), alpha=float(al), length="ad", scale=(float(lo), float(hi)),
                              name=joint.name, effort=joint.effort if joint.effort else None,
                              velocity=joint.velocity if joint.velocity else None,
-                             joint_type="continuous" if _one_turn(joint) else "revolute")
+                             joint_type="continuous" if _one_turn(joint) else joint.type)
                    for limit, off, a, d, al, joint in zip(limits, table.theta_off, table.a, table.d, table.alpha,
                                                           chain.moving))
     identity = np.eye(4)
@@ -880,6 +891,8 @@ def family_yaml(family: Family, source: str | None = None) -> str:
         lines.append(f"# Made by `python -m graphmatic_pl family from-urdf` from {source}.")
     lines += ["# Standard D-H rows of the nominal robot, lengths in metres, angles in degrees; theta is the URDF's",
               "# joint value and its limits (a multi-turn joint keeps its whole range).",
+              *(["# A prismatic joint's travel is the URDF's joint value in metres, added to its d."]
+                if family.prismatic is not None else []),
               f"name: {json.dumps(family.name)}", "units: {length: m, angle: deg}",
               f"link_radius: {_number(family.link_radius)}",
               f"length_rule: {{sampling: scale, scale: {row(family_scale)}}}"]
@@ -899,7 +912,9 @@ def family_yaml(family: Family, source: str | None = None) -> str:
         for key in ("effort", "velocity"):
             if getattr(j, key) is not None:
                 extra += f", {key}: {_number(getattr(j, key))}"
-        lines.append(f"  - {{theta: {row(np.array(j.theta_range) * deg, 1e-10)}, "
+        limits = (f"travel: {row(j.theta_range)}" if j.prismatic  # metres: a slide's range is a length
+                  else f"theta: {row(np.array(j.theta_range) * deg, 1e-10)}")
+        lines.append(f"  - {{{limits}, "
                      f"theta_off: {_number(j.theta_off * deg, 1e-10)}, a: {_number(j.a[0])}, d: {_number(j.d[0])}, "
                      f"alpha: {_number(j.alpha * deg, 1e-10)}{extra}}}")
     if family.shapes:
@@ -1039,7 +1054,8 @@ def urdf_text(family: Family, table: DHTable, name: str) -> str:
         # continuous: a full-turn joint the URDF did not limit (the paper's families; a URDF's continuous joint);
         # revolute with its range otherwise, a URDF's revolute joint of one turn (its effort known) included
         continuous = joint.joint_type == "continuous" if joint.joint_type else joint.is_periodic
-        element = ET.SubElement(robot, "joint", name=joint_name, type="continuous" if continuous else "revolute")
+        element = ET.SubElement(robot, "joint", name=joint_name,
+                                type="continuous" if continuous else "prismatic" if joint.prismatic else "revolute")
         ET.SubElement(element, "parent", link=parent)
         ET.SubElement(element, "child", link=f"link_{i + 1}")
         origin(element, previous_tail @ transform_matrix((0, 0, 0), (0, 0, float(table.theta_off[i]))))

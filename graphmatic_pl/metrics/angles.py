@@ -35,17 +35,20 @@ def wrap_angle(angle: Tensor) -> Tensor:
     return torch.remainder(angle + math.pi, _TWO_PI) - math.pi
 
 
-def _residual(pred: Tensor, target: Tensor, wrapped: bool) -> Tensor:
+def _residual(pred: Tensor, target: Tensor, wrapped: bool | Tensor) -> Tensor:
     diff = pred.double() - target.double()
+    if isinstance(wrapped, Tensor):  # per joint: a sliding joint's travel is never wrapped
+        return torch.where(wrapped.to(diff.device), wrap_angle(diff), diff)
     return wrap_angle(diff) if wrapped else diff
 
 
-def angle_mse(pred: Tensor, target: Tensor, wrapped: bool = False) -> float:
+def angle_mse(pred: Tensor, target: Tensor, wrapped: bool | Tensor = False) -> float:
     """Mean squared joint-angle error over all joints and samples, rad².
 
     Args:
         pred, target: (B, n) joint angles, radians (``pred`` may also be (n,), a constant).
-        wrapped: difference on the circle (``True``) or as plain numbers (``False``, the paper's).
+        wrapped: difference on the circle (``True``) or as plain numbers (``False``, the paper's); or (n,) bool,
+            per joint (the wrapped measure of a family with sliding joints: their travels, metres, as numbers).
     """
     return float(torch.mean(_residual(pred, target, wrapped) ** 2))
 
@@ -63,13 +66,22 @@ def angle_r2(pred: Tensor, target: Tensor, wrapped: bool = False) -> float:
     """
     target = target.double()
     ss_res = torch.sum(_residual(pred, target, wrapped) ** 2)
-    flat = target.reshape(-1, 1)
-    centre = wrapped_mean(flat) if wrapped else flat.mean(0)
-    ss_tot = torch.sum(_residual(centre, flat, wrapped) ** 2)
+    if isinstance(wrapped, Tensor):  # per joint: the turning joints pooled on the circle, the sliding ones as numbers
+        ss_tot = sum(_pooled_ss(target[:, wrapped == turn], bool(turn)) for turn in (True, False)
+                     if bool((wrapped == turn).any()))
+    else:
+        ss_tot = _pooled_ss(target, wrapped)
     return float(1.0 - ss_res / ss_tot)
 
 
-def wrapped_mean(theta: Tensor) -> Tensor:
+def _pooled_ss(target: Tensor, wrapped: bool) -> Tensor:
+    """The squared error of ``target``'s columns pooled, around their best constant under the measure."""
+    flat = target.reshape(-1, 1)
+    centre = wrapped_mean(flat) if wrapped else flat.mean(0)
+    return torch.sum(_residual(centre, flat, wrapped) ** 2)
+
+
+def wrapped_mean(theta: Tensor, wrapped: Tensor | None = None) -> Tensor:
     """Per-column constant ``c`` that minimises ``sum_i wrap(theta_i - c)²``: the least-squares mean on the
     circle (the Fréchet mean under arc length), in [0, 2 pi).
 
@@ -80,12 +92,16 @@ def wrapped_mean(theta: Tensor) -> Tensor:
 
     Args:
         theta: (N, n) angles, radians (any range).
+        wrapped: (n,) bool, the columns on the circle (default: ``None``, all); the others (a sliding joint's
+            travel) get their arithmetic mean.
 
     Returns:
-        (n,) float64, radians in [0, 2 pi).
+        (n,) float64, radians in [0, 2 pi) (the arithmetic means as they are).
     """
-    theta = torch.remainder(theta.double(), _TWO_PI)
-    return torch.stack([_wrapped_mean_1d(theta[:, j]) for j in range(theta.shape[1])])
+    plain = theta.double()
+    theta = torch.remainder(plain, _TWO_PI)
+    return torch.stack([_wrapped_mean_1d(theta[:, j]) if wrapped is None or bool(wrapped[j]) else plain[:, j].mean()
+                        for j in range(theta.shape[1])])
 
 
 def _wrapped_mean_1d(theta: Tensor) -> Tensor:

@@ -138,7 +138,9 @@ class PoseMetrics(L.Callback):
         if "ref" in data:
             return data["ref"].double(), data["ref"].double()
         if self._constants is None:  # fitted once: the training split does not change
-            self._constants = baseline_constants(trainer.datamodule.train_targets())
+            slides = trainer.datamodule.spec().family.prismatic
+            self._constants = baseline_constants(trainer.datamodule.train_targets(),
+                                                 None if slides is None else torch.from_numpy(slides))
         size = len(data["sample"])
         return tuple(c.expand(size, -1) for c in self._constants)
 
@@ -148,7 +150,7 @@ class PoseMetrics(L.Callback):
         data = self._gathered(pl_module)
         tables = trainer.datamodule.graphs(split).chain_tables()
         errors = split_errors(data["pred"], data["pose"], data["config_id"], tables)
-        metrics = error_summary(data["pred"], data["target"], errors)
+        metrics = error_summary(data["pred"], data["target"], errors, tables.get("prismatic"))
         cached = self._baselines.get(split) if trainer.state.fn == "fit" else None
         if cached is None:
             data["baseline"], data["baseline_wrapped"] = self._baseline(trainer, data)

@@ -57,7 +57,9 @@ def forward_poses(theta: Tensor, config_id: Tensor, tables: dict[str, Tensor]) -
         mask = config_id == cid
         if not mask.any():
             continue
-        table = DHTable(*(tables[k][row].numpy() for k in DH_FIELDS))
+        slides = tables.get("prismatic")
+        table = DHTable(*(tables[k][row].numpy() for k in DH_FIELDS),
+                        prismatic=None if slides is None else slides.numpy())
         chain = dh_chain(table, dtype=torch.float64)
         poses[mask] = pose_from_matrix(chain.forward_kinematics(theta[mask]).get_matrix())
     return poses
@@ -104,9 +106,10 @@ def split_errors(pred_theta: Tensor, target_pose: Tensor, config_id: Tensor,
     }
 
 
-def angle_summary(pred_theta: Tensor, target_theta: Tensor, measures: tuple[str, ...] = ("paper", "wrapped")
-                  ) -> dict[str, float]:
-    """``loss``, ``r2`` (the paper's measure) and ``loss_wrapped``, ``r2_wrapped`` of (B, n) joint angles."""
+def angle_summary(pred_theta: Tensor, target_theta: Tensor, measures: tuple[str, ...] = ("paper", "wrapped"),
+                  slides: Tensor | None = None) -> dict[str, float]:
+    """``loss``, ``r2`` (the paper's measure) and ``loss_wrapped``, ``r2_wrapped`` of (B, n) joint angles; the
+    wrapped measure takes a sliding joint's (``slides``, (n,) bool) travel as a number."""
     pred = pred_theta.detach().cpu().double()
     target = target_theta.detach().cpu().double()
     out = {}
@@ -115,27 +118,32 @@ def angle_summary(pred_theta: Tensor, target_theta: Tensor, measures: tuple[str,
         # reports it; r2 as torchmetrics computes it on the flattened angles (the module logs the same).
         out.update(loss=angle_mse(pred, target), r2=float(r2_score(pred.flatten(), target.flatten())))
     if "wrapped" in measures:
-        out.update(loss_wrapped=angle_mse(pred, target, wrapped=True), r2_wrapped=angle_r2(pred, target, wrapped=True))
+        wrapped = True if slides is None else ~slides.bool()
+        out.update(loss_wrapped=angle_mse(pred, target, wrapped=wrapped),
+                   r2_wrapped=angle_r2(pred, target, wrapped=wrapped))
     return out
 
 
-def error_summary(pred_theta: Tensor, target_theta: Tensor, errors: dict[str, Tensor]) -> dict[str, float]:
-    """The figures of :func:`pose_metrics` from the per-sample errors of :func:`split_errors`."""
-    out = angle_summary(pred_theta, target_theta)
+def error_summary(pred_theta: Tensor, target_theta: Tensor, errors: dict[str, Tensor],
+                  slides: Tensor | None = None) -> dict[str, float]:
+    """The figures of :func:`pose_metrics` from the per-sample errors of :func:`split_errors` (``slides``: the
+    sliding joints, :func:`angle_summary`)."""
+    out = angle_summary(pred_theta, target_theta, slides=slides)
     for name in ERRORS:
         out.update({f"{name}_{stat}": value for stat, value in summarize(errors[name]).items()})
     return out
 
 
-def baseline_constants(train_theta: Tensor) -> tuple[Tensor, Tensor]:
+def baseline_constants(train_theta: Tensor, slides: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """The DE baselines fitted on the training split: the per-joint constant that is best under the paper's
     measure (the arithmetic mean) and under the wrapped one (:func:`wrapped_mean`), each (n,) radians.
 
     Args:
         train_theta: (N, n) joint angles of the training split, radians.
+        slides: (n,) bool, the sliding joints (their travel's arithmetic mean under both), or ``None``.
     """
     train_theta = train_theta.double()
-    return train_theta.mean(0), wrapped_mean(train_theta)
+    return train_theta.mean(0), wrapped_mean(train_theta, None if slides is None else ~slides.bool())
 
 
 def baseline_metrics(target_theta: Tensor, target_pose: Tensor, config_id: Tensor, tables: dict[str, Tensor],
@@ -157,7 +165,9 @@ def baseline_metrics(target_theta: Tensor, target_pose: Tensor, config_id: Tenso
     size = target_theta.shape[0]
     paper, wrapped = (t.double().expand(size, -1) if t.dim() == 1 else t.double() for t in (paper, wrapped))
     errors = split_errors(wrapped, target_pose, config_id, tables)
-    figures = {**angle_summary(paper, target_theta, ("paper",)), **angle_summary(wrapped, target_theta, ("wrapped",))}
+    slides = tables.get("prismatic")
+    figures = {**angle_summary(paper, target_theta, ("paper",)),
+               **angle_summary(wrapped, target_theta, ("wrapped",), slides)}
     for name in ERRORS:
         figures.update({f"{name}_{stat}": v for stat, v in summarize(errors[name]).items()})
     return ({f"baseline_{k}": v for k, v in figures.items()},
@@ -179,7 +189,8 @@ def pose_metrics(pred_theta: Tensor, target_theta: Tensor, target_pose: Tensor, 
         wrapped measure (``loss_wrapped``, ``r2_wrapped``, :mod:`graphmatic_pl.metrics.angles`) and
         ``<error>_<stat>`` for error in :data:`ERRORS` and stat in :data:`STATS`.
     """
-    return error_summary(pred_theta, target_theta, split_errors(pred_theta, target_pose, config_id, tables))
+    return error_summary(pred_theta, target_theta, split_errors(pred_theta, target_pose, config_id, tables),
+                         tables.get("prismatic"))
 
 
 def worse_than_reference(errors: dict[str, Tensor], reference: dict[str, Tensor]) -> dict[str, float]:

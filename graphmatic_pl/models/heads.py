@@ -59,9 +59,11 @@ def fk_errors(theta: Tensor, batch: Batch) -> Tensor:
     if dh is None:
         raise UserInputError("model.head evaluates each graph's chain: its batches need the D-H rows (graphs of a "
                              "dataset or of graph_batch carry them)")
+    from graphmatic_pl.data.features import chain_rows
+
     size, count, n = theta.shape
-    rows = dh.to(theta.dtype).repeat_interleave(count, dim=0).unbind(-1)
-    position, rotation = dh_pose(theta.reshape(size * count, n), *rows)
+    rows = chain_rows(dh.to(theta.dtype).repeat_interleave(count, dim=0))
+    position, rotation = dh_pose(theta.reshape(size * count, n), **rows)
     target_position = batch.pose[:, :3].to(theta.dtype).repeat_interleave(count, dim=0)
     target = quat_to_matrix(batch.pose[:, 6:10].to(theta.dtype)).repeat_interleave(count, dim=0)
     error = (position - target_position).square().sum(-1) + 0.5 * (rotation - target).square().sum((-1, -2))

@@ -27,6 +27,7 @@ def fk_loss(theta: Tensor, batch: Batch) -> Tensor:
     graphs of ``|p - p_t|² + |R - R_t|_F² / 2`` (m² and rad²: ``|R - R_t|_F² = 4 (1 - cos angle)``, the squared
     geodesic angle to second order), ``p, R`` the pose of ``theta`` on each graph's own D-H chain (``batch.dh``),
     ``p_t, R_t`` its target (``batch.pose``, the rotation from the quaternion), computed in ``theta``'s dtype."""
+    from graphmatic_pl.data.features import chain_rows
     from graphmatic_pl.kinematics.jacobian import dh_pose
     from graphmatic_pl.kinematics.pose import quat_to_matrix
 
@@ -35,8 +36,7 @@ def fk_loss(theta: Tensor, batch: Batch) -> Tensor:
         raise UserInputError("model.pose_loss evaluates each graph's chain: its batches need the D-H rows (graphs "
                              "of a dataset or of graph_batch carry them)")
     size, n = dh.shape[:2]
-    rows = dh.to(theta.dtype).unbind(-1)
-    position, rotation = dh_pose(theta.reshape(size, n), *rows)
+    position, rotation = dh_pose(theta.reshape(size, n), **chain_rows(dh.to(theta.dtype)))
     target = quat_to_matrix(batch.pose[:, 6:10].to(theta.dtype))
     return ((position - batch.pose[:, :3].to(theta.dtype)).square().sum(-1)
             + 0.5 * (rotation - target).square().sum((-1, -2))).mean()

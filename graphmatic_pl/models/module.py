@@ -23,7 +23,7 @@ from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
 from graphmatic_pl.models.heads import output_head
 from graphmatic_pl.models.losses import LOSS_WEIGHTS, objective
-from graphmatic_pl.models.targets import output_encoding
+from graphmatic_pl.models.targets import output_encoding, sliding_nodes
 
 __all__ = ["GraphMaticModule", "OneCycleThenHold", "OptimizerFactory", "LRSchedulerFactory", "adamw", "one_cycle",
            "cpu_has_native_bf16", "ROUND_LOSSES", "LEGACY_HPARAMS"]
@@ -448,6 +448,10 @@ class GraphMaticModule(L.LightningModule):
 
     def output(self, batch: Batch) -> Tensor:
         """The layer's output, shape (total nodes, 1 or 2): what the loss compares (see ``target``)."""
+        if self.head is not None and sliding_nodes(batch) is not None:
+            raise UserInputError(f"model.head '{self.hparams.head}' draws configurations on the torus of joint "
+                                 "angles, and this family has a prismatic joint (a travel in metres); expected "
+                                 "model.head single")
         if self.hparams.message_precision == "auto" and batch.x.device.type != self._precision_device:
             self.set_message_precision(batch.x.device)  # resolved for the device the model runs on
         layers = self.layers()

@@ -15,7 +15,7 @@ from torch_geometric.data import Batch
 
 from graphmatic_pl.errors import UserInputError
 
-__all__ = ["Target", "AngleTarget", "ResidualTarget", "SinCosTarget", "TARGETS", "output_encoding"]
+__all__ = ["Target", "AngleTarget", "ResidualTarget", "SinCosTarget", "TARGETS", "output_encoding", "sliding_nodes"]
 
 
 def _theta_ref(batch: Batch) -> Tensor:
@@ -28,6 +28,16 @@ def _theta_ref(batch: Batch) -> Tensor:
 def wrap(angle: Tensor) -> Tensor:
     """``angle`` wrapped into [-pi, pi)."""
     return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
+def sliding_nodes(batch: Batch) -> Tensor | None:
+    """(total nodes,) bool: the nodes whose joint slides (their target is a travel, metres, never wrapped), read off
+    the joint types the batch's ``dh`` carries in a fifth column (:func:`graphmatic_pl.data.features.chain_rows`);
+    ``None`` where every joint turns."""
+    dh = getattr(batch, "dh", None)
+    if dh is None or dh.shape[-1] < 5:
+        return None
+    return dh[:, :, 4].reshape(-1) != 0
 
 
 class Target:
@@ -60,10 +70,13 @@ class AngleTarget(Target):
 
 class ResidualTarget(Target):
     """Ours, RG only: the wrapped residual ``wrap(theta - theta_ref)`` in [-pi, pi); the angle is
-    ``theta_ref + residual`` (a layer that outputs 0 predicts theta_ref)."""
+    ``theta_ref + residual`` (a layer that outputs 0 predicts theta_ref). A sliding joint's residual is not wrapped
+    (a travel, metres)."""
 
     def encode(self, theta: Tensor, batch: Batch) -> Tensor:
-        return wrap(theta - _theta_ref(batch))[:, None]
+        residual = theta - _theta_ref(batch)
+        slides = sliding_nodes(batch)
+        return (wrap(residual) if slides is None else torch.where(slides, residual, wrap(residual)))[:, None]
 
     def decode(self, output: Tensor, batch: Batch) -> Tensor:
         return _theta_ref(batch) + output[:, 0]
@@ -76,10 +89,18 @@ class SinCosTarget(Target):
     channels = 2
 
     def encode(self, theta: Tensor, batch: Batch) -> Tensor:
+        _refuse_slides(batch)
         return torch.stack([torch.sin(theta), torch.cos(theta)], dim=-1)
 
     def decode(self, output: Tensor, batch: Batch) -> Tensor:
+        _refuse_slides(batch)
         return torch.remainder(torch.atan2(output[:, 0], output[:, 1]), 2 * math.pi)
+
+
+def _refuse_slides(batch: Batch) -> None:
+    if sliding_nodes(batch) is not None:
+        raise UserInputError("model.target 'sincos' encodes angles on the circle, and this family has a prismatic "
+                             "joint (a travel in metres); expected model.target angle or residual")
 
 
 #: Values of ``model.target`` and their encodings.

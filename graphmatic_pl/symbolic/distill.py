@@ -86,6 +86,10 @@ def load_run(folder: str | os.PathLike):
                              "written by fit)")
     ckpt = best_checkpoint(folder)
     model = LearnedIK.from_checkpoint(ckpt)
+    if model.family.prismatic is not None:
+        raise UserInputError(f"run folder '{folder}': its family '{model.family.name}' has a prismatic joint; the "
+                             "distillation's inputs and its exact laws are of revolute joints (expected a family "
+                             "without one)")
     return model, dict(model.data), ckpt
 
 

@@ -26,6 +26,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from graphmatic_pl.errors import UserInputError
+
 __all__ = ["ANGLE_ATOL", "POSE_NAMES", "wrap", "composable", "symbolic_fk", "inverts_fk", "angle_errors",
            "rational_constants", "recovery", "compose", "ComposedConv", "length_name"]
 
@@ -64,6 +66,9 @@ def symbolic_fk(family) -> tuple[list, list, dict[str, Any]]:
         :meth:`~graphmatic_pl.kinematics.family.Family.dh_table` builds it).
     """
     sp = _sympy()
+    if family.prismatic is not None:
+        raise UserInputError(f"family '{family.name}': the exact laws here are of revolute joints, and joint "
+                             f"{int(family.prismatic.argmax()) + 1} slides (prismatic)")
     theta = sp.symbols(f"theta_1:{family.dof + 1}", real=True)
     lengths = [sp.Symbol(length_name(k + 1), positive=True) for k in range(family.dof)]
 
@@ -373,8 +378,6 @@ class ComposedConv(torch.nn.Module):
 
     def forward_uniform(self, x: Tensor, edge_attr: Tensor, template: Tensor) -> Tensor:
         if not torch.equal(template.cpu(), self.template) or x.shape[-1] != len(self.node_names):
-            from graphmatic_pl.errors import UserInputError
-
             raise UserInputError(f"--composed: graphs of {x.shape[1]} nodes of {x.shape[-1]} features and "
                                  f"{template.shape[1]} edges; the expressions are of graphs of "
                                  f"{len(self._functions)} nodes of {len(self.node_names)} features and "

@@ -71,7 +71,7 @@ def test_to_urdf_of_a_family_and_of_a_dataset(tmp_path, capsys):
     (["from-urdf", "NOTXML", "--base", "a", "--tip", "b"], "is not XML"),
     (["from-urdf", "UR5", "--base", "base_link", "--tip", "nope"], "--tip link 'nope' does not exist"),
     (["from-urdf", "UR5", "--base", "wrist_3_link", "--tip", "shoulder_link"], "not below base link"),
-    (["from-urdf", "UR5", "--base", "tool0", "--tip", "finger_left"], "is prismatic"),
+    (["from-urdf", "UR5", "--base", "tool0", "--tip", "finger_right"], "is a mimic joint"),
     (["from-urdf", "UR5", "--base", "base_link", "--tip", "tool0", "--scale", "-1", "1"], "never crosses 0"),
     (["from-urdf", "UR5", "--base", "base_link", "--tip", "tool0", "--link-radius", "0"], "--link-radius"),
     (["to-urdf", "nofamily"], "unknown family 'nofamily'"),

@@ -146,7 +146,7 @@ def test_export_has_one_capsule_per_segment():
     ("base_link", "camera", "joint 'camera_joint' is floating"),  # through `world`, their common ancestor
     ("wrist_3_link", "shoulder_link", "not below base link 'wrist_3_link', and between 'wrist_3_link' and their "
                                       "common ancestor 'shoulder_link' joint 'wrist_3_joint' moves"),
-    ("tool0", "finger_left", "joint 'finger_left_joint' is prismatic"),
+    ("tool0", "finger_right", "joint 'finger_right_joint' is a mimic joint"),
     ("world", "finger_right", "joint 'finger_right_joint' is a mimic joint"),
     ("world", "camera", "joint 'camera_joint' is floating"),
 ])
