@@ -117,7 +117,7 @@ def _same_family(one, two, tol: float = 1e-9) -> None:
     assert np.abs(one.tool_matrix() - two.tool_matrix()).max() < tol
     for a, b in zip(one.joints, two.joints):
         assert np.allclose(a.theta_range, b.theta_range, atol=tol, rtol=0)
-        assert (a.name, a.effort, a.velocity) == (b.name, b.effort, b.velocity)
+        assert (a.name, a.effort, a.velocity, a.prismatic) == (b.name, b.effort, b.velocity, b.prismatic)
     if one.shapes:
         _same_shapes(one, two, tol)
     if one.visuals:  # (a family without: the export draws its collisions, which the import then keeps as visuals)
@@ -152,12 +152,16 @@ def _round_trip(family, tmp_path: Path, name: str):
     return family_from_urdf(path, "base_link", "tool0")
 
 
-@pytest.mark.parametrize("source", ["example", "tilted", *BUNDLED])
+@pytest.mark.parametrize("source", ["example", "tilted", "scara", *BUNDLED])
 def test_from_urdf_to_urdf_from_urdf_within_1e_9(tmp_path, source):
     """The round trip of the issue: every bundled robot (exported, then imported: its D-H capsules become shapes) and
-    the imported example (meshes) and tilted UR5 (an elbow turned by 1e-6 rad) give the same family back."""
+    the imported example (meshes), tilted UR5 (an elbow turned by 1e-6 rad) and SCARA (a prismatic quill) give the
+    same family back."""
     if source == "example":
         first = family_from_urdf(EXAMPLE, "base", "tool0")
+    elif source == "scara":
+        first = family_from_urdf(REPO / "examples" / "scara" / "scara.urdf", "base_link", "tool0")
+        assert first.prismatic is not None and len(first.shapes) == 5
     elif source == "tilted":
         path = tmp_path / "tilted.urdf"
         path.write_text(UR5_ROS.read_text().replace('<origin xyz="0 -0.1197 0.425" rpy="0 0 0"/>',
