@@ -92,11 +92,23 @@ class JointLimits:
         wrapped = self.lower + torch.remainder(theta - self.lower, _TWO_PI)
         return torch.where(self.periodic, wrapped, torch.minimum(torch.maximum(theta, self.lower), self.upper))
 
+    @cached_property
+    def _dof(self) -> int | None:
+        """The joints the limits are of, or ``None`` where their tensors disagree (found once: the limits are
+        frozen, and ``len`` of a tensor costs a microsecond, a noticeable share of one target's refinement)."""
+        sizes = {len(self.lower), len(self.upper), len(self.periodic)}
+        if self.prismatic is not None:
+            sizes.add(len(self.prismatic))
+        return sizes.pop() if len(sizes) == 1 else None
+
     def check(self, n: int) -> None:
         """Refuse limits of another number of joints than the arm's ``n`` (the compiled kernels index them per
         joint and do not check bounds)."""
-        if not len(self.lower) == len(self.upper) == len(self.periodic) == n:
-            raise ValueError(f"limits of {len(self.lower)} joints for an arm of {n}: expected one range per joint")
+        if self._dof != n:
+            if self._dof is None:
+                raise ValueError(f"limits whose lower, upper and periodic hold {len(self.lower)}, {len(self.upper)} "
+                                 f"and {len(self.periodic)} joints: expected one range per joint of the arm's {n}")
+            raise ValueError(f"limits of {self._dof} joints for an arm of {n}: expected one range per joint")
 
     def full_turn(self) -> Tensor:
         """(n,) bool: the joints whose range is a full turn or more, whose angles are compared modulo 2 pi."""
@@ -176,6 +188,10 @@ def _rows(dh: Mapping[str, Tensor], index: Tensor | None) -> dict[str, Tensor]:
     return {k: v if v.dim() == 1 else v[index] for k, v in dh.items()}
 
 
+#: The six tolerances of each scalar pair seen (:func:`tolerances`), read-only arrays.
+_BALLS: dict[tuple[float, float], np.ndarray] = {}
+
+
 def tolerances(pos_tol: float | Sequence[float], rot_tol: float | Sequence[float]) -> tuple[np.ndarray, bool]:
     """The six tolerances and whether they are a box: scalars (a ball: ``|p_t - p| <= pos_tol``, geodesic angle
     ``<= rot_tol``) or, where either is a sequence of 3, per axis of the base frame (``|e_k| <= tol_k`` for every
@@ -186,9 +202,17 @@ def tolerances(pos_tol: float | Sequence[float], rot_tol: float | Sequence[float
         ValueError: a tolerance that is not positive, or a sequence not of 3.
     """
     if type(pos_tol) in (float, int) and type(rot_tol) in (float, int) and pos_tol > 0 and rot_tol > 0:
+        key = (pos_tol, rot_tol)
+        known = _BALLS.get(key)
+        if known is not None:  # the common case: a solve loop's tolerances, a dictionary lookup
+            return known, False
         if math.isinf(pos_tol) or math.isinf(rot_tol):
             raise ValueError("an infinite tolerance frees one axis: give pos_tol or rot_tol per axis (3 values)")
-        return np.array([pos_tol] * 3 + [rot_tol] * 3, dtype=np.float64), False  # the common case, in a microsecond
+        if len(_BALLS) > 64:
+            _BALLS.clear()
+        tol = _BALLS[key] = np.array([pos_tol] * 3 + [rot_tol] * 3, dtype=np.float64)
+        tol.flags.writeable = False  # shared between calls
+        return tol, False
     parts = []
     for name, tol in (("pos_tol", pos_tol), ("rot_tol", rot_tol)):
         value = np.atleast_1d(np.asarray(tol.cpu() if isinstance(tol, Tensor) else tol, dtype=np.float64))
@@ -238,7 +262,8 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
     if theta.ndim != 2:
         raise ValueError(f"theta of shape {tuple(theta.shape)}: expected (B, n)")
     kinds = _kinds(dh, limits)
-    dh = dh_fields(dh)
+    table = dh if isinstance(dh, DHTable) else None
+    given, dh = dh, (None if table is not None else dh_fields(dh))
     if max_iterations < 0:
         raise ValueError(f"max_iterations {max_iterations}: expected >= 0")
     if time_limit is not None and not time_limit > 0:
@@ -247,7 +272,9 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
         raise ValueError(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     tol, box = tolerances(pos_tol, rot_tol)
     size, n = theta.shape
-    for k in DH_FIELDS:
+    if table is not None and table.dof != n:
+        raise ValueError(f"dh: a table of {table.dof} joints for angles of {n}: expected one row per joint")
+    for k in DH_FIELDS if table is None else ():  # a DHTable's fields are (n,) each by construction
         shape = tuple(getattr(dh[k], "shape", None) or np.shape(dh[k]))
         if shape not in ((n,), (size, n)):
             raise ValueError(f"dh.{k} of shape {shape}: expected ({n},) or ({size}, {n})")
@@ -260,11 +287,14 @@ def refine(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: 
                          + ("numba does not import" if not _compiled.AVAILABLE else f"theta is on {theta.device}"))
     run = _refine_compiled if backend == "compiled" or (backend == "auto" and compiled_ok) else _refine_torch
     deadline = None if time_limit is None else time.perf_counter() + time_limit
+    if dh is None:  # a DHTable: the compiled kernel takes its cached rows, the torch path its fields
+        dh = {} if run is _refine_compiled else dh_fields(given)
     if kinds is not None:
         if len(kinds) != n:
             raise ValueError(f"prismatic flags of {len(kinds)} joints for an arm of {n}: expected one per joint")
         dh["prismatic"] = kinds
-    return run(theta, target_position, target_rotation, dh, limits, max_iterations, tol, box, damping, deadline)
+    return run(theta, target_position, target_rotation, dh, limits, max_iterations, tol, box, damping, deadline,
+               table)
 
 
 def _kinds(dh, limits: JointLimits | None) -> np.ndarray | None:
@@ -290,13 +320,14 @@ _SETTINGS: dict[tuple, np.ndarray] = {}
 
 def _refine_compiled(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: Mapping[str, Tensor],
                      limits: JointLimits | None, max_iterations: int, tol: np.ndarray, box: bool, damping: float,
-                     deadline: float | None) -> IKSolution:
+                     deadline: float | None, table: DHTable | None = None) -> IKSolution:
     """:func:`refine` by the compiled kernel (:func:`graphmatic_pl.ik.compiled.run`), on NumPy views of the
     tensors: a few microseconds around the kernel for one target."""
     size, n = theta.shape
     seed = _numpy(theta, (size, n))
     position, rotation = _numpy(target_position, (size, 3)), _numpy(target_rotation, (size, 3, 3))
-    a, d, alpha, theta_off = (_numpy(dh[k]).reshape(-1, n) for k in DH_FIELDS)
+    a, d, alpha, theta_off = (table.kernel_rows if table is not None
+                              else (_numpy(dh[k]).reshape(-1, n) for k in DH_FIELDS))
     bounds = _compiled.pack_limits(None, None, None, n) if limits is None else limits.packed
     kinds = dh.get("prismatic")
     if kinds is not None and not np.array_equal(bounds[3] != 0, kinds):  # the rows' sliding joints, not the limits'
@@ -427,7 +458,7 @@ def _converged(error: Tensor, angle: Tensor, tol: Tensor, box: bool) -> Tensor:
 
 def _refine_torch(theta: Tensor, target_position: Tensor, target_rotation: Tensor, dh: Mapping[str, Tensor],
                   limits: JointLimits | None, max_iterations: int, tol_array: np.ndarray, box: bool, damping: float,
-                  deadline: float | None) -> IKSolution:
+                  deadline: float | None, table: DHTable | None = None) -> IKSolution:
     """:func:`refine` by batched tensor operations, on any device: the working set of unfinished targets is
     compacted whenever some finish."""
     theta = torch.as_tensor(theta)
@@ -443,7 +474,7 @@ def _refine_torch(theta: Tensor, target_position: Tensor, target_rotation: Tenso
     project = limits.project if limits is not None else (lambda t: t)
     target_position = torch.as_tensor(target_position).to(device, dtype).expand(size, 3)
     target_rotation = torch.as_tensor(target_rotation).to(device, dtype).expand(size, 3, 3)
-    tol = torch.as_tensor(tol_array, dtype=dtype, device=device)
+    tol = torch.tensor(tol_array, dtype=dtype, device=device)  # a copy: the array is shared (read-only)
     weight = 1.0 / tol
 
     seed = project(theta.to(dtype)).clone()  # never the caller's tensor (`to` and no limits return it)

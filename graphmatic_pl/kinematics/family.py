@@ -68,6 +68,7 @@ import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -206,6 +207,12 @@ class DHTable:
     @property
     def dof(self) -> int:
         return len(self.a)
+
+    @cached_property
+    def kernel_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``a, d, alpha, theta_off`` as (1, n) views, as the compiled kernels take one arm: made once per table (a
+        single target's refinement costs a few microseconds, and these views one of them)."""
+        return tuple(getattr(self, name).reshape(1, -1) for name in DH_FIELDS)
 
 
 #: The D-H fields of a joint row, in the order of :class:`DHTable`: the one list the package reads them by

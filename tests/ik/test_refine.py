@@ -215,3 +215,41 @@ def test_a_target_at_a_stationary_point_leaves_by_the_damping_limit():
     sol = refine(torch.zeros(1, 1, dtype=torch.float64), torch.tensor([[-0.5, 0.0, 0.0]], dtype=torch.float64),
                  torch.eye(3, dtype=torch.float64)[None], dh, max_iterations=30)
     assert not sol.converged.item() and sol.iterations.item() == 12  # 1e-3 * 10**12 > 1e8
+
+
+@pytest.mark.parametrize("backend", ["compiled", "torch"])
+def test_a_table_and_its_fields_refine_alike_and_a_table_of_other_joints_is_refused(backend):
+    # the single-target path takes a DHTable's cached rows (DHTable.kernel_rows) and no copy of its fields
+    fam, table, dh = arm("dof6", seed=2)
+    limits = JointLimits.of_family(fam)
+    theta = angles(5, 6, seed=4)
+    position, rotation = product_targets(table, theta)
+    start = perturbed(theta, 15, seed=5)
+    by_table = refine(start, position, rotation, table, limits, backend=backend)
+    by_fields = refine(start, position, rotation, dh, limits, backend=backend)
+    assert torch.equal(by_table.theta, by_fields.theta) and torch.equal(by_table.converged, by_fields.converged)
+    assert table.kernel_rows is table.kernel_rows and table.kernel_rows[0].shape == (1, 6)
+    _, small, _ = arm("dof3")
+    with pytest.raises(ValueError, match="a table of 3 joints for angles of 6"):
+        refine(start, position, rotation, small, limits, backend=backend)
+
+
+def test_repeated_tolerances_are_the_same_and_stay_unchanged():
+    from graphmatic_pl.ik.refine import tolerances
+
+    first, _ = tolerances(1e-3, 1e-2)
+    again, _ = tolerances(1e-3, 1e-2)
+    assert again is first and first.tolist() == [1e-3] * 3 + [1e-2] * 3
+    with pytest.raises(ValueError):  # shared between calls: read-only
+        first[0] = 5.0
+    assert tolerances(2e-3, 1e-2)[0].tolist() == [2e-3] * 3 + [1e-2] * 3
+    with pytest.raises(ValueError, match="an infinite tolerance"):
+        tolerances(float("inf"), 1e-2)
+
+
+def test_limits_of_disagreeing_lengths_are_refused():
+    limits = JointLimits(torch.zeros(3), torch.ones(3), torch.zeros(2, dtype=torch.bool))
+    with pytest.raises(ValueError, match="hold 3, 3 and 2 joints: expected one range per joint of the arm's 3"):
+        limits.check(3)
+    with pytest.raises(ValueError, match="limits of 3 joints for an arm of 4"):
+        JointLimits(torch.zeros(3), torch.ones(3), torch.zeros(3, dtype=torch.bool)).check(4)
