@@ -166,8 +166,9 @@ class LinkGeometry:
     @property
     def has_points(self) -> bool:
         """Whether a segment may have zero length (a sphere's capsule): the robot's own shapes (a capsule a hair long
-        may put both its ends on one float in the world), not the D-H segments (zero ones are dropped)."""
-        return self.local is not None
+        may put both its ends on one float in the world), and a prismatic joint's segment along its axis (d_i + q_i
+        = 0 at some travel); not the other D-H segments (zero ones are dropped)."""
+        return self.local is not None or self.table.prismatic is not None
 
     def skipped_pairs(self) -> list[tuple[int, int]]:
         """The link (or body) pairs (i, j) with a segment pair left unchecked by :meth:`for_family`."""

@@ -73,9 +73,15 @@ def why_not(dh: Mapping[str, Any]) -> str | None:
     known decomposition."""
     if not AVAILABLE:
         return "EAIK is not installed (pip install 'graphmatic_pl[analytic]')"
-    if joint_kinds(dh) is not None:
+    return _slides(dh, None) or _why_not(dh_arrays(dh))
+
+
+def _slides(dh, limits: JointLimits | None) -> str | None:
+    """Why the analytic path refuses these joints: a prismatic one, named by the D-H rows or by the limits."""
+    held = None if limits is None or limits.prismatic is None else limits.prismatic.cpu().numpy()
+    if joint_kinds(dh) is not None or (held is not None and held.any()):
         return "the analytic path solves arms of revolute joints; this arm has a prismatic joint (refine solves it)"
-    return _why_not(dh_arrays(dh))
+    return None
 
 
 def _why_not(rows: dict[str, np.ndarray]) -> str | None:
@@ -130,7 +136,7 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
         ValueError: EAIK missing, or an arm it cannot solve (:func:`why_not`'s reason).
     """
     raw = dh_arrays(dh)
-    reason = _why_not(raw) if AVAILABLE else why_not(dh)
+    reason = _slides(dh, limits) or (_why_not(raw) if AVAILABLE else why_not(dh))
     if reason is not None:
         raise ValueError(f"method 'analytic': {reason}")
     position = torch.as_tensor(position, dtype=torch.float64).cpu()
@@ -258,7 +264,7 @@ class AnalyticIK:
 
     def __init__(self, dh: DHTable | Mapping[str, Any], limits: JointLimits, *, pos_tol: float = 1e-3,
                  rot_tol: float = 1e-2) -> None:
-        reason = why_not(dh)
+        reason = _slides(dh, limits) or why_not(dh)
         if reason is not None or not _compiled.AVAILABLE:
             raise ValueError(f"AnalyticIK: {reason or 'numba does not import'}")
         rows = dh_arrays(dh)

@@ -52,7 +52,8 @@ def plot_solutions(solutions: pa.Table, targets: pa.Table, dof: int, target: int
     row = targets.slice(target, 1)
     values = {k: np.array([row.column(f"{k}_{i}")[0].as_py() for i in range(1, dof + 1)], dtype=np.float64)
               for k in DH_FIELDS}
-    table = DHTable(**values)
+    slides = family.prismatic if family is not None else None  # the joint types are the family's
+    table = DHTable(**values, prismatic=slides)
     points = joint_origins(theta, table, family if frame == "robot" else None)
     goal = np.array([row.column(c)[0].as_py() for c in ("x", "y", "z")])
 
@@ -60,7 +61,11 @@ def plot_solutions(solutions: pa.Table, targets: pa.Table, dof: int, target: int
     axes = figure.add_subplot(projection="3d")
     colours = plt.get_cmap("tab10")
     for k, (chain, ok) in enumerate(zip(points, converged)):
-        label = f"solution {k}: " + ", ".join(f"{np.degrees(t):.0f}" for t in theta[k]) + " deg"
+        if slides is None:
+            label = f"solution {k}: " + ", ".join(f"{np.degrees(t):.0f}" for t in theta[k]) + " deg"
+        else:  # each value with its unit: a travel in millimetres
+            label = f"solution {k}: " + ", ".join(f"{1000 * t:.0f} mm" if slide else f"{np.degrees(t):.0f} deg"
+                                                  for t, slide in zip(theta[k], slides))
         axes.plot(*chain.T, marker="o", color=colours(k % 10), lw=2, ms=4,
                   label=label if ok else "closest (not solved)", ls="-" if ok else "--")
     axes.scatter(*goal, marker="*", s=160, color="black", label="target")

@@ -65,6 +65,10 @@ class JointLimits:
     #: (n,) bool, the sliding joints; ``None``: every joint revolute.
     prismatic: Tensor | None = None
 
+    def __post_init__(self) -> None:
+        if self.prismatic is not None and self.prismatic.dtype != torch.bool:  # ~ and & below need booleans
+            object.__setattr__(self, "prismatic", self.prismatic.bool())
+
     @classmethod
     def of_family(cls, family: Family, dtype: torch.dtype = torch.float64,
                   device: torch.device | str = "cpu") -> JointLimits:

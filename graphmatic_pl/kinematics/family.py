@@ -1,6 +1,6 @@
 """Manipulator families: a D-H table with ranges, read from YAML, and the paper's link-length rule.
 
-A *family* is a serial chain of revolute joints described by standard D-H rows whose link lengths vary
+A *family* is a serial chain of revolute (or prismatic) joints described by standard D-H rows whose link lengths vary
 within ranges. A *configuration* is one member of the family: every link length fixed. Everything
 inside the package is in metres and radians; a family file may be written in cm / mm and degrees
 (the bundled ``dof3``, ``dof5`` and ``dof6`` are the paper's Tables III-V, in cm and degrees).

@@ -228,3 +228,56 @@ def test_the_symbolic_paths_refuse_a_slide():
 
     with pytest.raises(UserInputError, match="joint 3 slides"):
         symbolic_fk(_scara_family())
+
+
+def test_the_analytic_entry_points_refuse_a_slide_named_by_rows_or_limits():
+    from graphmatic_pl.ik.analytic import AVAILABLE, AnalyticIK, solve_analytic
+    from graphmatic_pl.ik.refine import JointLimits
+    from graphmatic_pl.kinematics import load_family
+
+    if not AVAILABLE:
+        pytest.skip("EAIK not installed")
+    ur5 = load_family("ur5").nominal_table()
+    sliding = DHTable(ur5.a, ur5.d, ur5.alpha, ur5.theta_off, prismatic=[False] * 5 + [True])
+    limits = JointLimits.of_family(load_family("ur5"))
+    pose = dh_frames(torch.tensor([[0.3, -0.5, 0.7, 0.2, 0.4, 0.05]], dtype=torch.float64), sliding)[:, -1]
+    with pytest.raises(ValueError, match="prismatic joint"):  # EAIK would answer as if joint 6 turned
+        solve_analytic(pose[:, :3, 3], pose[:, :3, :3], sliding, limits)
+    held = JointLimits(limits.lower, limits.upper, limits.periodic, torch.tensor([0, 0, 0, 0, 0, 1]))
+    assert held.prismatic.dtype == torch.bool  # an integer mask is taken as flags
+    rows = {k: getattr(ur5, k) for k in ("a", "d", "alpha", "theta_off")}
+    for call in (lambda: solve_analytic(pose[:, :3, 3], pose[:, :3, :3], rows, held),
+                 lambda: AnalyticIK(rows, held), lambda: AnalyticIK(sliding, limits)):
+        with pytest.raises(ValueError, match="prismatic joint"):
+            call()
+
+
+def test_a_slide_at_zero_length_is_still_checked():
+    from graphmatic_pl.data.collision import LinkGeometry, segment_distance_sq_components
+
+    # the SCARA in D-H capsules: the quill's segment along its axis has d_3 + q_3 = 0 at the top of its travel
+    family = family_from_urdf(SCARA, "base_link", "tool0", collision="capsules", link_radius=0.07)
+    geometry = LinkGeometry.from_table(family.nominal_table(), family.link_radii)
+    start, end = geometry.endpoint_components(torch.tensor([[0.0, 2.61, 0.0, 0.0], [0.0, 2.61, 1e-9, 0.0]],
+                                                           dtype=torch.float64))
+    i, j = geometry.segments.index((1, "a")), geometry.segments.index((3, "d"))
+    distance = segment_distance_sq_components([c[i] for c in start], [c[i] for c in end], [c[j] for c in start],
+                                              [c[j] for c in end], geometry.has_points)
+    assert torch.isfinite(distance).all() and distance[0] == pytest.approx(float(distance[1]), abs=1e-12)
+
+
+def test_the_plot_draws_a_slide_as_a_slide(tmp_path, monkeypatch):
+    import pyarrow as pa
+
+    from graphmatic_pl.ik import plot
+
+    family = _scara_family()
+    nominal = family.nominal_table()
+    seen = []
+    monkeypatch.setattr(plot, "joint_origins", lambda theta, table, fam=None: seen.append(table) or
+                        np.zeros((len(theta), 5, 3)))
+    targets = pa.table({**{f"{k}_{i + 1}": [float(getattr(nominal, k)[i])] for i in range(4)
+                           for k in ("a", "d", "alpha", "theta_off")}, "x": [0.5], "y": [0.0], "z": [0.2]})
+    solutions = pa.table({"target": [0], "converged": [True], **{f"theta_{i}": [0.1] for i in range(1, 5)}})
+    plot.plot_solutions(solutions, targets, 4, 0, tmp_path / "p.png", family=family)
+    assert seen[0].prismatic.tolist() == [False, False, True, False] and (tmp_path / "p.png").is_file()
