@@ -81,16 +81,25 @@ def _scara_family() -> Family:
     return family_from_urdf(SCARA, "base_link", "tool0")
 
 
-@pytest.mark.parametrize("backend", ["compiled", "torch"])
-def test_refinement_solves_a_scara_within_its_travel(backend):
-    from graphmatic_pl.ik.refine import JointLimits, refine
+def _scara_problem(count: int, noise: float, seed: int):
+    """The SCARA's table and limits, ``count`` true joint vectors within the limits, their tip poses and starts
+    ``noise`` (rad or m) from them."""
+    from graphmatic_pl.ik.refine import JointLimits
 
     family = _scara_family()
     table, limits = family.nominal_table(), JointLimits.of_family(family)
-    gen = torch.Generator().manual_seed(1)
-    truth = limits.sample(300, gen)
+    gen = torch.Generator().manual_seed(seed)
+    truth = limits.sample(count, gen)
     target = dh_frames(truth, table)[:, -1]
-    start = truth + 0.2 * torch.randn(300, 4, generator=gen, dtype=torch.float64)
+    start = truth + noise * torch.randn(count, 4, generator=gen, dtype=torch.float64)
+    return table, limits, truth, target, start
+
+
+@pytest.mark.parametrize("backend", ["compiled", "torch"])
+def test_refinement_solves_a_scara_within_its_travel(backend):
+    from graphmatic_pl.ik.refine import refine
+
+    table, limits, truth, target, start = _scara_problem(300, 0.2, seed=1)
     out = refine(start, target[:, :3, 3], target[:, :3, :3], table, limits, backend=backend, pos_tol=1e-9,
                  rot_tol=1e-9, max_iterations=60)
     assert out.converged.float().mean() > 0.95
@@ -100,14 +109,9 @@ def test_refinement_solves_a_scara_within_its_travel(backend):
 
 
 def test_the_two_refinement_backends_agree_on_a_slide():
-    from graphmatic_pl.ik.refine import JointLimits, Refiner, refine
+    from graphmatic_pl.ik.refine import Refiner, refine
 
-    family = _scara_family()
-    table, limits = family.nominal_table(), JointLimits.of_family(family)
-    gen = torch.Generator().manual_seed(2)
-    truth = limits.sample(40, gen)
-    target = dh_frames(truth, table)[:, -1]
-    start = truth + 0.3 * torch.randn(40, 4, generator=gen, dtype=torch.float64)
+    table, limits, truth, target, start = _scara_problem(40, 0.3, seed=2)
     args = (start, target[:, :3, 3], target[:, :3, :3], table, limits)
     compiled, eager = refine(*args, backend="compiled"), refine(*args, backend="torch")
     assert (compiled.theta - eager.theta).abs().max() < 1e-12
