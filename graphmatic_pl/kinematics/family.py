@@ -344,9 +344,15 @@ class Family:
 
     @property
     def prismatic(self) -> np.ndarray | None:
-        """(n,) bool, the sliding joints, or ``None`` where every joint turns (:class:`DHTable`'s ``prismatic``)."""
-        kinds = np.array([j.prismatic for j in self.joints], dtype=bool)
-        return kinds if kinds.any() else None
+        """(n,) bool, the sliding joints, or ``None`` where every joint turns (:class:`DHTable`'s ``prismatic``); a
+        new array each call (the flags are found once)."""
+        kinds = self._slides
+        return None if kinds is None else np.array(kinds, dtype=bool)
+
+    @cached_property
+    def _slides(self) -> tuple[bool, ...] | None:
+        kinds = tuple(j.prismatic for j in self.joints)
+        return kinds if any(kinds) else None
 
     def to_dict(self) -> dict[str, Any]:
         """The whole family in metres and radians, standard D-H: what the manifest stores and what hashes name.
