@@ -444,8 +444,9 @@ def graph_batch(
         return value
 
     theta_ref, theta = per_joint("theta_ref", theta_ref), per_joint("theta", theta)
-    kinds = joint_kinds(dh) if joint_kinds(dh) is not None else (length.prismatic if isinstance(length, Family)
-                                                                   else None)
+    kinds = joint_kinds(dh)
+    if kinds is None and isinstance(length, Family):  # the family's sliding joints
+        kinds = length.prismatic
     slides = None if kinds is None else torch.as_tensor(kinds, device=device)
     if slides is not None:
         if slides.shape != (n,):

@@ -113,8 +113,10 @@ class ManipulatorGraphs(InMemoryDataset):
         self.ref_range_deg, self.ref_seed = float(ref_range_deg), int(ref_seed)
         self.manifest = read_manifest(Path(root))
         #: (n,) bool, the family's sliding joints, or ``None`` (every joint revolute).
-        self.family = Family.from_dict(self.manifest["family"], source=str(root))
-        self.slides = self.family.prismatic
+        # a manifest's family is parsed only where it has a slide: a dataset of an older layout loads as it did
+        slides = any(row.get("type") == "prismatic" for row in self.manifest["family"].get("joints", ()))
+        self._family = Family.from_dict(self.manifest["family"], source=str(root)) if slides else None
+        self.slides = self._family.prismatic if slides else None
         self.configurations = [c for c in self.manifest["configurations"] if c["role"] == SPLIT_ROLES[split]]
         if not self.configurations:
             raise UserInputError(f"dataset '{root}' has no {split} configurations")
@@ -173,7 +175,7 @@ class ManipulatorGraphs(InMemoryDataset):
             offset = (torch.rand(theta.shape, generator=gen, dtype=torch.float64) * 2 - 1) * self.ref_range_deg
             offset = torch.deg2rad(offset)
             if self.slides is not None:  # the same share of a slide's travel as ref_range_deg is of a turn
-                travel = torch.tensor([hi - lo for lo, hi in (j.theta_range for j in self.family.joints)],
+                travel = torch.tensor([hi - lo for lo, hi in (j.theta_range for j in self._family.joints)],
                                       dtype=torch.float64)
                 offset = torch.where(torch.from_numpy(self.slides), offset / (2 * np.pi) * travel, offset)
             store["theta_ref"] = (theta.double() + offset).float()
