@@ -270,8 +270,9 @@ def sample_configuration(spec: GenerationSpec, plan: ConfigPlan, report: ReportF
     checker = make_checker(LinkGeometry.for_family(family, table), spec.collision)
     joints = family.joints
     periodic = np.array([j.is_periodic for j in joints])
-    low_deg = np.where(periodic, 0.0, distinct_degrees(family, np.array([[j.theta_range[0] for j in joints]]))[0])
-    width_deg = distinct_degrees(family, np.array([[j.theta_range[1] - j.theta_range[0] for j in joints]]))[0]
+    ranges = np.array([j.theta_range for j in joints])  # (n, 2): lower, upper
+    low_deg, width_deg = distinct_degrees(family, np.stack([ranges[:, 0], ranges[:, 1] - ranges[:, 0]]))
+    low_deg = np.where(periodic, 0.0, low_deg)
     distinct = DistinctFilter(low_deg, width_deg, periodic)
 
     tally = np.zeros(4, dtype=np.int64)  # candidates by status, up to the last accepted sample

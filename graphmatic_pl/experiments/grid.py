@@ -191,8 +191,6 @@ def rescore_baselines(record: dict[str, Any], root: str = "data") -> dict[str, A
     """Recompute the baseline figures of every split of a row record from the data alone (no model): the
     baselines do not depend on the model, so a record whose model figures were kept can get the baselines of
     today's measures. Generates the row's dataset if it is missing. Returns the record, updated in place."""
-    import torch
-
     from graphmatic_pl.data.datamodule import GraphMaticDataModule
     from graphmatic_pl.metrics.summaries import baseline_constants, baseline_metrics
 
@@ -211,9 +209,7 @@ def rescore_baselines(record: dict[str, Any], root: str = "data") -> dict[str, A
             if "theta_ref" in samples:
                 paper = wrapped = samples["theta_ref"].double()
             else:
-                slides = data.spec().family.prismatic
-                constants = constants or baseline_constants(data.train_targets(),
-                                                            None if slides is None else torch.from_numpy(slides))
+                constants = constants or baseline_constants(data.train_targets(), data.spec().family.prismatic)
                 paper, wrapped = constants
             tables = data.graphs(split).chain_tables()
             figures_of[split] = baseline_metrics(samples["theta"], samples["pose"], samples["config_id"], tables,

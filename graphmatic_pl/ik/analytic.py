@@ -68,18 +68,19 @@ def _arms(rows: dict[str, np.ndarray], size: int | None = None) -> tuple[np.ndar
     return arms, arm_of.reshape(-1)
 
 
-def why_not(dh: Mapping[str, Any]) -> str | None:
-    """Why ``analytic`` cannot solve these arms (``None``: it can): EAIK missing, not 6 joints, or an arm with no
-    known decomposition."""
+def why_not(dh: Mapping[str, Any], prismatic=None) -> str | None:
+    """Why ``analytic`` cannot solve these arms (``None``: it can): EAIK missing, a prismatic joint (named by the rows,
+    a :class:`DHTable`'s or a mapping's ``"prismatic"``, or by ``prismatic``: (n,) bool, the family's or the limits'),
+    not 6 joints, or an arm with no known decomposition."""
     if not AVAILABLE:
         return "EAIK is not installed (pip install 'graphmatic_pl[analytic]')"
-    return _slides(dh, None) or _why_not(dh_arrays(dh))
+    return _slides(dh, prismatic) or _why_not(dh_arrays(dh))
 
 
-def _slides(dh, limits: JointLimits | None) -> str | None:
-    """Why the analytic path refuses these joints: a prismatic one, named by the D-H rows or by the limits."""
-    held = None if limits is None or limits.prismatic is None else limits.prismatic.cpu().numpy()
-    if joint_kinds(dh) is not None or (held is not None and held.any()):
+def _slides(dh, prismatic) -> str | None:
+    """Why the analytic path refuses these joints: a prismatic one, named by the D-H rows or by ``prismatic`` (the
+    sliding joints the family or the limits name, (n,) bool, or ``None``)."""
+    if joint_kinds(dh) is not None or joint_kinds({"prismatic": prismatic}) is not None:
         return "the analytic path solves arms of revolute joints; this arm has a prismatic joint (refine solves it)"
     return None
 
@@ -136,7 +137,7 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
         ValueError: EAIK missing, or an arm it cannot solve (:func:`why_not`'s reason).
     """
     raw = dh_arrays(dh)
-    reason = _slides(dh, limits) or (_why_not(raw) if AVAILABLE else why_not(dh))
+    reason = _slides(dh, limits.prismatic) or (_why_not(raw) if AVAILABLE else why_not(dh))
     if reason is not None:
         raise ValueError(f"method 'analytic': {reason}")
     position = torch.as_tensor(position, dtype=torch.float64).cpu()
@@ -264,7 +265,7 @@ class AnalyticIK:
 
     def __init__(self, dh: DHTable | Mapping[str, Any], limits: JointLimits, *, pos_tol: float = 1e-3,
                  rot_tol: float = 1e-2) -> None:
-        reason = _slides(dh, limits) or why_not(dh)
+        reason = why_not(dh, limits.prismatic)
         if reason is not None or not _compiled.AVAILABLE:
             raise ValueError(f"AnalyticIK: {reason or 'numba does not import'}")
         rows = dh_arrays(dh)

@@ -320,9 +320,7 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
     if method != "learned":
         from graphmatic_pl.ik import analytic
 
-        reason = analytic.why_not(dh)
-        if reason is None and family is not None and family.prismatic is not None:
-            reason = analytic.why_not({"prismatic": family.prismatic, **dh_fields(dh)})
+        reason = analytic.why_not(dh, None if family is None else family.prismatic)
         if method == "analytic" and reason is not None:
             raise ValueError(f"method 'analytic': {reason}")
         if reason is None:

@@ -189,9 +189,8 @@ def table_method(method: str, table: pa.Table, dof: int, source: str = "input",
     else:
         values = _matrix(table, needed).reshape(-1, dof, len(DH_FIELDS))
         rows = {k: values[:, :, j] for j, k in enumerate(DH_FIELDS)}
-        if family is not None and family.prismatic is not None:  # the joint types are the family's, not the table's
-            rows["prismatic"] = family.prismatic
-        reason = analytic.why_not(rows) if table.num_rows else None
+        # the joint types are the family's, not the table's
+        reason = analytic.why_not(rows, None if family is None else family.prismatic) if table.num_rows else None
     if method == "analytic":
         if reason is not None:
             raise UserInputError(f"method 'analytic': {source}: {reason}")

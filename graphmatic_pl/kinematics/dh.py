@@ -90,14 +90,14 @@ def dh_frame_components(theta: torch.Tensor, table: DHTable) -> list[tuple[list[
     rot: list = [one, zero, zero, zero, one, zero, zero, zero, one]
     pos: list = [zero, zero, zero]
     frames = [(rot, pos)]
-    kinds = table.prismatic if table.prismatic is not None else np.zeros(table.dof, dtype=bool)
-    turning, _ = joint_split(theta, table.d, table.prismatic)
+    turning, slid = joint_split(theta, table.d, table.prismatic)  # slid: d_i + q_i where joint i slides
     angle = turning + torch.as_tensor(table.theta_off, dtype=theta.dtype, device=theta.device)
     cos, sin = torch.cos(angle), torch.sin(angle)
     for i in range(table.dof):
         ct, st = cos[:, i].contiguous(), sin[:, i].contiguous()
         ca, sa = float(np.cos(table.alpha[i])), float(np.sin(table.alpha[i]))
-        a, d = float(table.a[i]), (theta[:, i] + float(table.d[i]) if kinds[i] else float(table.d[i]))
+        slides = table.prismatic is not None and table.prismatic[i]
+        a, d = float(table.a[i]), (slid[:, i].contiguous() if slides else float(table.d[i]))
         # A_i = [[ct, -st ca, st sa, a ct], [st, ct ca, -ct sa, a st], [0, sa, ca, d]]
         cols = ((ct, st, zero), (-st * ca, ct * ca, sa), (st * sa, -ct * sa, ca))
         new_rot = []

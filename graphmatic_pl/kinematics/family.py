@@ -254,14 +254,13 @@ class Family:
         if nominal != {True} and self.length_sampling == "scale":
             raise UserInputError(f"family '{self.name}': length_rule.sampling 'scale': its rows name their link "
                                  "length ('length' key), which only rule, clipped and uniform read")
-        if self.shapes and any(j.length_range[0] != j.length_range[1] for j in self.joints):
-            raise UserInputError(f"family '{self.name}': collision: the robot's own shapes fit one robot, and its "
-                                 "link lengths vary; expected fixed lengths (scale: 1) or no collision key (capsules "
-                                 "of link_radius around the D-H segments)")
-        for key, what, held in (("inertial", "masses", self.inertias), ("visual", "visuals", self.visuals)):
-            if held and any(j.length_range[0] != j.length_range[1] for j in self.joints):
+        varies = any(j.length_range[0] != j.length_range[1] for j in self.joints)
+        for key, what, held, otherwise in (
+                ("collision", "own shapes", self.shapes, " (capsules of link_radius around the D-H segments)"),
+                ("inertial", "masses", self.inertias, ""), ("visual", "visuals", self.visuals, "")):
+            if held and varies:
                 raise UserInputError(f"family '{self.name}': {key}: the robot's {what} fit one robot, and its link "
-                                     f"lengths vary; expected fixed lengths (scale: 1) or no {key} key")
+                                     f"lengths vary; expected fixed lengths (scale: 1) or no {key} key{otherwise}")
         if any(not 0 <= v.body <= self.dof for v in self.visuals):
             raise UserInputError(f"family '{self.name}': visual: a body out of 0 (the base) to {self.dof}")
         bodies = [m.body for m in self.inertias]

@@ -138,9 +138,8 @@ class PoseMetrics(L.Callback):
         if "ref" in data:
             return data["ref"].double(), data["ref"].double()
         if self._constants is None:  # fitted once: the training split does not change
-            slides = trainer.datamodule.spec().family.prismatic
             self._constants = baseline_constants(trainer.datamodule.train_targets(),
-                                                 None if slides is None else torch.from_numpy(slides))
+                                                 trainer.datamodule.spec().family.prismatic)
         size = len(data["sample"])
         return tuple(c.expand(size, -1) for c in self._constants)
 

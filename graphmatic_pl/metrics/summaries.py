@@ -140,10 +140,12 @@ def baseline_constants(train_theta: Tensor, slides: Tensor | None = None) -> tup
 
     Args:
         train_theta: (N, n) joint angles of the training split, radians.
-        slides: (n,) bool, the sliding joints (their travel's arithmetic mean under both), or ``None``.
+        slides: (n,) bool (a tensor or a NumPy array: a family's ``prismatic``), the sliding joints (their travel's
+            arithmetic mean under both), or ``None``.
     """
     train_theta = train_theta.double()
-    return train_theta.mean(0), wrapped_mean(train_theta, None if slides is None else ~slides.bool())
+    return train_theta.mean(0), wrapped_mean(train_theta, None if slides is None
+                                             else ~torch.as_tensor(slides, dtype=torch.bool))
 
 
 def baseline_metrics(target_theta: Tensor, target_pose: Tensor, config_id: Tensor, tables: dict[str, Tensor],

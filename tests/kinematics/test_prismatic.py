@@ -285,3 +285,23 @@ def test_the_plot_draws_a_slide_as_a_slide(tmp_path, monkeypatch):
     solutions = pa.table({"target": [0], "converged": [True], **{f"theta_{i}": [0.1] for i in range(1, 5)}})
     plot.plot_solutions(solutions, targets, 4, 0, tmp_path / "p.png", family=family)
     assert seen[0].prismatic.tolist() == [False, False, True, False] and (tmp_path / "p.png").is_file()
+
+
+def test_solve_and_its_table_take_the_familys_slides_where_the_rows_do_not_name_them():
+    import pyarrow as pa
+
+    from graphmatic_pl.ik.analytic import AVAILABLE
+    from graphmatic_pl.ik.solver import solve
+    from graphmatic_pl.ik.table import table_method
+
+    if not AVAILABLE:
+        pytest.skip("EAIK not installed")
+    family = _scara_family()
+    nominal = family.nominal_table()
+    rows = {k: getattr(nominal, k) for k in ("a", "d", "alpha", "theta_off")}  # a table file's columns: no types
+    pose = torch.eye(4, dtype=torch.float64)[None]
+    with pytest.raises(ValueError, match="prismatic joint"):
+        solve(None, pose, rows, method="analytic", family=family)
+    table = pa.table({f"{k}_{i + 1}": [float(v[i])] for k, v in rows.items() for i in range(4)})
+    method, why = table_method("auto", table, 4, family=family)
+    assert method == "learned" and "prismatic joint" in why
