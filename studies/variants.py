@@ -98,6 +98,9 @@ VARIANTS = {
     # the same at about the WTA's wall-clock time (913 s for 30 epochs): 25 epochs
     "ik6-flow-25": ("ours-ik-6", ["--model.head=flow", "--model.pose_loss=0", "--model.schedule_epochs=25",
                                   "--trainer.max_epochs=25"]),
+    # the flow sampled in 2 passes per transform (a coupling flow) instead of one per joint: the one-pose latency
+    "ik6-flow-p2": ("ours-ik-6", ["--model.head=flow", "--model.pose_loss=0", "--model.schedule_epochs=10",
+                                  "--trainer.max_epochs=10", "--model.flow_passes=2"]),
     "ik5-wta": ("ours-ik-5", []),
     "ik6-wta-angle": ("ours-ik-6", ["--model.head=wta", "--model.pose_loss=0", "--model.schedule_epochs=30",
                                     "--trainer.max_epochs=30"]),

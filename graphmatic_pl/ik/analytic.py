@@ -136,6 +136,8 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     Raises:
         ValueError: EAIK missing, or an arm it cannot solve (:func:`why_not`'s reason).
     """
+    if backend not in ("auto", "reference"):
+        raise ValueError(f"backend {backend!r}: expected 'auto' or 'reference'")
     raw = dh_arrays(dh)
     reason = _slides(dh, limits.prismatic) or (_why_not(raw) if AVAILABLE else why_not(dh))
     if reason is not None:
@@ -152,6 +154,8 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
                              count=torch.zeros(0, dtype=torch.long), distinct=empty.bool(), start=angles.clone(),
                              iterations=torch.zeros(0, dtype=torch.long), method="analytic")
     n = raw["a"].shape[-1]
+    if size == 1 and backend != "reference" and _compiled.AVAILABLE:
+        return _one_pose(raw, position, rotation, limits, pos_tol, rot_tol, near)
     rows = {k: np.broadcast_to(v, (size, n)) for k, v in raw.items()}
     poses = np.zeros((size, 4, 4))
     poses[:, :3, :3], poses[:, :3, 3], poses[:, 3, 3] = rotation.numpy(), position.numpy(), 1.0
@@ -239,9 +243,54 @@ def _turns(limits: JointLimits) -> tuple[np.ndarray, np.ndarray]:
     return cached
 
 
+def _pack_arm(rows: dict[str, np.ndarray], limits: JointLimits) -> np.ndarray:
+    """One arm's rows (each (n,)) under ``limits``, packed for :func:`_pose_kernel`: (11, n) float64 a, d, the
+    kinematics' theta_off, cos alpha, sin alpha, prismatic (none), the limits' lower, upper, periodic, the turns the
+    limits hold, multi-turn (0/1)."""
+    copies, turn = _turns(limits)
+    alpha = rows["alpha"]
+    return np.ascontiguousarray(np.stack([
+        rows["a"], rows["d"], rows["theta_off"], np.cos(alpha), np.sin(alpha), np.zeros(len(alpha)),
+        *limits.packed[:3], copies, turn]).astype(np.float64))
+
+
+def _one_pose(rows: dict[str, np.ndarray], position: Tensor, rotation: Tensor, limits: JointLimits, pos_tol: float,
+              rot_tol: float, near: Tensor | None) -> MultiSolution:
+    """:func:`solve_analytic` for one target on one arm by the one-pose pass (:func:`_pose_kernel`), without the
+    batch's grouping: the same sets (``tests/ik/test_analytic.py``) at a fraction of the per-call work. EAIK's robot
+    and the packed arm are kept on the limits by the rows."""
+    one = {k: v.reshape(-1) for k, v in rows.items()}
+    n = len(one["a"])
+    cache = limits.__dict__.setdefault("_analytic_arms", {})
+    key = np.concatenate([one[k] for k in DH_FIELDS]).tobytes()
+    entry = cache.get(key)
+    if entry is None:
+        if len(cache) > 256:
+            cache.clear()
+        entry = cache[key] = (_robot(one["a"], one["d"], one["alpha"]), _pack_arm(one, limits))
+    robot, arm = entry
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rotation[0].numpy(), position[0].numpy()
+    found = robot.IK(pose)
+    q = found.Q if found.Q.ndim == 2 else found.Q.reshape(-1, n)
+    width = max(len(q), 1)
+    out, converged = np.empty((width, n + 2)), np.empty(width, np.bool_)
+    toward = np.zeros(0) if near is None else np.ascontiguousarray(near[0].numpy())
+    count, rows_written = _pose_serial(q, found.is_LS, arm, pose, toward, float(pos_tol), float(rot_tol), SAME_ATOL,
+                                       out, converged)
+    k = max(1, rows_written)
+    theta = torch.from_numpy(np.ascontiguousarray(out[:k, :n]))[None]
+    errors = torch.from_numpy(np.ascontiguousarray(out[:k, n:].T))
+    return MultiSolution(theta=theta, pos_err=errors[:1], rot_err=errors[1:],
+                         converged=torch.from_numpy(converged[None, :k]), count=torch.tensor([count]),
+                         distinct=(torch.arange(k) < count)[None], start=theta.clone(),
+                         iterations=torch.zeros(1, dtype=torch.long), method="analytic")
+
+
 class AnalyticResult(NamedTuple):
     """What :class:`AnalyticIK` returns for one pose: ``theta`` (K, n) radians, its distinct solutions first
-    (``count`` of them), ``converged`` (K,), ``pos_err`` (K,) metres, ``rot_err`` (K,) radians."""
+    (``count`` of them), ``converged`` (K,), ``pos_err`` (K,) metres, ``rot_err`` (K,) radians. The arrays are views
+    of one block written by the call (a new one each call: never changed by a later call)."""
 
     theta: np.ndarray
     converged: np.ndarray
@@ -271,25 +320,13 @@ class AnalyticIK:
         rows = dh_arrays(dh)
         if any(v.ndim != 1 for v in rows.values()):
             raise ValueError("AnalyticIK: expected the D-H rows of one arm, each field (n,)")
-        self.fields = [np.ascontiguousarray(rows[k].reshape(1, -1)) for k in DH_FIELDS]
         limits.check(len(rows["a"]))
         self.robot = _robot(rows["a"], rows["d"], rows["alpha"])
-        self.limits, self.dof = limits.packed, len(rows["a"])
-        self.copies, self.turn = _turns(limits)
+        self.dof = len(rows["a"])
+        self._arm = _pack_arm(rows, limits)
         self.tolerances = float(pos_tol), float(rot_tol)
         self._pose = np.eye(4)
-        self._none = np.zeros((0, self.dof))
-        # the kernel's inputs and outputs, kept between calls (a 6R arm has 8 solutions at most; more, if EAIK
-        # ever returned them, get new buffers)
-        self._position, self._rotation = np.empty((1, 3)), np.empty((1, 3, 3))
-        self._offsets = np.zeros(2, dtype=np.int64)
-        self._buffers(8)
-
-    def _buffers(self, width: int) -> None:
-        self._width = width
-        self._theta, self._errors = np.empty((1, width, self.dof)), np.empty((2, 1, width))
-        self._converged = np.empty((1, width), dtype=np.bool_)
-        self._count, self._valid = np.zeros(1, np.int64), np.zeros(1, np.int64)
+        self._none = np.zeros(0)
 
     def __call__(self, position: np.ndarray, rotation: np.ndarray, near: np.ndarray | None = None) -> AnalyticResult:
         """Every solution of the pose ``position`` (3,), ``rotation`` (3, 3), ordered by joint distance to ``near``
@@ -297,146 +334,186 @@ class AnalyticIK:
         pose = self._pose
         pose[:3, :3], pose[:3, 3] = rotation, position
         found = self.robot.IK(pose)
-        q, ls = found.Q, found.is_LS
-        # exact answers; out of reach (all least-squares), EAIK's closest attempts, which stay unconverged
-        q = np.ascontiguousarray(q[~ls] if ls.any() and not ls.all() else q, dtype=np.float64).reshape(-1, self.dof)
-        if len(q) > self._width:
-            self._buffers(len(q))
-        self._position[0], self._rotation[0] = position, rotation
-        self._offsets[1] = len(q)
+        q, least_squares = found.Q, found.is_LS
+        if q.ndim != 2:
+            q = q.reshape(-1, self.dof)
         toward = self._none
         if near is not None:
             toward = np.asarray(near, dtype=np.float64)
             if toward.shape != (self.dof,) or not np.isfinite(toward).all():
                 raise ValueError(f"near of shape {toward.shape}: expected ({self.dof},) finite joint angles")
-            toward = toward.reshape(1, self.dof)
-        _sets_serial(q, self._offsets, *self.fields, self._position, self._rotation, self.limits, self.copies,
-                     self.turn, toward, *self.tolerances, SAME_ATOL, self._theta, self._errors, self._converged,
-                     self._count, self._valid)
-        k = max(1, int(self._valid[0]))
-        if self._valid[0] == 0:  # no solution: one row, as the batched form's padding
-            self._theta[0, 0], self._errors[:, 0, 0], self._converged[0, 0] = 0.0, np.inf, False
-        return AnalyticResult(self._theta[0, :k].copy(), self._converged[0, :k].copy(), self._errors[0, 0, :k].copy(),
-                              self._errors[1, 0, :k].copy(), int(self._count[0]))
+        # fresh outputs each call (the result's arrays are views of them, never shared between calls)
+        n, width = self.dof, max(len(q), 1)
+        out, converged = np.empty((width, n + 2)), np.empty(width, np.bool_)
+        count, rows = _pose_serial(q, least_squares, self._arm, pose, toward, *self.tolerances, SAME_ATOL, out,
+                                   converged)
+        k = max(1, rows)
+        return AnalyticResult(out[:k, :n], converged[:k], out[:k, n], out[:k, n + 1], count)
+
+
+def _one_set(q, la, ld, ct_sa, position, rotation, limits, copies, turn, near, pos_tol, rot_tol, atol, theta,
+             pos_err, rot_err, converged):
+    """One target's set: its answers ``q`` (m, n) (EAIK's, offsets included), less the offsets, into the limits in
+    the turn nearest ``near`` (n,) (zero where it is empty), checked by this package's forward kinematics (the arm's
+    ``la``, ``ld`` (n,), ``ct_sa`` (4, n) as :func:`graphmatic_pl.ik.compiled._kinematics` takes them; the target
+    ``position`` (3,), ``rotation`` (3, 3)), then ordered and merged as :func:`graphmatic_pl.ik.solutions.collect`
+    does: visited by error (the larger of the two in tolerance units), a converged answer kept unless the same
+    configuration (every joint within ``atol``, modulo 2 pi on ``turn`` joints) as one kept before it; the kept first
+    (by joint distance to ``near``, else by error), then the rest by error, each sort stable in EAIK's order. Into
+    ``theta`` (W, n), ``pos_err``, ``rot_err``, ``converged`` (W,); returns the distinct converged count and the
+    answers within the limits (the rows written)."""
+    m, n = q.shape
+    cand = np.empty((max(m, 1), n))
+    perr, rerr, close = np.empty(max(m, 1)), np.empty(max(m, 1)), np.empty(max(m, 1))
+    ok = np.zeros(max(m, 1), dtype=np.bool_)
+    pos, rot, scratch, err = np.empty(3), np.empty(9), np.empty(9), np.empty(6)
+    axes, origins = np.empty((n, 3)), np.empty((n, 3))
+    good = 0
+    for s in range(m):
+        inside = True
+        for j in range(n):
+            lower, upper = limits[0, j], limits[1, j]
+            first = lower + (q[s, j] - ct_sa[0, j] - lower) % _TWO_PI
+            if limits[2, j] != 0.0:
+                cand[good, j] = first
+                continue
+            target = near[j] if near.shape[0] > 0 else 0.0
+            best, pick = np.inf, 0.0
+            for k in range(int(copies[j])):
+                value = first + _TWO_PI * k
+                if value <= upper and (value - target) ** 2 < best:
+                    best, pick = (value - target) ** 2, value
+            if best == np.inf:
+                inside = False
+                break
+            cand[good, j] = pick
+        if not inside:
+            continue
+        _kinematics(cand[good], la, ld, ct_sa, n, pos, rot, axes, origins)
+        angle = _pose_error(pos, rot, position, rotation, err, scratch)
+        perr[good] = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
+        rerr[good] = angle
+        close[good] = max(perr[good] / pos_tol, angle / rot_tol)
+        ok[good] = perr[good] <= pos_tol and angle <= rot_tol
+        good += 1
+    # visit by error (stable), keep the distinct converged
+    order = np.arange(good)
+    for i in range(1, good):  # insertion sort: a handful of answers
+        v, k = order[i], i - 1
+        while k >= 0 and close[order[k]] > close[v]:
+            order[k + 1] = order[k]
+            k -= 1
+        order[k + 1] = v
+    kept = np.zeros(good, dtype=np.bool_)
+    for i in range(good):
+        s = order[i]
+        if not ok[s]:
+            continue
+        repeat = False
+        for r in range(good):
+            if not kept[r]:
+                continue
+            same = True
+            for j in range(n):
+                delta = cand[s, j] - cand[r, j]
+                if turn[j]:
+                    delta = (delta + math.pi) % _TWO_PI - math.pi
+                if abs(delta) > atol:
+                    same = False
+                    break
+            if same:
+                repeat = True
+                break
+        kept[s] = not repeat
+    # the kept by key (stable in EAIK's order), then the rest by error (stable)
+    key = np.empty(max(good, 1))
+    for s in range(good):
+        if near.shape[0] > 0:
+            total = 0.0
+            for j in range(n):
+                delta = cand[s, j] - near[j]
+                if turn[j]:
+                    delta = (delta + math.pi) % _TWO_PI - math.pi
+                total += delta * delta
+            key[s] = math.sqrt(total)
+        else:
+            key[s] = close[s]
+    row, count = 0, 0
+    for group in range(2):
+        members = np.empty(good, dtype=np.int64)
+        size_group = 0
+        for s in range(good):
+            if kept[s] == (group == 0):
+                members[size_group] = s
+                size_group += 1
+        value = key if group == 0 else close
+        for i in range(1, size_group):
+            v, k = members[i], i - 1
+            while k >= 0 and value[members[k]] > value[v]:
+                members[k + 1] = members[k]
+                k -= 1
+            members[k + 1] = v
+        for i in range(size_group):
+            s = members[i]
+            for j in range(n):
+                theta[row, j] = cand[s, j]
+            pos_err[row], rot_err[row], converged[row] = perr[s], rerr[s], ok[s]
+            row += 1
+        if group == 0:
+            count = size_group
+    return count, good
 
 
 def _sets_kernel(q, offsets, a, d, alpha, theta_off, position, rotation, limits, copies, turn, near, pos_tol,
                  rot_tol, atol, theta, errors, converged, count, valid):
-    """Per target ``b`` (its answers ``q[offsets[b]:offsets[b + 1]]``, EAIK's, offsets included): less the offsets,
-    into the limits in the turn nearest ``near[b]`` (zero where ``near`` has no rows), checked by this package's
-    forward kinematics, then ordered and merged as :func:`graphmatic_pl.ik.solutions.collect` does: visited by
-    error (the larger of the two in tolerance units), a converged answer kept unless the same configuration
-    (every joint within ``atol``, modulo 2 pi on ``turn`` joints) as one kept before it; the kept first (by joint
-    distance to ``near[b]``, else by error), then the rest by error, each sort stable in EAIK's order."""
+    """:func:`_one_set` for every target ``b`` (its answers ``q[offsets[b]:offsets[b + 1]]``, its arm's rows
+    ``a, d, alpha, theta_off`` (1 or B, n), ``near`` (B, n) or (0, n)) into ``theta`` (B, W, n), ``errors`` (2, B, W),
+    ``converged`` (B, W), ``count`` and ``valid`` (B,), in parallel over the targets."""
     size, width, n = theta.shape
     stride = np.array([0 if f.shape[0] == 1 else 1 for f in (a, d, alpha, theta_off)], dtype=np.int64)
+    nowhere = np.empty(0)
     for b in numba.prange(size):
-        start, stop = offsets[b], offsets[b + 1]
-        m = stop - start
-        cand = np.empty((max(m, 1), n))
-        perr, rerr, close = np.empty(max(m, 1)), np.empty(max(m, 1)), np.empty(max(m, 1))
-        ok = np.zeros(max(m, 1), dtype=np.bool_)
-        pos, rot, scratch, err = np.empty(3), np.empty(9), np.empty(9), np.empty(6)
-        axes, origins, ct_sa = np.empty((n, 3)), np.empty((n, 3)), np.zeros((4, n))  # row 3: no joint slides
+        ct_sa = np.zeros((4, n))  # row 3: no joint slides
         la, ld = np.empty(n), np.empty(n)
         for j in range(n):
             la[j], ld[j] = a[b * stride[0], j], d[b * stride[1], j]
             ct_sa[0, j] = theta_off[b * stride[3], j]
             ct_sa[1, j], ct_sa[2, j] = math.cos(alpha[b * stride[2], j]), math.sin(alpha[b * stride[2], j])
-        good = 0
-        for s in range(m):
-            inside = True
+        toward = near[b] if near.shape[0] > 0 else nowhere
+        count[b], valid[b] = _one_set(q[offsets[b]:offsets[b + 1]], la, ld, ct_sa, position[b], rotation[b], limits,
+                                      copies, turn, toward, pos_tol, rot_tol, atol, theta[b], errors[0, b],
+                                      errors[1, b], converged[b])
+
+
+def _pose_kernel(q, least_squares, arm, pose, near, pos_tol, rot_tol, atol, out, converged):
+    """:class:`AnalyticIK`'s pass, one call: EAIK's answers ``q`` (m, n) to the pose ``pose`` (4, 4), its exact
+    ones only unless all are least-squares (``least_squares`` (m,), EAIK's ``is_LS``: a pose out of reach keeps its
+    closest attempts, unconverged), through :func:`_one_set` with the arm packed by :meth:`AnalyticIK.__init__`
+    (``arm`` (11, n): a, d, the kinematics' (4, n) rows, lower, upper, periodic, copies, turn), into ``out``
+    (W, n + 2): each row's joints, position error and rotation error, and ``converged`` (W,); returns the distinct
+    converged count and the rows written (at least one: a pose with no answer within the limits gets a row of
+    zeros, infinite errors). One compiled call with few arguments: numba's dispatch costs about 0.1 us an array
+    argument."""
+    m, n = q.shape
+    exact = 0
+    for s in range(m):
+        if not least_squares[s]:
+            exact += 1
+    every = exact == 0 or exact == m
+    kept = np.empty((m if every else exact, n))
+    r = 0
+    for s in range(m):
+        if every or not least_squares[s]:
             for j in range(n):
-                lower, upper = limits[0, j], limits[1, j]
-                first = lower + (q[start + s, j] - ct_sa[0, j] - lower) % _TWO_PI
-                if limits[2, j] != 0.0:
-                    cand[good, j] = first
-                    continue
-                target = near[b, j] if near.shape[0] > 0 else 0.0
-                best, pick = np.inf, 0.0
-                for k in range(copies[j]):
-                    value = first + _TWO_PI * k
-                    if value <= upper and (value - target) ** 2 < best:
-                        best, pick = (value - target) ** 2, value
-                if best == np.inf:
-                    inside = False
-                    break
-                cand[good, j] = pick
-            if not inside:
-                continue
-            _kinematics(cand[good], la, ld, ct_sa, n, pos, rot, axes, origins)
-            angle = _pose_error(pos, rot, position[b], rotation[b], err, scratch)
-            perr[good] = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
-            rerr[good] = angle
-            close[good] = max(perr[good] / pos_tol, angle / rot_tol)
-            ok[good] = perr[good] <= pos_tol and angle <= rot_tol
-            good += 1
-        valid[b] = good
-        # visit by error (stable), keep the distinct converged
-        order = np.arange(good)
-        for i in range(1, good):  # insertion sort: a handful of answers
-            v, k = order[i], i - 1
-            while k >= 0 and close[order[k]] > close[v]:
-                order[k + 1] = order[k]
-                k -= 1
-            order[k + 1] = v
-        kept = np.zeros(good, dtype=np.bool_)
-        for i in range(good):
-            s = order[i]
-            if not ok[s]:
-                continue
-            repeat = False
-            for r in range(good):
-                if not kept[r]:
-                    continue
-                same = True
-                for j in range(n):
-                    delta = cand[s, j] - cand[r, j]
-                    if turn[j]:
-                        delta = (delta + math.pi) % _TWO_PI - math.pi
-                    if abs(delta) > atol:
-                        same = False
-                        break
-                if same:
-                    repeat = True
-                    break
-            kept[s] = not repeat
-        # the kept by key (stable in EAIK's order), then the rest by error (stable)
-        key = np.empty(max(good, 1))
-        for s in range(good):
-            if near.shape[0] > 0:
-                total = 0.0
-                for j in range(n):
-                    delta = cand[s, j] - near[b, j]
-                    if turn[j]:
-                        delta = (delta + math.pi) % _TWO_PI - math.pi
-                    total += delta * delta
-                key[s] = math.sqrt(total)
-            else:
-                key[s] = close[s]
-        row = 0
-        for group in range(2):
-            members = np.empty(good, dtype=np.int64)
-            size_group = 0
-            for s in range(good):
-                if kept[s] == (group == 0):
-                    members[size_group] = s
-                    size_group += 1
-            value = key if group == 0 else close
-            for i in range(1, size_group):
-                v, k = members[i], i - 1
-                while k >= 0 and value[members[k]] > value[v]:
-                    members[k + 1] = members[k]
-                    k -= 1
-                members[k + 1] = v
-            for i in range(size_group):
-                s = members[i]
-                for j in range(n):
-                    theta[b, row, j] = cand[s, j]
-                errors[0, b, row], errors[1, b, row], converged[b, row] = perr[s], rerr[s], ok[s]
-                row += 1
-            if group == 0:
-                count[b] = size_group
+                kept[r, j] = q[s, j]
+            r += 1
+    count, good = _one_set(kept, arm[0], arm[1], arm[2:6], pose[:3, 3], pose[:3, :3], arm[6:9], arm[9], arm[10],
+                           near, pos_tol, rot_tol, atol, out[:, :n], out[:, n], out[:, n + 1], converged)
+    if good == 0:
+        for j in range(n):
+            out[0, j] = 0.0
+        out[0, n], out[0, n + 1], converged[0] = np.inf, np.inf, False
+    return count, good
 
 
 def _sets_reference(q: np.ndarray, owner: np.ndarray, size: int, rows: dict[str, np.ndarray], position: Tensor,
@@ -484,7 +561,9 @@ if _compiled.AVAILABLE:
 
     from graphmatic_pl.ik.compiled import _kinematics, _pose_error, _renamed
 
+    _one_set = numba.njit(cache=True, nogil=True)(_one_set)
     _sets_serial = numba.njit(cache=True, nogil=True)(_renamed(_sets_kernel, "_sets_serial"))
+    _pose_serial = numba.njit(cache=True, nogil=True)(_pose_kernel)
     _sets_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_renamed(_sets_kernel, "_sets_parallel"))
 else:  # pragma: no cover - numba is a dependency
     numba = None

@@ -72,12 +72,20 @@ class JointLimits:
     @classmethod
     def of_family(cls, family: Family, dtype: torch.dtype = torch.float64,
                   device: torch.device | str = "cpu") -> JointLimits:
-        """The family file's ``theta`` ranges."""
-        lower = torch.tensor([j.theta_range[0] for j in family.joints], dtype=dtype, device=device)
-        upper = torch.tensor([j.theta_range[1] for j in family.joints], dtype=dtype, device=device)
-        periodic = torch.tensor([j.is_periodic for j in family.joints], device=device)
-        kinds = family.prismatic
-        return cls(lower, upper, periodic, None if kinds is None else torch.as_tensor(kinds, device=device))
+        """The family file's ``theta`` ranges, built once per family, dtype and device and kept on the family (both
+        are frozen; what is derived from the limits, as :attr:`packed`, is then derived once too: ``solve`` on one
+        pose spent ~110 us a call building them again)."""
+        cache = family.__dict__.setdefault("_joint_limits", {})
+        key = (cls, dtype, str(torch.device(device)))
+        limits = cache.get(key)
+        if limits is None:
+            lower = torch.tensor([j.theta_range[0] for j in family.joints], dtype=dtype, device=device)
+            upper = torch.tensor([j.theta_range[1] for j in family.joints], dtype=dtype, device=device)
+            periodic = torch.tensor([j.is_periodic for j in family.joints], device=device)
+            kinds = family.prismatic
+            limits = cache[key] = cls(lower, upper, periodic,
+                                      None if kinds is None else torch.as_tensor(kinds, device=device))
+        return limits
 
     @cached_property
     def packed(self) -> np.ndarray:

@@ -233,9 +233,10 @@ class VonMisesHead(MultiHead):
 class FlowHead(MultiHead):
     """``model.head: flow``: a conditional neural circular spline flow over the joint angles (zuko)."""
 
-    def __init__(self, hypotheses: int) -> None:
+    def __init__(self, hypotheses: int, passes: int | None = None) -> None:
         super().__init__(hypotheses)
         self.channels = FLOW_CONTEXT
+        self.passes = passes
         self.network: torch.nn.Module | None = None
 
     def build(self, joints: int | None) -> torch.nn.Module:
@@ -247,8 +248,11 @@ class FlowHead(MultiHead):
         except ImportError:
             raise UserInputError("model.head 'flow' uses zuko's circular spline flows: pip install "
                                  "'graphmatic_pl[flow]' (or zuko)") from None
+        if self.passes is not None and not 1 <= self.passes <= joints:
+            raise UserInputError(f"model.flow_passes {self.passes}: expected 1 to the {joints} joints, or null (one "
+                                 "per joint)")
         self.network = zuko.flows.NCSF(features=joints, context=joints * FLOW_CONTEXT, transforms=3,
-                                       hidden_features=[64, 64])
+                                       hidden_features=[64, 64], passes=self.passes)
         return self.network
 
     def _flow(self, output: Tensor, batch: Batch):
@@ -293,13 +297,18 @@ class FlowHead(MultiHead):
 HEADS: dict[str, type[MultiHead]] = {"wta": HypothesesHead, "von_mises": VonMisesHead, "flow": FlowHead}
 
 
-def output_head(name: str, hypotheses: int, target: str) -> MultiHead | None:
-    """The head named ``name`` with ``hypotheses`` candidates, or ``None`` for ``single``.
+def output_head(name: str, hypotheses: int, target: str, flow_passes: int | None = None) -> MultiHead | None:
+    """The head named ``name`` with ``hypotheses`` candidates, or ``None`` for ``single``; ``flow_passes``: the flow
+    head's (:class:`FlowHead`).
 
     Raises:
-        UserInputError: an unknown name, fewer than one hypothesis, a ``single`` head with more than one, or a
-            ``wta`` or ``von_mises`` head on a target that is not ``sincos`` (the flow outputs angles itself).
+        UserInputError: an unknown name, fewer than one hypothesis, a ``single`` head with more than one, a
+            ``wta`` or ``von_mises`` head on a target that is not ``sincos`` (the flow outputs angles itself), or
+            ``flow_passes`` on another head than the flow.
     """
+    if flow_passes is not None and name != "flow":
+        raise UserInputError(f"model.flow_passes {flow_passes}: only the flow head samples in passes (model.head "
+                             f"'{name}'); leave it null")
     if name != "single" and name not in HEADS:
         raise UserInputError(f"model.head '{name}': expected one of single, {', '.join(HEADS)}")
     if hypotheses < 1:
@@ -312,4 +321,4 @@ def output_head(name: str, hypotheses: int, target: str) -> MultiHead | None:
     if target != "sincos" and name != "flow":
         raise UserInputError(f"model.head '{name}' predicts angles as (sin, cos) pairs: set model.target sincos "
                              f"(got '{target}')")
-    return HEADS[name](hypotheses)
+    return FlowHead(hypotheses, flow_passes) if name == "flow" else HEADS[name](hypotheses)

@@ -161,6 +161,10 @@ class GraphMaticModule(L.LightningModule):
             flow). ``forward`` returns the candidate closest to the target by FK, :meth:`candidates` all of them
             (default: ``"single"``).
         hypotheses: candidates per pose of a multi ``head`` (default: 1).
+        flow_passes: the flow head's passes to sample (zuko's ``passes``): ``None``, one per joint (autoregressive,
+            each joint conditioned on all before it); 2, the joints in two groups (a coupling flow), sampling in 2
+            sequential passes per transform instead of one per joint (``docs/models.md`` measures both) (default:
+            ``None``).
         joints: joints of the family's arms, linked from the data (``data.num_joints``); needed by the flow head
             (default: ``None``).
         rounds: feedback rounds (ours; graphs built with ``data.feedback``): round 1 is the layer on the data's
@@ -230,6 +234,7 @@ class GraphMaticModule(L.LightningModule):
         target: Literal["angle", "residual", "sincos"] = "angle",
         head: Literal["single", "wta", "von_mises", "flow"] = "single",
         hypotheses: int = 1,
+        flow_passes: int | None = None,
         joints: int | None = None,
         rounds: int = 1,
         feedback: bool = False,
@@ -257,7 +262,7 @@ class GraphMaticModule(L.LightningModule):
         self.encoding = output_encoding(target)
         #: the head returning ``hypotheses`` configurations per graph (:mod:`graphmatic_pl.models.heads`); ``None``:
         #: the single configuration of ``target``
-        self.head = output_head(head, hypotheses, target)
+        self.head = output_head(head, hypotheses, target, flow_passes)
         if self.head is not None and (rounds > 1 or feedback):
             raise UserInputError(f"model.head '{head}' returns configurations without a reference: it takes one round "
                                  "and no feedback (model.rounds 1, data.feedback false)")

@@ -195,6 +195,15 @@ def test_the_compiled_sets_equal_the_tensor_reference_and_the_prepared_arm(name)
                 one = prepared(position[b].numpy(), rotation[b].numpy(), None if near is None else near[b].numpy())
                 assert one.count == int(fast.count[b])
                 np.testing.assert_allclose(one.theta, fast.theta[b, :len(one.theta)].numpy(), rtol=0, atol=1e-12)
+                # a batch of one target takes the one-pose pass: the batch's row, cut to its answers
+                single = solve_analytic(position[b:b + 1], rotation[b:b + 1], dh, limits,
+                                        near=None if near is None else near[b:b + 1])
+                k = int(torch.isfinite(fast.pos_err[b]).sum().clamp(min=1))
+                assert single.theta.shape == (1, k, 6) and single.method == "analytic"
+                assert torch.equal(single.count, fast.count[b:b + 1])
+                for field in ("theta", "pos_err", "rot_err", "converged", "distinct", "start"):
+                    torch.testing.assert_close(getattr(single, field), getattr(fast, field)[b:b + 1, :k], rtol=0,
+                                               atol=1e-12)
     with pytest.raises(ValueError, match="AnalyticIK: EAIK knows no decomposition"):
         AnalyticIK(arm("dof6")[1], full)
 
@@ -215,5 +224,12 @@ def test_a_pose_out_of_reach_gets_its_closest_attempts_unconverged_and_an_empty_
         assert (out.pos_err[seen] >= (far.norm(dim=-1)[:, None].expand_as(out.pos_err)[seen] - reach - 1e-9)).all()
     one = AnalyticIK(table, limits)(far[0].numpy(), rotation[0].numpy())
     assert one.count == 0 and not one.converged.any() and np.isfinite(one.pos_err).all()
+    for b in range(2):  # one target a call (the one-pose pass) as in the batch
+        single, batch = solve_analytic(far[b:b + 1], rotation[b:b + 1], dh, limits), out
+        k = single.theta.shape[1]
+        assert single.count.item() == 0 and not single.converged.any() and torch.isfinite(single.pos_err).all()
+        torch.testing.assert_close(single.pos_err, batch.pos_err[b:b + 1, :k], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="backend 'compiled': expected 'auto' or 'reference'"):
+        solve_analytic(far, rotation, dh, limits, backend="compiled")
     empty = solve_analytic(far[:0], rotation[:0], dh, limits)
     assert empty.theta.shape == (0, 1, 6) and empty.count.shape == (0,)

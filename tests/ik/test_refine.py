@@ -253,3 +253,17 @@ def test_limits_of_disagreeing_lengths_are_refused():
         limits.check(3)
     with pytest.raises(ValueError, match="limits of 3 joints for an arm of 4"):
         JointLimits(torch.zeros(3), torch.ones(3), torch.zeros(3, dtype=torch.bool)).check(4)
+
+
+def test_a_familys_limits_are_built_once_per_dtype_and_device_and_read_its_ranges():
+    """`JointLimits.of_family` keeps its limits on the family (both frozen): the same object on every call, another
+    per dtype, each with the family file's ranges (the bundled ur5: [-180, 180] degrees a joint, a periodic turn)."""
+    ur5 = load_family("ur5")
+    limits = JointLimits.of_family(ur5)
+    assert JointLimits.of_family(ur5) is limits and JointLimits.of_family(ur5, device="cpu") is limits
+    single = JointLimits.of_family(ur5, dtype=torch.float32)
+    assert single is not limits and single.lower.dtype == torch.float32
+    torch.testing.assert_close(limits.lower, torch.full((6,), -math.pi, dtype=torch.float64))
+    torch.testing.assert_close(limits.upper, torch.full((6,), math.pi, dtype=torch.float64))
+    assert limits.periodic.all() and limits.prismatic is None
+    assert JointLimits.of_family(load_family("ur5")) is not limits  # another family object, its own limits

@@ -143,3 +143,31 @@ def test_the_flow_head_is_a_conditional_density_on_the_torus():
     assert output.grad.abs().sum() > 0 and any(p.grad is not None for p in module.head_network.parameters())
     with pytest.raises(UserInputError, match="it needs model.joints"):
         GraphMaticModule(node_channels=7, head="flow", hypotheses=6, target="sincos")
+
+
+def test_the_flow_samples_in_the_passes_it_is_given():
+    """`model.flow_passes`: zuko's passes per transform (one per joint by default, 2 for a coupling flow); sampling
+    calls each transform's network that many times, and the samples are still the exact inverse of the noise."""
+    pytest.importorskip("zuko")
+    batch = batch_of(np.array([[0.1, 0.2, 6.0], [1.0, 2.0, 3.0]]))
+    output = torch.randn(6, 8, generator=torch.Generator().manual_seed(0))
+    for passes, calls in ((None, 3), (2, 2), (1, 1)):
+        module = GraphMaticModule(node_channels=7, head="flow", hypotheses=5, target="sincos", joints=3,
+                                  flow_passes=passes)
+        flow = module.head._flow(output, batch)
+        transforms = list(module.head_network.transform.transforms)
+        assert [t.passes for t in transforms] == [calls] * 3
+        counted = []
+        for t in transforms:
+            t.hyper.register_forward_hook(lambda *_, seen=counted: seen.append(1))
+        with torch.no_grad():
+            noise = flow.base.sample((5,))
+            theta = flow.transform.inv(noise)
+        assert len(counted) == 3 * calls
+        torch.testing.assert_close(flow.transform(theta), noise, rtol=0, atol=1e-4)
+    for passes in (0, 4):
+        with pytest.raises(UserInputError, match=f"model.flow_passes {passes}: expected 1 to the 3 joints"):
+            GraphMaticModule(node_channels=7, head="flow", hypotheses=5, target="sincos", joints=3,
+                             flow_passes=passes)
+    with pytest.raises(UserInputError, match="only the flow head samples in passes"):
+        GraphMaticModule(node_channels=7, head="wta", hypotheses=5, target="sincos", flow_passes=2)
