@@ -136,12 +136,19 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
     Raises:
         ValueError: EAIK missing, or an arm it cannot solve (:func:`why_not`'s reason).
     """
-    if backend not in ("auto", "reference"):
-        raise ValueError(f"backend {backend!r}: expected 'auto' or 'reference'")
     raw = dh_arrays(dh)
     reason = _slides(dh, limits.prismatic) or (_why_not(raw) if AVAILABLE else why_not(dh))
     if reason is not None:
         raise ValueError(f"method 'analytic': {reason}")
+    return _solve_checked(position, rotation, raw, limits, pos_tol, rot_tol, near, threads, backend)
+
+
+def _solve_checked(position: Tensor, rotation: Tensor, raw: dict[str, np.ndarray], limits: JointLimits,
+                   pos_tol: float, rot_tol: float, near: Tensor | None, threads: int, backend: str) -> MultiSolution:
+    """:func:`solve_analytic` on arms :func:`why_not` passed (``raw``: their rows as :func:`dh_arrays` gives them;
+    :func:`graphmatic_pl.solve` checks them once, for its ``auto`` too)."""
+    if backend not in ("auto", "reference"):
+        raise ValueError(f"backend {backend!r}: expected 'auto' or 'reference'")
     position = torch.as_tensor(position, dtype=torch.float64).cpu()
     rotation = torch.as_tensor(rotation, dtype=torch.float64).cpu()
     size = position.shape[0]
@@ -279,12 +286,14 @@ def _one_pose(rows: dict[str, np.ndarray], position: Tensor, rotation: Tensor, l
     count, rows_written = _pose_serial(q, found.is_LS, arm, pose, toward, float(pos_tol), float(rot_tol), SAME_ATOL,
                                        out, converged)
     k = max(1, rows_written)
-    theta = torch.from_numpy(np.ascontiguousarray(out[:k, :n]))[None]
-    errors = torch.from_numpy(np.ascontiguousarray(out[:k, n:].T))
-    return MultiSolution(theta=theta, pos_err=errors[:1], rot_err=errors[1:],
-                         converged=torch.from_numpy(converged[None, :k]), count=torch.tensor([count]),
-                         distinct=(torch.arange(k) < count)[None], start=theta.clone(),
-                         iterations=torch.zeros(1, dtype=torch.long), method="analytic")
+    # the result's (1, K) and (1, K, n) arrays made by NumPy and seen by torch (a torch operation costs a few us)
+    theta = out[None, :k, :n]
+    errors = np.ascontiguousarray(out[:k, n:].T)
+    return MultiSolution(theta=torch.from_numpy(theta.copy()), pos_err=torch.from_numpy(errors[:1]),
+                         rot_err=torch.from_numpy(errors[1:]), converged=torch.from_numpy(converged[None, :k]),
+                         count=torch.from_numpy(np.array([count], dtype=np.int64)),
+                         distinct=torch.from_numpy(np.arange(k)[None] < count), start=torch.from_numpy(theta.copy()),
+                         iterations=torch.from_numpy(np.zeros(1, dtype=np.int64)), method="analytic")
 
 
 class AnalyticResult(NamedTuple):

@@ -28,7 +28,7 @@ from torch import Tensor
 from graphmatic_pl.data.datamodule import GRAPH_SETTINGS, LEGACY_SETTINGS
 from graphmatic_pl.data.features import dh_rows, graph_batch, stored_pose
 from graphmatic_pl.errors import UserInputError
-from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness
+from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness, dh_arrays
 from graphmatic_pl.ik.refine import refine as dls_refine
 from graphmatic_pl.ik.solutions import MultiSolution, refine_all
 from graphmatic_pl.kinematics.family import DHTable, Family, dh_fields, load_family
@@ -320,7 +320,10 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
     if method != "learned":
         from graphmatic_pl.ik import analytic
 
-        reason = analytic.why_not(dh, None if family is None else family.prismatic)
+        dh_rows(dh, size, torch.device("cpu"))  # the shapes checked: (n,) or (B, n) a field
+        raw = dh_arrays(dh)
+        reason = analytic._slides(dh, None if family is None else family.prismatic) or (
+            analytic._why_not(raw) if analytic.AVAILABLE else analytic.why_not(dh))
         if method == "analytic" and reason is not None:
             raise ValueError(f"method 'analytic': {reason}")
         if reason is None:
@@ -330,9 +333,8 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
                                   torch.full((n,), math.pi, dtype=torch.float64), torch.ones(n, dtype=torch.bool)))
             position, rotation = target_frames(torch.as_tensor(poses))
             order = near if near is not None else reference  # the current joints: the order and the turns
-            every = analytic.solve_analytic(position, rotation, dh_rows(dh, size, torch.device("cpu"))[0], limits,
-                                            pos_tol=pos_tol, rot_tol=rot_tol,
-                                            near=None if order is None else torch.as_tensor(order).double())
+            every = analytic._solve_checked(position, rotation, raw, limits, pos_tol, rot_tol,
+                                            None if order is None else torch.as_tensor(order).double(), 1, "auto")
             every = _to(every, device)
             return every if method == "analytic" or solutions is not None else every.best()
         if model is None:
