@@ -4,8 +4,8 @@ Used by ``benchmarks/ik.py --solutions K ...``. Per model and split (``extrapola
 ``validation``: its configurations), on ``--solution-targets`` poses, each method gives K attempts per pose, and
 its converged attempts are merged into distinct solutions (:mod:`graphmatic_pl.ik.solutions`):
 
-* ``learned_multi``: the model's K candidates (``LearnedIK.candidates``), refined in one batch
-  (``graphmatic_pl.solve(..., solutions=K)``);
+* ``learned_multi``: the model's K candidates (``LearnedIK.spread_candidates``: for the flow the K most spread of
+  4 K draws), refined in one batch (``graphmatic_pl.solve(..., solutions=K)``);
 * ``dls_random``: the same refinement from K random starts in the joint limits, and at 10 times the largest K;
 * ``pk_pinv``: pytorch-kinematics' ``PseudoInverseIK`` from K random starts (``num_retries=K``, every retry kept,
   a problem done when none of its retries improves: ``early_stopping_no_improvement="all"``),
@@ -295,7 +295,8 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
 
         for k in args.solutions:
             generator = torch.Generator().manual_seed(args.seed)
-            starts = model.candidates(pose, dh, k, generator=torch.Generator().manual_seed(args.seed))
+            # the starts solve refines: the k most spread of the model's draws (LearnedIK.spread_candidates)
+            starts = model.spread_candidates(pose, dh, k, generator=torch.Generator().manual_seed(args.seed))
             started = time.perf_counter()
             ms = solve(model, pose, dh, solutions=k, iterations=args.refine, seed=args.seed, **tol)
             seconds = time.perf_counter() - started

@@ -42,6 +42,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="every solution of each target from K learned candidates: the output is long, one row "
                              "per distinct solution (target, solution, theta_i, pos_err_mm, rot_err_rad, converged); "
                              "default: one answer per target")
+    parser.add_argument("--draws", type=int, default=None, metavar="M",
+                        help="with --solutions K, the candidates drawn per target, of which the K farthest apart in "
+                             "joint space are refined (default: 4 K for a flow model, K otherwise)")
     parser.add_argument("--near-columns", "--near_columns", dest="near_columns", action="store_true",
                         help="read each target's current joints from its columns near_1 .. near_n (radians): "
                              "every answer's multi-turn joints (a range of more than a turn, as a UR's +-2 pi) take "
@@ -125,6 +128,8 @@ def main(argv: Sequence[str]) -> int:
         parser.error("--pos-tol and --rot-tol must be finite numbers > 0")
     if args.solutions is not None and args.solutions < 1:
         parser.error(f"--solutions {args.solutions}: expected a number of candidates per target >= 1")
+    if args.draws is not None and (args.solutions is None or args.draws < args.solutions):
+        parser.error(f"--draws {args.draws}: expected --solutions K too and at least K draws")
     if args.plot is not None and args.solutions is None and args.method == "learned":
         parser.error("--plot draws the solutions of --solutions K (or --method analytic): pass "
                      "--solutions too")
@@ -189,7 +194,7 @@ def main(argv: Sequence[str]) -> int:
         out = solve_table(model, table, iterations=args.iterations, pos_tol=args.pos_tol, rot_tol=args.rot_tol,
                           restarts=args.restarts, batch_size=args.batch_size, source=source, progress=bar.update,
                           frame=args.frame, solutions=args.solutions, near=args.near_columns, method=method,
-                          family=family)
+                          family=family, draws=args.draws)
     every_solution = args.solutions is not None or method == "analytic"
     outcome, solved = None, out  # the summary counts every answer, the dropped ones too
     if args.check_collision is not None:

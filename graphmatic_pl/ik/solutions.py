@@ -16,12 +16,15 @@ import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from graphmatic_pl.ik import compiled as _compiled
 from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness, refine
 
-__all__ = ["MultiSolution", "same_configuration", "full_turn", "distinct", "joint_distance", "polish", "collect",
+__all__ = ["MultiSolution", "same_configuration", "full_turn", "distinct", "joint_distance", "spread_out", "polish",
+           "collect",
            "refine_all", "coverage", "SAME_ATOL", "POLISH_STEPS"]
 
 #: Joint agreement, radians, within which two results are the same configuration.
@@ -100,6 +103,71 @@ def same_configuration(a: Tensor, b: Tensor, turn: Tensor, atol: float = SAME_AT
 def joint_distance(a: Tensor, b: Tensor, turn: Tensor) -> Tensor:
     """Euclidean joint-space distance of ``a`` and ``b`` (..., n), each joint of ``turn`` the shorter way round."""
     return _difference(a, b, turn).norm(dim=-1)
+
+
+def spread_out(candidates: Tensor, count: int, turn: Tensor) -> Tensor:
+    """The ``count`` of each target's candidates (B, M, n) that lie farthest apart: farthest-point selection in
+    joint space (:func:`joint_distance`), from the first candidate, each next one the candidate farthest from those
+    already taken (the first of equal ones). Returns (B, count, n), in the order taken; all of them where
+    ``count >= M``.
+
+    Refining candidates that are spread over the configuration space reaches more of a pose's distinct solutions
+    than refining as many drawn at random, which bunch on the likeliest ones (``docs/models.md`` measures it).
+    Float64 CPU tensors take a compiled loop (one pose: ~20 us where the tensor operations take ~1.3 ms); others
+    the tensor operations, which it is tested against."""
+    size, drawn, n = candidates.shape
+    if count >= drawn:
+        return candidates
+    if (_compiled.AVAILABLE and candidates.device.type == "cpu" and candidates.dtype == torch.float64
+            and not candidates.requires_grad):
+        values = candidates.detach().contiguous()
+        taken = np.empty((size, count), dtype=np.int64)
+        kernel = _spread_parallel if size >= _compiled.PARALLEL_MIN_ROWS else _spread_serial
+        kernel(values.numpy(), turn.cpu().numpy().astype(np.bool_), count, taken)
+        picked = torch.from_numpy(taken)
+    else:
+        picked = _spread_torch(candidates, count, turn)
+    return candidates.gather(1, picked.to(candidates.device)[:, :, None].expand(-1, -1, n))
+
+
+def _spread_torch(candidates: Tensor, count: int, turn: Tensor) -> Tensor:
+    """:func:`spread_out`'s picks (B, count) by tensor operations."""
+    size, drawn, _ = candidates.shape
+    rows = torch.arange(size, device=candidates.device)
+    taken = torch.zeros(size, count, dtype=torch.long, device=candidates.device)
+    nearest = torch.full((size, drawn), math.inf, dtype=candidates.dtype, device=candidates.device)
+    current = torch.zeros(size, dtype=torch.long, device=candidates.device)
+    for k in range(count):
+        taken[:, k] = current
+        step = _difference(candidates, candidates[rows, current][:, None, :], turn).square().sum(-1)
+        nearest = torch.minimum(nearest, step)
+        current = nearest.argmax(-1)
+    return taken
+
+
+def _spread_loops(candidates, turn, count, taken):
+    """:func:`_spread_torch` as loops, into ``taken`` (B, count): the same squared wrapped distances (to rounding:
+    a floored modulo, as ``torch.remainder``), the first of equal maxima."""
+    size, drawn, n = candidates.shape
+    for b in numba.prange(size):
+        nearest = np.full(drawn, np.inf)
+        current = 0
+        for k in range(count):
+            taken[b, k] = current
+            best, pick = -1.0, 0
+            for m in range(drawn):
+                total = 0.0
+                for j in range(n):
+                    delta = candidates[b, m, j] - candidates[b, current, j]
+                    if turn[j]:  # wrapped into [-pi, pi) by floor (Python's % calls fmod: ~10x slower here)
+                        w = delta + math.pi
+                        delta = w - _TWO_PI * math.floor(w / _TWO_PI) - math.pi
+                    total += delta * delta
+                if total < nearest[m]:
+                    nearest[m] = total
+                if nearest[m] > best:
+                    best, pick = nearest[m], m
+            current = pick
 
 
 def distinct(theta: Tensor, converged: Tensor, rank: Tensor, turn: Tensor, atol: float = SAME_ATOL) -> Tensor:
@@ -228,3 +296,13 @@ def coverage(found: Tensor, found_mask: Tensor, oracle: Tensor, oracle_mask: Ten
     same = same_configuration(oracle[:, :, None, :], found[:, None, :, :], turn, atol)  # (B, M, K)
     matched = (same & found_mask[:, None, :]).any(-1) & oracle_mask
     return matched.sum(-1), oracle_mask.sum(-1)
+
+
+if _compiled.AVAILABLE:
+    import numba
+
+    from graphmatic_pl.ik.compiled import _renamed
+
+    # serial for a few targets (no threads to wake), parallel for a batch: two copies, as the refinement's kernels
+    _spread_serial = numba.njit(cache=True, nogil=True)(_renamed(_spread_loops, "_spread_serial"))
+    _spread_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_renamed(_spread_loops, "_spread_parallel"))

@@ -30,7 +30,7 @@ from graphmatic_pl.data.features import dh_rows, graph_batch, stored_pose
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness, dh_arrays
 from graphmatic_pl.ik.refine import refine as dls_refine
-from graphmatic_pl.ik.solutions import MultiSolution, refine_all
+from graphmatic_pl.ik.solutions import MultiSolution, full_turn, refine_all, spread_out
 from graphmatic_pl.kinematics.family import DHTable, Family, dh_fields, load_family
 from graphmatic_pl.kinematics.pose import pose_from_matrix, quat_to_matrix, rpy_to_matrix
 from graphmatic_pl.models.module import LEGACY_HPARAMS, GraphMaticModule
@@ -190,6 +190,22 @@ class LearnedIK:
         head = self.module.head
         return 1 if head is None else head.hypotheses
 
+    def spread_candidates(self, poses: Tensor, dh: DHTable | Mapping[str, Tensor], count: int,
+                          draws: int | None = None, reference: Tensor | None = None,
+                          generator: torch.Generator | None = None) -> Tensor:
+        """The ``count`` of ``draws`` :meth:`candidates` per target that lie farthest apart in joint space
+        (:func:`~graphmatic_pl.ik.solutions.spread_out`): what :func:`solve` refines with ``solutions=count``.
+        ``draws`` defaults to :data:`DRAWS_PER_SOLUTION` times ``count`` for a head whose candidates are draws (the
+        flow's), else ``count`` (ranked hypotheses, taken as they come)."""
+        head = self.module.head
+        if draws is None:
+            draws = count * (DRAWS_PER_SOLUTION if head is not None and head.draws else 1)
+        if isinstance(draws, bool) or not isinstance(draws, int) or draws < count:
+            raise ValueError(f"draws {draws!r}: expected a number of candidates drawn per target >= solutions "
+                             f"({count})")
+        drawn = self.candidates(poses, dh, draws, reference, generator)
+        return spread_out(drawn, count, full_turn(self.limits()))
+
     def candidates(self, poses: Tensor, dh: DHTable | Mapping[str, Tensor], count: int,
                    reference: Tensor | None = None, generator: torch.Generator | None = None) -> Tensor:
         """``count`` learned configurations per target: (B, count, n) float64 radians, in the joint limits.
@@ -224,6 +240,9 @@ class LearnedIK:
         return limits.project(theta.double())
 
 
+#: With ``solutions``, the candidates a sampling head (the flow) draws per refined one: the refined are the most
+#: spread of them (``docs/models.md``: at K = 32 on dof6 and the UR5 family, 1-2 points of coverage over K draws).
+DRAWS_PER_SOLUTION = 4
 #: :func:`solve`'s methods: the learned seed refined, EAIK's exact sets, or the first where the arm decomposes.
 METHODS = ("learned", "analytic", "auto")
 FRAMES = ("chain", "robot")
@@ -233,7 +252,8 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
           reference: Tensor | None = None, iterations: int = DEFAULT_ITERATIONS, pos_tol: float = 1e-3,
           rot_tol: float = 1e-2, restarts: int = 0, seed: int = 0, solutions: int | None = None,
           near: Tensor | None = None, *, method: str = "learned", frame: str = "chain",
-          family: Family | str | os.PathLike | None = None, refine: int | None = None) -> IKSolution | MultiSolution:
+          family: Family | str | os.PathLike | None = None, refine: int | None = None,
+          draws: int | None = None) -> IKSolution | MultiSolution:
     """Joint angles that reach target poses: the model's prediction, refined by damped least squares; with
     ``solutions``, every distinct solution its candidates reach; with ``method="analytic"``, every exact solution
     (EAIK, on the arms it decomposes).
@@ -275,6 +295,10 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
             joint limits and, for ``frame="robot"``, its base and tool (default: the model's; without either, a
             full periodic turn per joint).
         refine: the old name of ``iterations`` (before 0.6; it shadowed :func:`refine`), with a warning.
+        draws: with ``solutions``, the candidates the model draws per target, of which the ``solutions`` farthest
+            apart in joint space are refined (:func:`~graphmatic_pl.ik.solutions.spread_out`) (default: ``None``:
+            :data:`DRAWS_PER_SOLUTION` times ``solutions`` for a head whose candidates are draws, the flow's;
+            ``solutions`` for the others, whose candidates are ranked hypotheses).
 
     Returns:
         With ``solutions`` or from ``analytic``, a :class:`~graphmatic_pl.ik.solutions.MultiSolution`: ``theta``
@@ -348,9 +372,11 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
                          f"{model.dof}")
     if restarts < 0:
         raise ValueError(f"restarts {restarts}: expected >= 0")
+    if draws is not None and solutions is None:
+        raise ValueError(f"draws {draws}: the candidates drawn for solutions=K; pass solutions too")
     if solutions is not None:
         return _solve_all(model, poses, rows, reference, iterations, pos_tol, rot_tol, restarts, seed, solutions,
-                          near)
+                          near, draws)
     learned = model.predict(poses, rows, reference)
     position, rotation = target_frames(torch.as_tensor(poses).to(device))
     limits = model.limits()
@@ -421,9 +447,9 @@ def _to(every: MultiSolution, device: torch.device) -> MultiSolution:
 
 def _solve_all(model: LearnedIK, poses: Tensor, rows: dict[str, Tensor], reference: Tensor | None, iterations: int,
                pos_tol: float, rot_tol: float, restarts: int, seed: int, solutions: int,
-               near: Tensor | None) -> MultiSolution:
-    """:func:`solve` with ``solutions``: K candidates and ``restarts`` random starts per target, refined in one
-    batch, polished and merged."""
+               near: Tensor | None, draws: int | None = None) -> MultiSolution:
+    """:func:`solve` with ``solutions``: K candidates (the K most spread of ``draws``) and ``restarts`` random starts
+    per target, refined in one batch, polished and merged."""
     if isinstance(solutions, bool) or not isinstance(solutions, int) or solutions < 1:
         raise ValueError(f"solutions {solutions!r}: expected a number of candidates per target >= 1")
     device = model.device
@@ -436,7 +462,7 @@ def _solve_all(model: LearnedIK, poses: Tensor, rows: dict[str, Tensor], referen
         near = near.to(device=device, dtype=torch.float64)
     generator = torch.Generator(device=device).manual_seed(seed)
     limits = model.limits()
-    starts = model.candidates(poses, rows, solutions, reference, generator)
+    starts = model.spread_candidates(poses, rows, solutions, draws, reference, generator)
     if restarts:
         extra = limits.sample(size * restarts, generator).reshape(size, restarts, model.dof)
         starts = torch.cat([starts, extra.to(starts)], dim=1)

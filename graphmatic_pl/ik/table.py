@@ -202,7 +202,7 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
                 pos_tol: float = 1e-3, rot_tol: float = 1e-2, restarts: int = 0, batch_size: int = 10_000,
                 source: str = "input", progress: Callable[[int], None] | None = None, frame: str = "chain",
                 solutions: int | None = None, near: bool = False, method: str = "learned",
-                family: Family | None = None) -> pa.Table:
+                family: Family | None = None, draws: int | None = None) -> pa.Table:
     """Solve every row of a table of targets (the layout of the module docstring).
 
     Args:
@@ -225,6 +225,8 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
             ``"auto"`` (:func:`table_method`).
         family: the arms' family where there is no model (its joint limits, base and tool; default: the model's;
             without either, a full periodic turn per joint and no base or tool).
+        draws: with ``solutions``, the candidates drawn per target, of which the K most spread are refined (as
+            :func:`graphmatic_pl.solve`'s ``draws``).
 
     Returns:
         The input columns (renamed ``<name>_input`` where the output has the name) and the output columns.
@@ -270,7 +272,7 @@ def solve_table(model: LearnedIK | None, table: pa.Table, *, iterations: int = D
         if every_solution:
             every = solve(model, targets, dh, reference=reference, iterations=iterations, pos_tol=chain_pos_tol,
                           rot_tol=chain_rot_tol, restarts=restarts, seed=start, solutions=solutions, near=current,
-                          method=method, family=family)
+                          method=method, family=family, draws=draws)
             _long_rows(results, every, start, dof, family if robot else None, dh, poses, pose_names, pos_tol,
                        rot_tol)
             if progress is not None:

@@ -88,6 +88,9 @@ class MultiHead:
         channels: the layer's outputs per node.
     """
 
+    #: Whether its candidates are independent draws (the flow's) rather than ranked hypotheses.
+    draws = False
+
     channels_per_hypothesis = 2
 
     def __init__(self, hypotheses: int) -> None:
@@ -232,6 +235,10 @@ class VonMisesHead(MultiHead):
 
 class FlowHead(MultiHead):
     """``model.head: flow``: a conditional neural circular spline flow over the joint angles (zuko)."""
+
+    #: Its candidates are independent draws (not ranked hypotheses): :func:`graphmatic_pl.solve` draws several per
+    #: refined candidate and refines the most spread out (``draws``).
+    draws = True
 
     def __init__(self, hypotheses: int, passes: int | None = None) -> None:
         super().__init__(hypotheses)

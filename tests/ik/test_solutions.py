@@ -136,6 +136,9 @@ def test_bad_solutions_and_near_are_refused(ik_fit, tmp_path, capsys):
     assert code == 2 and "missing columns near_1, near_2, near_3" in err
     code, err, _ = run_main([*base, "--plot", str(tmp_path / "t.png")], capsys)
     assert code == 2 and "pass --solutions too" in err
+    for extra in (["--draws", "8"], ["--solutions", "4", "--draws", "3"]):
+        code, err, _ = run_main([*base, *extra], capsys)
+        assert code == 2 and f"--draws {extra[-1]}: expected --solutions K too and at least K draws" in err
     assert not (tmp_path / "out.parquet").exists()
 
 
@@ -242,3 +245,65 @@ def test_robot_frame_solutions_are_the_tools(ik_fit):
     pos_mm = np.linalg.norm(reached[:, -1, :3, 3].numpy() - tip[rows["target"].to_numpy(), :3, 3], axis=1) * 1000
     np.testing.assert_allclose(rows["pos_err_mm"], pos_mm, rtol=1e-9, atol=1e-6)  # the tool's, not the flange's
     assert (pos_mm[rows["converged"].to_numpy()] <= 1).all() and (ok["rot_err_rad"] <= 0.01).all()
+
+
+def test_spread_out_takes_the_farthest_candidates_in_turn_worked_by_hand():
+    """Farthest-point selection from the first candidate, the distance wrapped on full-turn joints only."""
+    from graphmatic_pl.ik.solutions import spread_out
+
+    pi = math.pi
+    # one full-turn joint: from 0, the farthest is pi (0.1 + pi is pi - 0.1 the short way round), then 3 pi / 2
+    # (pi / 2 from both), then 0.2 (0.2 from 0, against 0.1 for 0.1 and pi + 0.1)
+    circle = torch.tensor([[0.0, 0.1, 0.2, pi, pi + 0.1, 1.5 * pi]], dtype=torch.float64)[..., None]
+    picked = spread_out(circle, 4, torch.tensor([True]))
+    torch.testing.assert_close(picked[0, :, 0], torch.tensor([0.0, pi, 1.5 * pi, 0.2], dtype=torch.float64))
+    # the same angles on a joint that is not a turn: from 0, 1.5 pi is the farthest; then pi (1.57 from 1.5 pi,
+    # against pi + 0.1's 1.47)
+    line = spread_out(circle, 3, torch.tensor([False]))
+    torch.testing.assert_close(line[0, :, 0], torch.tensor([0.0, 1.5 * pi, pi], dtype=torch.float64))
+    assert spread_out(circle, 6, torch.tensor([True])) is circle  # asked for all (or more): all, as they are
+    # the compiled loop (float64 CPU) picks what the tensor operations pick (float32 takes those)
+    from graphmatic_pl.ik.solutions import _spread_torch
+
+    many = torch.rand(7, 40, 6, dtype=torch.float64, generator=torch.Generator().manual_seed(3)) * 12 - 6
+    turn = torch.tensor([True, False, True, True, False, True])
+    expected = many.gather(1, _spread_torch(many, 9, turn)[:, :, None].expand(-1, -1, 6))
+    assert torch.equal(spread_out(many, 9, turn), expected)
+    torch.testing.assert_close(spread_out(many.float(), 9, turn).double(), expected, rtol=0, atol=1e-6)
+    # two joints, each target on its own
+    two = torch.tensor([[[0.0, 0.0], [0.0, 0.5], [1.0, 1.0]], [[0.0, 0.0], [2.0, 0.0], [0.1, 0.1]]],
+                       dtype=torch.float64)
+    torch.testing.assert_close(spread_out(two, 2, torch.tensor([False, False])),
+                               torch.tensor([[[0.0, 0.0], [1.0, 1.0]], [[0.0, 0.0], [2.0, 0.0]]], dtype=torch.float64))
+
+
+def test_solve_draws_candidates_and_refines_the_most_spread(ik_fit):
+    """`draws`: M candidates drawn, the K most spread refined; by default 4 K for a head whose candidates are draws
+    (the flow's), K for ranked hypotheses (the WTA head of ik_fit); fewer draws than K, or draws without solutions,
+    refused."""
+    model = LearnedIK.from_checkpoint(best_checkpoint(ik_fit))
+    frame = dof3_targets(ik_fit, rows=4)
+    poses = torch.tensor(frame[["x", "y", "z", "roll", "pitch", "yaw"]].to_numpy())
+    dh = {k: torch.tensor(frame[[f"{k}_{i}" for i in (1, 2, 3)]].to_numpy()) for k in ("a", "d", "alpha",
+                                                                                         "theta_off")}
+    asked, original = [], model.candidates
+
+    def counted(poses, dh, count, reference=None, generator=None):
+        asked.append(count)
+        return original(poses, dh, count, reference, generator)
+
+    model.candidates = counted
+    every = solve(model, poses, dh, solutions=3)
+    assert asked == [3] and every.theta.shape[:2] == (4, 3)
+    solve(model, poses, dh, solutions=3, draws=7)
+    assert asked[-1] == 7
+    model.module.head.draws = True  # as the flow's
+    try:
+        solve(model, poses, dh, solutions=3)
+    finally:
+        del model.module.head.draws
+    assert asked[-1] == 12
+    with pytest.raises(ValueError, match=r"draws 2: expected a number of candidates drawn per target >= solutions"):
+        solve(model, poses, dh, solutions=3, draws=2)
+    with pytest.raises(ValueError, match="draws 5: the candidates drawn for solutions=K; pass solutions too"):
+        solve(model, poses, dh, draws=5)
