@@ -41,6 +41,9 @@ _TWO_PI = 2.0 * math.pi
 _ROBOTS: dict[bytes, Any] = {}
 #: Whether EAIK decomposes an arm, by its (a, d, alpha) rows.
 _DECOMPOSES: dict[bytes, bool] = {}
+#: One arm's packed rows under its limits (:func:`_pack_arm`), by the rows and the limits; bounded, cleared when full
+#: (kept here, not on the limits: the limits a family keeps must stay picklable).
+_ARMS: dict[bytes, np.ndarray] = {}
 
 
 def _robot(a: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> Any:
@@ -151,7 +154,14 @@ def _solve_checked(position: Tensor, rotation: Tensor, raw: dict[str, np.ndarray
         raise ValueError(f"backend {backend!r}: expected 'auto' or 'reference'")
     position = torch.as_tensor(position, dtype=torch.float64).cpu()
     rotation = torch.as_tensor(rotation, dtype=torch.float64).cpu()
-    size = position.shape[0]
+    size, n = position.shape[0] if position.dim() else 0, raw["a"].shape[-1]
+    if tuple(position.shape) != (size, 3) or tuple(rotation.shape) != (size, 3, 3):
+        raise ValueError(f"targets of shapes {tuple(position.shape)} and {tuple(rotation.shape)}: expected (B, 3) "
+                         "positions and (B, 3, 3) rotations")
+    for k, v in raw.items():
+        if v.shape not in ((n,), (1, n), (size, n)):
+            raise ValueError(f"dh.{k} of shape {v.shape}: expected ({n},) for every target or ({size}, {n}), one "
+                             "row per target")
     limits.check(raw["a"].shape[-1])
     near = _check_near(near, size, raw["a"].shape[-1])
     if size == 0:
@@ -265,17 +275,16 @@ def _one_pose(rows: dict[str, np.ndarray], position: Tensor, rotation: Tensor, l
               rot_tol: float, near: Tensor | None) -> MultiSolution:
     """:func:`solve_analytic` for one target on one arm by the one-pose pass (:func:`_pose_kernel`), without the
     batch's grouping: the same sets (``tests/ik/test_analytic.py``) at a fraction of the per-call work. EAIK's robot
-    and the packed arm are kept on the limits by the rows."""
+    and the packed arm are kept by the rows (and the limits) in this module's caches."""
     one = {k: v.reshape(-1) for k, v in rows.items()}
     n = len(one["a"])
-    cache = limits.__dict__.setdefault("_analytic_arms", {})
-    key = np.concatenate([one[k] for k in DH_FIELDS]).tobytes()
-    entry = cache.get(key)
-    if entry is None:
-        if len(cache) > 256:
-            cache.clear()
-        entry = cache[key] = (_robot(one["a"], one["d"], one["alpha"]), _pack_arm(one, limits))
-    robot, arm = entry
+    robot = _robot(one["a"], one["d"], one["alpha"])
+    key = np.concatenate([one[k] for k in DH_FIELDS] + [limits.packed.ravel()]).tobytes()
+    arm = _ARMS.get(key)
+    if arm is None:
+        if len(_ARMS) > 256:
+            _ARMS.clear()
+        arm = _ARMS[key] = _pack_arm(one, limits)
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = rotation[0].numpy(), position[0].numpy()
     found = robot.IK(pose)

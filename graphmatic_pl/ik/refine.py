@@ -75,16 +75,22 @@ class JointLimits:
         """The family file's ``theta`` ranges, built once per family, dtype and device and kept on the family (both
         are frozen; what is derived from the limits, as :attr:`packed`, is then derived once too: ``solve`` on one
         pose spent ~110 us a call building them again)."""
+        device = torch.device(device)
+        if device.type == "cuda" and device.index is None:  # the GPU a bare "cuda" means now, not at the first call
+            device = torch.device("cuda", torch.cuda.current_device())
         cache = family.__dict__.setdefault("_joint_limits", {})
-        key = (cls, dtype, str(torch.device(device)))
+        key = (cls, dtype, str(device))
         limits = cache.get(key)
         if limits is None:
-            lower = torch.tensor([j.theta_range[0] for j in family.joints], dtype=dtype, device=device)
-            upper = torch.tensor([j.theta_range[1] for j in family.joints], dtype=dtype, device=device)
-            periodic = torch.tensor([j.is_periodic for j in family.joints], device=device)
-            kinds = family.prismatic
-            limits = cache[key] = cls(lower, upper, periodic,
-                                      None if kinds is None else torch.as_tensor(kinds, device=device))
+            # normal tensors even when first asked for under torch.inference_mode (the cache serves every later call,
+            # autograd's too)
+            with torch.inference_mode(False):
+                lower = torch.tensor([j.theta_range[0] for j in family.joints], dtype=dtype, device=device)
+                upper = torch.tensor([j.theta_range[1] for j in family.joints], dtype=dtype, device=device)
+                periodic = torch.tensor([j.is_periodic for j in family.joints], device=device)
+                kinds = family.prismatic
+                limits = cache[key] = cls(lower, upper, periodic,
+                                          None if kinds is None else torch.as_tensor(kinds, device=device))
         return limits
 
     @cached_property

@@ -113,8 +113,9 @@ def spread_out(candidates: Tensor, count: int, turn: Tensor) -> Tensor:
 
     Refining candidates that are spread over the configuration space reaches more of a pose's distinct solutions
     than refining as many drawn at random, which bunch on the likeliest ones (``docs/models.md`` measures it).
-    Float64 CPU tensors take a compiled loop (one pose: ~20 us where the tensor operations take ~1.3 ms); others
-    the tensor operations, which it is tested against."""
+    Float64 CPU tensors take a compiled loop (one pose: ~0.2 ms where the tensor operations take ~1.3 ms); others
+    the tensor operations, which it is tested against. Candidates at distances equal in exact arithmetic (a grid)
+    may be taken in another order by the two, whose roundings differ."""
     size, drawn, n = candidates.shape
     if count >= drawn:
         return candidates

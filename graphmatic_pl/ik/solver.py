@@ -341,6 +341,12 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
         if given is not None and (tuple(given.shape) != (size, n) or not torch.isfinite(given).all()):
             raise ValueError(f"{name} of shape {tuple(given.shape)}: expected ({size}, {n}) finite joint angles, "
                              "one row per target")
+    if draws is not None and (solutions is None or isinstance(draws, bool) or not isinstance(draws, int)
+                              or draws < solutions):
+        raise ValueError(f"draws {draws!r}: the candidates drawn for solutions=K, expected a number >= K; pass "
+                         "solutions too" if solutions is None else
+                         f"draws {draws!r}: expected a number of candidates drawn per target >= solutions "
+                         f"({solutions})")
     if method != "learned":
         from graphmatic_pl.ik import analytic
 
@@ -372,8 +378,6 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
                          f"{model.dof}")
     if restarts < 0:
         raise ValueError(f"restarts {restarts}: expected >= 0")
-    if draws is not None and solutions is None:
-        raise ValueError(f"draws {draws}: the candidates drawn for solutions=K; pass solutions too")
     if solutions is not None:
         return _solve_all(model, poses, rows, reference, iterations, pos_tol, rot_tol, restarts, seed, solutions,
                           near, draws)

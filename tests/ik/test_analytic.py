@@ -231,5 +231,10 @@ def test_a_pose_out_of_reach_gets_its_closest_attempts_unconverged_and_an_empty_
         torch.testing.assert_close(single.pos_err, batch.pos_err[b:b + 1, :k], rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="backend 'compiled': expected 'auto' or 'reference'"):
         solve_analytic(far, rotation, dh, limits, backend="compiled")
+    # one target is held to the shapes a batch is (it takes a pass of its own)
+    with pytest.raises(ValueError, match=r"targets of shapes \(1, 3\) and \(2, 3, 3\): expected \(B, 3\)"):
+        solve_analytic(far[:1], rotation, dh, limits)
+    with pytest.raises(ValueError, match=r"dh.a of shape \(2, 6\): expected \(6,\) for every target or \(1, 6\)"):
+        solve_analytic(far[:1], rotation[:1], {k: v.expand(2, 6) for k, v in dh.items()}, limits)
     empty = solve_analytic(far[:0], rotation[:0], dh, limits)
     assert empty.theta.shape == (0, 1, 6) and empty.count.shape == (0,)

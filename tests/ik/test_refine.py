@@ -267,3 +267,27 @@ def test_a_familys_limits_are_built_once_per_dtype_and_device_and_read_its_range
     torch.testing.assert_close(limits.upper, torch.full((6,), math.pi, dtype=torch.float64))
     assert limits.periodic.all() and limits.prismatic is None
     assert JointLimits.of_family(load_family("ur5")) is not limits  # another family object, its own limits
+
+
+def test_a_familys_kept_limits_serve_autograd_and_pickle_after_an_analytic_solve():
+    """Limits first built under inference mode are normal tensors (every later call gets them); a family whose limits
+    served a one-pose analytic solve still pickles (the solver's caches are not on the limits)."""
+    import pickle
+
+    family = load_family("ur5")
+    with torch.inference_mode():
+        JointLimits.of_family(family)
+    limits = JointLimits.of_family(family)
+    theta = torch.full((2, 6), 4.0, dtype=torch.float64, requires_grad=True)
+    limits.project(theta).sum().backward()
+    assert torch.equal(theta.grad, torch.ones(2, 6, dtype=torch.float64))  # a wrap has slope 1
+    from graphmatic_pl.ik import analytic
+
+    if analytic.AVAILABLE:
+        from graphmatic_pl import solve
+
+        table = family.nominal_table()
+        pose = torch.eye(4, dtype=torch.float64)[None]
+        pose[0, :3, 3] = torch.tensor([0.3, 0.2, 0.4], dtype=torch.float64)
+        solve(None, pose, table, method="analytic", family=family)
+    assert pickle.loads(pickle.dumps(family)).name == "ur5"

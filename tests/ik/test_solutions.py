@@ -305,5 +305,9 @@ def test_solve_draws_candidates_and_refines_the_most_spread(ik_fit):
     assert asked[-1] == 12
     with pytest.raises(ValueError, match=r"draws 2: expected a number of candidates drawn per target >= solutions"):
         solve(model, poses, dh, solutions=3, draws=2)
-    with pytest.raises(ValueError, match="draws 5: the candidates drawn for solutions=K; pass solutions too"):
+    with pytest.raises(ValueError, match="draws 5: the candidates drawn for solutions=K, expected a number >= K; "
+                                         "pass solutions too"):
         solve(model, poses, dh, draws=5)
+    for method in ("analytic", "auto"):  # refused before any path is taken
+        with pytest.raises(ValueError, match="draws 1: expected a number of candidates drawn per target >= solutions"):
+            solve(None, poses, dh, method=method, solutions=3, draws=1)
