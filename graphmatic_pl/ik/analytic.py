@@ -41,9 +41,9 @@ _TWO_PI = 2.0 * math.pi
 _ROBOTS: dict[bytes, Any] = {}
 #: Whether EAIK decomposes an arm, by its (a, d, alpha) rows.
 _DECOMPOSES: dict[bytes, bool] = {}
-#: One arm's packed rows under its limits (:func:`_pack_arm`), by the rows and the limits; bounded, cleared when full
-#: (kept here, not on the limits: the limits a family keeps must stay picklable).
-_ARMS: dict[bytes, np.ndarray] = {}
+#: One arm's EAIK robot and packed rows under its limits (:func:`_pack_arm`), by the rows and the limits; bounded,
+#: cleared when full (kept here, not on the limits: the limits a family keeps must stay picklable).
+_ARMS: dict[bytes, tuple[Any, np.ndarray]] = {}
 
 
 def _robot(a: np.ndarray, d: np.ndarray, alpha: np.ndarray) -> Any:
@@ -86,6 +86,11 @@ def _slides(dh, prismatic) -> str | None:
     if joint_kinds(dh) is not None or joint_kinds({"prismatic": prismatic}) is not None:
         return "the analytic path solves arms of revolute joints; this arm has a prismatic joint (refine solves it)"
     return None
+
+
+def _reason(dh, raw: dict[str, np.ndarray], prismatic) -> str | None:
+    """:func:`why_not` on rows already read (``raw``, :func:`dh_arrays`'): a slide first, then EAIK's verdict."""
+    return _slides(dh, prismatic) or (_why_not(raw) if AVAILABLE else why_not(dh))
 
 
 def _why_not(rows: dict[str, np.ndarray]) -> str | None:
@@ -140,7 +145,7 @@ def solve_analytic(position: Tensor, rotation: Tensor, dh: Mapping[str, Any], li
         ValueError: EAIK missing, or an arm it cannot solve (:func:`why_not`'s reason).
     """
     raw = dh_arrays(dh)
-    reason = _slides(dh, limits.prismatic) or (_why_not(raw) if AVAILABLE else why_not(dh))
+    reason = _reason(dh, raw, limits.prismatic)
     if reason is not None:
         raise ValueError(f"method 'analytic': {reason}")
     return _solve_checked(position, rotation, raw, limits, pos_tol, rot_tol, near, threads, backend)
@@ -162,15 +167,13 @@ def _solve_checked(position: Tensor, rotation: Tensor, raw: dict[str, np.ndarray
         if v.shape not in ((n,), (1, n), (size, n)):
             raise ValueError(f"dh.{k} of shape {v.shape}: expected ({n},) for every target or ({size}, {n}), one "
                              "row per target")
-    limits.check(raw["a"].shape[-1])
-    near = _check_near(near, size, raw["a"].shape[-1])
+    limits.check(n)
+    near = _check_near(near, size, n)
     if size == 0:
-        n = raw["a"].shape[-1]
         empty, angles = torch.zeros(0, 1, dtype=torch.float64), torch.zeros(0, 1, n, dtype=torch.float64)
         return MultiSolution(theta=angles, pos_err=empty, rot_err=empty.clone(), converged=empty.bool(),
                              count=torch.zeros(0, dtype=torch.long), distinct=empty.bool(), start=angles.clone(),
                              iterations=torch.zeros(0, dtype=torch.long), method="analytic")
-    n = raw["a"].shape[-1]
     if size == 1 and backend != "reference" and _compiled.AVAILABLE:
         return _one_pose(raw, position, rotation, limits, pos_tol, rot_tol, near)
     rows = {k: np.broadcast_to(v, (size, n)) for k, v in raw.items()}
@@ -278,13 +281,13 @@ def _one_pose(rows: dict[str, np.ndarray], position: Tensor, rotation: Tensor, l
     and the packed arm are kept by the rows (and the limits) in this module's caches."""
     one = {k: v.reshape(-1) for k, v in rows.items()}
     n = len(one["a"])
-    robot = _robot(one["a"], one["d"], one["alpha"])
     key = np.concatenate([one[k] for k in DH_FIELDS] + [limits.packed.ravel()]).tobytes()
-    arm = _ARMS.get(key)
-    if arm is None:
+    entry = _ARMS.get(key)
+    if entry is None:
         if len(_ARMS) > 256:
             _ARMS.clear()
-        arm = _ARMS[key] = _pack_arm(one, limits)
+        entry = _ARMS[key] = _robot(one["a"], one["d"], one["alpha"]), _pack_arm(one, limits)
+    robot, arm = entry
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = rotation[0].numpy(), position[0].numpy()
     found = robot.IK(pose)

@@ -200,9 +200,7 @@ class LearnedIK:
         head = self.module.head
         if draws is None:
             draws = count * (DRAWS_PER_SOLUTION if head is not None and head.draws else 1)
-        if isinstance(draws, bool) or not isinstance(draws, int) or draws < count:
-            raise ValueError(f"draws {draws!r}: expected a number of candidates drawn per target >= solutions "
-                             f"({count})")
+        _check_draws(draws, count)
         drawn = self.candidates(poses, dh, draws, reference, generator)
         return spread_out(drawn, count, full_turn(self.limits()))
 
@@ -243,6 +241,13 @@ class LearnedIK:
 #: With ``solutions``, the candidates a sampling head (the flow) draws per refined one: the refined are the most
 #: spread of them (``docs/models.md``: at K = 32 on dof6 and the UR5 family, 1-2 points of coverage over K draws).
 DRAWS_PER_SOLUTION = 4
+def _check_draws(draws, solutions: int) -> None:
+    """Refuse a ``draws`` that is not a number of candidates of at least ``solutions``."""
+    if isinstance(draws, bool) or not isinstance(draws, int) or draws < solutions:
+        raise ValueError(f"draws {draws!r}: expected a number of candidates drawn per target >= solutions "
+                         f"({solutions})")
+
+
 #: :func:`solve`'s methods: the learned seed refined, EAIK's exact sets, or the first where the arm decomposes.
 METHODS = ("learned", "analytic", "auto")
 FRAMES = ("chain", "robot")
@@ -341,19 +346,17 @@ def solve(model: LearnedIK | str | os.PathLike | None, poses: Tensor, dh: DHTabl
         if given is not None and (tuple(given.shape) != (size, n) or not torch.isfinite(given).all()):
             raise ValueError(f"{name} of shape {tuple(given.shape)}: expected ({size}, {n}) finite joint angles, "
                              "one row per target")
-    if draws is not None and (solutions is None or isinstance(draws, bool) or not isinstance(draws, int)
-                              or draws < solutions):
-        raise ValueError(f"draws {draws!r}: the candidates drawn for solutions=K, expected a number >= K; pass "
-                         "solutions too" if solutions is None else
-                         f"draws {draws!r}: expected a number of candidates drawn per target >= solutions "
-                         f"({solutions})")
+    if draws is not None:  # checked before any path is taken
+        if solutions is None:
+            raise ValueError(f"draws {draws!r}: the candidates drawn for solutions=K, expected a number >= K; pass "
+                             "solutions too")
+        _check_draws(draws, solutions)
     if method != "learned":
         from graphmatic_pl.ik import analytic
 
         dh_rows(dh, size, torch.device("cpu"))  # the shapes checked: (n,) or (B, n) a field
         raw = dh_arrays(dh)
-        reason = analytic._slides(dh, None if family is None else family.prismatic) or (
-            analytic._why_not(raw) if analytic.AVAILABLE else analytic.why_not(dh))
+        reason = analytic._reason(dh, raw, None if family is None else family.prismatic)
         if method == "analytic" and reason is not None:
             raise ValueError(f"method 'analytic': {reason}")
         if reason is None:
