@@ -104,6 +104,43 @@ def _pick(front):
     return exact_fits[0] if exact_fits else min(front, key=lambda c: c.mse)
 
 
+def branches(args) -> dict:
+    """How many IK solutions a family's poses have within its joint ranges: ``--configs`` arms drawn by its length
+    rule, ``--per-config`` joint angles each (uniform in the ranges), every pose solved exactly by the analytic
+    backend (EAIK, all solutions within the limits, merged). A family whose poses all have one is one IK branch: its
+    joint angles are a function of the pose, which regression can look for."""
+    from graphmatic_pl.ik import solve
+    from graphmatic_pl.kinematics import load_family
+
+    family = load_family(args.family)
+    rng = np.random.default_rng(args.seed)
+    lo = np.array([j.theta_range[0] for j in family.joints])
+    hi = np.array([j.theta_range[1] for j in family.joints])
+    counts, missed = [], 0
+    for _ in range(args.configs):
+        table = family.dh_table(family.sample_link_lengths(rng))
+        dh = {k: torch.as_tensor(getattr(table, k)) for k in ("a", "d", "alpha", "theta_off")}
+        theta = torch.as_tensor(lo + (hi - lo) * rng.random((args.per_config, family.dof)))
+        position, rotation = dh_pose(theta, **dh)
+        poses = torch.eye(4, dtype=torch.float64).repeat(len(theta), 1, 1)
+        poses[:, :3, :3], poses[:, :3, 3] = rotation, position
+        sol = solve(None, poses, dh, method="analytic", family=family)
+        counts.append(sol.count.numpy())
+        # the generating angles are among the solutions: the nearest one within 1e-6 rad (wrapped)
+        gap = torch.remainder(sol.theta - theta[:, None] + math.pi, 2 * math.pi) - math.pi
+        near = gap.abs().amax(-1).masked_fill(~sol.converged, math.inf).amin(-1)
+        missed += int((near > 1e-6).sum())
+    counts = np.concatenate(counts)
+    result = {"family": args.family, "poses": int(len(counts)), "configs": args.configs,
+              "one_solution": float(np.mean(counts == 1)), "none": float(np.mean(counts == 0)),
+              "most": int(counts.max()), "mean": float(counts.mean()), "generator_missed": missed,
+              "command": " ".join(["python", "benchmarks/symbolic_ik.py", *sys.argv[1:]])}
+    print(f"{args.family}: {result['poses']} poses of {args.configs} arms, one solution within the ranges "
+          f"{result['one_solution']:.2%}, none {result['none']:.2%}, at most {result['most']}, mean "
+          f"{result['mean']:.3f}; generating angles not among the solutions: {missed}")
+    return result
+
+
 def direct(args) -> dict:
     """Direct regression from the node inputs to (sin theta_j, cos theta_j), one search per function and library."""
     import sympy
@@ -120,16 +157,28 @@ def direct(args) -> dict:
     X = np.stack([fit_values[n] for n in names], axis=1)
     fk = exact.symbolic_fk(family)
     rows = []
+    if any(not 1 <= j <= family.dof for j in args.joints or ()):
+        print(f"error: --joints {args.joints}: expected joints 1 to {family.dof} of {args.family}", file=sys.stderr)
+        raise SystemExit(2)
+    joints = range(family.dof) if not args.joints else [j - 1 for j in args.joints]
+    if args.target == "tan":  # tan theta is finite only where theta stays within [-90, 90] deg (the ends not drawn)
+        wide = [j + 1 for j in joints if not -math.pi / 2 - 1e-9 < family.joints[j].theta_range[0] <=
+                family.joints[j].theta_range[1] < math.pi / 2 + 1e-9]
+        if wide:
+            print(f"error: --target tan: joints {wide} of {args.family} range beyond [-90, 90] deg", file=sys.stderr)
+            raise SystemExit(2)
+    # sincos: (sin theta_j, cos theta_j), one search each; tan: tan theta_j alone, as atan2(tan theta_j, 1)
+    functions = (np.sin, np.cos) if args.target == "sincos" else (np.tan,)
     for library in args.libraries:
-        for j in range(family.dof):
+        for j in joints:
             parts, seconds, seeds = [], 0.0, []
-            for function in (np.sin, np.cos):
+            for function in functions:
                 best = None
                 for restart in range(args.restarts):  # another seed until a fit to round-off is found
                     start = time.monotonic()
                     front = pareto_front(X, function(fit_theta[:, j]), names, library=library,
                                          time_limit=args.time_limit, seed=args.seed + restart,
-                                         max_length=args.max_length, symbols=DIRECT_SYMBOLS)
+                                         max_length=args.max_length, symbols=args.symbols)
                     seconds += time.monotonic() - start
                     picked = _pick(front)
                     if best is None or picked.mse < best.mse:
@@ -138,16 +187,20 @@ def direct(args) -> dict:
                         break
                 seeds.append(restart + 1)
                 parts.append(best)
-            s, c = (expressions.parse(p.text, names) for p in parts)
+            if args.target == "sincos":
+                s, c = (expressions.parse(p.text, names) for p in parts)
+                r2 = {"r2_sin": parts[0].r2, "r2_cos": parts[1].r2}
+            else:
+                s, c, r2 = expressions.parse(parts[0].text, names), sympy.Integer(1), {"r2_tan": parts[0].r2}
             result = exact.recovery(s, c, j + 1, family, samples, fk=fk)
             rows.append({"route": "direct", "library": library, "family": args.family, "joint": j + 1,
-                         "seconds": seconds, "searches": seeds, "r2_sin": parts[0].r2, "r2_cos": parts[1].r2,
+                         "target": args.target, "seconds": seconds, "searches": seeds, **r2,
                          "sin": sympy.sstr(s), "cos": sympy.sstr(c), **result})
             print(f"{library} theta_{j + 1}: exact {result['exact']} (inverts FK {result['inverts_fk']}), "
                   f"{result['complexity']} nodes, {seconds:.0f} s: {result['expression']}", flush=True)
     return {"command": " ".join(sys.argv), "context": context(), "time_limit": args.time_limit, "rows_fit": len(X),
             "restarts": args.restarts, "max_length": args.max_length, "configs": args.configs, "seed": args.seed,
-            "per_config": args.per_config, "symbols": DIRECT_SYMBOLS, "rows": rows}
+            "per_config": args.per_config, "symbols": args.symbols, "target": args.target, "rows": rows}
 
 
 def composed(args) -> dict:
@@ -273,7 +326,8 @@ def table(paths: list[str]) -> str:
                                  if f"teacher_max_error_{s}" in r) or "–"
             mean = (f"{r['mean_error_unrounded_extrapolation']:.1e} / {r['teacher_mean_error_extrapolation']:.1e}"
                     if "teacher_mean_error_extrapolation" in r else "–")
-            r2 = f"{r['r2_sin']:.6f} / {r['r2_cos']:.6f}" if "r2_sin" in r else "–"
+            r2 = (f"{r['r2_sin']:.6f} / {r['r2_cos']:.6f}" if "r2_sin" in r
+                  else f"tan {r['r2_tan']:.6f}" if "r2_tan" in r else "–")
             name = r.get("library") or r.get("label")
             seconds = f"{r['seconds']:.0f}" if "seconds" in r else "–"
             yes = {True: "yes", False: "no"}
@@ -295,10 +349,17 @@ def main() -> None:
     d.add_argument("--restarts", type=int, default=1,
                    help="searches (seeds) per function at most, stopping at the first fit to round-off")
     d.add_argument("--rows", type=int, default=2000)
+    d.add_argument("--joints", type=int, nargs="+", help="the joints to search, 1-based (default: all)")
+    d.add_argument("--target", choices=("sincos", "tan"), default="sincos",
+                   help="what is regressed: sin and cos of each joint, or its tangent (joints within +-90 deg)")
+    d.add_argument("--symbols", default=DIRECT_SYMBOLS,
+                   help=f"Operon's primitives (default {DIRECT_SYMBOLS}; a wrist centre's azimuth needs sqrt)")
+    b = sub.add_parser("branches", help="IK solutions per pose within the family's joint ranges (EAIK)")
+    b.add_argument("--family", default="irb120")
     c = sub.add_parser("composed")
     c.add_argument("distilled", nargs="+")
     c.add_argument("--label", nargs="+")
-    for p in (d, c):
+    for p in (d, c, b):
         p.add_argument("--configs", type=int, default=10)
         p.add_argument("--per-config", type=int, default=500, help="joint angles per arm of every split")
         p.add_argument("--seed", type=int, default=0)
@@ -319,7 +380,7 @@ def main() -> None:
     if args.command == "rescore":
         rescore(args.json)
         return
-    result = direct(args) if args.command == "direct" else composed(args)
+    result = {"direct": direct, "composed": composed, "branches": branches}[args.command](args)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.out.with_suffix(".tmp")

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from graphmatic_pl.cli.trainer import cli_main
-from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
-from graphmatic_pl.kinematics import load_family
+# The package is imported inside the fixtures and helpers, not here: pytest-xdist's controller loads this file too
+# and runs no test, and importing the CLI (torch, Lightning, PyG: about 7 s on 2 cores) there would hold every
+# worker's start back by that long.
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # Under pytest-xdist (`-n 2`, README) each worker is one of the cores: one torch thread per worker, and per
@@ -27,13 +27,29 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
 _RESOLVED: dict[str, dict] = {}
 
 
+def _defaults_once(get_defaults):
+    """A subcommand parser's ``get_defaults``, computed once per argument and handed out as copies: jsonargparse
+    loads and validates the default config files (configs/defaults.yaml) on every parse, half of a reused parser's
+    parse time. The files do not change during a test run."""
+    computed = {}
+
+    def once(skip_validation: bool = False, **kwargs):
+        key = (skip_validation, tuple(sorted(kwargs.items())))
+        if key not in computed:
+            computed[key] = get_defaults(skip_validation, **kwargs)
+        return computed[key].clone()
+
+    return once
+
+
 @pytest.fixture(scope="session", autouse=True)
 def one_cli_parser():
     """Every in-process ``GraphMaticCLI`` of a pytest run reuses one parser (per parser setting): building it
     (LightningCLI's ``setup_parser``, the signatures of Trainer, model and data for four subcommands) is most of a
     ``--print_config``'s time, and one parser parses any number of command lines. Everything else a command does
     (parsing, checks, instantiation, the run) is as ``python -m graphmatic_pl`` does it; subprocesses build their
-    own. tests/test_configs.py checks that a reused parser parses as a new one."""
+    own; their default config files are read once (``_defaults_once``). tests/test_configs.py checks that a reused
+    parser parses as a new one."""
     from graphmatic_pl.cli.trainer import GraphMaticCLI
 
     build = GraphMaticCLI.setup_parser
@@ -47,6 +63,9 @@ def one_cli_parser():
             build(self, add_subcommands, main_kwargs, subparser_kwargs)
             built[key] = (self.parser, getattr(self, "_subcommand_method_arguments", None),
                           getattr(self, "_subcommand_parsers", None))
+            subcommands = getattr(self.parser, "_subcommands_action", None)
+            for parser in (subcommands._name_parser_map.values() if subcommands else ()):
+                parser.get_defaults = _defaults_once(parser.get_defaults)
         self.parser, arguments, parsers = built[key]
         if arguments is not None:
             self._subcommand_method_arguments, self._subcommand_parsers = arguments, parsers
@@ -62,6 +81,8 @@ def one_cli_parser():
 def resolved_config(name: str, capsys=None) -> dict:
     """The whole config of a bundled config name as ``fit --print_config`` resolves it (cached)."""
     if name not in _RESOLVED:
+        from graphmatic_pl.cli.trainer import cli_main
+
         out = io.StringIO()
         argv, sys.argv = sys.argv, ["graphmatic_pl"]
         try:
@@ -76,6 +97,9 @@ def resolved_config(name: str, capsys=None) -> dict:
 @pytest.fixture(scope="session")
 def family_datasets(tmp_path_factory) -> dict[str, Path]:
     """A tiny dataset of each family a bundled config names: 3 configurations x 40 samples, 20 validation samples."""
+    from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
+    from graphmatic_pl.kinematics import load_family
+
     root = tmp_path_factory.mktemp("families")
     return {name: generate_dataset(GenerationSpec(load_family(name), samples_per_config=40, configs=3,
                                                   validation_samples=20, validation_configs=2, seed=1),
@@ -90,6 +114,8 @@ def tiny_fit(tmp: Path, *extra: str) -> Path:
             "--data.batch_size=128", "--trainer.max_epochs=2", "--model.schedule_epochs=2", "--test_after_fit=false",
             f"--trainer.logger.init_args.save_dir={tmp / 'runs'}", "--trainer.enable_progress_bar=false",
             "--trainer.enable_model_summary=false", "--trainer.log_every_n_steps=1", *extra]
+    from graphmatic_pl.cli.trainer import cli_main
+
     with pytest.MonkeyPatch.context() as patch, contextlib.redirect_stdout(io.StringIO()):
         patch.setattr(sys, "argv", ["graphmatic_pl"])
         cli_main(args)

@@ -308,3 +308,58 @@ def test_the_composed_layer_refuses_graphs_of_another_design():
     composed = exact.ComposedConv(ik, names, length_column=3, target="sincos", template=edge_template(3, "full"))
     with pytest.raises(UserInputError, match="--composed: graphs of 3 nodes"):
         composed.forward_uniform(torch.zeros(2, 3, len(names)), torch.zeros(2, 4, 4), edge_template(3, "neighbour"))
+
+
+# --- a spherical wrist on one IK branch (benchmarks/families/irb120-one-branch.yaml) ----------------------------
+ONE_BRANCH = "benchmarks/families/irb120-one-branch.yaml"
+
+
+def _symbolic_ik_module():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+    import symbolic_ik
+
+    return symbolic_ik
+
+
+def test_the_one_branch_wrists_base_joint_is_the_wrist_centres_azimuth():
+    """Within the narrowed ranges the wrist centre (the flange less U_6 along the approach axis, R's third column)
+    is ahead of axis 1, so theta_1 = atan2(y - U_6 r23, x - U_6 r13) on every arm, inside and outside the training
+    lengths: the law the direct regression's theta_1 must equal (docs/symbolic.md)."""
+    family = load_family(ONE_BRANCH)
+    rng = np.random.default_rng(0)
+    lengths = np.stack([family.sample_link_lengths(rng) for _ in range(4)])
+    module = _symbolic_ik_module()
+    for arms in (lengths, 2 * lengths, 0.5 * lengths):
+        values, theta = module.arm_samples(family, arms, 200, rng)
+        azimuth = np.arctan2(values["y"] - values["U_6"] * values["r23"], values["x"] - values["U_6"] * values["r13"])
+        assert np.abs(np.angle(np.exp(1j * (azimuth - theta[:, 0])))).max() < 1e-12
+    # the recovery check (the judge of benchmarks/symbolic_ik.py direct) accepts the law, sympy inverting the
+    # 6-joint FK, and refuses its mirror image
+    held = {"train": module.arm_samples(family, lengths, 50, rng),
+            "outside": module.arm_samples(family, 2 * lengths, 50, rng)}
+    wx, wy = S["x"] - sp.Symbol("U_6", real=True) * S["r13"], S["y"] - sp.Symbol("U_6", real=True) * S["r23"]
+    norm = sp.sqrt(wx ** 2 + wy ** 2)
+    assert exact.recovery(wy / norm, wx / norm, 1, family, held)["exact"]
+    assert not exact.recovery(wy / norm, -wx / norm, 1, family, held)["exact"]
+    # the bundled irb120's full ranges lean the arm back over its base: there the azimuth is theta_1 + pi
+    full = load_family("irb120")
+    values, theta = module.arm_samples(full, lengths, 200, rng)
+    azimuth = np.arctan2(values["y"] - values["U_6"] * values["r23"], values["x"] - values["U_6"] * values["r13"])
+    assert np.abs(np.angle(np.exp(1j * (azimuth - theta[:, 0])))).max() > 3
+
+
+@pytest.mark.skipif(__import__("importlib").util.find_spec("eaik") is None, reason="needs the analytic extra")
+def test_the_one_branch_wrist_has_one_solution_per_pose_and_the_bundled_irb120_several():
+    """benchmarks/symbolic_ik.py branches: EAIK's full solution set (the analytic backend, within the limits)
+    holds exactly one solution for every pose of the narrowed family, the generating angles; the bundled family's
+    full ranges keep several (the shoulder, elbow and wrist branches)."""
+    import argparse
+
+    module = _symbolic_ik_module()
+    one = module.branches(argparse.Namespace(family=ONE_BRANCH, configs=3, per_config=100, seed=0))
+    assert one["one_solution"] == 1.0 and one["generator_missed"] == 0, one
+    full = module.branches(argparse.Namespace(family="irb120", configs=3, per_config=100, seed=0))
+    assert full["one_solution"] < 0.2 and full["most"] >= 4 and full["generator_missed"] == 0, full
