@@ -142,7 +142,8 @@ def branches(args) -> dict:
 
 
 def direct(args) -> dict:
-    """Direct regression from the node inputs to (sin theta_j, cos theta_j), one search per function and library."""
+    """Direct regression from the node inputs to (sin theta_j, cos theta_j), one search per function and library
+    (``--target tan``: to tan theta_j alone, judged as atan2(tan theta_j, 1))."""
     import sympy
 
     from graphmatic_pl.symbolic.regress import pareto_front
