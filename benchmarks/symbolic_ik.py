@@ -42,6 +42,8 @@ from graphmatic_pl.symbolic import exact, expressions  # noqa: E402
 #: Operon's primitives for direct regression from the rotation matrix's entries: the dof3 closed form is rational in
 #: them (docs/symbolic.md), so sine, cosine and atan only widen the search.
 DIRECT_SYMBOLS = "add,sub,mul,div,constant,variable"
+#: ``--target tan`` fits the tangent on the samples within this many degrees of 0 (tan 75 deg = 3.7).
+TAN_FIT_DEG = 75.0
 #: Fit R² above which a front's formula counts as a fit to round-off (the simplest such is kept).
 EXACT_R2 = 1 - 1e-10
 SPLIT_ROLES = {"train": "train", "validation": "validation", "extrapolation": "extrapolation"}
@@ -109,9 +111,14 @@ def branches(args) -> dict:
     rule, ``--per-config`` joint angles each (uniform in the ranges), every pose solved exactly by the analytic
     backend (EAIK, all solutions within the limits, merged). A family whose poses all have one is one IK branch: its
     joint angles are a function of the pose, which regression can look for."""
+    import importlib.util
+
     from graphmatic_pl.ik import solve
     from graphmatic_pl.kinematics import load_family
 
+    if importlib.util.find_spec("eaik") is None:
+        print("error: branches solves every pose by EAIK: pip install -e '.[analytic]'", file=sys.stderr)
+        raise SystemExit(2)
     family = load_family(args.family)
     rng = np.random.default_rng(args.seed)
     lo = np.array([j.theta_range[0] for j in family.joints])
@@ -132,6 +139,7 @@ def branches(args) -> dict:
         missed += int((near > 1e-6).sum())
     counts = np.concatenate(counts)
     result = {"family": args.family, "poses": int(len(counts)), "configs": args.configs,
+              "per_config": args.per_config, "seed": args.seed, "context": context(),
               "one_solution": float(np.mean(counts == 1)), "none": float(np.mean(counts == 0)),
               "most": int(counts.max()), "mean": float(counts.mean()), "generator_missed": missed,
               "command": " ".join(["python", "benchmarks/symbolic_ik.py", *sys.argv[1:]])}
@@ -146,8 +154,20 @@ def direct(args) -> dict:
     (``--target tan``: to tan theta_j alone, judged as atan2(tan theta_j, 1))."""
     import sympy
 
+    from graphmatic_pl.kinematics import load_family
     from graphmatic_pl.symbolic.regress import pareto_front
 
+    requested = load_family(args.family)  # the requests are checked before any data is generated
+    dof = requested.dof
+    if args.target == "tan":  # tan theta is finite only where theta stays within [-90, 90] deg (the ends not drawn)
+        wide = [j for j in args.joints or range(1, dof + 1) if not -math.pi / 2 - 1e-9 <
+                requested.joints[j - 1].theta_range[0] <= requested.joints[j - 1].theta_range[1] < math.pi / 2 + 1e-9]
+        if wide:
+            print(f"error: --target tan: joints {wide} of {args.family} range beyond [-90, 90] deg", file=sys.stderr)
+            raise SystemExit(2)
+    if any(not 1 <= j <= dof for j in args.joints or ()):
+        print(f"error: --joints {args.joints}: expected joints 1 to {dof} of {args.family}", file=sys.stderr)
+        raise SystemExit(2)
     family, arms = split_arms({"family": args.family, "samples_per_config": 2000, "configs": args.configs,
                                "validation_samples": 2000, "seed": args.seed})
     samples = _samples(family, arms, args.per_config, args.seed + 1)
@@ -158,16 +178,7 @@ def direct(args) -> dict:
     X = np.stack([fit_values[n] for n in names], axis=1)
     fk = exact.symbolic_fk(family)
     rows = []
-    if any(not 1 <= j <= family.dof for j in args.joints or ()):
-        print(f"error: --joints {args.joints}: expected joints 1 to {family.dof} of {args.family}", file=sys.stderr)
-        raise SystemExit(2)
     joints = range(family.dof) if not args.joints else [j - 1 for j in args.joints]
-    if args.target == "tan":  # tan theta is finite only where theta stays within [-90, 90] deg (the ends not drawn)
-        wide = [j + 1 for j in joints if not -math.pi / 2 - 1e-9 < family.joints[j].theta_range[0] <=
-                family.joints[j].theta_range[1] < math.pi / 2 + 1e-9]
-        if wide:
-            print(f"error: --target tan: joints {wide} of {args.family} range beyond [-90, 90] deg", file=sys.stderr)
-            raise SystemExit(2)
     # sincos: (sin theta_j, cos theta_j), one search each; tan: tan theta_j alone, as atan2(tan theta_j, 1)
     functions = (np.sin, np.cos) if args.target == "sincos" else (np.tan,)
     for library in args.libraries:
@@ -177,7 +188,11 @@ def direct(args) -> dict:
                 best = None
                 for restart in range(args.restarts):  # another seed until a fit to round-off is found
                     start = time.monotonic()
-                    front = pareto_front(X, function(fit_theta[:, j]), names, library=library,
+                    # the tangent's fit keeps off its poles: within +-TAN_FIT_DEG, a few rows near +-90 deg would
+                    # hold nearly all of its squared error (the judge still measures every sample)
+                    fit = (slice(None) if function is not np.tan
+                           else np.abs(fit_theta[:, j]) < math.radians(TAN_FIT_DEG))
+                    front = pareto_front(X[fit], function(fit_theta[fit, j]), names, library=library,
                                          time_limit=args.time_limit, seed=args.seed + restart,
                                          max_length=args.max_length, symbols=args.symbols)
                     seconds += time.monotonic() - start
@@ -201,7 +216,8 @@ def direct(args) -> dict:
                   f"{result['complexity']} nodes, {seconds:.0f} s: {result['expression']}", flush=True)
     return {"command": " ".join(sys.argv), "context": context(), "time_limit": args.time_limit, "rows_fit": len(X),
             "restarts": args.restarts, "max_length": args.max_length, "configs": args.configs, "seed": args.seed,
-            "per_config": args.per_config, "symbols": args.symbols, "target": args.target, "rows": rows}
+            "per_config": args.per_config, "symbols": args.symbols, "target": args.target,
+            **({"tan_fit_within_deg": TAN_FIT_DEG} if args.target == "tan" else {}), "rows": rows}
 
 
 def composed(args) -> dict:
