@@ -121,23 +121,20 @@ def branches(args) -> dict:
         raise SystemExit(2)
     family = load_family(args.family)
     rng = np.random.default_rng(args.seed)
-    lo = np.array([j.theta_range[0] for j in family.joints])
-    hi = np.array([j.theta_range[1] for j in family.joints])
-    counts, missed = [], 0
-    for _ in range(args.configs):
-        table = family.dh_table(family.sample_link_lengths(rng))
-        dh = {k: torch.as_tensor(getattr(table, k)) for k in ("a", "d", "alpha", "theta_off")}
-        theta = torch.as_tensor(lo + (hi - lo) * rng.random((args.per_config, family.dof)))
-        position, rotation = dh_pose(theta, **dh)
-        poses = torch.eye(4, dtype=torch.float64).repeat(len(theta), 1, 1)
-        poses[:, :3, :3], poses[:, :3, 3] = rotation, position
-        sol = solve(None, poses, dh, method="analytic", family=family)
-        counts.append(sol.count.numpy())
-        # the generating angles are among the solutions: the nearest one within 1e-6 rad (wrapped)
-        gap = torch.remainder(sol.theta - theta[:, None] + math.pi, 2 * math.pi) - math.pi
-        near = gap.abs().amax(-1).masked_fill(~sol.converged, math.inf).amin(-1)
-        missed += int((near > 1e-6).sum())
-    counts = np.concatenate(counts)
+    lengths = np.stack([family.sample_link_lengths(rng) for _ in range(args.configs)])
+    values, theta = arm_samples(family, lengths, args.per_config, rng)  # the poses direct regression fits
+    theta = torch.as_tensor(theta)
+    poses = torch.eye(4, dtype=torch.float64).repeat(len(theta), 1, 1)
+    for i, axis in enumerate("xyz"):
+        poses[:, i, 3] = torch.as_tensor(values[axis])
+        for j in range(3):
+            poses[:, i, j] = torch.as_tensor(values[f"r{i + 1}{j + 1}"])
+    dh = {k: v.repeat_interleave(args.per_config, dim=0) for k, v in dh_rows(family, lengths).items()}
+    sol = solve(None, poses, dh, method="analytic", family=family)
+    counts = sol.count.numpy()
+    # the generating angles are among the solutions: the nearest one within 1e-6 rad (wrapped)
+    gap = torch.remainder(sol.theta - theta[:, None] + math.pi, 2 * math.pi) - math.pi
+    missed = int((gap.abs().amax(-1).masked_fill(~sol.converged, math.inf).amin(-1) > 1e-6).sum())
     result = {"family": args.family, "poses": int(len(counts)), "configs": args.configs,
               "per_config": args.per_config, "seed": args.seed, "context": context(),
               "one_solution": float(np.mean(counts == 1)), "none": float(np.mean(counts == 0)),

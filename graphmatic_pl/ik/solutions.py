@@ -24,8 +24,7 @@ from graphmatic_pl.ik import compiled as _compiled
 from graphmatic_pl.ik.refine import IKSolution, JointLimits, closeness, refine
 
 __all__ = ["MultiSolution", "same_configuration", "full_turn", "distinct", "joint_distance", "spread_out", "polish",
-           "collect",
-           "refine_all", "coverage", "SAME_ATOL", "POLISH_STEPS"]
+           "collect", "refine_all", "coverage", "SAME_ATOL", "POLISH_STEPS"]
 
 #: Joint agreement, radians, within which two results are the same configuration.
 SAME_ATOL = 1e-3

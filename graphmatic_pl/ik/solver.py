@@ -241,6 +241,8 @@ class LearnedIK:
 #: With ``solutions``, the candidates a sampling head (the flow) draws per refined one: the refined are the most
 #: spread of them (``docs/models.md``: at K = 32 on dof6 and the UR5 family, 1-2 points of coverage over K draws).
 DRAWS_PER_SOLUTION = 4
+
+
 def _check_draws(draws, solutions: int) -> None:
     """Refuse a ``draws`` that is not a number of candidates of at least ``solutions``."""
     if isinstance(draws, bool) or not isinstance(draws, int) or draws < solutions:

@@ -216,20 +216,26 @@ def test_constants_are_made_exact_as_the_tables_angles_put_them():
     assert exact.rational_constants(1e-4 * x + 2.0004) == 2
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(__import__("importlib").util.find_spec("pyoperon") is None, reason="needs the symbolic extra")
-def test_direct_regression_recovers_the_base_joint_exactly(family_datasets):
-    """benchmarks/symbolic_ik.py's setup in small: Operon (constant optimisation on) from the node inputs to
-    (sin theta_1, cos theta_1), the simplest exact fit of each front, judged by the recovery check."""
+def _symbolic_ik_module():
+    """benchmarks/symbolic_ik.py (not a package: imported from its folder)."""
     import sys
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
     import symbolic_ik
 
+    return symbolic_ik
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(__import__("importlib").util.find_spec("pyoperon") is None, reason="needs the symbolic extra")
+def test_direct_regression_recovers_the_base_joint_exactly(family_datasets):
+    """benchmarks/symbolic_ik.py's setup in small: Operon (constant optimisation on) from the node inputs to
+    (sin theta_1, cos theta_1), the simplest exact fit of each front, judged by the recovery check."""
     from graphmatic_pl.symbolic import expressions
     from graphmatic_pl.symbolic.regress import pareto_front
 
+    symbolic_ik = _symbolic_ik_module()
     family = load_family("dof3")
     arms = split_lengths(family_datasets["dof3"])
     values, theta = symbolic_ik.arm_samples(family, arms["train"], 100, np.random.default_rng(0))
@@ -314,16 +320,6 @@ def test_the_composed_layer_refuses_graphs_of_another_design():
 ONE_BRANCH = "benchmarks/families/irb120-one-branch.yaml"
 
 
-def _symbolic_ik_module():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-    import symbolic_ik
-
-    return symbolic_ik
-
-
 def test_the_one_branch_wrists_base_joint_is_the_wrist_centres_azimuth():
     """Within the narrowed ranges the wrist centre (the flange less U_6 along the approach axis, R's third column)
     is ahead of axis 1, so theta_1 = atan2(y - U_6 r23, x - U_6 r13) on every arm, inside and outside the training
@@ -332,10 +328,13 @@ def test_the_one_branch_wrists_base_joint_is_the_wrist_centres_azimuth():
     rng = np.random.default_rng(0)
     lengths = np.stack([family.sample_link_lengths(rng) for _ in range(4)])
     module = _symbolic_ik_module()
-    for arms in (lengths, 2 * lengths, 0.5 * lengths):
-        values, theta = module.arm_samples(family, arms, 200, rng)
+
+    def azimuth_error(values, theta):  # the largest wrapped gap between the wrist centre's azimuth and theta_1
         azimuth = np.arctan2(values["y"] - values["U_6"] * values["r23"], values["x"] - values["U_6"] * values["r13"])
-        assert np.abs(np.angle(np.exp(1j * (azimuth - theta[:, 0])))).max() < 1e-12
+        return np.abs(np.angle(np.exp(1j * (azimuth - theta[:, 0])))).max()
+
+    for arms in (lengths, 2 * lengths, 0.5 * lengths):
+        assert azimuth_error(*module.arm_samples(family, arms, 200, rng)) < 1e-12
     # the recovery check (the judge of benchmarks/symbolic_ik.py direct) accepts the law, sympy inverting the
     # 6-joint FK, and refuses its mirror image
     held = {"train": module.arm_samples(family, lengths, 50, rng),
@@ -345,10 +344,7 @@ def test_the_one_branch_wrists_base_joint_is_the_wrist_centres_azimuth():
     assert exact.recovery(wy / norm, wx / norm, 1, family, held)["exact"]
     assert not exact.recovery(wy / norm, -wx / norm, 1, family, held)["exact"]
     # the bundled irb120's full ranges lean the arm back over its base: there the azimuth is theta_1 + pi
-    full = load_family("irb120")
-    values, theta = module.arm_samples(full, lengths, 200, rng)
-    azimuth = np.arctan2(values["y"] - values["U_6"] * values["r23"], values["x"] - values["U_6"] * values["r13"])
-    assert np.abs(np.angle(np.exp(1j * (azimuth - theta[:, 0])))).max() > 3
+    assert azimuth_error(*module.arm_samples(load_family("irb120"), lengths, 200, rng)) > 3
 
 
 @pytest.mark.skipif(__import__("importlib").util.find_spec("eaik") is None, reason="needs the analytic extra")
