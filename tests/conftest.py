@@ -7,6 +7,7 @@ import contextlib
 import io
 import os
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -25,6 +26,54 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     torch.set_num_threads(1)
 
 _RESOLVED: dict[str, dict] = {}
+
+#: A run of more tests than this (the fast set, the suite) compiles numba's kernels up front, split over the workers
+#: (:func:`numba_kernels`); a run of a few files compiles only what its tests call, when they call it.
+KERNELS_FROM_TESTS = 200
+
+
+def _warm_refinement() -> None:
+    """refine's two kernels: one target (serial) and a batch (parallel)."""
+    import numpy as np
+    import torch
+
+    from graphmatic_pl.ik import JointLimits, refine
+    from graphmatic_pl.kinematics import load_family
+    from graphmatic_pl.kinematics.jacobian import dh_pose
+
+    fam = load_family("dof6")
+    table = fam.dh_table(fam.sample_link_lengths(np.random.default_rng(0)))
+    dh = {k: torch.tensor(getattr(table, k)) for k in ("a", "d", "alpha", "theta_off")}
+    limits = JointLimits.of_family(fam)
+    truth = limits.sample(16, torch.Generator().manual_seed(0))
+    position, rotation = dh_pose(truth, **dh)
+    for size in (1, 16):
+        refine(truth[:size] + 0.01, position[:size], rotation[:size], dh, limits)
+
+
+def _warm_analytic() -> None:
+    """The analytic backend's kernels (a batch in parallel, a few poses serially, one pose) and the multi-solution
+    solver's farthest-point selection and merge."""
+    import numpy as np
+    import torch
+
+    from graphmatic_pl.ik import JointLimits
+    from graphmatic_pl.ik.analytic import solve_analytic
+    from graphmatic_pl.ik.solutions import distinct, full_turn, spread_out
+    from graphmatic_pl.kinematics import load_family
+    from graphmatic_pl.kinematics.jacobian import dh_pose
+
+    fam = load_family("ur5")
+    table = fam.dh_table(fam.sample_link_lengths(np.random.default_rng(0)))
+    dh = {k: torch.tensor(getattr(table, k)) for k in ("a", "d", "alpha", "theta_off")}
+    limits = JointLimits.of_family(fam)
+    truth = limits.sample(16, torch.Generator().manual_seed(0))
+    position, rotation = dh_pose(truth, **dh)
+    for size in (1, 2, 16):
+        solve_analytic(position[:size], rotation[:size], dh, limits)
+    spread_out(truth.reshape(2, 8, 6), 3, full_turn(limits))
+    distinct(truth.reshape(2, 8, 6), torch.ones(2, 8, dtype=torch.bool), torch.zeros(2, 8, dtype=torch.float64),
+             full_turn(limits))
 
 
 def _defaults_once(get_defaults):
@@ -76,6 +125,37 @@ def one_cli_parser():
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(GraphMaticCLI, "setup_parser", setup_parser)
         yield
+
+
+@pytest.fixture(scope="session", autouse=True)
+def numba_kernels(request, tmp_path_factory):
+    """numba's kernels compiled once for both workers, each worker half of them: on a fresh clone (an empty disk
+    cache) every worker compiled all of them when its tests first called them, about 25 s each; here worker ``i``
+    compiles the groups ``i, i + N, ...`` of :data:`_KERNEL_GROUPS` into the disk cache, marks each done in the run's
+    shared temporary folder, then waits for the other workers' marks (a minute at most, then compiles itself) and
+    loads their groups from the cache. With the cache warm it only loads (under a second). Only under pytest-xdist,
+    and only for a run of more than :data:`KERNELS_FROM_TESTS` tests."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if not worker or len(request.session.items) <= KERNELS_FROM_TESTS:
+        return
+    from graphmatic_pl.ik import compiled
+
+    if not compiled.AVAILABLE:
+        return
+    index, count = int(worker.removeprefix("gw")), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    shared = tmp_path_factory.getbasetemp().parent
+    mine = [group for i, group in enumerate(_KERNEL_GROUPS) if i % count == index]
+    for group in mine:
+        group()
+        (shared / f"numba-{group.__name__}").touch()
+    for group in (group for group in _KERNEL_GROUPS if group not in mine):
+        deadline = time.monotonic() + 60
+        while not (shared / f"numba-{group.__name__}").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        group()
+
+
+_KERNEL_GROUPS = (_warm_refinement, _warm_analytic)
 
 
 def resolved_config(name: str, capsys=None) -> dict:

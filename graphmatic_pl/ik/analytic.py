@@ -234,7 +234,9 @@ def _sets_compiled(q: np.ndarray, owner: np.ndarray, size: int, rows: dict[str, 
     errors = np.full((2, size, width), np.inf)
     converged = np.zeros((size, width), dtype=np.bool_)
     count, valid = np.zeros(size, dtype=np.int64), np.zeros(size, dtype=np.int64)
-    fields = [np.ascontiguousarray(rows[k] if rows[k].strides[0] else rows[k][:1]) for k in DH_FIELDS]
+    # writeable as well as contiguous: a broadcast row (stride 0, as solve passes one arm's rows) is read-only, and
+    # numba compiles a read-only array as another signature (4-5 s more of compile on a fresh install)
+    fields = [np.require(rows[k] if rows[k].strides[0] else rows[k][:1], np.float64, ("C", "W")) for k in DH_FIELDS]
     toward = np.zeros((0, n)) if near is None else np.ascontiguousarray(near.numpy())
     kernel = _sets_parallel if size >= _compiled.PARALLEL_MIN_ROWS else _sets_serial
     kernel(q, offsets, *fields, np.ascontiguousarray(position.numpy()), np.ascontiguousarray(rotation.numpy()),

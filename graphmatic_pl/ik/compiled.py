@@ -188,87 +188,98 @@ def _refine(seed, position, rotation, a, d, alpha, theta_off, limits, settings, 
     and Jacobian of ``theta`` are evaluated again, to the same numbers). ``chunks``: parts the rows are split into,
     each with its scratch arrays (1 serial; a few per thread in parallel, so that a slow part does not hold the rest).
     """
-    size, n = seed.shape
+    size = seed.shape[0]
+    # the rows in ``chunks`` parts (a few per thread), each with its own scratch arrays, allocated once per part
+    for c in numba.prange(chunks):
+        _refine_rows(c * size // chunks, (c + 1) * size // chunks, seed, position, rotation, a, d, alpha, theta_off,
+                     limits, settings, start, theta, report, converged, steps, fresh, until)
+
+
+def _refine_rows(lo, hi, seed, position, rotation, a, d, alpha, theta_off, limits, settings, start, theta, report,
+                 converged, steps, fresh, until):
+    """The rows ``lo .. hi - 1`` of :func:`_refine`, with scratch arrays of their own: one part of the batch.
+    Compiled once and called by both kernels, the serial one and the parallel one, which are then a loop each over
+    the parts (numba's parallel pass compiles a loop body of its own: with the whole loop inlined there the two
+    kernels compiled in 5.6 + 6-8 s on a fresh install, docs/performance.md)."""
+    n = seed.shape[1]
     weight, tol = settings[0:6], settings[6:12]
     box, damping, max_iterations = settings[12] != 0.0, settings[13], int(settings[14])
     strides = np.array([0 if f.shape[0] == 1 else 1 for f in (a, d, alpha, theta_off)], dtype=np.int64)
-    # the rows in ``chunks`` parts (a few per thread), each with its own scratch arrays, allocated once per part
-    for c in numba.prange(chunks):
-        pos, rot, scratch = np.empty(3), np.empty(9), np.empty(9)
-        axes, origins, ct_sa = np.empty((n, 3)), np.empty((n, 3)), np.empty((4, n))
+    pos, rot, scratch = np.empty(3), np.empty(9), np.empty(9)
+    axes, origins, ct_sa = np.empty((n, 3)), np.empty((n, 3)), np.empty((4, n))
+    for i in range(n):
+        ct_sa[3, i] = limits[3, i]
+    lengths_a, lengths_d = np.empty(n), np.empty(n)
+    m, delta, candidate = np.empty((n, n)), np.empty(n), np.empty(n)
+    err, trial_err, werr, jw = np.empty(6), np.empty(6), np.empty(6), np.empty((6, n))
+    for b in range(lo, hi):
+        if not fresh and report[3, b] != RUNNING:
+            continue
         for i in range(n):
-            ct_sa[3, i] = limits[3, i]
-        lengths_a, lengths_d = np.empty(n), np.empty(n)
-        m, delta, candidate = np.empty((n, n)), np.empty(n), np.empty(n)
-        err, trial_err, werr, jw = np.empty(6), np.empty(6), np.empty(6), np.empty((6, n))
-        for b in range(c * size // chunks, (c + 1) * size // chunks):
-            if not fresh and report[3, b] != RUNNING:
-                continue
+            lengths_a[i], lengths_d[i] = a[b * strides[0], i], d[b * strides[1], i]
+            ct_sa[0, i] = theta_off[b * strides[3], i]
+            ct_sa[1, i], ct_sa[2, i] = math.cos(alpha[b * strides[2], i]), math.sin(alpha[b * strides[2], i])
+        if fresh:
             for i in range(n):
-                lengths_a[i], lengths_d[i] = a[b * strides[0], i], d[b * strides[1], i]
-                ct_sa[0, i] = theta_off[b * strides[3], i]
-                ct_sa[1, i], ct_sa[2, i] = math.cos(alpha[b * strides[2], i]), math.sin(alpha[b * strides[2], i])
-            if fresh:
-                for i in range(n):
-                    start[b, i] = seed[b, i]
-                _project(start[b], limits, n)
-                for i in range(n):
-                    theta[b, i] = start[b, i]
-            _kinematics(theta[b], lengths_a, lengths_d, ct_sa, n, pos, rot, axes, origins)
-            _jacobian(pos, axes, origins, weight, n, jw, ct_sa)
-            angle = _pose_error(pos, rot, position[b], rotation[b], err, scratch)
-            if fresh:
-                taken, lam = 0, damping
-                state = (CONVERGED if _converged(err, angle, tol, box) else
-                         RUNNING if max_iterations > 0 else STOPPED)
-            else:
-                taken, lam, state = steps[b], report[2, b], RUNNING
-            cost = _cost(err, weight)
-            while state == RUNNING and taken < until:
-                taken += 1
+                start[b, i] = seed[b, i]
+            _project(start[b], limits, n)
+            for i in range(n):
+                theta[b, i] = start[b, i]
+        _kinematics(theta[b], lengths_a, lengths_d, ct_sa, n, pos, rot, axes, origins)
+        _jacobian(pos, axes, origins, weight, n, jw, ct_sa)
+        angle = _pose_error(pos, rot, position[b], rotation[b], err, scratch)
+        if fresh:
+            taken, lam = 0, damping
+            state = (CONVERGED if _converged(err, angle, tol, box) else
+                     RUNNING if max_iterations > 0 else STOPPED)
+        else:
+            taken, lam, state = steps[b], report[2, b], RUNNING
+        cost = _cost(err, weight)
+        while state == RUNNING and taken < until:
+            taken += 1
+            for k in range(6):
+                werr[k] = err[k] * weight[k]
+            for i in range(n):
+                g = 0.0
                 for k in range(6):
-                    werr[k] = err[k] * weight[k]
-                for i in range(n):
-                    g = 0.0
+                    g += jw[k, i] * werr[k]
+                delta[i] = g
+                for j in range(i, n):
+                    h = 0.0
                     for k in range(6):
-                        g += jw[k, i] * werr[k]
-                    delta[i] = g
-                    for j in range(i, n):
-                        h = 0.0
-                        for k in range(6):
-                            h += jw[k, i] * jw[k, j]
-                        m[i, j] = h
-                        m[j, i] = h
+                        h += jw[k, i] * jw[k, j]
+                    m[i, j] = h
+                    m[j, i] = h
+            for i in range(n):
+                m[i, i] = m[i, i] + m[i, i] * lam
+            better = False
+            if _solve(m, delta, n):
                 for i in range(n):
-                    m[i, i] = m[i, i] + m[i, i] * lam
-                better = False
-                if _solve(m, delta, n):
-                    for i in range(n):
-                        candidate[i] = theta[b, i] + delta[i]
-                    _project(candidate, limits, n)
-                    _kinematics(candidate, lengths_a, lengths_d, ct_sa, n, pos, rot, axes, origins)
-                    trial_angle = _pose_error(pos, rot, position[b], rotation[b], trial_err, scratch)
-                    trial_cost = _cost(trial_err, weight)
-                    better = trial_cost < cost
-                if better:
-                    _jacobian(pos, axes, origins, weight, n, jw, ct_sa)
-                    for i in range(n):
-                        theta[b, i] = candidate[i]
-                    for k in range(6):
-                        err[k] = trial_err[k]
-                    cost, angle = trial_cost, trial_angle
-                    lam = max(lam / _SHRINK, _MIN_DAMPING)
-                    if _converged(err, angle, tol, box):
-                        state = CONVERGED
-                        break
-                else:
-                    lam = lam * _GROW
-                if lam > _MAX_DAMPING or taken >= max_iterations:
-                    state = STOPPED
-            report[0, b] = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
-            report[1, b] = angle
-            report[2, b], report[3, b] = lam, state
-            converged[b], steps[b] = state == CONVERGED, taken
+                    candidate[i] = theta[b, i] + delta[i]
+                _project(candidate, limits, n)
+                _kinematics(candidate, lengths_a, lengths_d, ct_sa, n, pos, rot, axes, origins)
+                trial_angle = _pose_error(pos, rot, position[b], rotation[b], trial_err, scratch)
+                trial_cost = _cost(trial_err, weight)
+                better = trial_cost < cost
+            if better:
+                _jacobian(pos, axes, origins, weight, n, jw, ct_sa)
+                for i in range(n):
+                    theta[b, i] = candidate[i]
+                for k in range(6):
+                    err[k] = trial_err[k]
+                cost, angle = trial_cost, trial_angle
+                lam = max(lam / _SHRINK, _MIN_DAMPING)
+                if _converged(err, angle, tol, box):
+                    state = CONVERGED
+                    break
+            else:
+                lam = lam * _GROW
+            if lam > _MAX_DAMPING or taken >= max_iterations:
+                state = STOPPED
+        report[0, b] = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
+        report[1, b] = angle
+        report[2, b], report[3, b] = lam, state
+        converged[b], steps[b] = state == CONVERGED, taken
 
 
 def pack_limits(lower, upper, periodic, n: int, prismatic=None) -> np.ndarray:
@@ -305,6 +316,7 @@ if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
     _kinematics, _jacobian, _pose_error = _jit(_kinematics), _jit(_jacobian), _jit(_pose_error)
     _project, _converged, _cost, _solve = _jit(_project), _jit(_converged), _jit(_cost), _jit(_solve)
+    _refine_rows = _jit(_refine_rows)
     #: The kernel serial (one or a few targets: no thread start-up) and parallel (a batch over the cores), compiled
     #: from two copies of the function under their own names: numba's disk cache files are named by the function's
     #: qualified name and line and its entries keyed by signature, target and bytecode, not by the options

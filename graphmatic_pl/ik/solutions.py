@@ -187,12 +187,52 @@ def distinct(theta: Tensor, converged: Tensor, rank: Tensor, turn: Tensor, atol:
     order = rank.argsort(dim=-1, stable=True)
     ordered = theta.gather(1, order[:, :, None].expand_as(theta))
     ok = converged.gather(1, order)
-    kept = torch.zeros_like(ok)
-    for k in range(theta.shape[1]):
-        repeat = (same_configuration(ordered[:, k:k + 1], ordered, turn, atol) & kept).any(-1)
-        kept[:, k] = ok[:, k] & ~repeat
+    if (_compiled.AVAILABLE and ordered.device.type == "cpu" and ordered.dtype == torch.float64
+            and not ordered.requires_grad):
+        # the visit as loops: one pose, K = 32, 0.06 ms a call where the K steps of tensor operations took 2.6 ms
+        # (one core of the 2-core AMD EPYC, a slow hour)
+        kept = np.empty(tuple(ok.shape), dtype=np.bool_)
+        _distinct_serial(ordered.detach().contiguous().numpy(), ok.contiguous().numpy(),
+                         turn.cpu().numpy().astype(np.bool_), float(atol), kept)
+        kept = torch.from_numpy(kept).to(ok.device)
+    else:
+        kept = _distinct_torch(ordered, ok, turn, atol)
     out = torch.zeros_like(kept)
     return out.scatter(1, order, kept)
+
+
+def _distinct_torch(ordered: Tensor, ok: Tensor, turn: Tensor, atol: float) -> Tensor:
+    """:func:`distinct`'s visit by tensor operations, the attempts already in visiting order: (B, K) kept."""
+    kept = torch.zeros_like(ok)
+    for k in range(ordered.shape[1]):
+        repeat = (same_configuration(ordered[:, k:k + 1], ordered, turn, atol) & kept).any(-1)
+        kept[:, k] = ok[:, k] & ~repeat
+    return kept
+
+
+def _distinct_loops(ordered, ok, turn, atol, kept):
+    """:func:`_distinct_torch` as loops, into ``kept`` (B, K): the same wrapped differences (a floored modulo, as
+    ``torch.remainder``) against the same ``atol``."""
+    size, count, n = ordered.shape
+    for b in range(size):
+        for k in range(count):
+            keep = ok[b, k]
+            for r in range(k if keep else 0):
+                if not kept[b, r]:
+                    continue
+                same = True
+                for j in range(n):
+                    delta = ordered[b, k, j] - ordered[b, r, j]
+                    if turn[j]:
+                        w = delta + math.pi
+                        delta = w - _TWO_PI * math.floor(w / _TWO_PI) - math.pi
+                    if abs(delta) > atol:
+                        same = False
+                        break
+                if same:
+                    keep = False
+                    break
+            kept[b, k] = keep
 
 
 def polish(sol: IKSolution, position: Tensor, rotation: Tensor, dh: Mapping[str, Tensor], limits: JointLimits,
@@ -306,3 +346,4 @@ if _compiled.AVAILABLE:
     # serial for a few targets (no threads to wake), parallel for a batch: two copies, as the refinement's kernels
     _spread_serial = numba.njit(cache=True, nogil=True)(_renamed(_spread_loops, "_spread_serial"))
     _spread_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_renamed(_spread_loops, "_spread_parallel"))
+    _distinct_serial = numba.njit(cache=True, nogil=True)(_renamed(_distinct_loops, "_distinct_serial"))

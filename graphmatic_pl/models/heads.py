@@ -224,13 +224,24 @@ class VonMisesHead(MultiHead):
         # torch.distributions.VonMises takes no generator; its rejection sampler is seeded through the global one.
         if generator is not None:
             state = torch.random.get_rng_state()
-            torch.manual_seed(int(torch.randint(2**62, (1,), generator=generator)))
+            _seed_global(int(torch.randint(2**62, (1,), generator=generator)), chosen.device)
         try:
             offset = torch.distributions.VonMises(torch.zeros_like(chosen), chosen).sample()
         finally:
             if generator is not None:
                 torch.random.set_rng_state(state)
         return offset.to(output.device, output.dtype)
+
+
+def _seed_global(seed: int, device: torch.device) -> None:
+    """Seed the global generator that draws on ``device`` take (zuko's and VonMises' samplers take no generator):
+    on the CPU the CPU's alone, the same draws as ``torch.manual_seed``, which also seeds every accelerator's and,
+    where none is initialised, queues a lazy call for each with a formatted stack trace (torch/cuda/__init__.py,
+    ``_lazy_call``): 155 us a call against 1.8 (one core of the AMD EPYC), on every pose ``solve`` draws for."""
+    if device.type == "cpu":
+        torch.default_generator.manual_seed(seed)
+    else:
+        torch.manual_seed(seed)
 
 
 class FlowHead(MultiHead):
@@ -271,7 +282,7 @@ class FlowHead(MultiHead):
         flow = self._flow(output, batch)
         with torch.random.fork_rng(devices=[]):
             if generator is not None:
-                torch.manual_seed(int(torch.randint(2**62, (1,), generator=generator)))
+                _seed_global(int(torch.randint(2**62, (1,), generator=generator)), output.device)
             theta = flow.rsample((count,)) if grad else flow.sample((count,))
         return torch.remainder(theta.transpose(0, 1), 2 * math.pi).to(output.dtype)
 

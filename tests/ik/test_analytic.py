@@ -208,6 +208,34 @@ def test_the_compiled_sets_equal_the_tensor_reference_and_the_prepared_arm(name)
         AnalyticIK(arm("dof6")[1], full)
 
 
+def test_each_compiled_pass_has_one_signature_whatever_shape_the_rows_come_in():
+    """One arm's D-H rows (broadcast over the batch: a read-only view) and per-target rows of two arms (copied: a
+    writeable array), batches
+    served serially and in parallel: the compiled passes see arrays of one type each, so numba compiles each once
+    (a read-only row was a second signature, 4-5 s more of compile on a fresh install; tests/conftest.py's warm-up
+    compiles one of each)."""
+    from graphmatic_pl.ik import analytic
+    from graphmatic_pl.kinematics.jacobian import dh_pose
+
+    fam, _, one = arm("ur5")
+    two = arm("ur5", seed=1)[2]
+    limits = JointLimits.of_family(fam)
+    truth = limits.sample(20, torch.Generator().manual_seed(3))
+    # (20, n), the arms alternating, column-major as a table's columns give them (the pass gets a copy of them)
+    mixed = {k: torch.stack([one[k], two[k]]).repeat(10, 1).t().contiguous().t() for k in one}
+    for rows in (one, mixed):
+        position, rotation = dh_pose(truth, **rows)
+        for size in (3, 20):  # the serial pass, the parallel one
+            cut = {k: v[:size] if v.dim() == 2 else v for k, v in rows.items()}
+            target = torch.eye(4, dtype=torch.float64).repeat(size, 1, 1)
+            target[:, :3, :3], target[:, :3, 3] = rotation[:size], position[:size]
+            for out in (analytic.solve_analytic(position[:size], rotation[:size], cut, limits),
+                        solve(None, target, cut, method="analytic", family=fam)):
+                assert (out.count >= 1).all()
+    for kernel in (analytic._sets_serial, analytic._sets_parallel):
+        assert len(kernel.signatures) == 1, (kernel, kernel.signatures)
+
+
 def test_a_pose_out_of_reach_gets_its_closest_attempts_unconverged_and_an_empty_batch_an_empty_set():
     from graphmatic_pl.ik.analytic import AnalyticIK, solve_analytic
 

@@ -164,3 +164,24 @@ def test_a_prepared_refiner_gives_refines_result_one_target_at_a_time_and_in_bat
     np.testing.assert_array_equal(every.theta, batch.theta.numpy())
     with pytest.raises(ValueError, match="Refiner: expected the D-H rows of one arm"):
         Refiner({k: v.expand(3, -1) for k, v in dh.items()})
+
+
+def test_the_test_runs_warm_up_reaches_every_kernel_the_package_compiles():
+    """tests/conftest.py's warm-up (numba_kernels) compiles every numba kernel of the package that Python calls (the
+    helpers the kernels call are compiled into them) but those it leaves named below, so that a kernel added later
+    is not compiled by both workers of the first run unnoticed."""
+    import numba.core.registry
+
+    from graphmatic_pl.ik import analytic, compiled, solutions
+    from tests.conftest import _KERNEL_GROUPS
+
+    for group in _KERNEL_GROUPS:
+        group()
+    left = {"_spread_parallel"}  # the farthest-point selection over 16 or more poses: no fast-set test asks for it
+    kernels = {name: value for module in (compiled, analytic, solutions) for name, value in vars(module).items()
+               if isinstance(value, numba.core.registry.CPUDispatcher)}
+    assert {"refine_serial", "refine_parallel", "_sets_parallel", "_distinct_serial"} <= set(kernels)
+    called = {name for kernel in kernels.values() for name in kernel.py_func.__code__.co_names}
+    cold = sorted(name for name, kernel in kernels.items()
+                  if not kernel.signatures and kernel.py_func.__name__ not in called and name not in left)
+    assert cold == []

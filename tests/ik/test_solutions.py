@@ -33,6 +33,7 @@ def test_equal_configurations_merge_modulo_two_pi_only_on_full_turn_joints():
     rank = torch.tensor([[3.0, 0.0, 1.0, 2.0, 4.0, 5.0]])  # the second is the best of its group: it stays
     keep = distinct(theta, converged, rank, turn)
     assert keep.tolist() == [[False, True, False, True, True, False]]
+    assert distinct(theta.float(), converged, rank, turn).tolist() == keep.tolist()  # float32: the tensor path
     # across the cut at +-pi
     a = torch.tensor([math.pi - 2e-4, 0.0], dtype=torch.float64)
     b = torch.tensor([-math.pi + 2e-4, 0.0], dtype=torch.float64)
@@ -49,6 +50,30 @@ def hand_solution(theta, pos_err, converged):
     pos = torch.as_tensor(pos_err, dtype=torch.float64).reshape(-1)
     return IKSolution(flat.clone(), pos, torch.zeros_like(pos), torch.as_tensor(converged).reshape(-1),
                       torch.ones(len(pos), dtype=torch.long), flat.clone())
+
+
+def test_the_compiled_merge_keeps_what_the_tensor_operations_keep():
+    """distinct on float64 CPU tensors (a compiled loop) against its tensor operations, on attempts with planted
+    repeats: within atol, a full turn away on full-turn and on limited joints, just outside atol, unconverged."""
+    from graphmatic_pl.ik.solutions import _distinct_torch
+
+    gen = torch.Generator().manual_seed(11)
+    size, count, n = 40, 32, 6
+    turn = torch.tensor([True, False, True, True, False, True])
+    base = torch.rand(size, 6, n, dtype=torch.float64, generator=gen) * 6 - 3
+    pick = torch.randint(6, (size, count), generator=gen)
+    theta = base.gather(1, pick[:, :, None].expand(-1, -1, n)).clone()
+    shift = torch.randint(4, (size, count, n), generator=gen)  # none, within atol, a turn, just outside atol
+    theta += torch.where(shift == 1, 4e-4, 0.0) + torch.where(shift == 2, TWO_PI, 0.0) + torch.where(shift == 3,
+                                                                                                      1.5e-3, 0.0)
+    converged = torch.rand(size, count, generator=gen) < 0.8
+    rank = torch.rand(size, count, dtype=torch.float64, generator=gen)
+    keep = distinct(theta, converged, rank, turn)
+    order = rank.argsort(dim=-1, stable=True)
+    slow = _distinct_torch(theta.gather(1, order[:, :, None].expand_as(theta)), converged.gather(1, order), turn,
+                           1e-3)
+    assert torch.equal(keep, torch.zeros_like(slow).scatter(1, order, slow))
+    assert 0 < keep.sum() < converged.sum()  # some merged, some kept
 
 
 def test_distinct_solutions_come_first_ordered_by_near_else_by_error():
