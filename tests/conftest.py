@@ -32,21 +32,28 @@ _RESOLVED: dict[str, dict] = {}
 KERNELS_FROM_TESTS = 200
 
 
-def _warm_refinement() -> None:
-    """refine's two kernels: one target (serial) and a batch (parallel)."""
+def _sixteen_poses(family: str):
+    """A family's arm (its first draw of lengths), its limits, 16 joint vectors and their poses."""
     import numpy as np
     import torch
 
-    from graphmatic_pl.ik import JointLimits, refine
+    from graphmatic_pl.ik import JointLimits
     from graphmatic_pl.kinematics import load_family
     from graphmatic_pl.kinematics.jacobian import dh_pose
 
-    fam = load_family("dof6")
+    fam = load_family(family)
     table = fam.dh_table(fam.sample_link_lengths(np.random.default_rng(0)))
     dh = {k: torch.tensor(getattr(table, k)) for k in ("a", "d", "alpha", "theta_off")}
     limits = JointLimits.of_family(fam)
     truth = limits.sample(16, torch.Generator().manual_seed(0))
-    position, rotation = dh_pose(truth, **dh)
+    return dh, limits, truth, *dh_pose(truth, **dh)
+
+
+def _warm_refinement() -> None:
+    """refine's two kernels: one target (serial) and a batch (parallel)."""
+    from graphmatic_pl.ik import refine
+
+    dh, limits, truth, position, rotation = _sixteen_poses("dof6")
     for size in (1, 16):
         refine(truth[:size] + 0.01, position[:size], rotation[:size], dh, limits)
 
@@ -54,21 +61,12 @@ def _warm_refinement() -> None:
 def _warm_analytic() -> None:
     """The analytic backend's kernels (a batch in parallel, a few poses serially, one pose) and the multi-solution
     solver's farthest-point selection and merge."""
-    import numpy as np
     import torch
 
-    from graphmatic_pl.ik import JointLimits
     from graphmatic_pl.ik.analytic import solve_analytic
     from graphmatic_pl.ik.solutions import distinct, full_turn, spread_out
-    from graphmatic_pl.kinematics import load_family
-    from graphmatic_pl.kinematics.jacobian import dh_pose
 
-    fam = load_family("ur5")
-    table = fam.dh_table(fam.sample_link_lengths(np.random.default_rng(0)))
-    dh = {k: torch.tensor(getattr(table, k)) for k in ("a", "d", "alpha", "theta_off")}
-    limits = JointLimits.of_family(fam)
-    truth = limits.sample(16, torch.Generator().manual_seed(0))
-    position, rotation = dh_pose(truth, **dh)
+    dh, limits, truth, position, rotation = _sixteen_poses("ur5")
     for size in (1, 2, 16):
         solve_analytic(position[:size], rotation[:size], dh, limits)
     spread_out(truth.reshape(2, 8, 6), 3, full_turn(limits))
