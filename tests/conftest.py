@@ -63,11 +63,12 @@ def _warm_analytic() -> None:
     solver's farthest-point selection and merge."""
     import torch
 
+    from graphmatic_pl.ik import analytic
     from graphmatic_pl.ik.analytic import solve_analytic
     from graphmatic_pl.ik.solutions import distinct, full_turn, spread_out
 
     dh, limits, truth, position, rotation = _sixteen_poses("ur5")
-    for size in (1, 2, 16):
+    for size in (1, 2, 16) if analytic.AVAILABLE else ():  # EAIK is the optional `analytic` extra
         solve_analytic(position[:size], rotation[:size], dh, limits)
     spread_out(truth.reshape(2, 8, 6), 3, full_turn(limits))
     distinct(truth.reshape(2, 8, 6), torch.ones(2, 8, dtype=torch.bool), torch.zeros(2, 8, dtype=torch.float64),
@@ -128,11 +129,12 @@ def one_cli_parser():
 @pytest.fixture(scope="session", autouse=True)
 def numba_kernels(request, tmp_path_factory):
     """numba's kernels compiled once for both workers, each worker half of them: on a fresh clone (an empty disk
-    cache) every worker compiled all of them when its tests first called them, about 25 s each; here worker ``i``
-    compiles the groups ``i, i + N, ...`` of :data:`_KERNEL_GROUPS` into the disk cache, marks each done in the run's
-    shared temporary folder, then waits for the other workers' marks (a minute at most, then compiles itself) and
-    loads their groups from the cache. With the cache warm it only loads (under a second). Only under pytest-xdist,
-    and only for a run of more than :data:`KERNELS_FROM_TESTS` tests."""
+    cache) every worker compiled all of them when its tests first called them, 25-30 s each; here worker ``i`` of
+    ``N`` compiles the groups ``i, i + N, ...`` of :data:`_KERNEL_GROUPS` into the disk cache, marks each done in the
+    run's shared temporary folder, then waits for the other workers' marks (a minute at most, then compiles itself)
+    and loads their groups from the cache. With the cache warm it only loads (under a second). Only under
+    pytest-xdist, and only for a run of more than :data:`KERNELS_FROM_TESTS` tests. A group that raises is left to
+    the tests that call its kernels (each fails on it with its own error), not made an error of every test."""
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     if not worker or len(request.session.items) <= KERNELS_FROM_TESTS:
         return
@@ -140,17 +142,25 @@ def numba_kernels(request, tmp_path_factory):
 
     if not compiled.AVAILABLE:
         return
-    index, count = int(worker.removeprefix("gw")), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    index, count = int(worker.removeprefix("gw")), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
     shared = tmp_path_factory.getbasetemp().parent
-    mine = [group for i, group in enumerate(_KERNEL_GROUPS) if i % count == index]
+    # without the worker count (or beyond it), every group: nobody else is known to compile them
+    mine = [group for i, group in enumerate(_KERNEL_GROUPS) if index >= count or i % count == index]
     for group in mine:
-        group()
-        (shared / f"numba-{group.__name__}").touch()
+        try:
+            group()
+        except Exception:  # see the docstring: the tests that call its kernels report it
+            pass
+        finally:
+            (shared / f"numba-{group.__name__}").touch()
     for group in (group for group in _KERNEL_GROUPS if group not in mine):
         deadline = time.monotonic() + 60
         while not (shared / f"numba-{group.__name__}").exists() and time.monotonic() < deadline:
             time.sleep(0.05)
-        group()
+        try:
+            group()
+        except Exception:  # as above
+            pass
 
 
 _KERNEL_GROUPS = (_warm_refinement, _warm_analytic)

@@ -188,7 +188,7 @@ def distinct(theta: Tensor, converged: Tensor, rank: Tensor, turn: Tensor, atol:
     ordered = theta.gather(1, order[:, :, None].expand_as(theta))
     ok = converged.gather(1, order)
     if (_compiled.AVAILABLE and ordered.device.type == "cpu" and ordered.dtype == torch.float64
-            and not ordered.requires_grad):
+            and not ordered.requires_grad and tuple(turn.shape) == (ordered.shape[-1],)):
         # the visit as loops: one pose, K = 32, 0.06 ms a call where the K steps of tensor operations took 2.6 ms
         # (one core of the 2-core AMD EPYC, a slow hour)
         kept = np.empty(tuple(ok.shape), dtype=np.bool_)
@@ -226,7 +226,7 @@ def _distinct_loops(ordered, ok, turn, atol, kept):
                     if turn[j]:
                         w = delta + math.pi
                         delta = w - _TWO_PI * math.floor(w / _TWO_PI) - math.pi
-                    if abs(delta) > atol:
+                    if not abs(delta) <= atol:  # as the tensor path's `<= atol`: a NaN is never the same
                         same = False
                         break
                 if same:

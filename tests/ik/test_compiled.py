@@ -166,22 +166,35 @@ def test_a_prepared_refiner_gives_refines_result_one_target_at_a_time_and_in_bat
         Refiner({k: v.expand(3, -1) for k, v in dh.items()})
 
 
-def test_the_test_runs_warm_up_reaches_every_kernel_the_package_compiles():
-    """tests/conftest.py's warm-up (numba_kernels) compiles every numba kernel of the package that Python calls (the
+def test_the_test_runs_warm_up_reaches_every_kernel_the_package_compiles(monkeypatch):
+    """tests/conftest.py's warm-up (numba_kernels) calls every numba kernel of the package that Python calls (the
     helpers the kernels call are compiled into them) but those it leaves named below, so that a kernel added later
-    is not compiled by both workers of the first run unnoticed."""
+    is not compiled by both workers of the first run unnoticed. Each such kernel is wrapped to record its calls
+    (whatever this process compiled before), then the warm-up's groups run."""
     import numba.core.registry
 
     from graphmatic_pl.ik import analytic, compiled, solutions
     from tests.conftest import _KERNEL_GROUPS
 
+    left = {"_spread_parallel"}  # the farthest-point selection over 16 or more poses: no fast-set test asks for it
+    if not analytic.AVAILABLE:  # the analytic pass's kernels run only with EAIK (the `analytic` extra)
+        left |= {"_sets_serial", "_sets_parallel", "_pose_serial"}
+    kernels = {(module, name): value for module in (compiled, analytic, solutions)
+               for name, value in vars(module).items() if isinstance(value, numba.core.registry.CPUDispatcher)}
+    assert {"refine_serial", "refine_parallel", "_sets_parallel", "_distinct_serial"} <= {k[1] for k in kernels}
+    inside = {name for kernel in kernels.values() for name in kernel.py_func.__code__.co_names}
+    called: set[str] = set()
+
+    def recording(name, kernel):
+        def call(*args):
+            called.add(name)
+            return kernel(*args)
+        return call
+
+    for (module, name), kernel in kernels.items():
+        if kernel.py_func.__name__ not in inside:  # a kernel Python calls, not a helper compiled into another
+            monkeypatch.setattr(module, name, recording(name, kernel))
     for group in _KERNEL_GROUPS:
         group()
-    left = {"_spread_parallel"}  # the farthest-point selection over 16 or more poses: no fast-set test asks for it
-    kernels = {name: value for module in (compiled, analytic, solutions) for name, value in vars(module).items()
-               if isinstance(value, numba.core.registry.CPUDispatcher)}
-    assert {"refine_serial", "refine_parallel", "_sets_parallel", "_distinct_serial"} <= set(kernels)
-    called = {name for kernel in kernels.values() for name in kernel.py_func.__code__.co_names}
-    cold = sorted(name for name, kernel in kernels.items()
-                  if not kernel.signatures and kernel.py_func.__name__ not in called and name not in left)
-    assert cold == []
+    outside = {name for (_, name), kernel in kernels.items() if kernel.py_func.__name__ not in inside}
+    assert sorted(outside - called - left) == []

@@ -54,7 +54,7 @@ def hand_solution(theta, pos_err, converged):
 
 def test_the_compiled_merge_keeps_what_the_tensor_operations_keep():
     """distinct on float64 CPU tensors (a compiled loop) against its tensor operations, on attempts with planted
-    repeats: within atol, a full turn away on full-turn and on limited joints, just outside atol, unconverged."""
+    repeats: within atol, a full turn away on full-turn and on limited joints, just outside atol, unconverged, NaN."""
     from graphmatic_pl.ik.solutions import _distinct_torch
 
     gen = torch.Generator().manual_seed(11)
@@ -66,6 +66,7 @@ def test_the_compiled_merge_keeps_what_the_tensor_operations_keep():
     shift = torch.randint(4, (size, count, n), generator=gen)  # none, within atol, a turn, just outside atol
     theta += torch.where(shift == 1, 4e-4, 0.0) + torch.where(shift == 2, TWO_PI, 0.0) + torch.where(shift == 3,
                                                                                                       1.5e-3, 0.0)
+    theta[:3, :4, 2] = math.nan  # never the same as anything, on either path (`<= atol` is false)
     converged = torch.rand(size, count, generator=gen) < 0.8
     rank = torch.rand(size, count, dtype=torch.float64, generator=gen)
     keep = distinct(theta, converged, rank, turn)
