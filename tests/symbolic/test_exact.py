@@ -259,6 +259,13 @@ def test_the_symbolic_teacher_config_is_what_the_docs_distil():
                                                                                          "matrix")
     assert (model["target"], model["message_size"], model["message_pose"]) == ("sincos", 3, False)
     assert model["angle_loss"] > 0 and model["pose_loss"] > 0
+    # the teacher under 1 cm: the same design, phi_e seeing the pose, as the row m3-pose-500k-e60 was trained
+    accurate = resolved_config("ours-symbolic-3-pose")
+    for section in ("data", "model"):
+        changed = {k for k in config[section] if accurate[section][k] != config[section][k]}
+        assert changed == {"data": {"samples_per_config", "batch_size"}, "model": {"message_pose"}}[section], changed
+    assert accurate["model"]["message_pose"] and accurate["data"]["samples_per_config"] == 500_000
+    assert accurate["trainer"]["max_epochs"] == accurate["model"]["schedule_epochs"] == 60
 
 
 def test_a_shared_formula_reads_each_edge_in_its_own_names_and_hop():
