@@ -212,7 +212,8 @@ def _distinct_torch(ordered: Tensor, ok: Tensor, turn: Tensor, atol: float) -> T
 
 def _distinct_loops(ordered, ok, turn, atol, kept):
     """:func:`_distinct_torch` as loops, into ``kept`` (B, K): the same wrapped differences (a floored modulo, as
-    ``torch.remainder``) against the same ``atol``."""
+    ``torch.remainder``, to rounding: for angles a dozen turns apart the two can differ in the last bit, which matters
+    only for a difference at ``atol`` exactly) against the same ``atol``."""
     size, count, n = ordered.shape
     for b in range(size):
         for k in range(count):
