@@ -30,15 +30,18 @@ def _mlp_after_first(mlp: MLP, h: Tensor, linear: Callable = F.linear, chunk_row
 
     For the plain MLPs of :func:`_mlp` (no norm, no dropout, ReLU after every layer but the last) this is
     exactly ``MLP.forward`` after its first ``Linear``, each layer computed by ``linear(h, weight, bias)``;
-    it skips MLP's identity norms and ``dropout(p=0)`` calls. ``h`` is overwritten. With ``chunk_rows``, the
+    it skips MLP's identity norms and ``dropout(p=0)`` calls. With ``chunk_rows``, the
     layers run block by block instead (:func:`graphmatic_pl.models.kernels.chunked_mlp`; ``linear`` unused), except
     under autocast and for an MLP of one layer.
     """
     if chunk_rows and len(mlp.lins) > 1 and not torch.is_autocast_enabled(h.device.type):
         return chunked_mlp(h, [lin.weight for lin in mlp.lins[1:]], [lin.bias for lin in mlp.lins[1:]], chunk_rows)
     for lin in mlp.lins[1:]:
-        # In place: no layer's backward needs its output, and a fresh (rows, hidden) buffer is a memory pass.
-        h = linear(torch.relu_(h), lin.weight, lin.bias)
+        # Not in place: oneDNN's product returns a view of its output image, and an in-place ReLU on a view makes
+        # autograd rebase the view in the backward (a copy, a fill and a strided ReLU backward of every hidden
+        # layer: 370 us against 63 for the ReLU's backward of a (3, 5000, 32) layer; one training step of RG-F-6-4-35
+        # 15-22 % faster without it, docs/performance.md).
+        h = linear(torch.relu(h), lin.weight, lin.bias)
     return h
 
 
