@@ -55,19 +55,26 @@ def dh_rows(family, lengths: np.ndarray) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(np.stack([getattr(t, k) for t in tables])) for k in ("a", "d", "alpha", "theta_off")}
 
 
-def arm_samples(family, lengths: np.ndarray, per_config: int, rng: np.random.Generator):
-    """``(values, theta)``: for every arm of ``lengths`` (C, n), ``per_config`` joint angles uniform in the joint
-    ranges and their float64 pose (``x, y, z, r11 .. r33``; the chain's last D-H frame in its frame 0, as the
-    datasets store it, without the family's base and tool) and lengths (``U_1 ..``) by name; theta (N, n)."""
+def arm_poses(family, lengths: np.ndarray, per_config: int, rng: np.random.Generator):
+    """``(theta, dh, transform)``: for every arm of ``lengths`` (C, n), ``per_config`` joint angles uniform in the
+    joint ranges (N, n), each sample's D-H rows (N, n) and its float64 pose (N, 4, 4): the chain's last D-H frame in
+    its frame 0, as the datasets store it, without the family's base and tool."""
     lo = np.array([j.theta_range[0] for j in family.joints])
     hi = np.array([j.theta_range[1] for j in family.joints])
     count = len(lengths) * per_config
     theta = lo + (hi - lo) * rng.random((count, family.dof))
-    arms = np.repeat(lengths, per_config, axis=0)
     dh = {k: v.repeat_interleave(per_config, dim=0) for k, v in dh_rows(family, lengths).items()}
     position, rotation = dh_pose(torch.as_tensor(theta), dh["a"], dh["d"], dh["alpha"], dh["theta_off"])
     transform = torch.eye(4, dtype=torch.float64).repeat(count, 1, 1)
     transform[:, :3, :3], transform[:, :3, 3] = rotation, position
+    return theta, dh, transform
+
+
+def arm_samples(family, lengths: np.ndarray, per_config: int, rng: np.random.Generator):
+    """``(values, theta)``: :func:`arm_poses`' samples, their pose (``x, y, z, r11 .. r33``) and lengths (``U_1
+    ..``) by name; theta (N, n)."""
+    theta, _, transform = arm_poses(family, lengths, per_config, rng)
+    arms = np.repeat(lengths, per_config, axis=0)
     values = {"x": transform[:, 0, 3], "y": transform[:, 1, 3], "z": transform[:, 2, 3]}
     values.update({f"r{i + 1}{j + 1}": transform[:, i, j] for i in range(3) for j in range(3)})
     values = {k: v.numpy() for k, v in values.items()}
@@ -122,14 +129,8 @@ def branches(args) -> dict:
     family = load_family(args.family)
     rng = np.random.default_rng(args.seed)
     lengths = np.stack([family.sample_link_lengths(rng) for _ in range(args.configs)])
-    values, theta = arm_samples(family, lengths, args.per_config, rng)  # the poses direct regression fits
+    theta, dh, poses = arm_poses(family, lengths, args.per_config, rng)  # the poses direct regression fits
     theta = torch.as_tensor(theta)
-    poses = torch.eye(4, dtype=torch.float64).repeat(len(theta), 1, 1)
-    for i, axis in enumerate("xyz"):
-        poses[:, i, 3] = torch.as_tensor(values[axis])
-        for j in range(3):
-            poses[:, i, j] = torch.as_tensor(values[f"r{i + 1}{j + 1}"])
-    dh = {k: v.repeat_interleave(args.per_config, dim=0) for k, v in dh_rows(family, lengths).items()}
     sol = solve(None, poses, dh, method="analytic", family=family)
     counts = sol.count.numpy()
     # the generating angles are among the solutions: the nearest one within 1e-6 rad (wrapped)

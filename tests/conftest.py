@@ -64,12 +64,11 @@ def _warm_analytic() -> None:
     import torch
 
     from graphmatic_pl.ik import analytic
-    from graphmatic_pl.ik.analytic import solve_analytic
     from graphmatic_pl.ik.solutions import distinct, full_turn, spread_out
 
     dh, limits, truth, position, rotation = _sixteen_poses("ur5")
     for size in (1, 2, 16) if analytic.AVAILABLE else ():  # EAIK is the optional `analytic` extra
-        solve_analytic(position[:size], rotation[:size], dh, limits)
+        analytic.solve_analytic(position[:size], rotation[:size], dh, limits)
     spread_out(truth.reshape(2, 8, 6), 3, full_turn(limits))
     distinct(truth.reshape(2, 8, 6), torch.ones(2, 8, dtype=torch.bool), torch.zeros(2, 8, dtype=torch.float64),
              full_turn(limits))
@@ -146,21 +145,15 @@ def numba_kernels(request, tmp_path_factory):
     shared = tmp_path_factory.getbasetemp().parent
     # without the worker count (or beyond it), every group: nobody else is known to compile them
     mine = [group for i, group in enumerate(_KERNEL_GROUPS) if index >= count or i % count == index]
-    for group in mine:
-        try:
+    for group in [*mine, *(group for group in _KERNEL_GROUPS if group not in mine)]:  # its own first
+        mark = shared / f"numba-{group.__name__}"
+        if group not in mine:  # another worker's: wait for its mark, then load what it compiled
+            deadline = time.monotonic() + 60
+            while not mark.exists() and time.monotonic() < deadline:
+                time.sleep(0.05)
+        with contextlib.suppress(Exception):  # see the docstring: the tests that call its kernels report it
             group()
-        except Exception:  # see the docstring: the tests that call its kernels report it
-            pass
-        finally:
-            (shared / f"numba-{group.__name__}").touch()
-    for group in (group for group in _KERNEL_GROUPS if group not in mine):
-        deadline = time.monotonic() + 60
-        while not (shared / f"numba-{group.__name__}").exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        try:
-            group()
-        except Exception:  # as above
-            pass
+        mark.touch()
 
 
 _KERNEL_GROUPS = (_warm_refinement, _warm_analytic)

@@ -145,6 +145,13 @@ def _spread_torch(candidates: Tensor, count: int, turn: Tensor) -> Tensor:
     return taken
 
 
+def _wrapped(delta):
+    """``delta`` wrapped into [-pi, pi) by floor, as ``torch.remainder(delta + pi, 2 pi) - pi`` to rounding (for the
+    compiled loops; Python's ``%`` calls fmod there: ~10x slower)."""
+    w = delta + math.pi
+    return w - _TWO_PI * math.floor(w / _TWO_PI) - math.pi
+
+
 def _spread_loops(candidates, turn, count, taken):
     """:func:`_spread_torch` as loops, into ``taken`` (B, count): the same squared wrapped distances (to rounding:
     a floored modulo, as ``torch.remainder``), the first of equal maxima."""
@@ -159,9 +166,8 @@ def _spread_loops(candidates, turn, count, taken):
                 total = 0.0
                 for j in range(n):
                     delta = candidates[b, m, j] - candidates[b, current, j]
-                    if turn[j]:  # wrapped into [-pi, pi) by floor (Python's % calls fmod: ~10x slower here)
-                        w = delta + math.pi
-                        delta = w - _TWO_PI * math.floor(w / _TWO_PI) - math.pi
+                    if turn[j]:
+                        delta = _wrapped(delta)
                     total += delta * delta
                 if total < nearest[m]:
                     nearest[m] = total
@@ -211,9 +217,9 @@ def _distinct_torch(ordered: Tensor, ok: Tensor, turn: Tensor, atol: float) -> T
 
 
 def _distinct_loops(ordered, ok, turn, atol, kept):
-    """:func:`_distinct_torch` as loops, into ``kept`` (B, K): the same wrapped differences (a floored modulo, as
-    ``torch.remainder``, to rounding: for angles a dozen turns apart the two can differ in the last bit, which matters
-    only for a difference at ``atol`` exactly) against the same ``atol``."""
+    """:func:`_distinct_torch` as loops, into ``kept`` (B, K): the same wrapped differences (:func:`_wrapped`, to
+    rounding: for angles a dozen turns apart the two can differ in the last bit, which matters only for a difference
+    at ``atol`` exactly) against the same ``atol``."""
     size, count, n = ordered.shape
     for b in range(size):
         for k in range(count):
@@ -225,8 +231,7 @@ def _distinct_loops(ordered, ok, turn, atol, kept):
                 for j in range(n):
                     delta = ordered[b, k, j] - ordered[b, r, j]
                     if turn[j]:
-                        w = delta + math.pi
-                        delta = w - _TWO_PI * math.floor(w / _TWO_PI) - math.pi
+                        delta = _wrapped(delta)
                     if not abs(delta) <= atol:  # as the tensor path's `<= atol`: a NaN is never the same
                         same = False
                         break
@@ -345,6 +350,7 @@ if _compiled.AVAILABLE:
     from graphmatic_pl.ik.compiled import _renamed
 
     # serial for a few targets (no threads to wake), parallel for a batch: two copies, as the refinement's kernels
+    _wrapped = numba.njit(cache=True, nogil=True)(_wrapped)
     _spread_serial = numba.njit(cache=True, nogil=True)(_renamed(_spread_loops, "_spread_serial"))
     _spread_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_renamed(_spread_loops, "_spread_parallel"))
     _distinct_serial = numba.njit(cache=True, nogil=True)(_renamed(_distinct_loops, "_distinct_serial"))
