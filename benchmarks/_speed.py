@@ -210,6 +210,7 @@ def bench_speed(args) -> dict[str, Any]:
     prepared = AnalyticIK(table, limits)
     pose_p, pose_r = position[0].numpy(), rotation[0].numpy()
     out["ur5_analytic_prepared_single_us"] = _per_call(lambda: prepared(pose_p, pose_r), 2000) * 1e6
+    out["ur5_analytic_prepared_matrix_us"] = _per_call(lambda: prepared(one_pose), 2000) * 1e6
     near = _noisy(truth, args.speed_near, args.seed + 3)
     sol = refine(near, position, rotation, dh, limits)
     out["ur5_refine_near_success"] = float(sol.converged.double().mean())
@@ -262,6 +263,9 @@ def markdown_speed(r: dict[str, Any]) -> str:
          f"{r['ur5_analytic_single_us'] / single:.0f}x EAIK's one pose"),
         ("AnalyticIK, one pose, NumPy (us)", f"{r['ur5_analytic_prepared_single_us']:.1f}",
          f"{r['ur5_analytic_prepared_single_us'] / single:.1f}x EAIK's one pose"),
+        *([("AnalyticIK, one pose, its 4 x 4 transform (us)", f"{r['ur5_analytic_prepared_matrix_us']:.1f}",
+            f"{r['ur5_analytic_prepared_matrix_us'] / single:.1f}x EAIK's one pose (the same transform)")]
+          if "ur5_analytic_prepared_matrix_us" in r else []),
         ("auto, batched (us per pose)", f"{r['ur5_auto_batched_us_per_pose']:.1f}",
          f"{r['ur5_auto_batched_us_per_pose'] / eaik1:.1f}x EAIK batched (1 thread)"),
         ("auto, one pose (us)", f"{r['ur5_auto_single_us']:.0f}", f"{r['ur5_auto_single_us'] / single:.0f}x EAIK"),

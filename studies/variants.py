@@ -101,6 +101,18 @@ VARIANTS = {
     # the flow sampled in 2 passes per transform (a coupling flow) instead of one per joint: the one-pose latency
     "ik6-flow-p2": ("ours-ik-6", ["--model.head=flow", "--model.pose_loss=0", "--model.schedule_epochs=10",
                                   "--trainer.max_epochs=10", "--model.flow_passes=2"]),
+    # the 2-pass flow at scale (issue 22, best of 32 before refinement): 30 epochs, run with --samples 100000
+    "ik6-flow-p2-long": ("ours-ik-6", ["--model.head=flow", "--model.pose_loss=0", "--model.schedule_epochs=30",
+                                       "--trainer.max_epochs=30", "--model.flow_passes=2"]),
+    # and with a larger flow: 6 transforms of 256-unit networks in place of 3 of 64
+    "ik6-flow-p2-large": ("ours-ik-6", ["--model.head=flow", "--model.pose_loss=0", "--model.schedule_epochs=20",
+                                        "--trainer.max_epochs=20", "--model.flow_passes=2",
+                                        "--model.flow_transforms=6", "--model.flow_hidden=256"]),
+    # the large flow trained with every solution of a pose equally likely (model.balance_solutions)
+    "ik6-flow-p2-large-balanced": ("ours-ik-6", ["--model.head=flow", "--model.pose_loss=0",
+                                                 "--model.schedule_epochs=20", "--trainer.max_epochs=20",
+                                                 "--model.flow_passes=2", "--model.flow_transforms=6",
+                                                 "--model.flow_hidden=256", "--model.balance_solutions=true"]),
     "ik5-wta": ("ours-ik-5", []),
     "ik6-wta-angle": ("ours-ik-6", ["--model.head=wta", "--model.pose_loss=0", "--model.schedule_epochs=30",
                                     "--trainer.max_epochs=30"]),

@@ -349,13 +349,23 @@ class AnalyticIK:
         self._arm = _pack_arm(rows, limits)
         self.tolerances = float(pos_tol), float(rot_tol)
         self._pose = np.eye(4)
+        # the pose's blocks as views made once: writing a view costs half a slice assignment (0.37 us against 0.87)
+        self._blocks = self._pose[:3, :3], self._pose[:3, 3]
         self._none = np.zeros(0)
 
-    def __call__(self, position: np.ndarray, rotation: np.ndarray, near: np.ndarray | None = None) -> AnalyticResult:
-        """Every solution of the pose ``position`` (3,), ``rotation`` (3, 3), ordered by joint distance to ``near``
-        (n,) where given, else by error."""
-        pose = self._pose
-        pose[:3, :3], pose[:3, 3] = rotation, position
+    def __call__(self, position: np.ndarray, rotation: np.ndarray | None = None,
+                 near: np.ndarray | None = None) -> AnalyticResult:
+        """Every solution of the pose ``position`` (3,), ``rotation`` (3, 3), or of the homogeneous transform
+        ``position`` (4, 4) with ``rotation`` None (EAIK's own input: read, not copied), ordered by joint distance
+        to ``near`` (n,) where given, else by error."""
+        if rotation is None:
+            pose = position
+            if pose.shape != (4, 4) or pose.dtype != np.float64:
+                raise ValueError(f"pose of shape {pose.shape} and dtype {pose.dtype}: expected a (4, 4) float64 "
+                                 "homogeneous transform, or position (3,) and rotation (3, 3)")
+        else:
+            pose = self._pose
+            self._blocks[0][...], self._blocks[1][...] = rotation, position
         found = self.robot.IK(pose)
         q, least_squares = found.Q, found.is_LS
         if q.ndim != 2:
@@ -386,17 +396,26 @@ def _one_set(q, la, ld, ct_sa, position, rotation, limits, copies, turn, near, p
     ``theta`` (W, n), ``pos_err``, ``rot_err``, ``converged`` (W,); returns the distinct converged count and the
     answers within the limits (the rows written)."""
     m, n = q.shape
-    cand = np.empty((max(m, 1), n))
-    perr, rerr, close = np.empty(max(m, 1)), np.empty(max(m, 1)), np.empty(max(m, 1))
-    ok = np.zeros(max(m, 1), dtype=np.bool_)
-    pos, rot, scratch, err = np.empty(3), np.empty(9), np.empty(9), np.empty(6)
-    axes, origins = np.empty((n, 3)), np.empty((n, 3))
+    w = max(m, 1)
+    # every scratch array a view of one block of each type (an allocation costs ~30 ns here, a view nothing)
+    work = np.empty(w * (n + 4) + 27 + 6 * n)
+    cand = work[:w * n].reshape((w, n))
+    perr, rerr, close, key = work[w * n:w * (n + 1)], work[w * (n + 1):w * (n + 2)], work[w * (n + 2):w * (n + 3)], \
+        work[w * (n + 3):w * (n + 4)]
+    rest = w * (n + 4)
+    pos, rot, scratch, err = work[rest:rest + 3], work[rest + 3:rest + 12], work[rest + 12:rest + 21], \
+        work[rest + 21:rest + 27]
+    axes, origins = work[rest + 27:rest + 27 + 3 * n].reshape((n, 3)), work[rest + 27 + 3 * n:].reshape((n, 3))
+    flags = np.zeros(2 * w, dtype=np.bool_)
+    ok, kept = flags[:w], flags[w:]
+    indices = np.empty(2 * w, dtype=np.int64)
+    order, members = indices[:w], indices[w:]
     good = 0
     for s in range(m):
         inside = True
         for j in range(n):
             lower, upper = limits[0, j], limits[1, j]
-            first = lower + (q[s, j] - ct_sa[0, j] - lower) % _TWO_PI
+            first = lower + _turn_mod(q[s, j] - ct_sa[0, j] - lower)
             if limits[2, j] != 0.0:
                 cand[good, j] = first
                 continue
@@ -420,14 +439,14 @@ def _one_set(q, la, ld, ct_sa, position, rotation, limits, copies, turn, near, p
         ok[good] = perr[good] <= pos_tol and angle <= rot_tol
         good += 1
     # visit by error (stable), keep the distinct converged
-    order = np.arange(good)
+    for i in range(good):
+        order[i] = i
     for i in range(1, good):  # insertion sort: a handful of answers
         v, k = order[i], i - 1
         while k >= 0 and close[order[k]] > close[v]:
             order[k + 1] = order[k]
             k -= 1
         order[k + 1] = v
-    kept = np.zeros(good, dtype=np.bool_)
     for i in range(good):
         s = order[i]
         if not ok[s]:
@@ -440,7 +459,7 @@ def _one_set(q, la, ld, ct_sa, position, rotation, limits, copies, turn, near, p
             for j in range(n):
                 delta = cand[s, j] - cand[r, j]
                 if turn[j]:
-                    delta = (delta + math.pi) % _TWO_PI - math.pi
+                    delta = _turn_mod(delta + math.pi) - math.pi
                 if abs(delta) > atol:
                     same = False
                     break
@@ -449,21 +468,19 @@ def _one_set(q, la, ld, ct_sa, position, rotation, limits, copies, turn, near, p
                 break
         kept[s] = not repeat
     # the kept by key (stable in EAIK's order), then the rest by error (stable)
-    key = np.empty(max(good, 1))
     for s in range(good):
         if near.shape[0] > 0:
             total = 0.0
             for j in range(n):
                 delta = cand[s, j] - near[j]
                 if turn[j]:
-                    delta = (delta + math.pi) % _TWO_PI - math.pi
+                    delta = _turn_mod(delta + math.pi) - math.pi
                 total += delta * delta
             key[s] = math.sqrt(total)
         else:
             key[s] = close[s]
     row, count = 0, 0
     for group in range(2):
-        members = np.empty(good, dtype=np.int64)
         size_group = 0
         for s in range(good):
             if kept[s] == (group == 0):
@@ -582,7 +599,7 @@ def _sets_reference(q: np.ndarray, owner: np.ndarray, size: int, rows: dict[str,
 if _compiled.AVAILABLE:
     import numba
 
-    from graphmatic_pl.ik.compiled import _kinematics, _pose_error, _renamed
+    from graphmatic_pl.ik.compiled import _kinematics, _pose_error, _renamed, _turn_mod
 
     _one_set = numba.njit(cache=True, nogil=True)(_one_set)
     _sets_serial = numba.njit(cache=True, nogil=True)(_renamed(_sets_kernel, "_sets_serial"))

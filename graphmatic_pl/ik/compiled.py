@@ -130,6 +130,19 @@ def _project(theta, limits, n):
             theta[i] = min(max(theta[i], lower), limits[1, i])
 
 
+def _turn_mod(x):
+    """``x % (2 pi)`` as Python's ``%`` gives it, bit for bit, without its ``fmod`` (~20 ns a call here) for ``x`` in
+    [-2 pi, 4 pi): unchanged in [0, 2 pi), ``x - 2 pi`` above (exact: Sterbenz's lemma) and ``x + 2 pi`` below (the
+    one rounding Python's ``%`` makes there too)."""
+    if 0.0 <= x < _TWO_PI:
+        return x
+    if _TWO_PI <= x < 2.0 * _TWO_PI:
+        return x - _TWO_PI
+    if -_TWO_PI <= x < 0.0:
+        return x + _TWO_PI
+    return x % _TWO_PI
+
+
 def _converged(err, angle, tol, box):
     """Both tolerances met: ``|p_t - p| <= tol[0]`` and ``angle <= tol[3]``, or per axis ``|e_k| <= tol[k]``."""
     if box:
@@ -316,6 +329,7 @@ if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
     _kinematics, _jacobian, _pose_error = _jit(_kinematics), _jit(_jacobian), _jit(_pose_error)
     _project, _converged, _cost, _solve = _jit(_project), _jit(_converged), _jit(_cost), _jit(_solve)
+    _turn_mod = _jit(_turn_mod)
     _refine_rows = _jit(_refine_rows)
     #: The kernel serial (one or a few targets: no thread start-up) and parallel (a batch over the cores), compiled
     #: from two copies of the function under their own names: numba's disk cache files are named by the function's

@@ -179,6 +179,10 @@ class GraphMaticConv(MessagePassing):
         #: keep the mean absolute message of the last forward in :attr:`message_norm` (an L1 penalty on messages)
         self.keep_message_norm = False
         self.message_norm: Tensor | None = None
+        #: the KL bottleneck's log-variance per message component (:meth:`add_message_noise`); ``None``: off
+        self.message_log_var: torch.nn.Parameter | None = None
+        #: the KL divergence of the last forward's messages from N(0, 1), per component (with the bottleneck on)
+        self.message_kl: Tensor | None = None
         self.phi_e = _mlp(2 * node_channels + edge_channels, message_channels, hidden_layers, hidden_units)
         self.phi_v = _mlp(node_channels + message_channels, out_channels, hidden_layers, hidden_units)
 
@@ -202,8 +206,39 @@ class GraphMaticConv(MessagePassing):
         first.register_state_dict_post_hook(_drop_derived_weight)
         first.register_load_state_dict_pre_hook(_ignore_derived_weight)
 
+    def add_message_noise(self) -> None:
+        """Make the messages a variational bottleneck (Cranmer et al. 2020's KL variant, with a learned variance per
+        component instead of one per edge): phi_e's output is the mean mu of a Gaussian message of variance
+        exp(:attr:`message_log_var`), sampled in training (mu in evaluation, so that inference and distillation see
+        mu), and :attr:`message_kl` holds each component's KL divergence from N(0, 1), averaged over the edges:
+        0.5 (mean mu^2 + sigma^2 - log sigma^2 - 1). A component that carries nothing costs nothing only at mu = 0,
+        sigma = 1, so the penalty leaves few components in use."""
+        self.message_log_var = torch.nn.Parameter(torch.zeros(self.message_channels))
+
+    def kl_per_component(self, messages: Tensor) -> Tensor:
+        """The KL divergence from N(0, 1) of the bottleneck's Gaussian messages of means ``messages`` (...,
+        message_channels), per component, averaged over the rest: 0.5 (mean mu^2 + sigma^2 - log sigma^2 - 1)."""
+        log_var = self.message_log_var.to(messages.dtype)
+        mean_square = messages.square().reshape(-1, self.message_channels).mean(0)
+        return 0.5 * (mean_square + log_var.exp() - log_var - 1.0)
+
+    def _bottleneck(self, messages: Tensor) -> Tensor:
+        """The messages as :meth:`add_message_noise` makes them (unchanged with the bottleneck off); keeps the
+        penalties of the messages ``(..., message_channels)``."""
+        if self.keep_message_norm:
+            self.message_norm = messages.abs().mean()
+        log_var = self.message_log_var
+        if log_var is None:
+            return messages
+        self.message_kl = self.kl_per_component(messages)
+        if not self.training:
+            return messages
+        return messages + torch.randn_like(messages) * (0.5 * log_var).exp().to(messages.dtype)
+
     def reset_parameters(self) -> None:
         super().reset_parameters()
+        if self.message_log_var is not None:
+            torch.nn.init.zeros_(self.message_log_var)
         self.phi_e.reset_parameters()
         self.phi_v.reset_parameters()
 
@@ -214,10 +249,7 @@ class GraphMaticConv(MessagePassing):
 
     def message(self, x_i: Tensor, x_j: Tensor, edge_attr: Tensor) -> Tensor:
         # x_j: sender (paper's v_i), x_i: receiver (paper's v_j) for flow="source_to_target".
-        messages = self.phi_e(torch.cat([x_j, x_i, edge_attr], dim=-1))
-        if self.keep_message_norm:
-            self.message_norm = messages.abs().mean()
-        return messages
+        return self._bottleneck(self.phi_e(torch.cat([x_j, x_i, edge_attr], dim=-1)))
 
     def update(self, aggr_out: Tensor, x: Tensor) -> Tensor:
         return self.phi_v(torch.cat([x, aggr_out], dim=-1))
@@ -281,8 +313,7 @@ class GraphMaticConv(MessagePassing):
         with torch.autocast(x.device.type, dtype=self.message_dtype or torch.float32,
                             enabled=self.message_dtype is not None):
             messages = self._messages_uniform(nodes, edges, sender, receiver, linear, pose, split).to(x.dtype)
-        if self.keep_message_norm:
-            self.message_norm = messages.abs().mean()
+        messages = self._bottleneck(messages)
         aggregated = messages.new_zeros(x.shape[1], x.shape[0], self.message_channels)
         aggregated = aggregated.index_add_(0, receiver, messages)
         v = self.phi_v.lins[0]
@@ -353,7 +384,8 @@ class GraphMaticConv(MessagePassing):
         sender, receiver = (0, 1) if self.flow == "source_to_target" else (1, 0)
         x_j = x.index_select(0, edge_index[sender])
         x_i = x.index_select(0, edge_index[receiver])
-        return self.message(x_i, x_j, edge_attr)
+        # phi_e's output itself: with the KL bottleneck, the means, not a sample (in training mode too)
+        return self.phi_e(torch.cat([x_j, x_i, edge_attr], dim=-1))
 
     def __repr__(self) -> str:
         return (

@@ -42,6 +42,9 @@ __all__ = ["MultiHead", "HypothesesHead", "VonMisesHead", "FlowHead", "HEADS", "
 WTA_EPSILON = 0.05
 #: Context numbers per joint the layer hands the flow head.
 FLOW_CONTEXT = 8
+#: The flow's transforms and the width of the two hidden layers of each transform's network (``model.flow_transforms``,
+#: ``model.flow_hidden``): the sizes every flow checkpoint before these options had.
+FLOW_TRANSFORMS, FLOW_HIDDEN = 3, 64
 #: Samples per graph of the flow head's FK loss in training (each an autoregressive pass per joint).
 FLOW_LOSS_SAMPLES = 4
 #: The smallest von Mises concentration (a component never becomes wider than about 570 degrees of spread).
@@ -70,6 +73,40 @@ def fk_errors(theta: Tensor, batch: Batch) -> Tensor:
     return error.reshape(size, count)
 
 
+def solution_weights(batch: Batch) -> Tensor:
+    """Per graph (B,) the weight that makes every IK solution of a pose equally likely in training
+    (``model.balance_solutions``): the volume factor of its arm's map from joint angles to poses at its true angles,
+    sqrt(det(J~^T J~)), J~ the geometric Jacobian (``|det J|`` for 6 joints) with its linear rows divided by the
+    arm's reach (the sum of its ``|a|`` and ``|d|``: the same weight for a scaled copy of the arm), over the batch's
+    mean. Data drawn uniformly in joint space give solution i of a pose the conditional probability
+    ``(1 / v_i) / sum_j (1 / v_j)`` (the pose density of each branch is the angles' over its volume factor ``v``:
+    solutions near a singularity dominate); weighted by ``v`` it is uniform over the solutions. Float64, no
+    gradient (the weights are the data's, not the model's); ``theta_true`` enters the loss only."""
+    from graphmatic_pl.data.features import chain_rows
+    from graphmatic_pl.kinematics.jacobian import dh_kinematics
+
+    dh = getattr(batch, "dh", None)
+    if dh is None:
+        raise UserInputError("model.balance_solutions evaluates each graph's chain: its batches need the D-H rows "
+                             "(graphs of a dataset or of graph_batch carry them)")
+    with torch.no_grad():
+        size, n = dh.shape[:2]
+        rows = chain_rows(dh.double())
+        _, _, jacobian = dh_kinematics(batch.y.reshape(size, n).double(), **rows)
+        reach = (rows["a"].abs() + rows["d"].abs()).sum(-1).clamp_min(1e-12)
+        jacobian = torch.cat([jacobian[:, :3] / reach[:, None, None], jacobian[:, 3:]], dim=1)
+        volume = torch.linalg.det(jacobian.transpose(1, 2) @ jacobian).clamp_min(0).sqrt()
+        return volume / volume.mean().clamp_min(1e-300)
+
+
+def _mean(values: Tensor, weights: Tensor | None) -> Tensor:
+    """The mean of per-graph ``values`` (B,), weighted by ``weights`` (B,) where given."""
+    if weights is None:
+        return values.mean()
+    weights = weights.to(values.dtype)
+    return (values * weights).sum() / weights.sum().clamp_min(1e-300)
+
+
 def wta_weights(errors: Tensor, epsilon: float = WTA_EPSILON) -> Tensor:
     """The relaxed winner-takes-all weights of per-hypothesis losses ``errors`` (B, K): ``1 - epsilon`` for each row's
     smallest, ``epsilon / (K - 1)`` for the others (1 for a single hypothesis). Constant in the gradient."""
@@ -96,6 +133,8 @@ class MultiHead:
     def __init__(self, hypotheses: int) -> None:
         self.hypotheses = hypotheses
         self.channels = self.channels_per_hypothesis * hypotheses
+        #: weight the angle term by :func:`solution_weights` (``model.balance_solutions``)
+        self.balance = False
 
     def build(self, joints: int | None) -> torch.nn.Module | None:
         """The head's own parameters for arms of ``joints`` joints, registered by the module (``None``: none)."""
@@ -112,8 +151,9 @@ class MultiHead:
         a weighted head's are ordered by weight, most probable first."""
         raise NotImplementedError
 
-    def angle_term(self, output: Tensor, batch: Batch) -> Tensor:
-        """The head's loss against the true angles ``batch.y`` (the ``angle_loss`` part)."""
+    def angle_term(self, output: Tensor, batch: Batch, weights: Tensor | None = None) -> Tensor:
+        """The head's loss against the true angles ``batch.y`` (the ``angle_loss`` part): the mean over the graphs,
+        weighted by ``weights`` (B,) where given."""
         raise NotImplementedError
 
     def sample(self, output: Tensor, batch: Batch, count: int, generator: torch.Generator | None = None) -> Tensor:
@@ -155,7 +195,7 @@ class MultiHead:
         averaged over the K candidates), each computed where its weight is not 0."""
         parts = {}
         if weights.get("angle_loss"):
-            parts["angle_loss"] = self.angle_term(output, batch)
+            parts["angle_loss"] = self.angle_term(output, batch, solution_weights(batch) if self.balance else None)
         if weights.get("pose_loss"):
             parts["pose_loss"] = fk_errors(self.loss_candidates(output, batch), batch).mean()
         return parts
@@ -176,12 +216,12 @@ class HypothesesHead(MultiHead):
     def candidates(self, output: Tensor, batch: Batch) -> tuple[Tensor, None]:
         return _direction(self._split(output, batch)), None
 
-    def angle_term(self, output: Tensor, batch: Batch) -> Tensor:
+    def angle_term(self, output: Tensor, batch: Batch, weights: Tensor | None = None) -> Tensor:
         pairs = self._split(output, batch)
         theta = batch.y.reshape(pairs.shape[0], 1, pairs.shape[2])
         truth = torch.stack([torch.sin(theta), torch.cos(theta)], dim=-1)
         errors = (pairs - truth).square().mean((-1, -2))  # (B, K): each hypothesis' MSE, as the single head's
-        return (wta_weights(errors) * errors).sum(-1).mean()
+        return _mean((wta_weights(errors) * errors).sum(-1), weights)
 
 
 class VonMisesHead(MultiHead):
@@ -206,14 +246,14 @@ class VonMisesHead(MultiHead):
         order = log_weights.argsort(-1, descending=True)
         return mean.gather(1, order[:, :, None].expand_as(mean)), log_weights.gather(1, order)
 
-    def angle_term(self, output: Tensor, batch: Batch) -> Tensor:
+    def angle_term(self, output: Tensor, batch: Batch, weights: Tensor | None = None) -> Tensor:
         """The mean negative log-likelihood of the true angles, per joint (nats)."""
         mean, kappa, log_weights = self._parameters(output, batch)
         theta = batch.y.reshape(mean.shape[0], 1, mean.shape[2]).to(mean.dtype)
         # log vM = kappa cos(theta - mu) - log(2 pi I0(kappa)), with I0(k) = i0e(k) e^k for large kappa.
         log_density = kappa * (torch.cos(theta - mean) - 1) - torch.log(2 * math.pi * torch.special.i0e(kappa))
         log_likelihood = torch.logsumexp(log_weights + log_density.sum(-1), dim=-1)
-        return -log_likelihood.mean() / mean.shape[2]
+        return -_mean(log_likelihood, weights) / mean.shape[2]
 
     def _spread(self, output: Tensor, batch: Batch, pick: Tensor, generator: torch.Generator | None) -> Tensor:
         # Draws from the picked components: von Mises around their means, by their own concentrations.
@@ -251,10 +291,12 @@ class FlowHead(MultiHead):
     #: refined candidate and refines the most spread out (``draws``).
     draws = True
 
-    def __init__(self, hypotheses: int, passes: int | None = None) -> None:
+    def __init__(self, hypotheses: int, passes: int | None = None, transforms: int = FLOW_TRANSFORMS,
+                 hidden: int = FLOW_HIDDEN) -> None:
         super().__init__(hypotheses)
         self.channels = FLOW_CONTEXT
         self.passes = passes
+        self.transforms, self.hidden = transforms, hidden
         self.network: torch.nn.Module | None = None
 
     def build(self, joints: int | None) -> torch.nn.Module:
@@ -269,8 +311,8 @@ class FlowHead(MultiHead):
         if self.passes is not None and not 1 <= self.passes <= joints:
             raise UserInputError(f"model.flow_passes {self.passes}: expected 1 to the {joints} joints, or null (one "
                                  "per joint)")
-        self.network = zuko.flows.NCSF(features=joints, context=joints * FLOW_CONTEXT, transforms=3,
-                                       hidden_features=[64, 64], passes=self.passes)
+        self.network = zuko.flows.NCSF(features=joints, context=joints * FLOW_CONTEXT, transforms=self.transforms,
+                                       hidden_features=[self.hidden, self.hidden], passes=self.passes)
         return self.network
 
     def _flow(self, output: Tensor, batch: Batch):
@@ -299,12 +341,12 @@ class FlowHead(MultiHead):
         seeded = generator if generator is not None else torch.Generator().manual_seed(0)
         return self._draw(output, batch, count, seeded)
 
-    def angle_term(self, output: Tensor, batch: Batch) -> Tensor:
+    def angle_term(self, output: Tensor, batch: Batch, weights: Tensor | None = None) -> Tensor:
         """The mean negative log-likelihood of the true angles, per joint (nats), in [-pi, pi)."""
         flow = self._flow(output, batch)
         theta = batch.y.reshape(batch.num_graphs, -1).to(next(self.network.parameters()).dtype)
         theta = torch.remainder(theta + math.pi, 2 * math.pi) - math.pi
-        return -flow.log_prob(theta).mean() / theta.shape[-1]
+        return -_mean(flow.log_prob(theta), weights) / theta.shape[-1]
 
     def loss_candidates(self, output: Tensor, batch: Batch) -> Tensor:
         # a few reparametrized samples, not K: each one inverts the splines joint by joint
@@ -315,18 +357,27 @@ class FlowHead(MultiHead):
 HEADS: dict[str, type[MultiHead]] = {"wta": HypothesesHead, "von_mises": VonMisesHead, "flow": FlowHead}
 
 
-def output_head(name: str, hypotheses: int, target: str, flow_passes: int | None = None) -> MultiHead | None:
-    """The head named ``name`` with ``hypotheses`` candidates, or ``None`` for ``single``; ``flow_passes``: the flow
-    head's (:class:`FlowHead`).
+def output_head(name: str, hypotheses: int, target: str, flow_passes: int | None = None,
+                flow_transforms: int = FLOW_TRANSFORMS, flow_hidden: int = FLOW_HIDDEN) -> MultiHead | None:
+    """The head named ``name`` with ``hypotheses`` candidates, or ``None`` for ``single``; ``flow_passes``,
+    ``flow_transforms`` and ``flow_hidden``: the flow head's (:class:`FlowHead`).
 
     Raises:
         UserInputError: an unknown name, fewer than one hypothesis, a ``single`` head with more than one, a
-            ``wta`` or ``von_mises`` head on a target that is not ``sincos`` (the flow outputs angles itself), or
-            ``flow_passes`` on another head than the flow.
+            ``wta`` or ``von_mises`` head on a target that is not ``sincos`` (the flow outputs angles itself),
+            ``flow_passes``, ``flow_transforms`` or ``flow_hidden`` set on another head than the flow, or the latter
+            two below 1.
     """
     if flow_passes is not None and name != "flow":
         raise UserInputError(f"model.flow_passes {flow_passes}: only the flow head samples in passes (model.head "
                              f"'{name}'); leave it null")
+    for key, value, default in (("flow_transforms", flow_transforms, FLOW_TRANSFORMS),
+                                ("flow_hidden", flow_hidden, FLOW_HIDDEN)):
+        if value < 1:
+            raise UserInputError(f"model.{key} {value}: expected >= 1")
+        if value != default and name != "flow":
+            raise UserInputError(f"model.{key} {value}: only the flow head has it (model.head '{name}'); leave it "
+                                 f"at {default}")
     if name != "single" and name not in HEADS:
         raise UserInputError(f"model.head '{name}': expected one of single, {', '.join(HEADS)}")
     if hypotheses < 1:
@@ -339,4 +390,6 @@ def output_head(name: str, hypotheses: int, target: str, flow_passes: int | None
     if target != "sincos" and name != "flow":
         raise UserInputError(f"model.head '{name}' predicts angles as (sin, cos) pairs: set model.target sincos "
                              f"(got '{target}')")
-    return FlowHead(hypotheses, flow_passes) if name == "flow" else HEADS[name](hypotheses)
+    if name == "flow":
+        return FlowHead(hypotheses, flow_passes, flow_transforms, flow_hidden)
+    return HEADS[name](hypotheses)

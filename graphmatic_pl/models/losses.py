@@ -19,7 +19,7 @@ from graphmatic_pl.models.targets import Target
 __all__ = ["fk_loss", "angle_loss", "objective", "LOSS_WEIGHTS"]
 
 #: The module's hyperparameters that weigh the parts of :func:`objective`, by part name.
-LOSS_WEIGHTS = ("angle_loss", "pose_loss", "message_l1")
+LOSS_WEIGHTS = ("angle_loss", "pose_loss", "message_l1", "message_kl")
 
 
 def fk_loss(theta: Tensor, batch: Batch) -> Tensor:
@@ -50,12 +50,13 @@ def angle_loss(output: Tensor, theta: Tensor, batch: Batch, encoding: Target) ->
 
 
 def objective(rounds: Sequence[tuple[Tensor, Tensor, Batch]], batch: Batch, weights: Mapping[str, float],
-              encoding: Target, message_norm: Tensor | None = None) -> tuple[Tensor, dict[str, Tensor]]:
+              encoding: Target, messages: Mapping[str, Tensor] | None = None) -> tuple[Tensor, dict[str, Tensor]]:
     """The training objective of a step and its parts.
 
     Every round's angles are scored, and each part is the mean over the rounds given: ``angle_loss`` times the
     MSE of each round's output, plus ``pose_loss`` times the forward-kinematics loss of each round's angles, plus
-    ``message_l1`` times the mean absolute message (of the last layer call, ``message_norm``).
+    ``message_l1`` times the mean absolute message and ``message_kl`` times the messages' KL divergence (of the last
+    layer call, ``messages``).
 
     Args:
         rounds: per scored round, ``(output, theta, graphs)``: the layer's output (total nodes, channels), its
@@ -63,7 +64,8 @@ def objective(rounds: Sequence[tuple[Tensor, Tensor, Batch]], batch: Batch, weig
         batch: the step's batch (its ``y`` the true angles).
         weights: the weight of each part of :data:`LOSS_WEIGHTS` (0: the part is not computed).
         encoding: the module's output encoding.
-        message_norm: the mean absolute message of the last layer call, for ``message_l1``.
+        messages: the message penalties of the last layer call, by weight name (``message_l1``: the mean absolute
+            message; ``message_kl``: the KL divergence summed over the components); those absent are not computed.
 
     Returns:
         ``(total, parts)``: the weighted sum and each computed part unweighted.
@@ -73,7 +75,8 @@ def objective(rounds: Sequence[tuple[Tensor, Tensor, Batch]], batch: Batch, weig
         parts["angle_loss"] = sum(angle_loss(out, batch.y, graphs, encoding) for out, _, graphs in rounds) / len(rounds)
     if weights.get("pose_loss"):
         parts["pose_loss"] = sum(fk_loss(theta, batch) for _, theta, _ in rounds) / len(rounds)
-    if weights.get("message_l1") and message_norm is not None:
-        parts["message_l1"] = message_norm
+    for name, value in (messages or {}).items():
+        if weights.get(name):
+            parts[name] = value
     total = sum(weights[name] * value for name, value in parts.items())
     return total, parts

@@ -21,7 +21,7 @@ from graphmatic_pl._compat import cpu_gemm, cpu_has_native_bf16
 from graphmatic_pl.data.features import feedback_error, next_round
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.models.conv import GEMMS, GraphMaticConv
-from graphmatic_pl.models.heads import output_head
+from graphmatic_pl.models.heads import FLOW_HIDDEN, FLOW_TRANSFORMS, output_head
 from graphmatic_pl.models.losses import LOSS_WEIGHTS, objective
 from graphmatic_pl.models.targets import output_encoding, sliding_nodes
 
@@ -165,6 +165,12 @@ class GraphMaticModule(L.LightningModule):
             each joint conditioned on all before it); 2, the joints in two groups (a coupling flow), sampling in 2
             sequential passes per transform instead of one per joint (``docs/models.md`` measures both) (default:
             ``None``).
+        flow_transforms: the flow head's transforms (zuko's ``transforms``; default: 3).
+        flow_hidden: the width of the two hidden layers of each of the flow's transform networks (default: 64).
+        balance_solutions: a multi ``head``'s angle term weighted per sample by its arm's volume factor at its true
+            angles (:func:`graphmatic_pl.models.heads.solution_weights`), so that every solution of a pose is equally
+            likely in training; without it, data drawn uniformly in joint space favour the solutions near a
+            singularity (``docs/models.md``) (default: ``False``).
         joints: joints of the family's arms, linked from the data (``data.num_joints``); needed by the flow head
             (default: ``None``).
         rounds: feedback rounds (ours; graphs built with ``data.feedback``): round 1 is the layer on the data's
@@ -200,6 +206,10 @@ class GraphMaticModule(L.LightningModule):
         message_l1: weight of an L1 penalty on the messages (ours, for symbolic distillation, after Cranmer et
             al. 2020, who use 1e-2): the mean absolute value of phi_e's outputs over every edge and component of the
             batch, so that few message components carry the information (default: 0.0, off).
+        message_kl: weight of the KL bottleneck on the messages (ours, Cranmer et al. 2020's KL variant, with one
+            learned variance per component): in training each message is phi_e's output plus Gaussian noise, and the
+            penalty is its KL divergence from N(0, 1) summed over the components and averaged over the edges
+            (:meth:`GraphMaticConv.add_message_noise`); evaluation uses phi_e's output (default: 0.0, off).
         message_pose: whether phi_e sees the target pose on both ends of an edge (the paper's ``[v_i, v_j, e_ij]``);
             ``False`` (ours, for symbolic distillation, ``docs/symbolic.md``): phi_e's weights on the pose columns are
             held at zero, so that a message carries the links' geometry (theta_off, alpha, U) and the node model,
@@ -235,6 +245,9 @@ class GraphMaticModule(L.LightningModule):
         head: Literal["single", "wta", "von_mises", "flow"] = "single",
         hypotheses: int = 1,
         flow_passes: int | None = None,
+        flow_transforms: int = FLOW_TRANSFORMS,
+        flow_hidden: int = FLOW_HIDDEN,
+        balance_solutions: bool = False,
         joints: int | None = None,
         rounds: int = 1,
         feedback: bool = False,
@@ -246,6 +259,7 @@ class GraphMaticModule(L.LightningModule):
         angle_loss: float = 1.0,
         pose_loss: float = 0.0,
         message_l1: float = 0.0,
+        message_kl: float = 0.0,
         message_pose: bool = True,
         pose_channels: int | None = None,
     ) -> None:
@@ -262,7 +276,12 @@ class GraphMaticModule(L.LightningModule):
         self.encoding = output_encoding(target)
         #: the head returning ``hypotheses`` configurations per graph (:mod:`graphmatic_pl.models.heads`); ``None``:
         #: the single configuration of ``target``
-        self.head = output_head(head, hypotheses, target, flow_passes)
+        self.head = output_head(head, hypotheses, target, flow_passes, flow_transforms, flow_hidden)
+        if balance_solutions:
+            if self.head is None:
+                raise UserInputError("model.balance_solutions true: it weighs the solutions of a multi head's "
+                                     "angle term; set model.head to one of wta, von_mises, flow")
+            self.head.balance = True
         if self.head is not None and (rounds > 1 or feedback):
             raise UserInputError(f"model.head '{head}' returns configurations without a reference: it takes one round "
                                  "and no feedback (model.rounds 1, data.feedback false)")
@@ -282,6 +301,8 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.state_channels {state_channels}: expected >= 1")
         if message_l1 < 0:
             raise UserInputError(f"model.message_l1 {message_l1}: expected a weight >= 0")
+        if message_kl < 0:
+            raise UserInputError(f"model.message_kl {message_kl}: expected a weight >= 0")
         if angle_loss < 0 or pose_loss < 0 or angle_loss + pose_loss == 0:
             raise UserInputError(f"model.angle_loss {angle_loss}, model.pose_loss {pose_loss}: expected weights >= 0, "
                                  "not both 0")
@@ -317,6 +338,8 @@ class GraphMaticModule(L.LightningModule):
             conv.gemm = cpu_gemm() if gemm == "auto" else gemm
             conv.chunk_rows = chunk_rows
             conv.keep_message_norm = message_l1 > 0
+            if message_kl > 0:
+                conv.add_message_noise()
         # ModuleDict keys may not shadow Module attributes such as `train`, hence the suffix.
         self.r2 = torch.nn.ModuleDict({f"{stage}_r2": R2Score() for stage in ("train", "early_stop", "test")})
         self._uniform: dict[int, Any] = {}
@@ -488,21 +511,32 @@ class GraphMaticModule(L.LightningModule):
         """The step's objective on ``batch`` (:func:`graphmatic_pl.models.losses.objective` over the rounds
         :meth:`rounds` scores, or a multi ``head``'s), its unweighted parts, and the predicted angles (total nodes,)."""
         weights = {name: getattr(self.hparams, name) for name in LOSS_WEIGHTS}
-        # the last layer call's messages: the last message round of the last feedback round
-        norm = self.layers()[-1].message_norm if self.hparams.message_l1 and self.symbolic is None else None
         if self.head is not None:
             output = self.output(batch)
             parts = self.head.objective(output, batch, weights)
-            if weights["message_l1"] and norm is not None:
-                parts["message_l1"] = norm
+            parts.update(self._message_penalties())
             total = sum(weights[name] * value for name, value in parts.items())
             with torch.no_grad():
                 fitting = self.training or (self._trainer is not None and self.trainer.validating)
                 pred = (self.head.preview if fitting else self.head.select)(output, batch).reshape(-1)
             return total, parts, pred
         scored, pred = self.rounds(batch)
-        total, parts = objective(scored, batch, weights, self.encoding, norm)
+        total, parts = objective(scored, batch, weights, self.encoding, self._message_penalties())
         return total, parts, pred
+
+    def _message_penalties(self) -> dict[str, Tensor]:
+        """The message penalties of the layer call just made (read after this batch's forward: the last message
+        round of the last feedback round), by weight: ``message_l1``, the mean absolute message; ``message_kl``, the
+        bottleneck's KL divergence summed over the components; those whose weight is 0, and all with a distilled
+        layer, left out."""
+        if self.symbolic is not None:
+            return {}
+        conv, out = self.layers()[-1], {}
+        if self.hparams.message_l1 and conv.message_norm is not None:
+            out["message_l1"] = conv.message_norm
+        if self.hparams.message_kl and conv.message_kl is not None:
+            out["message_kl"] = conv.message_kl.sum()
+        return out
 
     def _step(self, batch: Batch, stage: str) -> tuple[Tensor, Tensor]:
         loss, parts, pred = self.objective(batch)

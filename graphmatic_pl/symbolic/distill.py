@@ -282,6 +282,9 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         "edges": edges,
         "nodes": nodes,
     }
+    if module.conv.message_log_var is not None:  # the KL bottleneck (model.message_kl): each component's KL
+        with torch.no_grad():
+            result["message_kl"] = module.conv.kl_per_component(fit.messages).tolist()
     result["constants"], result["edge_constants"] = _constants(fit)
     conv = symbolic_conv(result)
     result["layer_r2"] = {split: _layer_r2(conv, h, reference) for split, h in held.items()}
@@ -449,7 +452,9 @@ def report(distilled: dict[str, Any]) -> str:
         f"Library {options['library']}, {options['time_limit']} s per formula, {options['rows']} rows, "
         f"seed {options['seed']}, selection {options['rule']} (R² floor {options['r2_floor']}); message components "
         f"fitted: {', '.join(map(str, distilled['fitted_components']))} (variance shares "
-        + ", ".join(f"{s:.3f}" for s in distilled["message_variance_share"]) + "); the others held at their mean.",
+        + ", ".join(f"{s:.3f}" for s in distilled["message_variance_share"]) + "); the others held at their mean."
+        + (" KL bottleneck, nats per component: " + ", ".join(f"{k:.3f}" for k in distilled["message_kl"]) + "."
+           if "message_kl" in distilled else ""),
         "",
         "R² of each formula against the MLP it replaces, on the split it was fitted on (early stop) and on "
         + ", ".join(held) + "; the whole distilled layer against the MLP layer: "

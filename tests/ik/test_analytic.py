@@ -195,6 +195,12 @@ def test_the_compiled_sets_equal_the_tensor_reference_and_the_prepared_arm(name)
                 one = prepared(position[b].numpy(), rotation[b].numpy(), None if near is None else near[b].numpy())
                 assert one.count == int(fast.count[b])
                 np.testing.assert_allclose(one.theta, fast.theta[b, :len(one.theta)].numpy(), rtol=0, atol=1e-12)
+                # the homogeneous transform, EAIK's own input: the same answer
+                transform = np.eye(4)
+                transform[:3, :3], transform[:3, 3] = rotation[b].numpy(), position[b].numpy()
+                by_matrix = prepared(transform, near=None if near is None else near[b].numpy())
+                for got, want in zip(by_matrix, one):
+                    np.testing.assert_array_equal(got, want)
                 # a batch of one target takes the one-pose pass: the batch's row, cut to its answers
                 single = solve_analytic(position[b:b + 1], rotation[b:b + 1], dh, limits,
                                         near=None if near is None else near[b:b + 1])
@@ -206,6 +212,9 @@ def test_the_compiled_sets_equal_the_tensor_reference_and_the_prepared_arm(name)
                                                atol=1e-12)
     with pytest.raises(ValueError, match="AnalyticIK: EAIK knows no decomposition"):
         AnalyticIK(arm("dof6")[1], full)
+    for bad in (np.eye(3), np.eye(4, dtype=np.float32)):
+        with pytest.raises(ValueError, match=r"expected a \(4, 4\) float64 homogeneous transform"):
+            AnalyticIK(table, full)(bad)
 
 
 def test_each_compiled_pass_has_one_signature_whatever_shape_the_rows_come_in():

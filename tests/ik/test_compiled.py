@@ -166,6 +166,20 @@ def test_a_prepared_refiner_gives_refines_result_one_target_at_a_time_and_in_bat
         Refiner({k: v.expand(3, -1) for k, v in dh.items()})
 
 
+def test_the_fast_turn_modulo_is_pythons_modulo_bit_for_bit():
+    """The compiled passes' ``x % 2 pi`` without fmod on [-2 pi, 4 pi) against Python's ``%``: the same float, at
+    the ends of each interval (one ulp either side), inside them, beyond them, and for NaN and infinities."""
+    from graphmatic_pl.ik.compiled import _turn_mod
+
+    turn = 2 * math.pi
+    edges = [-2 * turn, -turn, 0.0, turn, 2 * turn, 3 * turn]
+    values = [v for e in edges for v in (np.nextafter(e, -np.inf), e, np.nextafter(e, np.inf))]
+    values += list(np.random.default_rng(0).uniform(-5 * turn, 6 * turn, 2000)) + [-1e-300, 1e-300, 123456.789]
+    for x in values:
+        assert _turn_mod(float(x)) == float(x) % turn, x
+    assert math.isnan(_turn_mod(math.nan)) and math.isnan(_turn_mod(math.inf)) and math.isnan(_turn_mod(-math.inf))
+
+
 def test_the_test_runs_warm_up_reaches_every_kernel_the_package_compiles(monkeypatch):
     """tests/conftest.py's warm-up (numba_kernels) calls every numba kernel of the package that Python calls (the
     helpers the kernels call are compiled into them) but those it leaves named below, so that a kernel added later

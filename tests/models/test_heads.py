@@ -171,3 +171,82 @@ def test_the_flow_samples_in_the_passes_it_is_given():
                              flow_passes=passes)
     with pytest.raises(UserInputError, match="only the flow head samples in passes"):
         GraphMaticModule(node_channels=7, head="wta", hypotheses=5, target="sincos", flow_passes=2)
+
+
+def test_the_flow_has_the_transforms_and_width_it_is_given():
+    """`model.flow_transforms` and `model.flow_hidden`: zuko's transforms and the width of each transform's two
+    hidden layers (3 and 64 by default, the sizes of every flow before the options); the parameters counted by
+    hand from the MADE layers' shapes; each option refused on another head and below 1."""
+    pytest.importorskip("zuko")
+    for transforms, hidden in ((3, 64), (5, 32)):
+        module = GraphMaticModule(node_channels=7, head="flow", hypotheses=5, target="sincos", joints=3,
+                                  flow_transforms=transforms, flow_hidden=hidden)
+        layers = list(module.head_network.transform.transforms)
+        assert len(layers) == transforms
+        for t in layers:
+            linear = [m for m in t.hyper.modules() if isinstance(m, torch.nn.Linear)]
+            # in: 3 joints + 3 x 8 context channels; out: per joint an 8-bin circular spline's 8 widths, 8 heights
+            # and 7 free derivatives
+            assert [m.in_features for m in linear] == [3 + 3 * 8, hidden, hidden]
+            assert [m.out_features for m in linear] == [hidden, hidden, 3 * (8 + 8 + 7)]
+    for key in ("flow_transforms", "flow_hidden"):
+        with pytest.raises(UserInputError, match=f"model.{key} 0: expected >= 1"):
+            GraphMaticModule(node_channels=7, head="flow", hypotheses=5, target="sincos", joints=3, **{key: 0})
+        with pytest.raises(UserInputError, match=f"model.{key} 7: only the flow head has it"):
+            GraphMaticModule(node_channels=7, head="wta", hypotheses=5, target="sincos", **{key: 7})
+
+
+def test_solution_weights_are_the_arms_volume_factor_by_finite_differences_and_scale_free():
+    """`model.balance_solutions`' weights: sqrt(det(J~^T J~)) of the 6 x 3 Jacobian worked out by central
+    differences of the closed-form 3-DOF forward kinematics (the position, and the rotation's increment R' R^T),
+    the linear rows over the arm's reach (d1 + a2 + a3), over their mean; the same for the arm scaled by 2; and the
+    weighted angle term is the weighted mean of the per-graph terms (the von Mises head, its terms by hand)."""
+    from scipy.spatial.transform import Rotation
+
+    from graphmatic_pl.models.heads import solution_weights
+
+    theta = np.random.default_rng(3).uniform(-math.pi, math.pi, (40, 3))
+    h = 1e-6
+    volumes = []
+    for row in theta:
+        columns = []
+        for j in range(3):
+            up, down = row.copy(), row.copy()
+            up[j] += h
+            down[j] -= h
+            (p_up,), (r_up,) = dof3_pose(up[None], 0.5, 0.3, 0.2)
+            (p_down,), (r_down,) = dof3_pose(down[None], 0.5, 0.3, 0.2)
+            linear = (p_up - p_down) / (2 * h) / (0.5 + 0.3 + 0.2)
+            angular = Rotation.from_matrix(r_up @ r_down.T).as_rotvec() / (2 * h)
+            columns.append(np.concatenate([linear, angular]))
+        jac = np.stack(columns, axis=1)
+        volumes.append(math.sqrt(np.linalg.det(jac.T @ jac)))
+    expected = np.array(volumes) / np.mean(volumes)
+    np.testing.assert_allclose(solution_weights(batch_of(theta)).numpy(), expected, rtol=1e-6)
+    np.testing.assert_allclose(solution_weights(batch_of(theta, d1=1.0, a2=0.6, a3=0.4)).numpy(), expected,
+                               rtol=1e-6)
+    # the weighted angle term
+    batch = batch_of(theta[:4])
+    head = VonMisesHead(2)
+    output = torch.randn(12, 8, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    per_graph = torch.stack([head.angle_term(output[3 * b:3 * b + 3], batch_of(theta[b:b + 1])) for b in range(4)])
+    weights = torch.tensor([0.5, 1.0, 2.0, 0.5], dtype=torch.float64)
+    assert head.angle_term(output, batch, weights).item() == pytest.approx(
+        float((per_graph * weights).sum() / weights.sum()), rel=1e-12)
+    assert head.angle_term(output, batch).item() == pytest.approx(float(per_graph.mean()), rel=1e-12)
+
+
+def test_balance_solutions_weighs_a_multi_heads_angle_term_and_is_refused_on_the_single_head():
+    batch = batch_of(np.random.default_rng(4).uniform(-math.pi, math.pi, (6, 3)))
+    output = torch.randn(18, 8, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    from graphmatic_pl.models.heads import solution_weights
+
+    module = GraphMaticModule(node_channels=7, head="von_mises", hypotheses=2, target="sincos",
+                              balance_solutions=True)
+    assert module.head.balance
+    parts = module.head.objective(output, batch, {"angle_loss": 1.0})
+    assert parts["angle_loss"].item() == pytest.approx(
+        module.head.angle_term(output, batch, solution_weights(batch)).item(), rel=1e-12)
+    assert parts["angle_loss"].item() != pytest.approx(module.head.angle_term(output, batch).item(), rel=1e-6)
+    with pytest.raises(UserInputError, match="model.balance_solutions true: it weighs the solutions of a multi head"):
+        GraphMaticModule(node_channels=7, balance_solutions=True)

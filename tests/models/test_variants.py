@@ -138,16 +138,61 @@ def test_the_message_l1_penalty_is_the_mean_absolute_message_on_both_paths():
     torch.manual_seed(0)
     module = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=16, message_precision="32",
                               message_l1=0.5)
+    # the fast path (edge_template), then PyG's propagate, then the fast path on other graphs: each step's penalty
+    # is its own batch's, computed after it (a step that read the last call's messages would train on the batch
+    # before, and backward through a freed graph: a second step of `fit` raised)
+    moved = batch.clone()
+    moved.x = moved.x + 0.25
+    for graphs in (batch, batch.clone(), moved):
+        if graphs is not batch and graphs is not moved:
+            del graphs.edge_template
+        total, parts, _ = module.objective(graphs)
+        with torch.no_grad():
+            by_hand = module.conv.edge_messages(graphs.x, graphs.edge_index, graphs.edge_attr).abs().mean()
+            mse = torch.nn.functional.mse_loss(module.output(graphs), graphs.y[:, None])
+        torch.testing.assert_close(parts["message_l1"], by_hand, rtol=1e-5, atol=1e-7)
+        torch.testing.assert_close(total, mse + 0.5 * by_hand, rtol=1e-5, atol=1e-7)
+        module.zero_grad()
+        total.backward()
+        assert module.conv.phi_e.lins[0].weight.grad.abs().sum() > 0
+    with pytest.raises(UserInputError, match="model.message_l1 -1"):
+        GraphMaticModule(message_l1=-1)
+
+
+def test_the_kl_bottleneck_samples_in_training_and_is_the_gaussian_kl_on_both_paths():
+    """`model.message_kl`: the penalty is 0.5 (mean mu^2 + sigma^2 - log sigma^2 - 1) summed over the components,
+    mu phi_e's output, computed by hand from `edge_messages` on both paths; evaluation sees mu (the layer's output
+    as without the bottleneck), training mu plus noise of the learned spread (measured over many edges); the
+    gradient reaches the log-variance."""
+    fam, _, theta, pose, dh = dof3_targets(512)
+    batch = graph_batch(dh, pose, torch.full_like(theta, 0.1), length=fam, mode="rg", theta=theta, **SETTINGS)
+    torch.manual_seed(0)
+    module = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=16, message_precision="32",
+                              message_kl=0.25)
+    plain = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=16, message_precision="32")
+    plain.load_state_dict({k: v for k, v in module.state_dict().items() if "message_log_var" not in k})
+    log_var = torch.tensor([math.log(4.0), 0.0, math.log(0.25), 0.5, -1.0, 1.0])
     with torch.no_grad():
-        by_hand = module.conv.edge_messages(batch.x, batch.edge_index, batch.edge_attr).abs().mean()
-        mse = torch.nn.functional.mse_loss(module.output(batch), batch.y[:, None])
+        module.conv.message_log_var.copy_(log_var)
+        mu = module.conv.edge_messages(batch.x, batch.edge_index, batch.edge_attr)
+    by_hand = 0.5 * (mu.square().mean(0) + log_var.exp() - log_var - 1.0)
+    module.eval()
+    plain.eval()
     for graphs in (batch, batch.clone()):  # the fast path (edge_template), then PyG's propagate
         if graphs is not batch:
             del graphs.edge_template
-        total, parts, _ = module.objective(graphs)
-        torch.testing.assert_close(parts["message_l1"], by_hand, rtol=1e-5, atol=1e-7)
-        torch.testing.assert_close(total, mse + 0.5 * by_hand, rtol=1e-5, atol=1e-7)
+        with torch.no_grad():
+            torch.testing.assert_close(module(graphs), plain(graphs), rtol=0, atol=0)
+            _, parts, _ = module.objective(graphs)
+        torch.testing.assert_close(parts["message_kl"], by_hand.sum(), rtol=1e-5, atol=1e-7)
+    module.train()
+    x_j = batch.x.index_select(0, batch.edge_index[0])
+    x_i = batch.x.index_select(0, batch.edge_index[1])
+    with torch.no_grad():
+        noise = module.conv.message(x_i, x_j, batch.edge_attr) - mu
+    torch.testing.assert_close(noise.std(0), (0.5 * log_var).exp(), rtol=0.08, atol=0)
+    total, parts, _ = module.objective(batch)
     total.backward()
-    assert module.conv.phi_e.lins[0].weight.grad.abs().sum() > 0
-    with pytest.raises(UserInputError, match="model.message_l1 -1"):
-        GraphMaticModule(message_l1=-1)
+    assert module.conv.message_log_var.grad.abs().min() > 0
+    with pytest.raises(UserInputError, match="model.message_kl -1"):
+        GraphMaticModule(message_kl=-1)
