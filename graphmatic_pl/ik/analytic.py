@@ -360,9 +360,15 @@ class AnalyticIK:
         to ``near`` (n,) where given, else by error."""
         if rotation is None:
             pose = position
-            if pose.shape != (4, 4) or pose.dtype != np.float64:
-                raise ValueError(f"pose of shape {pose.shape} and dtype {pose.dtype}: expected a (4, 4) float64 "
-                                 "homogeneous transform, or position (3,) and rotation (3, 3)")
+            shape, dtype = getattr(pose, "shape", None), getattr(pose, "dtype", None)
+            if shape != (4, 4) or dtype != np.float64:
+                raise ValueError(f"pose of shape {shape} and dtype {dtype}: expected a (4, 4) float64 homogeneous "
+                                 "transform, or position (3,) and rotation (3, 3)")
+            if not (pose.flags.c_contiguous and pose.flags.writeable):
+                # numba types a Fortran-order, strided or read-only array as another type: a compile of 1-3 s on
+                # its first call; copied, every call takes the one compiled signature
+                self._pose[...] = pose
+                pose = self._pose
         else:
             pose = self._pose
             self._blocks[0][...], self._blocks[1][...] = rotation, position

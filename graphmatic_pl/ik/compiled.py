@@ -135,7 +135,7 @@ def _turn_mod(x):
     [-2 pi, 4 pi): unchanged in [0, 2 pi), ``x - 2 pi`` above (exact: Sterbenz's lemma) and ``x + 2 pi`` below (the
     one rounding Python's ``%`` makes there too)."""
     if 0.0 <= x < _TWO_PI:
-        return x
+        return x + 0.0  # -0.0 as +0.0, as Python's % gives it (exact for every other x)
     if _TWO_PI <= x < 2.0 * _TWO_PI:
         return x - _TWO_PI
     if -_TWO_PI <= x < 0.0:

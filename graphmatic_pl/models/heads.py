@@ -76,12 +76,14 @@ def fk_errors(theta: Tensor, batch: Batch) -> Tensor:
 def solution_weights(batch: Batch) -> Tensor:
     """Per graph (B,) the weight that makes every IK solution of a pose equally likely in training
     (``model.balance_solutions``): the volume factor of its arm's map from joint angles to poses at its true angles,
-    sqrt(det(J~^T J~)), J~ the geometric Jacobian (``|det J|`` for 6 joints) with its linear rows divided by the
-    arm's reach (the sum of its ``|a|`` and ``|d|``: the same weight for a scaled copy of the arm), over the batch's
-    mean. Data drawn uniformly in joint space give solution i of a pose the conditional probability
-    ``(1 / v_i) / sum_j (1 / v_j)`` (the pose density of each branch is the angles' over its volume factor ``v``:
-    solutions near a singularity dominate); weighted by ``v`` it is uniform over the solutions. Float64, no
-    gradient (the weights are the data's, not the model's); ``theta_true`` enters the loss only."""
+    the product of the singular values of J~ (sqrt(det(J~^T J~)) up to 6 joints, ``|det J|`` at 6, sqrt(det(J~
+    J~^T)) beyond: a redundant arm's solutions of a pose are a manifold, weighed by the coarea factor), J~ the
+    geometric Jacobian with its linear rows divided by the arm's reach (the sum of its ``|a|`` and ``|d|``: the same
+    weight for a scaled copy of the arm), over the batch's mean. Data drawn uniformly in joint space give solution
+    i of a pose the conditional probability ``(1 / v_i) / sum_j (1 / v_j)`` (the pose density of each branch is the
+    angles' over its volume factor ``v``: solutions near a singularity dominate); weighted by ``v`` it is uniform
+    over the solutions. Float64, no gradient (the weights are the data's, not the model's); ``theta_true`` enters
+    the loss only."""
     from graphmatic_pl.data.features import chain_rows
     from graphmatic_pl.kinematics.jacobian import dh_kinematics
 
@@ -95,7 +97,7 @@ def solution_weights(batch: Batch) -> Tensor:
         _, _, jacobian = dh_kinematics(batch.y.reshape(size, n).double(), **rows)
         reach = (rows["a"].abs() + rows["d"].abs()).sum(-1).clamp_min(1e-12)
         jacobian = torch.cat([jacobian[:, :3] / reach[:, None, None], jacobian[:, 3:]], dim=1)
-        volume = torch.linalg.det(jacobian.transpose(1, 2) @ jacobian).clamp_min(0).sqrt()
+        volume = torch.linalg.svdvals(jacobian).prod(-1)
         return volume / volume.mean().clamp_min(1e-300)
 
 

@@ -303,6 +303,10 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.message_l1 {message_l1}: expected a weight >= 0")
         if message_kl < 0:
             raise UserInputError(f"model.message_kl {message_kl}: expected a weight >= 0")
+        if message_kl > 0 and (message_rounds > 1 or rounds > 1):
+            raise UserInputError(f"model.message_kl {message_kl}: the bottleneck's penalty is the last layer call's, "
+                                 f"and model.message_rounds {message_rounds}, model.rounds {rounds} call the layer "
+                                 "more than once; set both to 1")
         if angle_loss < 0 or pose_loss < 0 or angle_loss + pose_loss == 0:
             raise UserInputError(f"model.angle_loss {angle_loss}, model.pose_loss {pose_loss}: expected weights >= 0, "
                                  "not both 0")

@@ -201,6 +201,16 @@ def test_the_compiled_sets_equal_the_tensor_reference_and_the_prepared_arm(name)
                 by_matrix = prepared(transform, near=None if near is None else near[b].numpy())
                 for got, want in zip(by_matrix, one):
                     np.testing.assert_array_equal(got, want)
+                if b == 0:  # a Fortran-order and a read-only transform: copied, the same answer, no new compile
+                    from graphmatic_pl.ik import analytic
+
+                    compiled = len(analytic._pose_serial.signatures)
+                    frozen = transform.copy()
+                    frozen.flags.writeable = False
+                    for other in (np.asfortranarray(transform), frozen):
+                        for got, want in zip(prepared(other), prepared(transform)):
+                            np.testing.assert_array_equal(got, want)
+                    assert len(analytic._pose_serial.signatures) == compiled
                 # a batch of one target takes the one-pose pass: the batch's row, cut to its answers
                 single = solve_analytic(position[b:b + 1], rotation[b:b + 1], dh, limits,
                                         near=None if near is None else near[b:b + 1])

@@ -174,9 +174,9 @@ def test_the_fast_turn_modulo_is_pythons_modulo_bit_for_bit():
     turn = 2 * math.pi
     edges = [-2 * turn, -turn, 0.0, turn, 2 * turn, 3 * turn]
     values = [v for e in edges for v in (np.nextafter(e, -np.inf), e, np.nextafter(e, np.inf))]
-    values += list(np.random.default_rng(0).uniform(-5 * turn, 6 * turn, 2000)) + [-1e-300, 1e-300, 123456.789]
-    for x in values:
-        assert _turn_mod(float(x)) == float(x) % turn, x
+    values += list(np.random.default_rng(0).uniform(-5 * turn, 6 * turn, 2000)) + [-1e-300, 1e-300, 123456.789, -0.0]
+    for x in values:  # the same bits (== would take -0.0 for +0.0)
+        assert np.float64(_turn_mod(float(x))).tobytes() == np.float64(float(x) % turn).tobytes(), x
     assert math.isnan(_turn_mod(math.nan)) and math.isnan(_turn_mod(math.inf)) and math.isnan(_turn_mod(-math.inf))
 
 

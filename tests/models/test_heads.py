@@ -236,6 +236,29 @@ def test_solution_weights_are_the_arms_volume_factor_by_finite_differences_and_s
     assert head.angle_term(output, batch).item() == pytest.approx(float(per_graph.mean()), rel=1e-12)
 
 
+def test_solution_weights_of_a_redundant_arm_are_its_coarea_factor():
+    """A 7-joint arm (panda): the weight is sqrt(det(J~ J~^T)) (the 6 x 6 Gram matrix; J~^T J~ is singular there),
+    worked out by NumPy from the package's Jacobian; positive for generic angles."""
+    from graphmatic_pl.kinematics import load_family
+    from graphmatic_pl.kinematics.jacobian import dh_kinematics
+    from graphmatic_pl.models.heads import solution_weights
+
+    fam = load_family("panda")
+    rows = {k: torch.tensor([getattr(j, k) if k in ("alpha", "theta_off") else getattr(j, k)[0]
+                             for j in fam.joints], dtype=torch.float64) for k in ("a", "d", "alpha", "theta_off")}
+    theta = torch.tensor(np.random.default_rng(5).uniform(-1.5, 1.5, (8, 7)))
+    dh = torch.stack([rows[k].expand(8, 7) for k in ("a", "d", "alpha", "theta_off")], dim=-1)
+    batch = Batch(y=theta.reshape(-1), dh=dh)
+    batch.num_graphs = 8
+    _, _, jac = dh_kinematics(theta, **rows)
+    jac = jac.numpy().copy()
+    jac[:, :3] /= float((rows["a"].abs() + rows["d"].abs()).sum())
+    volume = np.sqrt(np.linalg.det(jac @ jac.transpose(0, 2, 1)))
+    got = solution_weights(batch).numpy()
+    np.testing.assert_allclose(got, volume / volume.mean(), rtol=1e-9)
+    assert (got > 0).all()
+
+
 def test_balance_solutions_weighs_a_multi_heads_angle_term_and_is_refused_on_the_single_head():
     batch = batch_of(np.random.default_rng(4).uniform(-math.pi, math.pi, (6, 3)))
     output = torch.randn(18, 8, generator=torch.Generator().manual_seed(2), dtype=torch.float64)

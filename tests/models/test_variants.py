@@ -196,3 +196,5 @@ def test_the_kl_bottleneck_samples_in_training_and_is_the_gaussian_kl_on_both_pa
     assert module.conv.message_log_var.grad.abs().min() > 0
     with pytest.raises(UserInputError, match="model.message_kl -1"):
         GraphMaticModule(message_kl=-1)
+    with pytest.raises(UserInputError, match="the bottleneck's penalty is the last layer call's"):
+        GraphMaticModule(message_kl=0.1, message_rounds=2)
