@@ -120,12 +120,7 @@ def _project(theta, limits, n):
     for i in range(n):
         lower = limits[0, i]
         if limits[2, i] != 0.0:
-            mod = theta[i] - lower
-            if not 0.0 <= mod < _TWO_PI:  # else fmod would return it unchanged (and costs ~10 ns)
-                mod = np.fmod(mod, _TWO_PI)
-                if mod < 0.0:
-                    mod += _TWO_PI
-            theta[i] = lower + mod
+            theta[i] = lower + _turn_mod(theta[i] - lower)
         else:
             theta[i] = min(max(theta[i], lower), limits[1, i])
 
@@ -328,8 +323,8 @@ def _renamed(function, name: str):
 if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
     _kinematics, _jacobian, _pose_error = _jit(_kinematics), _jit(_jacobian), _jit(_pose_error)
-    _project, _converged, _cost, _solve = _jit(_project), _jit(_converged), _jit(_cost), _jit(_solve)
     _turn_mod = _jit(_turn_mod)
+    _project, _converged, _cost, _solve = _jit(_project), _jit(_converged), _jit(_cost), _jit(_solve)
     _refine_rows = _jit(_refine_rows)
     #: The kernel serial (one or a few targets: no thread start-up) and parallel (a batch over the cores), compiled
     #: from two copies of the function under their own names: numba's disk cache files are named by the function's

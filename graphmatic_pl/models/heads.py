@@ -34,6 +34,7 @@ from torch import Tensor
 from torch_geometric.data import Batch
 
 from graphmatic_pl.errors import UserInputError
+from graphmatic_pl.models.losses import batch_dh
 
 __all__ = ["MultiHead", "HypothesesHead", "VonMisesHead", "FlowHead", "HEADS", "output_head", "fk_errors",
            "wta_weights"]
@@ -58,10 +59,7 @@ def fk_errors(theta: Tensor, batch: Batch) -> Tensor:
     from graphmatic_pl.kinematics.jacobian import dh_pose
     from graphmatic_pl.kinematics.pose import quat_to_matrix
 
-    dh = getattr(batch, "dh", None)
-    if dh is None:
-        raise UserInputError("model.head evaluates each graph's chain: its batches need the D-H rows (graphs of a "
-                             "dataset or of graph_batch carry them)")
+    dh = batch_dh(batch, "model.head")
     from graphmatic_pl.data.features import chain_rows
 
     size, count, n = theta.shape
@@ -87,10 +85,7 @@ def solution_weights(batch: Batch) -> Tensor:
     from graphmatic_pl.data.features import chain_rows
     from graphmatic_pl.kinematics.jacobian import dh_kinematics
 
-    dh = getattr(batch, "dh", None)
-    if dh is None:
-        raise UserInputError("model.balance_solutions evaluates each graph's chain: its batches need the D-H rows "
-                             "(graphs of a dataset or of graph_batch carry them)")
+    dh = batch_dh(batch, "model.balance_solutions")
     with torch.no_grad():
         size, n = dh.shape[:2]
         rows = chain_rows(dh.double())

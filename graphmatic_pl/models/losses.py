@@ -22,6 +22,16 @@ __all__ = ["fk_loss", "angle_loss", "objective", "LOSS_WEIGHTS"]
 LOSS_WEIGHTS = ("angle_loss", "pose_loss", "message_l1", "message_kl")
 
 
+def batch_dh(batch: Batch, option: str) -> Tensor:
+    """``batch.dh``, each graph's D-H rows (B, n, 4 or 5), or one line naming ``option``, the setting that needs
+    them, where the batch has none."""
+    dh = getattr(batch, "dh", None)
+    if dh is None:
+        raise UserInputError(f"{option} evaluates each graph's chain: its batches need the D-H rows (graphs of a "
+                             "dataset or of graph_batch carry them)")
+    return dh
+
+
 def fk_loss(theta: Tensor, batch: Batch) -> Tensor:
     """The forward-kinematics loss of joint angles ``theta`` (total nodes,) on ``batch``'s graphs: the mean over
     graphs of ``|p - p_t|² + |R - R_t|_F² / 2`` (m² and rad²: ``|R - R_t|_F² = 4 (1 - cos angle)``, the squared
@@ -31,10 +41,7 @@ def fk_loss(theta: Tensor, batch: Batch) -> Tensor:
     from graphmatic_pl.kinematics.jacobian import dh_pose
     from graphmatic_pl.kinematics.pose import quat_to_matrix
 
-    dh = getattr(batch, "dh", None)
-    if dh is None:
-        raise UserInputError("model.pose_loss evaluates each graph's chain: its batches need the D-H rows (graphs "
-                             "of a dataset or of graph_batch carry them)")
+    dh = batch_dh(batch, "model.pose_loss")
     size, n = dh.shape[:2]
     position, rotation = dh_pose(theta.reshape(size, n), **chain_rows(dh.to(theta.dtype)))
     target = quat_to_matrix(batch.pose[:, 6:10].to(theta.dtype))
