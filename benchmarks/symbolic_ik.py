@@ -38,14 +38,13 @@ from _common import context  # noqa: E402
 
 from graphmatic_pl.kinematics.jacobian import dh_pose  # noqa: E402
 from graphmatic_pl.symbolic import exact, expressions  # noqa: E402
+from graphmatic_pl.symbolic.regress import EXACT_R2  # noqa: E402  (a front's fit to round-off)
 
 #: Operon's primitives for direct regression from the rotation matrix's entries: the dof3 closed form is rational in
 #: them (docs/symbolic.md), so sine, cosine and atan only widen the search.
 DIRECT_SYMBOLS = "add,sub,mul,div,constant,variable"
 #: ``--target tan`` fits the tangent on the samples within this many degrees of 0 (tan 75 deg = 3.7).
 TAN_FIT_DEG = 75.0
-#: Fit R² above which a front's formula counts as a fit to round-off (the simplest such is kept).
-EXACT_R2 = 1 - 1e-10
 SPLIT_ROLES = {"train": "train", "validation": "validation", "extrapolation": "extrapolation"}
 
 
@@ -305,10 +304,14 @@ def teachers(folders: list[str]) -> str:
     models' errors on extrapolation (their eval/ metrics), the message variance shares."""
     import yaml
 
-    lines = ["| row | family | message size | phi_e sees the pose | samples per config x epochs | position cm / "
-             "geodesic deg on extrapolation: teacher | distilled layer | composed | variance shares | components "
-             "fitted |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| row | family | message size | phi_e sees the pose | samples per config x epochs | phi_v fitted to | "
+             "position cm / geodesic deg on extrapolation: teacher | distilled layer | composed | variance shares | "
+             "components fitted |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def figure(value: float) -> str:
+        return f"{value:.2f}" if value >= 0.01 else f"{value:.1e}"
+
     for folder in map(Path, folders):
         config = yaml.safe_load((folder / "config.yaml").read_text())
         distilled = json.loads((folder / "distilled" / "distilled.json").read_text())
@@ -316,12 +319,20 @@ def teachers(folders: list[str]) -> str:
         for suffix in ("", "-distilled", "-composed"):
             path = folder / "eval" / f"test-extrapolation{suffix}" / "metrics.json"
             m = json.loads(path.read_text())["extrapolation"] if path.is_file() else None
-            figures.append(f"{m['pos_err_cm_mean']:.2f} / {m['geo_err_deg_mean']:.2f}" if m else "–")
+            figures.append(f"{figure(m['pos_err_cm_mean'])} / {figure(m['geo_err_deg_mean'])}" if m else "–")
         data, model = config["data"], config["model"]
+        size = str(model["message_size"])
+        if model.get("message_kl"):
+            size += f", KL {model['message_kl']:g}"
+        if model.get("message_lengths", "mlp") == "linear":
+            size += ", linear in U"
+        target = distilled["options"].get("node_target", "teacher")
         shares = ", ".join(f"{v:.3f}" for v in distilled["message_variance_share"])
-        lines.append(f"| {folder.name} | {Path(data['family']).stem} | {model['message_size']} | "
+        kl = (f" (KL {', '.join(f'{v:.2f}' for v in distilled['message_kl'])} nats)" if "message_kl" in distilled
+              else "")
+        lines.append(f"| {folder.name} | {Path(data['family']).stem} | {size} | "
                      f"{'yes' if model.get('message_pose', True) else 'no'} | {data['samples_per_config']:,} x "
-                     f"{config['trainer']['max_epochs']} | {' | '.join(figures)} | {shares} | "
+                     f"{config['trainer']['max_epochs']} | {target} | {' | '.join(figures)} | {shares}{kl} | "
                      f"{', '.join(map(str, distilled['fitted_components']))} |")
     return "\n".join(lines)
 

@@ -40,6 +40,15 @@ def _parser() -> argparse.ArgumentParser:
                         help="print the IK expression of every joint (phi_e substituted into phi_v, simplified by "
                              "sympy) as text and LaTeX; an existing distilled.json of the run is composed without "
                              "distilling again")
+    parser.add_argument("--node-target", default="teacher", choices=("teacher", "truth"),
+                        help="what phi_v's expressions fit: teacher, the MLP's outputs (Cranmer et al.); truth, the "
+                             "true joint angles in the model's target, with the MLP's messages as inputs (ours)")
+    parser.add_argument("--symbols", default=None,
+                        help="Operon's primitives, comma-separated (default: add,sub,mul,div,square,sin,cos,atan,"
+                             "constant,variable)")
+    parser.add_argument("--max-length", type=int, default=40, help="the largest expression tree a search builds")
+    parser.add_argument("--restarts", type=int, default=1,
+                        help="searches per expression, each with the next seed, until one fits to round-off")
     parser.add_argument("--r2-floor", type=float, default=0.99, help="R² an expression must reach to be a knee")
     parser.add_argument("--seed", type=int, default=0, help="seed of the recorded samples and the searches")
     return parser
@@ -49,8 +58,9 @@ def main(argv: Sequence[str]) -> int:
     """Run ``distill``; ``argv`` is the command line from the subcommand on (``["distill", RUN_FOLDER, ...]``)."""
     parser = _parser()
     args = parser.parse_args(list(argv[1:]))
-    if not (args.time_limit > 0 and args.samples >= 1 and args.rows >= 10 and math.isfinite(args.time_limit)):
-        parser.error("--time-limit must be > 0, --samples >= 1 and --rows >= 10")
+    if not (args.time_limit > 0 and args.samples >= 1 and args.rows >= 10 and math.isfinite(args.time_limit)
+            and args.restarts >= 1 and args.max_length >= 1):
+        parser.error("--time-limit must be > 0, --samples >= 1, --rows >= 10, --restarts and --max-length >= 1")
     from graphmatic_pl.symbolic.distill import DISTILLED, REPORT, distill, load_distilled, output_folder, write
 
     if args.components not in (None, "auto"):
@@ -67,7 +77,8 @@ def main(argv: Sequence[str]) -> int:
         result = distill(args.run_folder, library=args.library, components=args.components,
                          time_limit=args.time_limit, samples=args.samples, rows=args.rows, seed=args.seed,
                          rule=args.select, r2_floor=args.r2_floor, shared_edges=args.shared_edges,
-                         compose=args.compose)
+                         compose=args.compose, node_target=args.node_target, symbols=args.symbols,
+                         max_length=args.max_length, restarts=args.restarts)
         path = write(result, args.run_folder)
         print((path.parent / REPORT).read_text())
         print(f"distill: wrote {path} and {path.parent / REPORT} ({result['seconds']:.0f} s)")
@@ -79,7 +90,8 @@ def main(argv: Sequence[str]) -> int:
 #: command-line option -> the key of distilled.json's "options"
 _OPTIONS = {"--library": "library", "--time-limit": "time_limit", "--rows": "rows", "--samples": "samples",
             "--select": "rule", "--r2-floor": "r2_floor", "--seed": "seed", "--shared-edges": "shared_edges",
-            "--components": "components"}
+            "--components": "components", "--node-target": "node_target", "--symbols": "symbols",
+            "--max-length": "max_length", "--restarts": "restarts"}
 
 
 def _same_options(argv: Sequence[str], result: dict, path: Path) -> None:

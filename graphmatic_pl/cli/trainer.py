@@ -228,6 +228,7 @@ class GraphMaticCLI(LightningCLI):
         parser.link_arguments("data.num_edge_features", "model.edge_channels", apply_on="instantiate")
         parser.link_arguments("data.num_joints", "model.joints", apply_on="instantiate")
         parser.link_arguments("data.num_pose_features", "model.pose_channels", apply_on="instantiate")
+        parser.link_arguments("data.edge_length_columns", "model.length_columns", apply_on="instantiate")
         parser.link_arguments("data.feedback", "model.feedback", apply_on="parse")
         parser.add_argument("--test_after_fit", type=bool, default=False,
                             help="After fit, test the best checkpoint on data.test_split.")

@@ -8,7 +8,7 @@ from typing import Literal
 import lightning as L
 import torch
 
-from graphmatic_pl.data.features import ORIENTATIONS
+from graphmatic_pl.data.features import EDGE_LENGTH_COLUMNS, ORIENTATIONS
 from graphmatic_pl.data.generate import GenerationSpec, generate_dataset
 from graphmatic_pl.data.graphs import (
     DEFAULT_EDGE_FEATURES,
@@ -111,6 +111,11 @@ class GraphMaticDataModule(L.LightningDataModule):
     @property
     def num_edge_features(self) -> int:
         return EDGE_FEATURES[self.hparams.edge_features]
+
+    @property
+    def edge_length_columns(self) -> list[int]:
+        """The edge features' columns that hold a link length U (``model.message_lengths: linear``)."""
+        return list(EDGE_LENGTH_COLUMNS[self.hparams.edge_features])
 
     @property
     def num_joints(self) -> int:

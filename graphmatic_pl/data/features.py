@@ -54,7 +54,7 @@ from graphmatic_pl.kinematics.pose import matrix_to_quat, matrix_to_rpy, rpy_to_
 
 __all__ = [
     "Mode", "Connectivity", "EdgeFeatures", "Orientation", "MODES", "CONNECTIVITIES", "ORIENTATIONS",
-    "EDGE_FEATURES", "DEFAULT_EDGE_FEATURES", "DH_FIELDS", "edge_template", "node_feature_count",
+    "EDGE_FEATURES", "EDGE_LENGTH_COLUMNS", "DEFAULT_EDGE_FEATURES", "DH_FIELDS", "edge_template", "node_feature_count",
     "orientation_features", "stored_pose", "link_lengths", "edge_table", "node_features", "batch_topology",
     "uniform_batch", "graph_batch", "check_settings", "dh_rows", "reference_feedback", "FEEDBACK_SIZE",
     "check_feedback", "next_round", "feedback_error", "chain_rows",
@@ -72,6 +72,8 @@ CONNECTIVITIES = ("neighbour", "full")
 ORIENTATIONS = {"rpy": 3, "quaternion": 4, "matrix": 9}
 #: Edge feature designs and their sizes (see the module docstring).
 EDGE_FEATURES = {"pair": 4, "receiver": 2, "sender": 2, "sender_hop": 3}
+#: The columns of each edge design that hold a link length U (``model.message_lengths: linear`` multiplies them).
+EDGE_LENGTH_COLUMNS = {"pair": (1, 3), "receiver": (1,), "sender": (1,), "sender_hop": (1,)}
 DEFAULT_EDGE_FEATURES = "pair"
 #: The D-H parameters of a joint, as :class:`~graphmatic_pl.kinematics.family.DHTable` names them.
 #: Widths of the accepted pose layouts: stored, position + roll-pitch-yaw, position + quaternion.

@@ -138,6 +138,12 @@ class GraphMaticConv(MessagePassing):
             :math:`\phi_e` and :math:`\phi_v`. (default: :obj:`2`)
         hidden_units (int, optional): Number of units of each hidden layer.
             (default: :obj:`32`)
+        length_columns (Sequence[int], optional): Edge feature columns that
+            hold link lengths. If given, each message is linear in them
+            (ours, for symbolic distillation): :math:`\phi_e` is blind to
+            them and returns a :obj:`message_channels` x :obj:`L` matrix
+            that multiplies the edge's :obj:`L` lengths, so that a message
+            has the units of a length. (default: :obj:`None`)
         **kwargs (optional): Additional arguments of
             :class:`torch_geometric.nn.conv.MessagePassing`.
 
@@ -157,6 +163,7 @@ class GraphMaticConv(MessagePassing):
         message_channels: int = 6,
         hidden_layers: int = 2,
         hidden_units: int = 32,
+        length_columns: Sequence[int] | None = None,
         **kwargs,
     ) -> None:
         super().__init__(aggr="sum", **kwargs)
@@ -183,15 +190,27 @@ class GraphMaticConv(MessagePassing):
         self.message_log_var: torch.nn.Parameter | None = None
         #: the KL divergence of the last forward's messages from N(0, 1), per component (with the bottleneck on)
         self.message_kl: Tensor | None = None
-        self.phi_e = _mlp(2 * node_channels + edge_channels, message_channels, hidden_layers, hidden_units)
+        #: the edge columns each message is linear in (``length_columns``); ``None``: phi_e's output is the message
+        self.length_columns: list[int] | None = None
+        lengths = 1
+        if length_columns is not None:
+            self.length_columns = sorted({int(c) for c in length_columns})
+            if not self.length_columns or not all(0 <= c < edge_channels for c in self.length_columns):
+                raise ValueError(f"length_columns {list(length_columns)}: expected edge columns in "
+                                 f"0..{edge_channels - 1}")
+            lengths = len(self.length_columns)
+        self.phi_e = _mlp(2 * node_channels + edge_channels, message_channels * lengths, hidden_layers, hidden_units)
         self.phi_v = _mlp(node_channels + message_channels, out_channels, hidden_layers, hidden_units)
 
         self.reset_parameters()
+        if self.length_columns is not None:  # after the initialisation, which writes the weight itself
+            self.hide_from_messages([], edge_columns=self.length_columns)
 
-    def hide_from_messages(self, columns: Sequence[int]) -> None:
-        """Make phi_e blind to node feature ``columns`` of both ends of an edge: its first layer's weights on them
-        are held at zero (a ``torch.nn.utils.parametrize`` mask, so every path that reads the weight, the fast ones
-        included, sees the masked one). The node model phi_v still sees them."""
+    def hide_from_messages(self, columns: Sequence[int], edge_columns: Sequence[int] = ()) -> None:
+        """Make phi_e blind to node feature ``columns`` of both ends of an edge and to edge feature
+        ``edge_columns``: its first layer's weights on them are held at zero (a ``torch.nn.utils.parametrize`` mask,
+        so every path that reads the weight, the fast ones included, sees the masked one; a second call adds to the
+        first's mask). The node model phi_v still sees them."""
         from torch.nn.utils import parametrize
 
         first = self.phi_e.lins[0]
@@ -199,6 +218,11 @@ class GraphMaticConv(MessagePassing):
         for c in columns:
             mask[:, c] = 0.0
             mask[:, self.node_channels + c] = 0.0
+        for c in edge_columns:
+            mask[:, 2 * self.node_channels + c] = 0.0
+        if parametrize.is_parametrized(first, "weight"):
+            first.parametrizations.weight[0].mask.mul_(mask)
+            return
         parametrize.register_parametrization(first, "weight", _Masked(mask))
         # PyG's Linear saves ``weight`` itself (its _save_to_state_dict), beside the parametrization's
         # ``parametrizations.weight.original``: the masked copy is derived, so it is left out of the state dict,
@@ -214,6 +238,21 @@ class GraphMaticConv(MessagePassing):
         0.5 (mean mu^2 + sigma^2 - log sigma^2 - 1). A component that carries nothing costs nothing only at mu = 0,
         sigma = 1, so the penalty leaves few components in use."""
         self.message_log_var = torch.nn.Parameter(torch.zeros(self.message_channels))
+
+    def times_lengths(self, out: Tensor, edge_attr: Tensor) -> Tensor:
+        """The messages ``(..., message_channels)`` from phi_e's outputs ``out`` of edges ``edge_attr`` (``(...,
+        F_e)``): ``out`` itself, or with :attr:`length_columns` the product of its ``message_channels x L``
+        matrix and the edge's ``L`` lengths (in ``out``'s dtype)."""
+        if self.length_columns is None:
+            return out
+        lengths = edge_attr[..., self.length_columns].to(out.dtype)
+        return (out.unflatten(-1, (self.message_channels, len(self.length_columns))) * lengths.unsqueeze(-2)).sum(-1)
+
+    def edge_model(self, inputs: Tensor) -> Tensor:
+        """The messages ``(..., message_channels)`` of edges whose phi_e inputs are ``inputs`` ``(..., 2 F_v +
+        F_e)``, ``[v_sender, v_receiver, e]``: phi_e's output and, with :attr:`length_columns`, the edge's lengths
+        (without the KL bottleneck's noise)."""
+        return self.times_lengths(self.phi_e(inputs), inputs[..., 2 * self.node_channels:])
 
     def kl_per_component(self, messages: Tensor) -> Tensor:
         """The KL divergence from N(0, 1) of the bottleneck's Gaussian messages of means ``messages`` (...,
@@ -249,7 +288,7 @@ class GraphMaticConv(MessagePassing):
 
     def message(self, x_i: Tensor, x_j: Tensor, edge_attr: Tensor) -> Tensor:
         # x_j: sender (paper's v_i), x_i: receiver (paper's v_j) for flow="source_to_target".
-        return self._bottleneck(self.phi_e(torch.cat([x_j, x_i, edge_attr], dim=-1)))
+        return self._bottleneck(self.edge_model(torch.cat([x_j, x_i, edge_attr], dim=-1)))
 
     def update(self, aggr_out: Tensor, x: Tensor) -> Tensor:
         return self.phi_v(torch.cat([x, aggr_out], dim=-1))
@@ -313,7 +352,7 @@ class GraphMaticConv(MessagePassing):
         with torch.autocast(x.device.type, dtype=self.message_dtype or torch.float32,
                             enabled=self.message_dtype is not None):
             messages = self._messages_uniform(nodes, edges, sender, receiver, linear, pose, split).to(x.dtype)
-        messages = self._bottleneck(messages)
+        messages = self._bottleneck(self.times_lengths(messages, edges))
         aggregated = messages.new_zeros(x.shape[1], x.shape[0], self.message_channels)
         aggregated = aggregated.index_add_(0, receiver, messages)
         v = self.phi_v.lins[0]
@@ -349,7 +388,8 @@ class GraphMaticConv(MessagePassing):
 
     def _messages_uniform(self, nodes: Tensor, edges: Tensor, sender: Tensor, receiver: Tensor, linear: Callable,
                           pose: Tensor | None = None, split: tuple[Columns, Columns] | None = None) -> Tensor:
-        """phi_e of every edge, node-major: ``(E, B, message_channels)`` from nodes ``(n, B, F)`` and edges
+        """phi_e of every edge, node-major: ``(E, B, message_channels)`` (times the lengths' ``L`` with
+        :attr:`length_columns`: :meth:`times_lengths` makes them messages) from nodes ``(n, B, F)`` and edges
         ``(E, B, F_e)``, with the first layer split into its sender, receiver and edge blocks; with ``split``,
         ``nodes`` hold the per-node columns only and ``pose`` ``(B, P)`` the per-graph ones (see
         :meth:`forward_uniform`)."""
@@ -385,12 +425,13 @@ class GraphMaticConv(MessagePassing):
         x_j = x.index_select(0, edge_index[sender])
         x_i = x.index_select(0, edge_index[receiver])
         # phi_e's output itself: with the KL bottleneck, the means, not a sample (in training mode too)
-        return self.phi_e(torch.cat([x_j, x_i, edge_attr], dim=-1))
+        return self.edge_model(torch.cat([x_j, x_i, edge_attr], dim=-1))
 
     def __repr__(self) -> str:
         return (
             f"{self.__class__.__name__}(node_channels={self.node_channels}, "
             f"edge_channels={self.edge_channels}, out_channels={self.out_channels}, "
             f"message_channels={self.message_channels}, hidden_layers={self.hidden_layers}, "
-            f"hidden_units={self.hidden_units})"
+            f"hidden_units={self.hidden_units}"
+            + (f", length_columns={self.length_columns})" if self.length_columns is not None else ")")
         )

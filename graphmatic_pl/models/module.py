@@ -216,6 +216,13 @@ class GraphMaticModule(L.LightningModule):
             which sees the pose, does the rest (default: ``True``).
         pose_channels: the pose's columns at the start of the node features, linked from the data
             (``data.num_pose_features``); needed by ``message_pose: false`` (default: ``None``).
+        message_lengths: ``"mlp"``: phi_e's output is the message (the paper's); ``"linear"`` (ours, for symbolic
+            distillation, ``docs/symbolic.md``): every message is linear in its edge's link lengths U, phi_e blind
+            to them and returning the ``message_size x L`` matrix that multiplies the edge's ``L`` lengths
+            (:class:`GraphMaticConv`'s ``length_columns``), so that a message has the units of a length and a
+            node model that divides by a length can be a short formula (default: ``"mlp"``).
+        length_columns: the edge features' columns that hold the lengths, linked from the data
+            (``data.edge_length_columns``); needed by ``message_lengths: linear`` (default: ``None``).
         pose_loss: weight of the forward-kinematics loss (ours): per graph the squared position error (m²) of
             FK(theta_pred) on the graph's own D-H chain plus half the squared Frobenius distance of its rotation to
             the target's (rad², the squared geodesic angle for small errors; smooth where the angle is not), so
@@ -262,6 +269,8 @@ class GraphMaticModule(L.LightningModule):
         message_kl: float = 0.0,
         message_pose: bool = True,
         pose_channels: int | None = None,
+        message_lengths: Literal["mlp", "linear"] = "mlp",
+        length_columns: list[int] | None = None,
     ) -> None:
         super().__init__()
         if message_precision not in MESSAGE_PRECISIONS:
@@ -307,6 +316,12 @@ class GraphMaticModule(L.LightningModule):
             raise UserInputError(f"model.message_kl {message_kl}: the bottleneck's penalty is the last layer call's, "
                                  f"and model.message_rounds {message_rounds}, model.rounds {rounds} call the layer "
                                  "more than once; set both to 1")
+        if message_lengths not in ("mlp", "linear"):
+            raise UserInputError(f"model.message_lengths '{message_lengths}': expected one of mlp, linear")
+        if message_lengths == "linear" and (not length_columns
+                                            or not all(0 <= int(c) < edge_channels for c in length_columns)):
+            raise UserInputError(f"model.message_lengths linear: model.length_columns {length_columns} must be the "
+                                 f"lengths' columns of the {edge_channels} edge features (linked from the data)")
         if angle_loss < 0 or pose_loss < 0 or angle_loss + pose_loss == 0:
             raise UserInputError(f"model.angle_loss {angle_loss}, model.pose_loss {pose_loss}: expected weights >= 0, "
                                  "not both 0")
@@ -323,7 +338,8 @@ class GraphMaticModule(L.LightningModule):
         def layer() -> GraphMaticConv:
             return GraphMaticConv(node_channels + state, edge_channels, out_channels=self.out_channels + state,
                                   message_channels=message_size, hidden_layers=hidden_layers,
-                                  hidden_units=hidden_units)
+                                  hidden_units=hidden_units,
+                                  length_columns=length_columns if message_lengths == "linear" else None)
 
         self.conv = layer()
         #: the layers of message rounds 2.. when they do not share the first's weights

@@ -33,7 +33,9 @@ from graphmatic_pl.symbolic.exact import composable
 from graphmatic_pl.symbolic.record import Records, edge_feature_names, record, varying_columns
 from graphmatic_pl.symbolic.regress import (
     CONSTANT_AT_PRECISION,
+    EXACT_R2,
     OPERON_OPTIMIZER_ITERATIONS,
+    check_symbols,
     evaluate,
     pareto_front,
     r2_score,
@@ -56,6 +58,14 @@ READABLE_FORMATS = (1, 2)
 CANDIDATES = "library + linear path + sparse feature library (20 terms) + mean"
 #: Share of the message variance the components of ``components="auto"`` hold together.
 SIGNIFICANT_SHARE = 0.99
+#: What phi_v's formulas may be fitted to (``--node-target``): the MLP's outputs, or the true angles.
+NODE_TARGETS = ("teacher", "truth")
+#: A fit is to round-off where its R² reaches :data:`EXACT_R2` or its error is within this share of the target's
+#: largest value, 8 float32 ulps: the records are float32 (a message that varies little over the arms cannot reach
+#: the R² of a float64 fit however exact its formula).
+ROUND_OFF = 8 * float(np.finfo(np.float32).eps)
+#: The largest tree a search may build (``--max-length``).
+MAX_LENGTH = 40
 #: Relative spread below which a recorded input is constant (the models run in float32; 64 ulp of margin).
 PRECISION = CONSTANT_AT_PRECISION
 #: Splits the formulas are scored on, beside the one they are fitted on.
@@ -118,35 +128,71 @@ def _rows(values: torch.Tensor, limit: int, seed: int) -> np.ndarray:
 
 def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], held: dict[str, tuple], *,
          library: str, time_limit: float, seed: int, rows: int, rule: str, r2_floor: float,
+         symbols: str | None = None, max_length: int = MAX_LENGTH, restarts: int = 1,
          offset: int | None = None) -> dict[str, Any]:
     """One formula for ``y ~ f(X[:, keep])``, with its front and its R² on the held-out splits.
 
     With ``offset`` (a column of ``X``), the formula fitted and scored is the correction ``y - X[:, offset]``, and
     the expression kept is that column's name plus it: RG's phi_v outputs theta_ref plus a small correction, and
     theta_ref alone already has R² 0.997 against it, so only the correction's R² says what was distilled.
+
+    A formula of the front that fits to round-off (:data:`EXACT_R2`, :data:`ROUND_OFF`) on the fit rows and on the
+    validation split (other arms than the fit rows', where a formula that interpolates the training arms fails) is
+    kept, the simplest such; else the one ``rule`` picks. With ``restarts`` > 1 the search runs again with the next
+    seed, up to ``restarts`` times, until its front holds one; the front of the most accurate formula is kept.
     """
     shift = X[:, offset] if offset is not None else torch.zeros_like(y)
     table = _rows(torch.cat([X[:, keep], (y - shift)[:, None]], dim=1), rows, seed)
     used = [names[k] for k in keep]
-    front = pareto_front(table[:, :-1], table[:, -1], used, library=library, time_limit=time_limit, seed=seed)
-    chosen = select(front, rule=rule, r2_floor=r2_floor)
+
+    def held_r2(text: str, split: str) -> float:
+        hx, hy = held[split]
+        hshift = hx[:, offset] if offset is not None else torch.zeros_like(hy)
+        return r2_score((hy - hshift).numpy(), evaluate(text, used, hx[:, keep].numpy()))
+
+    def round_off(r2: float, values: np.ndarray) -> bool:  # a fit to round-off, in float64 or float32 terms
+        mse = (1.0 - r2) * float(np.var(values))
+        return r2 >= EXACT_R2 or math.sqrt(max(mse, 0.0)) <= ROUND_OFF * float(np.abs(values).max())
+
+    def exact(candidate) -> bool:
+        if not round_off(candidate.r2, table[:, -1]):
+            return False
+        if "validation" not in held:
+            return True
+        hx, hy = held["validation"]
+        hshift = hx[:, offset] if offset is not None else torch.zeros_like(hy)
+        return round_off(held_r2(candidate.text, "validation"), (hy - hshift).numpy())
+
+    front, chosen, searches = None, None, 0
+    for restart in range(restarts):
+        searches += 1
+        found = pareto_front(table[:, :-1], table[:, -1], used, library=library, time_limit=time_limit,
+                             seed=seed + restart, max_length=max_length, symbols=symbols)
+        exact_fits = [c for c in found if exact(c)]
+        if exact_fits:
+            front, chosen = found, exact_fits[0]
+            break
+        if front is None or found[-1].mse < front[-1].mse:  # a front's last formula is its most accurate
+            front = found
+    if chosen is None:
+        chosen = select(front, rule=rule, r2_floor=r2_floor)
     text = chosen.text if offset is None else f"{names[offset]} + ({chosen.text})"
     expr = expressions.parse(text, names)
     entry = {"expression": text, "latex": expressions.latex(expr), "complexity": chosen.complexity,
-             "inputs": used, "r2_fit": chosen.r2,
+             "inputs": used, "r2_fit": chosen.r2, "searches": searches, "exact_fit": exact(chosen),
              "front": [{"expression": c.text, "complexity": c.complexity, "r2_fit": c.r2} for c in front]}
     if offset is not None:
         entry["fitted"] = f"{text} - {names[offset]}: the correction"
-    for split, (hx, hy) in held.items():
-        hshift = hx[:, offset] if offset is not None else torch.zeros_like(hy)
-        entry[f"r2_{split}"] = r2_score((hy - hshift).numpy(), evaluate(chosen.text, used, hx[:, keep].numpy()))
+    for split in held:
+        entry[f"r2_{split}"] = held_r2(chosen.text, split)
     return entry
 
 
 def distill(folder: str | os.PathLike, *, library: str = "operon", components: int | str | None = None,
             time_limit: float = 10.0, samples: int = 2000, rows: int = 4000, seed: int = 0, rule: str = "knee",
             r2_floor: float = 0.99, shared_edges: bool = False, compose: bool = False,
-            progress: bool = True) -> dict[str, Any]:
+            node_target: str = "teacher", symbols: str | None = None, max_length: int = MAX_LENGTH,
+            restarts: int = 1, progress: bool = True) -> dict[str, Any]:
     """Distil the layer of the fit in ``folder``; returns what :func:`write` writes.
 
     Args:
@@ -163,6 +209,14 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
             setting), in the sender's and receiver's features named ``_s`` and ``_r`` (``alpha_s``, ``U_r``,
             ``theta_off_s``), instead of one per edge type.
         compose: refuse, before any search, a layer that has no IK expressions to compose (:func:`composable`).
+        node_target: what phi_v's formulas are fitted to: ``"teacher"``, the MLP's outputs (Cranmer et al.'s, the
+            distillation of the layer); ``"truth"`` (ours), the graphs' true joint angles in the model's target, in
+            the MLP's own message coordinates: the law phi_v approximates, found in the inputs the graph model gives
+            it (``docs/symbolic.md``). phi_e is fitted to the MLP's messages either way.
+        symbols: Operon's primitives (default: :data:`graphmatic_pl.symbolic.regress.OPERON_SYMBOLS`).
+        max_length: the largest tree a search may build.
+        restarts: searches per formula, each with the next seed, until one fits to round-off
+            (:func:`_fit`).
         progress: show a progress bar.
     """
     folder = Path(folder)
@@ -171,6 +225,11 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     if compose and (why := composable(model.settings, model.module.hparams.target)) is not None:
         raise UserInputError(f"distill --compose {folder}: {why}")
     module, settings = model.module, model.settings
+    check_symbols(symbols)
+    if restarts < 1 or max_length < 1:
+        raise UserInputError(f"--restarts {restarts}, --max-length {max_length}: expected >= 1")
+    if node_target not in NODE_TARGETS:
+        raise UserInputError(f"--node-target {node_target}: expected one of {', '.join(NODE_TARGETS)}")
     size = module.hparams.message_size
     if components is not None and components != "auto" and not 1 <= int(components) <= size:
         raise UserInputError(f"--components {components}: expected 1 to {size} (the message size) or auto")
@@ -189,9 +248,11 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     chosen = sorted(order[:count])
     options = {"library": library, "time_limit": time_limit, "seed": seed, "rows": rows, "rule": rule,
                "r2_floor": r2_floor, "candidates": CANDIDATES, "shared_edges": shared_edges,
+               "node_target": node_target, "symbols": symbols, "max_length": max_length, "restarts": restarts,
                "operon_optimizer_iterations": OPERON_OPTIMIZER_ITERATIONS}
     # what a search is run with; the rest of the options are recorded beside its formulas
-    search = {k: options[k] for k in ("library", "time_limit", "seed", "rows", "rule", "r2_floor")}
+    search = {k: options[k] for k in ("library", "time_limit", "seed", "rows", "rule", "r2_floor", "symbols",
+                                      "max_length", "restarts")}
     edges_n, nodes_n = fit.template.shape[1], fit.node_inputs.shape[1]
     jobs = (1 if shared_edges else edges_n) * count + nodes_n * fit.outputs.shape[-1]
     from tqdm.auto import tqdm
@@ -253,6 +314,9 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
     def offset(j: int) -> int | None:  # RG's angle: phi_v refines theta_ref, the last node feature
         return fit.node_names[j].index(f"theta_ref{j + 1}") if reference else None
 
+    def node_values(records: Records) -> Tensor:  # what phi_v's formulas fit
+        return records.truths if node_target == "truth" else records.outputs
+
     nodes = []
     message_columns = {len(fit.node_names[0]) - size + c: c for c in range(size)}
     for j in range(nodes_n):
@@ -261,8 +325,8 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
                 if i not in message_columns or message_columns[i] in chosen]
         entry = {"joint": j + 1, "outputs": []}
         for o in range(fit.outputs.shape[-1]):
-            held_j = {split: (h.node_inputs[:, j], h.outputs[:, j, o]) for split, h in held.items()}
-            formula = fitted(f"node{j}-out{o}", fit.node_inputs[:, j], fit.outputs[:, j, o], names, keep, held_j,
+            held_j = {split: (h.node_inputs[:, j], node_values(h)[:, j, o]) for split, h in held.items()}
+            formula = fitted(f"node{j}-out{o}", fit.node_inputs[:, j], node_values(fit)[:, j, o], names, keep, held_j,
                              offset=offset(j))
             entry["outputs"].append({"channel": o + 1, **formula})
         nodes.append(entry)

@@ -14,6 +14,7 @@ the aggregated message components are ``m1``, ``m2``, ...
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -55,12 +56,15 @@ class Records:
 
     Attributes:
         edge_inputs: (G, E, 2 F + F_e) phi_e's inputs ``[v_sender, v_receiver, e]``, edges in ``template``'s order.
-        messages: (G, E, M) phi_e's outputs.
+        messages: (G, E, M) the messages (:meth:`GraphMaticConv.edge_model`).
         node_inputs: (G, n, F + M) phi_v's inputs ``[v, sum of the messages received]``.
         outputs: (G, n, out) phi_v's outputs (the layer's, in the model's ``target``).
         template: (2, E) sender and receiver of every edge of one graph.
         edge_names: per edge type, the name of each column of ``edge_inputs``.
         node_names: per node, the name of each column of ``node_inputs``.
+        truths: (G, n, out) the graphs' true joint angles in the model's ``target`` (what phi_v is trained towards):
+            ``distill --node-target truth`` fits phi_v to them; NaN where the batch carries no true angles
+            (``graph_batch`` without ``theta``).
     """
 
     edge_inputs: Tensor
@@ -70,6 +74,7 @@ class Records:
     template: Tensor
     edge_names: list[list[str]]
     node_names: list[list[str]]
+    truths: Tensor | None = None
 
 
 def _check_distillable(module: GraphMaticModule) -> None:
@@ -82,7 +87,7 @@ def _one_layer(conv: GraphMaticConv, x: Tensor, edge_attr: Tensor, template: Ten
     """phi_e's and phi_v's inputs and outputs on dense graphs ``x`` (G, n, F), ``edge_attr`` (G, E, F_e)."""
     sender, receiver = template
     edge_inputs = torch.cat([x[:, sender], x[:, receiver], edge_attr], dim=-1)
-    messages = conv.phi_e(edge_inputs)
+    messages = conv.edge_model(edge_inputs)
     aggregated = messages.new_zeros(x.shape[0], x.shape[1], messages.shape[-1]).index_add_(1, receiver, messages)
     node_inputs = torch.cat([x, aggregated], dim=-1)
     return edge_inputs, messages, node_inputs, conv.phi_v(node_inputs)
@@ -113,14 +118,17 @@ def record(module: GraphMaticModule, batch: Batch, settings: dict) -> Records:
             batch = next_round(batch, module.decode(parts[-1][-1].reshape(size * n, -1), batch))
         x = batch.x.reshape(size, n, -1).float()
         edge_attr = batch.edge_attr.reshape(size, template.shape[1], -1).float()
-        parts.append(_one_layer(conv, x, edge_attr, template))
-    edge_inputs, messages, node_inputs, outputs = (torch.cat(p).double() for p in zip(*parts))
+        y = getattr(batch, "y", None)
+        truth = (module.encoding.encode(y, batch).reshape(size, n, -1).float() if y is not None
+                 else x.new_full((size, n, module.encoding.channels), math.nan))
+        parts.append((*_one_layer(conv, x, edge_attr, template), truth))
+    edge_inputs, messages, node_inputs, outputs, truths = (torch.cat(p).double() for p in zip(*parts))
     names = {k: settings[k] for k in ("mode", "orientation", "feedback")}
     messages_names = [f"m{c + 1}" for c in range(messages.shape[-1])]
     edge_names = [node_feature_names(s, **names) + node_feature_names(r, **names)
                   + edge_feature_names(s, r, settings["edge_features"]) for s, r in template.t().tolist()]
     node_names = [node_feature_names(j, **names) + messages_names for j in range(n)]
-    return Records(edge_inputs, messages, node_inputs, outputs, template.cpu(), edge_names, node_names)
+    return Records(edge_inputs, messages, node_inputs, outputs, template.cpu(), edge_names, node_names, truths)
 
 
 def varying_columns(values: Tensor, names: list[str], tolerance: float = 1e-9) -> list[int]:

@@ -24,12 +24,19 @@ import torch
 from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.symbolic import expressions
 
-__all__ = ["LIBRARIES", "Candidate", "require", "pareto_front", "select", "r2_score"]
+__all__ = ["LIBRARIES", "EXACT_R2", "OPERON_SYMBOLS", "check_symbols", "Candidate", "require", "pareto_front",
+           "select", "r2_score"]
 
 #: library name -> the module it needs
 LIBRARIES = {"operon": "pyoperon", "gplearn": "gplearn"}
 #: Operon's primitives: no log, sqrt or exp, whose domains break an expression outside its fit range
 OPERON_SYMBOLS = "add,sub,mul,div,square,sin,cos,atan,constant,variable"
+#: Operon's primitives (pyoperon 0.6's ``allowed_symbols``, as its docstring lists them).
+OPERON_KNOWN_SYMBOLS = ("add", "sub", "mul", "div", "fmin", "fmax", "aq", "pow", "powabs", "abs", "acos", "asin",
+                        "atan", "cbrt", "ceil", "cos", "cosh", "exp", "floor", "log", "logabs", "log1p", "sin",
+                        "sinh", "sqrt", "sqrtabs", "tan", "tanh", "square", "constant", "variable")
+#: Fit R² above which a formula fits its target to round-off (a search with restarts stops at one).
+EXACT_R2 = 1 - 1e-10
 #: Levenberg-Marquardt iterations on every offspring's constants (pyoperon's ``optimizer_iterations``)
 OPERON_OPTIMIZER_ITERATIONS = 10
 #: A feature of :func:`library_path` whose spread is below this share of its scale is constant at the precision of
@@ -250,6 +257,18 @@ def library_path(X: np.ndarray, y: np.ndarray, names: list[str], steps: int = 20
     return texts
 
 
+def check_symbols(symbols: str | None, option: str = "--symbols") -> None:
+    """Refuse with one line a primitive Operon does not know or a set without variables."""
+    if symbols is None:
+        return
+    given = [s.strip() for s in symbols.split(",")]
+    unknown = [s for s in given if s not in OPERON_KNOWN_SYMBOLS]
+    if unknown or "variable" not in given:
+        raise UserInputError(f"{option} {symbols}: " + (f"unknown {', '.join(unknown)}; " if unknown else "")
+                             + f"expected a comma-separated list of {', '.join(OPERON_KNOWN_SYMBOLS)}, "
+                             "with variable")
+
+
 def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str = "operon",
                  time_limit: float = 10.0, seed: int = 0, max_length: int = 40,
                  symbols: str | None = None) -> list[Candidate]:
@@ -265,18 +284,24 @@ def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str
         seed: the search's seed.
         max_length: the largest tree the search may build.
         symbols: Operon's primitives (``allowed_symbols``; default :data:`OPERON_SYMBOLS`); gplearn keeps its own.
+
+    Where a least-squares linear formula already fits to round-off (:data:`EXACT_R2`; a message linear in the
+    lengths, ``model.message_lengths: linear``), no search is run: nothing shorter can fit better.
     """
     require(library)
     X, y = np.ascontiguousarray(X, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64)
     if X.shape[1] == 0 or np.ptp(y) == 0.0:
         texts = [repr(float(y.mean()))]
     else:
-        if library == "operon":
+        linear = linear_path(X, y, list(names))
+        exact = [c for c in (_score(t, list(names), X, y) for t in linear) if c is not None and c.r2 >= EXACT_R2]
+        if exact:
+            found = []
+        elif library == "operon":
             found = _operon(X, y, list(names), time_limit, seed, max_length, symbols or OPERON_SYMBOLS)
         else:
             found = _gplearn(X, y, list(names), time_limit, seed, max_length)
-        texts = [*found, *linear_path(X, y, list(names)),
-                 *library_path(X, y, list(names)), repr(float(y.mean()))]
+        texts = [*found, *linear, *library_path(X, y, list(names)), repr(float(y.mean()))]
     scored = [c for c in (_score(t, list(names), X, y) for t in texts) if c is not None and math.isfinite(c.r2)]
     scored.sort(key=lambda c: (c.complexity, c.mse))
     front, best = [], math.inf

@@ -438,3 +438,66 @@ def test_graph_columns_of_the_datasets_layout(mode, orientation, feedback):
     k = 3 + ORIENTATIONS[orientation]
     expected = list(range(k)) + (list(range(k + 1, k + 1 + FEEDBACK_SIZE)) if feedback else [])
     assert graph_columns(x).nonzero().flatten().tolist() == expected
+
+
+# --- messages linear in the link lengths (length_columns) -----------------------------------------------
+
+def _linear_loop_reference(layer: GraphMaticConv, x: Tensor, edge_index: Tensor, edge_attr: Tensor, columns):
+    """``(node_outputs, edge_messages)`` one edge at a time: message component c is the sum over the lengths l of
+    phi_e's output ``c * L + l`` times edge column ``columns[l]``."""
+    incoming = [torch.zeros(layer.message_channels, dtype=x.dtype) for _ in range(x.size(0))]
+    messages = []
+    for k in range(edge_index.size(1)):
+        sender, receiver = int(edge_index[0, k]), int(edge_index[1, k])
+        raw = layer.phi_e(torch.cat([x[sender], x[receiver], edge_attr[k]]).unsqueeze(0)).squeeze(0)
+        m_ij = torch.stack([sum(raw[c * len(columns) + i] * edge_attr[k, col] for i, col in enumerate(columns))
+                            for c in range(layer.message_channels)])
+        messages.append(m_ij)
+        incoming[receiver] = incoming[receiver] + m_ij
+    outputs = [layer.phi_v(torch.cat([x[n], incoming[n]]).unsqueeze(0)).squeeze(0) for n in range(x.size(0))]
+    return torch.stack(outputs), torch.stack(messages)
+
+
+@pytest.mark.parametrize("columns", [[1, 3], [1]], ids=["pair", "one"])
+@pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["neighbour", "full"])
+def test_messages_linear_in_the_lengths_on_every_path(edges, columns):
+    layer = GraphMaticConv(7, 4, out_channels=2, message_channels=3, hidden_units=16, length_columns=columns).double()
+    assert layer.phi_e.lins[-1].out_channels == 3 * len(columns)
+    template = _edge_index(edges)
+    graphs = [_random_graph(edges, 4, 7, 4, torch.float64) for _ in range(5)]
+    x, edge_attr = torch.stack([g[0] for g in graphs]), torch.stack([g[2] for g in graphs])
+    fast = layer.forward_uniform(x, edge_attr, template)
+    batch = Batch.from_data_list([Data(x=g[0], edge_index=g[1], edge_attr=g[2]) for g in graphs])
+    pyg = layer(batch.x, batch.edge_index, batch.edge_attr).reshape(5, 4, -1)
+    messages = layer.edge_messages(batch.x, batch.edge_index, batch.edge_attr).reshape(5, len(edges), -1)
+    for k, (xk, edge_index, attr) in enumerate(graphs):
+        expected, expected_messages = _linear_loop_reference(layer, xk, edge_index, attr, columns)
+        torch.testing.assert_close(fast[k], expected, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(pyg[k], expected, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(messages[k], expected_messages, rtol=1e-12, atol=1e-12)
+    # phi_e is blind to the lengths: scaling them scales the messages, and only the lengths do
+    scaled = batch.edge_attr.clone()
+    scaled[:, columns] *= 2.5
+    torch.testing.assert_close(layer.edge_messages(batch.x, batch.edge_index, scaled), 2.5 * messages.reshape(-1, 3),
+                               rtol=1e-12, atol=1e-12)
+    assert torch.equal(layer.phi_e.lins[0].weight[:, [14 + c for c in columns]],
+                       torch.zeros(16, len(columns), dtype=torch.float64))
+    other = batch.edge_attr.clone()
+    other[:, 0] += 1.0  # a twist: seen
+    assert not torch.allclose(layer.edge_messages(batch.x, batch.edge_index, other), messages.reshape(-1, 3))
+
+
+def test_messages_linear_in_the_lengths_keep_both_masks_and_train():
+    layer = GraphMaticConv(5, 4, message_channels=2, hidden_units=8, length_columns=[1, 3])
+    layer.hide_from_messages([0, 1])  # the pose's columns too: the masks add up
+    weight = layer.phi_e.lins[0].weight
+    hidden = [0, 1, 5, 6, 10 + 1, 10 + 3]
+    assert torch.equal(weight[:, hidden], torch.zeros(8, len(hidden)))
+    assert bool((weight[:, [2, 3, 4, 7, 8, 9, 10, 12]] != 0).all())
+    optimizer = torch.optim.SGD(layer.parameters(), lr=0.1)
+    x, edge_index, edge_attr = _random_graph(FULL_EDGES, 4, 5, 4)
+    layer(x, edge_index, edge_attr).square().sum().backward()
+    optimizer.step()
+    assert torch.equal(layer.phi_e.lins[0].weight[:, hidden], torch.zeros(8, len(hidden)))
+    with pytest.raises(ValueError, match="length_columns"):
+        GraphMaticConv(5, 4, length_columns=[4])

@@ -273,3 +273,26 @@ def test_a_message_blind_to_the_pose_does_not_change_with_it():
     assert torch.equal(again.conv.phi_e(inputs), phi_e(inputs))
     with pytest.raises(UserInputError, match="model.pose_channels"):
         GraphMaticModule(**args, message_pose=False)
+
+
+def test_messages_linear_in_the_lengths_are_wired_and_refused_without_their_columns():
+    from graphmatic_pl.data.datamodule import GraphMaticDataModule
+    from graphmatic_pl.errors import UserInputError
+
+    args = dict(node_channels=13, edge_channels=4, message_size=3, target="sincos", hidden_units=16)
+    module = GraphMaticModule(**args, message_lengths="linear", length_columns=[1, 3], message_pose=False,
+                              pose_channels=12)
+    assert module.conv.length_columns == [1, 3] and module.conv.phi_e.lins[-1].out_channels == 6
+    weight = module.conv.phi_e.lins[0].weight
+    assert torch.equal(weight[:, [26 + 1, 26 + 3]], torch.zeros(16, 2))  # the lengths
+    assert torch.equal(weight[:, :12], torch.zeros(16, 12))  # the pose
+    assert GraphMaticModule(**args).conv.length_columns is None  # the paper's: off by default
+    # the data say which edge columns hold the lengths: [alpha_i, U_i, alpha_j, U_j], [alpha_i, U_i, hop]
+    assert GraphMaticDataModule(edge_features="pair").edge_length_columns == [1, 3]
+    assert GraphMaticDataModule(edge_features="sender_hop").edge_length_columns == [1]
+    with pytest.raises(UserInputError, match="model.length_columns"):
+        GraphMaticModule(**args, message_lengths="linear")
+    with pytest.raises(UserInputError, match="model.length_columns"):
+        GraphMaticModule(**args, message_lengths="linear", length_columns=[4])
+    with pytest.raises(UserInputError, match="model.message_lengths 'quadratic'"):
+        GraphMaticModule(**args, message_lengths="quadratic")

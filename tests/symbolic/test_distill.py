@@ -6,9 +6,12 @@ import json
 import shutil
 import sys
 
+import numpy as np
 import pytest
+import torch
 
 from graphmatic_pl.data.features import edge_template
+from graphmatic_pl.errors import UserInputError
 from graphmatic_pl.run_folder import best_checkpoint
 from graphmatic_pl.symbolic.record import edge_feature_names, node_feature_names
 from tests.conftest import run_main
@@ -196,3 +199,133 @@ def test_distill_compose_prints_one_expression_per_joint_and_test_evaluates_it(s
 def test_composed_needs_distilled(run, capsys):
     code, line, _ = run_main(["test", "--composed=true", "--config", str(run / "config.yaml")], capsys)
     assert code == 2 and "--composed" in line
+
+
+@pytest.mark.parametrize("node_target", ["teacher", "truth"])
+def test_phi_v_fits_the_teacher_or_the_true_angles_with_restarts_until_exact(run, monkeypatch, node_target):
+    from graphmatic_pl.symbolic import distill as module
+    from graphmatic_pl.symbolic.regress import Candidate
+
+    recorded, searches = [], []
+    real_record = module.record
+    monkeypatch.setattr(module, "record", lambda *args: recorded.append(real_record(*args)) or recorded[-1])
+    monkeypatch.setattr(module, "require", lambda library: None)
+    # every third search finds "1", a formula that fits to round-off on every split (as the fakes score it)
+    monkeypatch.setattr(module, "evaluate", lambda text, names, X: np.full(len(X), float(text == "1")))
+    monkeypatch.setattr(module, "r2_score", lambda y, predicted: 1.0 if predicted.all() else 0.5)
+
+    def fake_front(X, y, names, *, seed, max_length, symbols, **options):
+        searches.append((list(names), y.copy(), seed, max_length, symbols))
+        exact = len(searches) % 3 == 0
+        return [Candidate("1" if exact else "0", 1, 1.0 if exact else 0.5, 0.0 if exact else 1.0)]
+
+    monkeypatch.setattr(module, "pareto_front", fake_front)
+    result = module.distill(run, components=1, samples=20, progress=False, node_target=node_target, restarts=5,
+                            symbols="add,mul,variable", max_length=60)
+    fit = recorded[0]  # the early-stop split's records: the fit rows (20 graphs, fewer than --rows: all, in order)
+    nodes = searches[-9:]  # phi_e's 4 edge types first, then phi_v's 3 joints, each searched 3 times
+    assert result["options"]["node_target"] == node_target and result["options"]["restarts"] == 5
+    assert {s[3:] for s in searches} == {(60, "add,mul,variable")}
+    # a search runs again with the next seed until one fits to round-off: seeds 0, 1, 2, then again from 0
+    assert [s[2] for s in searches[:6]] == [0, 1, 2, 0, 1, 2]
+    assert [(e["outputs"][0]["searches"], e["outputs"][0]["exact_fit"]) for e in result["nodes"]] == [(3, True)] * 3
+    for j in range(3):
+        theta_ref = fit.node_inputs[:, j, fit.node_names[j].index(f"theta_ref{j + 1}")]
+        values = fit.truths if node_target == "truth" else fit.outputs
+        # RG's angle: the correction to theta_ref is what is fitted
+        np.testing.assert_array_equal(nodes[3 * j][1], (values[:, j, 0] - theta_ref).numpy())
+    assert not torch.allclose(fit.truths, fit.outputs)
+    with pytest.raises(UserInputError, match="--symbols add,sine,variable: unknown sine"):
+        module.distill(run, components=1, samples=20, progress=False, symbols="add,sine,variable")
+
+
+def test_a_formula_is_exact_only_where_it_also_fits_the_validation_arms(monkeypatch):
+    """A formula that fits the fit rows to round-off but not the validation split's (it interpolates the training
+    arms) is not kept as exact, and the search goes on; one that fits both is kept, the simplest such."""
+    from graphmatic_pl.symbolic import distill as module
+    from graphmatic_pl.symbolic.regress import Candidate
+
+    rng = np.random.default_rng(0)
+    X, held_x = torch.as_tensor(rng.normal(size=(300, 2))), torch.as_tensor(rng.normal(size=(300, 2)))
+    seeds = []
+
+    def fake_front(X, y, names, *, seed, **options):
+        seeds.append(seed)
+        return [Candidate("x0", 1, 0.5, 1.0), Candidate("2*x0", 3, 1.0, 1e-30),
+                Candidate("2*x0 + 0*x1", 5, 1.0, 0.0)]
+
+    monkeypatch.setattr(module, "pareto_front", fake_front)
+    options = dict(library="operon", time_limit=1, seed=7, rows=1000, rule="accurate", r2_floor=0.99, restarts=3)
+    y = 2 * X[:, 0]
+    entry = module._fit(X, y, ["x0", "x1"], [0, 1], {"validation": (held_x, 2 * held_x[:, 0])}, **options)
+    assert (entry["expression"], entry["exact_fit"], entry["searches"], seeds) == ("2*x0", True, 1, [7])
+    bent = 2 * held_x[:, 0] + 0.1 * held_x[:, 1] ** 2  # other arms, where the law is not 2 x0
+    entry = module._fit(X, y, ["x0", "x1"], [0, 1], {"validation": (held_x, bent)}, **options)
+    assert (entry["exact_fit"], entry["searches"], seeds[1:]) == (False, 3, [7, 8, 9])
+    assert entry["expression"] == "2*x0 + 0*x1" and entry["r2_validation"] < 0.999  # --select accurate's pick
+
+
+@pytest.mark.slow
+def test_a_fit_with_messages_linear_in_the_lengths_distils_phi_e_exactly_and_theta_1_against_the_truth(
+        tmp_path, capsys):
+    """From the command line, on a tiny fit (two epochs: far from IK): phi_e's messages are linear in the lengths
+    whatever the weights, so every phi_e formula is a least-squares line that fits to round-off with no search; and
+    fitted to the true angles, joint 1's sine and cosine are r13 and -r23 exactly, however poor the teacher."""
+    from tests.conftest import tiny_fit
+
+    # five training arms (two would leave their lengths collinear, and a line through them no law)
+    run = tiny_fit(tmp_path, "--data.mode=de", "--data.connectivity=full", "--data.orientation=matrix",
+                   "--data.configs=6", "--model.target=sincos", "--model.message_size=2",
+                   "--model.message_pose=false", "--model.message_lengths=linear", "--model.pose_loss=1")
+    args = ["distill", str(run), "--time-limit", "1", "--samples", "60", "--rows", "200", "--node-target", "truth",
+            "--restarts", "2", "--symbols", "add,sub,mul,div,constant,variable", "--compose"]
+    code, line, _ = run_main(args, capsys)
+    assert code in (0, None), line
+    distilled = json.loads((run / "distilled" / "distilled.json").read_text())
+    assert distilled["options"]["node_target"] == "truth" and distilled["options"]["restarts"] == 2
+    import sympy
+
+    for edge in distilled["edges"]:  # every message a line in the edge's two lengths, found in one search
+        lengths = {sympy.Symbol(f"U{edge['sender']}"), sympy.Symbol(f"U{edge['receiver']}")}
+        for c in edge["components"]:
+            assert c["exact_fit"] and c["searches"] == 1, c["expression"]
+            line = sympy.sympify(c["expression"])
+            # the greedy least-squares path may take in a pose column first; its weight is then round-off
+            assert all(abs(float(line.diff(v))) < 1e-8 for v in line.free_symbols - lengths), c["expression"]
+            assert any(abs(float(line.diff(v))) > 1e-3 for v in line.free_symbols & lengths), c["expression"]
+    first = distilled["nodes"][0]["outputs"]
+    assert all(o["exact_fit"] for o in first)
+    from graphmatic_pl.symbolic.exact import rational_constants
+
+    r13, r23 = sympy.symbols("r13 r23")
+    theta_1 = distilled["ik"]["theta_1"]  # its constants to 3 decimals: the law itself
+    assert rational_constants(sympy.sympify(theta_1["sin"]), 3) == r13
+    assert rational_constants(sympy.sympify(theta_1["cos"]), 3) == -r23
+    code, line, _ = run_main(["distill", str(run), "--compose", "--node-target", "teacher"], capsys)
+    assert code == 2 and "--node-target teacher (it has truth)" in line
+
+
+def test_a_law_in_float32_records_fits_to_round_off_at_float32s_precision(monkeypatch):
+    """Records are float32: a message that varies little around a large value cannot reach a float64 fit's R² however
+    exact its formula; its error within 8 float32 ulps of the target's size counts as round-off, a wrong one's
+    does not."""
+    from graphmatic_pl.symbolic import distill as module
+    from graphmatic_pl.symbolic import regress
+
+    rng = np.random.default_rng(1)
+    X = torch.as_tensor(rng.normal(size=(400, 1)))
+    y = (100.0 + 1e-3 * X[:, 0]).float().double()  # a law, recorded in float32
+    texts = ["100", "100 + 0.001*x0", "100 + 0.001*x0 + 1e-4*x0**2"]
+
+    def fake_front(X, y, names, **options):
+        return [regress._score(t, names, X, y) for t in texts]
+
+    monkeypatch.setattr(module, "pareto_front", fake_front)
+    options = dict(library="operon", time_limit=1, seed=0, rows=1000, rule="accurate", r2_floor=0.99)
+    held = {"validation": (X, y)}
+    entry = module._fit(X, y, ["x0"], [0], held, **options)
+    assert entry["r2_fit"] < module.EXACT_R2  # float64's measure cannot see the law here
+    assert entry["exact_fit"] and entry["expression"] == regress._score(texts[1], ["x0"], X.numpy(), y.numpy()).text
+    texts[1] = "100 + 0.0005*x0"  # half the slope: an error of 5e-4, over 8 ulps of 100 (9.5e-5)
+    entry = module._fit(X, y, ["x0"], [0], held, **options)
+    assert not entry["exact_fit"]

@@ -87,3 +87,30 @@ def test_message_rounds_are_refused():
     module = GraphMaticModule(node_channels=8, edge_channels=4, hidden_units=8, message_rounds=2)
     with pytest.raises(UserInputError, match="message_rounds 2"):
         record(module, _batch(), SETTINGS)
+
+
+def test_truths_are_the_true_angles_in_the_target_and_linear_messages_are_recorded():
+    settings = {**SETTINGS, "mode": "de", "connectivity": "full"}
+    family = load_family("dof3")
+    table = family.dh_table(torch.tensor([0.5, 0.4, 0.3], dtype=torch.float64).numpy())
+    generator = torch.Generator().manual_seed(3)
+    theta = torch.rand(12, 3, generator=generator, dtype=torch.float64) * 2 - 1
+    from graphmatic_pl.kinematics.jacobian import dh_pose
+
+    position, rotation = dh_pose(theta, *(torch.as_tensor(getattr(table, k)).expand(12, 3)
+                                          for k in ("a", "d", "alpha", "theta_off")))
+    from graphmatic_pl.kinematics.pose import matrix_to_quat
+
+    pose = torch.cat([position, matrix_to_quat(rotation)], dim=1)
+    batch = graph_batch(table, pose, None, length=family, theta=theta, **settings)
+    torch.manual_seed(0)
+    module = GraphMaticModule(node_channels=7, edge_channels=4, hidden_units=8, message_size=2, target="sincos",
+                              message_precision="32", message_lengths="linear", length_columns=[1, 3]).eval()
+    records = record(module, batch, settings)
+    torch.testing.assert_close(records.truths, torch.stack([theta.sin(), theta.cos()], dim=-1), rtol=0, atol=1e-7)
+    with torch.no_grad():
+        messages = module.conv.edge_messages(batch.x, batch.edge_index, batch.edge_attr)
+    torch.testing.assert_close(records.messages.reshape(-1, 2), messages.double(), rtol=1e-5, atol=1e-6)
+    # without true angles (a solver's query) the truths are unknown, not zero
+    query = graph_batch(table, pose, None, length=family, **settings)
+    assert bool(record(module, query, settings).truths.isnan().all())

@@ -107,3 +107,25 @@ def test_the_library_path_finds_a_sparse_law_of_products_and_sines():
     path = regress.library_path(X, y, ["u", "v", "yaw"], steps=4)
     assert np.allclose(regress.evaluate(path[1], ["u", "v", "yaw"], X), y, atol=1e-10)  # two terms: exact
     assert "u*v" in path[1] and "sin(yaw)" in path[1]
+
+
+def test_an_exact_linear_fit_needs_no_search(monkeypatch):
+    searched = []
+    monkeypatch.setattr(regress, "require", lambda library: None)
+    monkeypatch.setattr(regress, "_operon", lambda X, y, names, *args: searched.append(names) or ["x0*x1"])
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(200, 3))
+    front = regress.pareto_front(X, 2 * X[:, 0] - 3 * X[:, 1] + 0.5, ["x0", "x1", "x2"])
+    assert not searched and front[-1].r2 >= regress.EXACT_R2
+    assert math.isclose(front[-1].mse, 0.0, abs_tol=1e-20)
+    front = regress.pareto_front(X, X[:, 0] * X[:, 1], ["x0", "x1", "x2"])  # not linear: searched
+    assert searched == [["x0", "x1", "x2"]] and front[-1].text == "x0*x1"
+
+
+def test_unknown_primitives_are_refused_in_one_line():
+    regress.check_symbols(None)
+    regress.check_symbols("add,sub,mul,div,constant,variable")
+    with pytest.raises(UserInputError, match="--symbols add,frobnicate,variable: unknown frobnicate; expected"):
+        regress.check_symbols("add,frobnicate,variable")
+    with pytest.raises(UserInputError, match="with variable"):
+        regress.check_symbols("add,constant")
