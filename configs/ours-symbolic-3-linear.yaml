@@ -2,7 +2,7 @@
 # (model.message_lengths: linear; issue 23, docs/symbolic.md "Messages linear in the lengths"): phi_e, blind to the
 # lengths, gives the matrix that multiplies them, so a message has the units of a length and the node model's law,
 # which divides by a length, stays a short formula of the messages. Any 3-joint family: --data.family. Sized for a
-# 2-core CPU: about 10 minutes on one core.
+# 2-core CPU: about 4 minutes on one core (the data generated first on first use).
 test_after_fit: true
 trainer:
   max_epochs: 60

@@ -59,8 +59,12 @@ def main(argv: Sequence[str]) -> int:
     parser = _parser()
     args = parser.parse_args(list(argv[1:]))
     if not (args.time_limit > 0 and args.samples >= 1 and args.rows >= 10 and math.isfinite(args.time_limit)
-            and args.restarts >= 1 and args.max_length >= 1):
-        parser.error("--time-limit must be > 0, --samples >= 1, --rows >= 10, --restarts and --max-length >= 1")
+            and args.restarts >= 1 and args.max_length >= 2):
+        parser.error("--time-limit must be > 0, --samples >= 1, --rows >= 10, --restarts >= 1 and --max-length >= 2")
+    if args.symbols is not None:
+        if args.library != "operon":
+            parser.error(f"--symbols: Operon's primitives; --library {args.library} keeps its own")
+        args.symbols = ",".join(s.strip() for s in args.symbols.split(","))
     from graphmatic_pl.symbolic.distill import DISTILLED, REPORT, distill, load_distilled, output_folder, write
 
     if args.components not in (None, "auto"):
@@ -87,6 +91,8 @@ def main(argv: Sequence[str]) -> int:
     return 0
 
 
+#: what a distillation written before an option existed ran with (its "options" lack the key)
+_EARLIER = {"node_target": "teacher", "symbols": None, "max_length": 40, "restarts": 1}
 #: command-line option -> the key of distilled.json's "options"
 _OPTIONS = {"--library": "library", "--time-limit": "time_limit", "--rows": "rows", "--samples": "samples",
             "--select": "rule", "--r2-floor": "r2_floor", "--seed": "seed", "--shared-edges": "shared_edges",
@@ -104,10 +110,13 @@ def _same_options(argv: Sequence[str], result: dict, path: Path) -> None:
     args = parser.parse_args(list(argv[1:]))
     differ = []
     for option, key in _OPTIONS.items():
-        if option not in given or key not in result.get("options", {}):
+        held_options = result.get("options", {})
+        if option not in given or (key not in held_options and key not in _EARLIER):
             continue
         value = getattr(args, option[2:].replace("-", "_"))
-        held = result["options"][key]
+        if option == "--symbols" and value is not None:
+            value = ",".join(s.strip() for s in value.split(","))
+        held = held_options.get(key, _EARLIER.get(key))
         if option == "--components":
             if value == "auto" or held is None:
                 continue  # auto resolves to a count on the records: not comparable from here
@@ -137,3 +146,11 @@ def _print_composed(result: dict, run_folder: Path) -> None:
         print(f"{joint} = {entry['expression']}")
         print(f"  LaTeX: \\theta_{{{joint.split('_')[1]}}} = {entry['latex']}")
         print(f"  complexity {entry['complexity']}")
+        if "sin" in entry and "cos" in entry:  # the form the exactness judge reads (docs/symbolic.md)
+            import sympy
+
+            from graphmatic_pl.symbolic import expressions
+            from graphmatic_pl.symbolic.exact import rounded_sides
+
+            rounded = sympy.atan2(*rounded_sides(sympy.sympify(entry["sin"]), sympy.sympify(entry["cos"])))
+            print(f"  constants rounded: {rounded} (complexity {expressions.complexity(rounded)})")

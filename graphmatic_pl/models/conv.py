@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch_geometric.nn import MLP
 from torch_geometric.nn.conv import MessagePassing
+from torch_geometric.nn.dense.linear import reset_weight_
 from torch_geometric.typing import Adj
 
 from graphmatic_pl.models.kernels import chunked_mlp, onednn_linear
@@ -97,6 +98,12 @@ def _drop_derived_weight(module, state_dict, prefix, local_metadata) -> None:
 def _ignore_derived_weight(module, state_dict, prefix, local_metadata, strict, missing, unexpected, errors) -> None:
     if prefix + "parametrizations.weight.original" in state_dict:
         state_dict.pop(prefix + "weight", None)
+    # a checkpoint from before the masks were merged: one mask per hide_from_messages call, multiplied here
+    first = prefix + "parametrizations.weight.0.mask"
+    k = 1
+    while first in state_dict and prefix + f"parametrizations.weight.{k}.mask" in state_dict:
+        state_dict[first] = state_dict[first] * state_dict.pop(prefix + f"parametrizations.weight.{k}.mask")
+        k += 1
 
 
 class GraphMaticConv(MessagePassing):
@@ -209,8 +216,10 @@ class GraphMaticConv(MessagePassing):
     def hide_from_messages(self, columns: Sequence[int], edge_columns: Sequence[int] = ()) -> None:
         """Make phi_e blind to node feature ``columns`` of both ends of an edge and to edge feature
         ``edge_columns``: its first layer's weights on them are held at zero (a ``torch.nn.utils.parametrize`` mask,
-        so every path that reads the weight, the fast ones included, sees the masked one; a second call adds to the
-        first's mask). The node model phi_v still sees them."""
+        so every path that reads the weight, the fast ones included, sees the masked one; a second call multiplies
+        the first's mask: one mask however many calls, and a checkpoint written when each call added its own, as a
+        layer shared by several message rounds had, loads with them multiplied). The node model phi_v still sees
+        them."""
         from torch.nn.utils import parametrize
 
         first = self.phi_e.lins[0]
@@ -280,6 +289,9 @@ class GraphMaticConv(MessagePassing):
             torch.nn.init.zeros_(self.message_log_var)
         self.phi_e.reset_parameters()
         self.phi_v.reset_parameters()
+        first = self.phi_e.lins[0]
+        if hasattr(first, "parametrizations"):  # the masked weight is derived: PyG's reset wrote a copy of it
+            reset_weight_(first.parametrizations.weight.original, first.in_channels, first.weight_initializer)
 
     def forward(self, x: Tensor, edge_index: Adj, edge_attr: Tensor) -> Tensor:
         """Returns the updated node features :math:`\\mathbf{v}^{\\prime}` of shape ``(N, out_channels)``."""

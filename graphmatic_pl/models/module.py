@@ -220,7 +220,9 @@ class GraphMaticModule(L.LightningModule):
             distillation, ``docs/symbolic.md``): every message is linear in its edge's link lengths U, phi_e blind
             to them and returning the ``message_size x L`` matrix that multiplies the edge's ``L`` lengths
             (:class:`GraphMaticConv`'s ``length_columns``), so that a message has the units of a length and a
-            node model that divides by a length can be a short formula (default: ``"mlp"``).
+            node model that divides by a length can be a short formula. An edge whose lengths are 0 (a zero-length
+            link, PUMA 560's U_1) sends nothing; with ``message_kl`` the bottleneck's noise is added to the
+            product, so in training the messages are linear in the lengths only on average (default: ``"mlp"``).
         length_columns: the edge features' columns that hold the lengths, linked from the data
             (``data.edge_length_columns``); needed by ``message_lengths: linear`` (default: ``None``).
         pose_loss: weight of the forward-kinematics loss (ours): per graph the squared position error (m²) of

@@ -150,24 +150,31 @@ def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], he
         hshift = hx[:, offset] if offset is not None else torch.zeros_like(hy)
         return r2_score((hy - hshift).numpy(), evaluate(text, used, hx[:, keep].numpy()))
 
-    def round_off(r2: float, values: np.ndarray) -> bool:  # a fit to round-off, in float64 or float32 terms
-        mse = (1.0 - r2) * float(np.var(values))
-        return r2 >= EXACT_R2 or math.sqrt(max(mse, 0.0)) <= ROUND_OFF * float(np.abs(values).max())
+    def round_off(values: np.ndarray, predicted: np.ndarray) -> bool:  # a fit to round-off, float64 or float32
+        error = np.abs(predicted - values)
+        if not np.isfinite(error).all():
+            return False
+        return bool((r2_score(values, predicted) >= EXACT_R2 and np.var(values) > 0)
+                    or float(error.max()) <= ROUND_OFF * float(np.abs(values).max()))
+
+    judged_on = ["fit"] + (["validation"] if "validation" in held else [])
 
     def exact(candidate) -> bool:
-        if not round_off(candidate.r2, table[:, -1]):
+        if not round_off(table[:, -1], evaluate(candidate.text, used, table[:, :-1])):
             return False
         if "validation" not in held:
             return True
         hx, hy = held["validation"]
         hshift = hx[:, offset] if offset is not None else torch.zeros_like(hy)
-        return round_off(held_r2(candidate.text, "validation"), (hy - hshift).numpy())
+        return round_off((hy - hshift).numpy(), evaluate(candidate.text, used, hx[:, keep].numpy()))
 
     front, chosen, searches = None, None, 0
     for restart in range(restarts):
         searches += 1
+        # a least-squares line that fits the fit rows to round-off ends the first search; where it fails the
+        # validation rows (too few rows: it interpolates them), the restarts search
         found = pareto_front(table[:, :-1], table[:, -1], used, library=library, time_limit=time_limit,
-                             seed=seed + restart, max_length=max_length, symbols=symbols)
+                             seed=seed + restart, max_length=max_length, symbols=symbols, shortcut=restart == 0)
         exact_fits = [c for c in found if exact(c)]
         if exact_fits:
             front, chosen = found, exact_fits[0]
@@ -180,6 +187,7 @@ def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], he
     expr = expressions.parse(text, names)
     entry = {"expression": text, "latex": expressions.latex(expr), "complexity": chosen.complexity,
              "inputs": used, "r2_fit": chosen.r2, "searches": searches, "exact_fit": exact(chosen),
+             "exact_judged_on": judged_on,
              "front": [{"expression": c.text, "complexity": c.complexity, "r2_fit": c.r2} for c in front]}
     if offset is not None:
         entry["fitted"] = f"{text} - {names[offset]}: the correction"
@@ -226,8 +234,8 @@ def distill(folder: str | os.PathLike, *, library: str = "operon", components: i
         raise UserInputError(f"distill --compose {folder}: {why}")
     module, settings = model.module, model.settings
     check_symbols(symbols)
-    if restarts < 1 or max_length < 1:
-        raise UserInputError(f"--restarts {restarts}, --max-length {max_length}: expected >= 1")
+    if restarts < 1 or max_length < 2:
+        raise UserInputError(f"--restarts {restarts}, --max-length {max_length}: expected >= 1 and >= 2")
     if node_target not in NODE_TARGETS:
         raise UserInputError(f"--node-target {node_target}: expected one of {', '.join(NODE_TARGETS)}")
     size = module.hparams.message_size

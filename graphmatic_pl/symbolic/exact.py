@@ -179,6 +179,12 @@ def _residual_vanishes(sin_expr, cos_expr, values: Mapping[str, np.ndarray], the
     return bool(np.all(np.isfinite(residual)) and residual.max(initial=0.0) <= tolerance)
 
 
+def rounded_sides(sin_expr, cos_expr, digits: int = 3):
+    """``(sin_expr, cos_expr)``, each made one normalised fraction (:func:`_normalised`) with its constants exact
+    (:func:`rational_constants`): the form :func:`recovery` judges, as ``atan2`` of the two."""
+    return tuple(rational_constants(_normalised(e), digits) for e in (sin_expr, cos_expr))
+
+
 def _normalised(expr):
     """``expr`` as one fraction whose denominator's largest coefficient is 1, numerator and denominator expanded: a
     regressor's ``(54.59 a) / (54.59 b)`` becomes ``1.0000 a / b``, so that rounding the constants then compares
@@ -213,10 +219,10 @@ def recovery(sin_expr, cos_expr, joint: int, family, samples: Mapping[str, tuple
     """
     from graphmatic_pl.symbolic import expressions
 
-    sp = _sympy()
     samples = {split: (values, theta[:, joint - 1] if np.ndim(theta) == 2 else theta)
                for split, (values, theta) in samples.items()}
-    s, c = (rational_constants(_normalised(e), digits) for e in (sin_expr, cos_expr))
+    sp = _sympy()
+    s, c = rounded_sides(sin_expr, cos_expr, digits)
     angle = sp.atan2(s, c)
     out: dict[str, Any] = {"expression": str(angle), "latex": sp.latex(angle),
                            "complexity": expressions.complexity(angle)}

@@ -271,7 +271,7 @@ def check_symbols(symbols: str | None, option: str = "--symbols") -> None:
 
 def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str = "operon",
                  time_limit: float = 10.0, seed: int = 0, max_length: int = 40,
-                 symbols: str | None = None) -> list[Candidate]:
+                 symbols: str | None = None, shortcut: bool = True) -> list[Candidate]:
     """The non-dominated formulas (complexity against error on ``X, y``) of one search, with the least-squares linear
     formulas of :func:`linear_path`, the sparse library formulas of :func:`library_path` and the mean, simplest
     first.
@@ -285,8 +285,9 @@ def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str
         max_length: the largest tree the search may build.
         symbols: Operon's primitives (``allowed_symbols``; default :data:`OPERON_SYMBOLS`); gplearn keeps its own.
 
-    Where a least-squares linear formula already fits to round-off (:data:`EXACT_R2`; a message linear in the
-    lengths, ``model.message_lengths: linear``), no search is run: nothing shorter can fit better.
+    With ``shortcut``, where a least-squares linear formula already fits to round-off (:data:`EXACT_R2`; a message
+    linear in the lengths, ``model.message_lengths: linear``) on ten times more rows than it has terms, no search is
+    run: nothing shorter can fit better.
     """
     require(library)
     X, y = np.ascontiguousarray(X, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64)
@@ -295,7 +296,7 @@ def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str
     else:
         linear = linear_path(X, y, list(names))
         exact = [c for c in (_score(t, list(names), X, y) for t in linear) if c is not None and c.r2 >= EXACT_R2]
-        if exact:
+        if shortcut and exact and X.shape[0] >= 10 * (X.shape[1] + 1):
             found = []
         elif library == "operon":
             found = _operon(X, y, list(names), time_limit, seed, max_length, symbols or OPERON_SYMBOLS)

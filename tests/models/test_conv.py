@@ -501,3 +501,14 @@ def test_messages_linear_in_the_lengths_keep_both_masks_and_train():
     assert torch.equal(layer.phi_e.lins[0].weight[:, hidden], torch.zeros(8, len(hidden)))
     with pytest.raises(ValueError, match="length_columns"):
         GraphMaticConv(5, 4, length_columns=[4])
+
+
+def test_reset_parameters_draws_the_masked_first_layer_again():
+    layer = GraphMaticConv(5, 4, message_channels=2, hidden_units=8, length_columns=[1, 3])
+    original = layer.phi_e.lins[0].parametrizations.weight.original
+    before = original.detach().clone()
+    layer.reset_parameters()
+    assert not torch.equal(original, before)  # drawn again, not a masked copy written and dropped
+    assert torch.equal(layer.phi_e.lins[0].weight[:, [10 + 1, 10 + 3]], torch.zeros(8, 2))  # still masked
+    bound = (6 / ((1 + 5) * 14)) ** 0.5  # PyG's kaiming_uniform(fan=14, a=sqrt(5)), as the unmasked layers
+    assert float(original.abs().max()) <= bound

@@ -296,3 +296,21 @@ def test_messages_linear_in_the_lengths_are_wired_and_refused_without_their_colu
         GraphMaticModule(**args, message_lengths="linear", length_columns=[4])
     with pytest.raises(UserInputError, match="model.message_lengths 'quadratic'"):
         GraphMaticModule(**args, message_lengths="quadratic")
+
+
+def test_a_checkpoint_holding_one_mask_per_call_loads_with_them_multiplied():
+    """Before the masks were merged, a layer shared by two message rounds with message_pose false got one mask per
+    round's call (``...weight.0.mask`` and ``...weight.1.mask``); such a state dict loads into today's one mask."""
+    args = dict(node_channels=13, edge_channels=4, message_size=3, hidden_units=8, message_pose=False,
+                pose_channels=12, message_rounds=2)
+    torch.manual_seed(0)
+    module = GraphMaticModule(**args)
+    state = module.state_dict()
+    key = "conv.phi_e.lins.0.parametrizations.weight"
+    assert [k for k in state if k.endswith(".mask")] == [f"{key}.0.mask"]
+    old = {**state, f"{key}.1.mask": state[f"{key}.0.mask"].clone()}  # the second call's mask, the same columns
+    torch.manual_seed(1)
+    again = GraphMaticModule(**args)
+    assert not again.load_state_dict(old).unexpected_keys
+    x = torch.randn(7, 2 * (13 + 8) + 4)
+    assert torch.equal(again.conv.phi_e(x), module.conv.phi_e(x))

@@ -5,6 +5,7 @@ import importlib.util
 import json
 import shutil
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,6 +102,9 @@ def test_bad_inputs(run, tmp_path, capsys, monkeypatch):
         (["distill", str(empty)], "holds no checkpoint (expected"),
         (["distill", str(run), "--library", "pysr"], "--library 'pysr': expected one of operon, gplearn"),
         (["distill", str(run), "--time-limit", "0"], "--time-limit must be > 0"),
+        (["distill", str(run), "--max-length", "1"], "--max-length >= 2"),
+        (["distill", str(run), "--restarts", "0"], "--restarts >= 1"),
+        (["distill", str(run), "--library", "gplearn", "--symbols", "add,variable"], "--symbols: Operon's primitives"),
         (["test", "--distilled", str(tmp_path / "none.json")], "does not exist"),
         (["test", "--distilled", str(not_json)], "is not JSON"),
         (["test", "--distilled", str(foreign)], "is not a distillation written by distill"),
@@ -329,3 +333,22 @@ def test_a_law_in_float32_records_fits_to_round_off_at_float32s_precision(monkey
     texts[1] = "100 + 0.0005*x0"  # half the slope: an error of 5e-4, over 8 ulps of 100 (9.5e-5)
     entry = module._fit(X, y, ["x0"], [0], held, **options)
     assert not entry["exact_fit"]
+    texts[1] = "100 + 0.001*x0"  # the law, but validation arms whose target is constant (R² 0 by convention)
+    entry = module._fit(X, y, ["x0"], [0], {"validation": (X, torch.full_like(y, 0.5))}, **options)
+    assert not entry["exact_fit"] and entry["exact_judged_on"] == ["fit", "validation"]
+    entry = module._fit(X, y, ["x0"], [0], {}, **options)  # no validation split: the fit rows alone judge
+    assert entry["exact_fit"] and entry["exact_judged_on"] == ["fit"]
+
+
+def test_compose_of_a_distillation_written_before_an_option_existed_compares_with_what_it_ran(tmp_path, capsys):
+    """A distilled.json without node_target (the committed m3-links, fitted to its teacher) is not composed under
+    --node-target truth's name; the option as it ran (teacher) is accepted."""
+    run = tmp_path / "m3-links"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "docs" / "symbolic" / "runs" / "m3-links", run)
+    assert "node_target" not in json.loads((run / "distilled" / "distilled.json").read_text())["options"]
+    for option, held in (("--node-target=truth", "teacher"), ("--restarts=3", "1"), ("--max-length=60", "40")):
+        code, line, _ = run_main(["distill", str(run), "--compose", option], capsys)
+        assert code == 2 and f"{option.replace('=', ' ')} (it has {held})" in line, line
+    code, line, printed = run_main(["distill", str(run), "--compose", "--node-target", "teacher"], capsys)
+    assert code in (0, None), line
+    assert "constants rounded: atan2(r13, -r23) (complexity 5)" in printed  # theta_1, exact after rounding

@@ -120,6 +120,10 @@ def test_an_exact_linear_fit_needs_no_search(monkeypatch):
     assert math.isclose(front[-1].mse, 0.0, abs_tol=1e-20)
     front = regress.pareto_front(X, X[:, 0] * X[:, 1], ["x0", "x1", "x2"])  # not linear: searched
     assert searched == [["x0", "x1", "x2"]] and front[-1].text == "x0*x1"
+    # a line through too few rows fits any values: searched; and not at all where the caller says so
+    regress.pareto_front(X[:20], rng.normal(size=20), ["x0", "x1", "x2"])
+    regress.pareto_front(X, 2 * X[:, 0], ["x0", "x1", "x2"], shortcut=False)
+    assert len(searched) == 3
 
 
 def test_unknown_primitives_are_refused_in_one_line():
