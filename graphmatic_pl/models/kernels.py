@@ -8,8 +8,9 @@
   ``(rows, in)`` matrix is exactly the ``channels_last`` layout of a ``(1, in, rows, 1)`` image) and
   autograd differentiates the convolution as usual. Version note: relies on
   ``torch.nn.functional.conv2d`` dispatching a ``channels_last`` float32 input to oneDNN
-  (``aten::mkldnn_convolution``), true for torch 2.4 to 2.13; ``tests/models/test_kernels.py`` checks the
-  values and gradients, not the speed.
+  (``aten::mkldnn_convolution``), true for torch 2.4 to 2.13 with more than one intra-op thread (on one thread
+  torch 2.13 takes its own ``thnn_conv2d`` for a single-image 1x1 convolution: ``docs/performance.md``, "One thread
+  and two"); ``tests/models/test_kernels.py`` checks the values and gradients, not the speed.
 * :func:`chunked_mlp`: the layers of a plain ReLU MLP after its first, run over blocks of rows small enough to
   stay in the CPU's caches, keeping nothing for the backward pass but the input, which the backward pass runs
   forward again block by block. Autograd's MLP writes every layer's activations to memory, reads them back for
