@@ -64,7 +64,7 @@ def main(argv: Sequence[str]) -> int:
     if args.symbols is not None:
         if args.library != "operon":
             parser.error(f"--symbols: Operon's primitives; --library {args.library} keeps its own")
-        args.symbols = ",".join(s.strip() for s in args.symbols.split(","))
+        args.symbols = _symbols(args.symbols)
     from graphmatic_pl.symbolic.distill import DISTILLED, REPORT, distill, load_distilled, output_folder, write
 
     if args.components not in (None, "auto"):
@@ -91,6 +91,11 @@ def main(argv: Sequence[str]) -> int:
     return 0
 
 
+def _symbols(text: str) -> str:
+    """``--symbols`` as recorded: the primitives without the spaces around them."""
+    return ",".join(s.strip() for s in text.split(","))
+
+
 #: what a distillation written before an option existed ran with (its "options" lack the key)
 _EARLIER = {"node_target": "teacher", "symbols": None, "max_length": 40, "restarts": 1}
 #: command-line option -> the key of distilled.json's "options"
@@ -115,7 +120,7 @@ def _same_options(argv: Sequence[str], result: dict, path: Path) -> None:
             continue
         value = getattr(args, option[2:].replace("-", "_"))
         if option == "--symbols" and value is not None:
-            value = ",".join(s.strip() for s in value.split(","))
+            value = _symbols(value)
         held = held_options.get(key, _EARLIER.get(key))
         if option == "--components":
             if value == "auto" or held is None:

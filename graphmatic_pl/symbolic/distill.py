@@ -145,10 +145,10 @@ def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], he
     table = _rows(torch.cat([X[:, keep], (y - shift)[:, None]], dim=1), rows, seed)
     used = [names[k] for k in keep]
 
-    def held_r2(text: str, split: str) -> float:
+    def held_rows(text: str, split: str) -> tuple[np.ndarray, np.ndarray]:  # (values, the formula's) on a split
         hx, hy = held[split]
         hshift = hx[:, offset] if offset is not None else torch.zeros_like(hy)
-        return r2_score((hy - hshift).numpy(), evaluate(text, used, hx[:, keep].numpy()))
+        return (hy - hshift).numpy(), evaluate(text, used, hx[:, keep].numpy())
 
     def round_off(values: np.ndarray, predicted: np.ndarray) -> bool:  # a fit to round-off, float64 or float32
         error = np.abs(predicted - values)
@@ -162,11 +162,7 @@ def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], he
     def exact(candidate) -> bool:
         if not round_off(table[:, -1], evaluate(candidate.text, used, table[:, :-1])):
             return False
-        if "validation" not in held:
-            return True
-        hx, hy = held["validation"]
-        hshift = hx[:, offset] if offset is not None else torch.zeros_like(hy)
-        return round_off((hy - hshift).numpy(), evaluate(candidate.text, used, hx[:, keep].numpy()))
+        return "validation" not in held or round_off(*held_rows(candidate.text, "validation"))
 
     front, chosen, searches = None, None, 0
     for restart in range(restarts):
@@ -181,18 +177,20 @@ def _fit(X: torch.Tensor, y: torch.Tensor, names: list[str], keep: list[int], he
             break
         if front is None or found[-1].mse < front[-1].mse:  # a front's last formula is its most accurate
             front = found
+    # every formula of every front was judged: one the rule picks is not exact
+    exact_fit = chosen is not None
     if chosen is None:
         chosen = select(front, rule=rule, r2_floor=r2_floor)
     text = chosen.text if offset is None else f"{names[offset]} + ({chosen.text})"
     expr = expressions.parse(text, names)
     entry = {"expression": text, "latex": expressions.latex(expr), "complexity": chosen.complexity,
-             "inputs": used, "r2_fit": chosen.r2, "searches": searches, "exact_fit": exact(chosen),
+             "inputs": used, "r2_fit": chosen.r2, "searches": searches, "exact_fit": exact_fit,
              "exact_judged_on": judged_on,
              "front": [{"expression": c.text, "complexity": c.complexity, "r2_fit": c.r2} for c in front]}
     if offset is not None:
         entry["fitted"] = f"{text} - {names[offset]}: the correction"
     for split in held:
-        entry[f"r2_{split}"] = held_r2(chosen.text, split)
+        entry[f"r2_{split}"] = r2_score(*held_rows(chosen.text, split))
     return entry
 
 

@@ -291,19 +291,22 @@ def pareto_front(X: np.ndarray, y: np.ndarray, names: list[str], *, library: str
     """
     require(library)
     X, y = np.ascontiguousarray(X, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64)
+    def scores(texts: list[str]) -> list[Candidate | None]:
+        return [_score(t, list(names), X, y) for t in texts]
+
     if X.shape[1] == 0 or np.ptp(y) == 0.0:
-        texts = [repr(float(y.mean()))]
+        candidates = scores([repr(float(y.mean()))])
     else:
-        linear = linear_path(X, y, list(names))
-        exact = [c for c in (_score(t, list(names), X, y) for t in linear) if c is not None and c.r2 >= EXACT_R2]
-        if shortcut and exact and X.shape[0] >= 10 * (X.shape[1] + 1):
+        linear = scores(linear_path(X, y, list(names)))  # scored once: for the shortcut and for the front
+        enough_rows = X.shape[0] >= 10 * (X.shape[1] + 1)
+        if shortcut and enough_rows and any(c is not None and c.r2 >= EXACT_R2 for c in linear):
             found = []
         elif library == "operon":
             found = _operon(X, y, list(names), time_limit, seed, max_length, symbols or OPERON_SYMBOLS)
         else:
             found = _gplearn(X, y, list(names), time_limit, seed, max_length)
-        texts = [*found, *linear, *library_path(X, y, list(names)), repr(float(y.mean()))]
-    scored = [c for c in (_score(t, list(names), X, y) for t in texts) if c is not None and math.isfinite(c.r2)]
+        candidates = [*scores(found), *linear, *scores([*library_path(X, y, list(names)), repr(float(y.mean()))])]
+    scored = [c for c in candidates if c is not None and math.isfinite(c.r2)]
     scored.sort(key=lambda c: (c.complexity, c.mse))
     front, best = [], math.inf
     for candidate in scored:
