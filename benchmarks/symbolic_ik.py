@@ -269,30 +269,45 @@ def composed(args) -> dict:
 
 
 def rescore(paths: list[str]) -> None:
-    """Judge the direct rows of JSONs written before again (their ``sin`` and ``cos`` as found, on the same samples),
-    after a change of :func:`graphmatic_pl.symbolic.exact.recovery`; the searches are not rerun."""
+    """Judge the rows of JSONs written before again after a change of :func:`graphmatic_pl.symbolic.exact.recovery`,
+    on the same samples: a direct row's ``sin`` and ``cos`` as found, a graph row's composed expressions as its
+    ``distilled.json`` holds them; nothing is searched or distilled again."""
     import sympy
+
+    from graphmatic_pl.ik.solver import LearnedIK
+    from graphmatic_pl.symbolic.distill import load_distilled
 
     for path in paths:
         result = json.loads(Path(path).read_text())
+        seed = result.get("seed", 0)
         cache = {}
         for row in result["rows"]:
-            if row["route"] != "direct":
-                continue
-            key = row["family"]
+            key = row["family"] if row["route"] == "direct" else row["distilled"]
             if key not in cache:
-                family, arms = split_arms({"family": key, "samples_per_config": 2000,
-                                           "configs": result.get("configs", 10), "validation_samples": 2000,
-                                           "seed": result.get("seed", 0)})
-                cache[key] = family, _samples(family, arms, result["per_config"], result.get("seed", 0) + 1), \
-                    exact.symbolic_fk(family)
-            family, samples, fk = cache[key]
-            s, c = (sympy.sympify(row[k], locals={n: sympy.Symbol(n, real=True) for n in
-                                                  exact.POSE_NAMES["matrix"] + [exact.length_name(i + 1)
-                                                                                 for i in range(family.dof)]})
-                    for k in ("sin", "cos"))
+                if row["route"] == "direct":
+                    family, arms = split_arms({"family": key, "samples_per_config": 2000,
+                                               "configs": result.get("configs", 10), "validation_samples": 2000,
+                                               "seed": seed})
+                    ik = None
+                else:  # the samples `composed` drew: the model's own data settings
+                    ik, ckpt = load_distilled(key)
+                    family, arms = split_arms(dict(LearnedIK.from_checkpoint(ckpt).data))
+                    ik = ik["ik"]
+                cache[key] = family, _samples(family, arms, result["per_config"], seed + 1), \
+                    exact.symbolic_fk(family), ik
+            family, samples, fk, ik = cache[key]
+            if ik is None:
+                s, c = (sympy.sympify(row[k], locals={n: sympy.Symbol(n, real=True) for n in
+                                                      exact.POSE_NAMES["matrix"] + [exact.length_name(i + 1)
+                                                                                     for i in range(family.dof)]})
+                        for k in ("sin", "cos"))
+            else:  # as `composed` reads them
+                entry = ik[f"theta_{row['joint']}"]
+                s, c = sympy.sympify(entry["sin"]), sympy.sympify(entry["cos"])
+                s, c = (e.xreplace({v: sympy.Symbol(str(v), real=True) for v in e.free_symbols}) for e in (s, c))
             row.update(exact.recovery(s, c, row["joint"], family, samples, fk=fk))
-            print(f"{path}: {row['library']} theta_{row['joint']}: exact {row['exact']}", flush=True)
+            print(f"{path}: {row.get('library', row.get('label'))} theta_{row['joint']}: exact {row['exact']}, "
+                  f"{row['complexity']} nodes", flush=True)
         result["rescored"] = " ".join(sys.argv)
         tmp = Path(path).with_suffix(".tmp")
         tmp.write_text(json.dumps(result, indent=1))

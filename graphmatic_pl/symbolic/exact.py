@@ -19,6 +19,7 @@ Euler angles and quaternions enter FK through ``atan2`` and square roots, where 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -181,8 +182,35 @@ def _residual_vanishes(sin_expr, cos_expr, values: Mapping[str, np.ndarray], the
 
 def rounded_sides(sin_expr, cos_expr, digits: int = 3):
     """``(sin_expr, cos_expr)``, each made one normalised fraction (:func:`_normalised`) with its constants exact
-    (:func:`rational_constants`): the form :func:`recovery` judges, as ``atan2`` of the two."""
-    return tuple(rational_constants(_normalised(e), digits) for e in (sin_expr, cos_expr))
+    (:func:`rational_constants`), less the positive factor their denominators share (:func:`_shared_positive`): the
+    form :func:`recovery` judges, as ``atan2`` of the two."""
+    s, c = (rational_constants(_normalised(e), digits) for e in (sin_expr, cos_expr))
+    return _shared_positive(s, c)
+
+
+def _shared_positive(s, c):
+    """The simplest (fewest nodes) of ``(s, c)`` and ``(s g, c g)`` for the positive factors ``g`` the two sides
+    share: ``atan2(s g, c g) = atan2(s, c)`` for ``g > 0``. ``g`` is the denominators' common factor where it is
+    positive for every positive link length ``U_i``, the numerators' common positive number, or both. A sine and a
+    cosine fitted as themselves both divide by the length that normalises them (dof3's theta_3 is ``atan2(A / U_2,
+    B / U_2)``), which the angle does not need. A factor of unknown sign (a rotation entry) is kept, since it would
+    turn the angle by a half-turn where it is negative, and so is a symbolic factor of the numerators (it may
+    vanish)."""
+    from graphmatic_pl.symbolic.expressions import complexity
+
+    sp = _sympy()
+    (ns, ds), (nc, dc) = sp.fraction(s), sp.fraction(c)
+    shared = sp.gcd(ds, dc)
+    lengths = {u: sp.Symbol(str(u), positive=True) for u in shared.free_symbols if re.fullmatch(r"U_\d+", str(u))}
+    shared = shared if shared.xreplace(lengths).is_positive else sp.Integer(1)
+    # a symbol the numerators share is real, never known positive (it may vanish): only a number passes
+    number = sp.gcd(ns, nc) * sp.gcd(ns.as_content_primitive()[0], nc.as_content_primitive()[0])
+    number = number if number.is_positive else sp.Integer(1)
+    forms = [(s, c)]
+    for g_num, g_den in ((1, shared), (number, 1), (number, shared)):
+        if g_num != 1 or g_den != 1:
+            forms.append((sp.expand(ns / g_num) / sp.cancel(ds / g_den), sp.expand(nc / g_num) / sp.cancel(dc / g_den)))
+    return min(forms, key=lambda f: complexity(sp.atan2(*f)))  # the first of the simplest: unchanged on a tie
 
 
 def _normalised(expr):

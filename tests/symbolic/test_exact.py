@@ -3,6 +3,7 @@ formulas, the library's numerics at float32 precision, and the composition of a 
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -216,6 +217,29 @@ def test_constants_are_made_exact_as_the_tables_angles_put_them():
     assert exact.rational_constants(1e-4 * x + 2.0004) == 2
 
 
+def test_the_judged_form_drops_only_a_positive_factor_both_sides_share():
+    x, y, r13, u2 = S["x"], S["y"], S["r13"], S["U_2"]
+    # a length both denominators share: atan2(a / U_2, b / U_2) = atan2(a, b), U_2 > 0
+    assert exact.rounded_sides(x / u2, (y - 1) / u2) == (x, y - 1)
+    # shared in part: the rotation entry stays where it was
+    s, c = exact.rounded_sides(x / (u2 * r13), y / u2)
+    assert (sp.simplify(s - x / r13), sp.simplify(c - y)) == (0, 0)
+    # a factor of unknown sign is kept: atan2(x / r13, y / r13) is atan2(x, y) turned by pi where r13 < 0
+    assert exact.rounded_sides(x / r13, y / r13) == (x / r13, y / r13)
+    # nor is a negative length factor taken for a positive one
+    assert exact.rounded_sides(x / (u2 - 1), y / (u2 - 1)) == (x / (u2 - 1), y / (u2 - 1))
+    # a positive number both numerators share (a 45 deg offset's sqrt(2)/2), but not a symbol (it may vanish)
+    assert exact.rounded_sides(sp.sqrt(2) / 2 * x, sp.sqrt(2) / 2 * (y - x)) == (x, y - x)
+    assert exact.rounded_sides(u2 * x, u2 * y) == (u2 * x, u2 * y)
+    # the judged form is the same angle: on samples with every sign of r13
+    rng = np.random.default_rng(0)
+    values = {"x": rng.normal(size=50), "y": rng.normal(size=50), "r13": rng.normal(size=50),
+              "U_2": rng.uniform(0.1, 2.0, 50)}
+    theta = np.arctan2(values["x"] / (values["U_2"] * values["r13"]), values["y"] / values["U_2"])
+    s, c = exact.rounded_sides(x / (u2 * r13), y / u2)
+    assert exact.angle_errors(s, c, values, theta).max() < 1e-12
+
+
 def _symbolic_ik_module():
     """benchmarks/symbolic_ik.py (not a package: imported from its folder)."""
     import sys
@@ -225,6 +249,25 @@ def _symbolic_ik_module():
     import symbolic_ik
 
     return symbolic_ik
+
+
+@pytest.mark.slow
+def test_rescore_judges_a_graph_rows_composed_expressions_again(tmp_path, monkeypatch):
+    """benchmarks/symbolic_ik.py rescore on the committed second-seed rows: a graph row is judged again from its
+    distilled.json's expressions on the samples `composed` drew (its model's data), whatever the row held."""
+    root = Path(__file__).resolve().parents[2]
+    committed = json.loads((root / "docs" / "benchmarks" / "symbolic-ik-gnn-linear-seed1.json").read_text())
+    stale = json.loads(json.dumps(committed))
+    for row in stale["rows"]:
+        row.update(exact=False, inverts_fk=False, complexity=0, max_error_outside=1.0)
+    path = tmp_path / "rows.json"
+    path.write_text(json.dumps(stale))
+    monkeypatch.chdir(root)  # the rows name their distillations relative to the repository
+    _symbolic_ik_module().rescore([str(path)])
+    again = json.loads(path.read_text())
+    for old, new in zip(committed["rows"], again["rows"]):
+        assert new["exact"] and new["inverts_fk"] and new["complexity"] == old["complexity"], new["expression"]
+        assert new["max_error_outside"] == pytest.approx(old["max_error_outside"], abs=1e-12)
 
 
 @pytest.mark.slow

@@ -13,7 +13,7 @@ from tests.closed_form import dof3_ik, dof3_pose
 
 sympy = pytest.importorskip("sympy")
 
-RUN = Path(__file__).resolve().parents[2] / "docs" / "symbolic" / "runs" / "m3-linear"
+RUNS = Path(__file__).resolve().parents[2] / "docs" / "symbolic" / "runs"
 
 
 def _samples(scale: float, seed: int, count: int = 400):
@@ -32,10 +32,11 @@ def _samples(scale: float, seed: int, count: int = 400):
 
 
 @pytest.mark.slow
-def test_the_composed_expressions_are_dof3s_ik_on_arms_inside_and_far_outside_the_training_lengths():
+@pytest.mark.parametrize("run", ["m3-linear", "m3-linear-seed1"])  # two training seeds of the same config
+def test_the_composed_expressions_are_dof3s_ik_on_arms_inside_and_far_outside_the_training_lengths(run):
     from graphmatic_pl.symbolic import exact
 
-    distilled = json.loads((RUN / "distilled" / "distilled.json").read_text())
+    distilled = json.loads((RUNS / run / "distilled" / "distilled.json").read_text())
     assert distilled["options"]["node_target"] == "truth"
     assert all(o["exact_fit"] for node in distilled["nodes"] for o in node["outputs"])
     family = load_family("dof3")
@@ -55,4 +56,4 @@ def test_the_composed_expressions_are_dof3s_ik_on_arms_inside_and_far_outside_th
         result = exact.recovery(s, c, j + 1, family, samples)
         assert result["exact"] and result["inverts_fk"], (j, result["expression"])
         assert all(result[f"max_error_{split}"] < 1e-9 for split in samples), result
-        assert result["complexity"] <= 45
+        assert result["complexity"] <= 34  # as judged: the sides' shared 1 / U_2 dropped (docs/symbolic.md)
