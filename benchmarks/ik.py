@@ -28,7 +28,9 @@ quaternions. Success is within ``--pos-tol`` and ``--rot-tol`` (1 mm, 0.01 rad).
 ``_rot_err_rad_median``, ``_rot_err_rad_p95``, ``_iterations_mean`` and, for a single target at a time,
 ``_latency_ms_median`` and ``_latency_ms_p95`` (time to the first solution; ``refined``, ``dls_reference``,
 ``pk_pinv``). ``kinematics_*`` keys time the chain evaluation of one refinement step by its two code paths,
-``gemm_fp64_gflops`` the machine's float64 product peak for the share of it that step reaches.
+``gemm_fp64_gflops`` the machine's float64 product peak for the share of it that step reaches. ``<label>_learned_*``
+keys weigh the forward pass against the float32 product peak, ``<label>_refinement_us_per_target`` the refinement
+after it (:func:`forward_floor`).
 
 Usage::
 
@@ -240,6 +242,8 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
         put("pk_pinv_reference", summarize(theta, pk_iterations, seconds, targets, **tol))
     # where the time of `refined` goes: the forward pass (the `learned` row) against the refinement after it
     out[f"{label}_refined_forward_share"] = out[f"{label}_learned_seconds"] / refined_seconds
+    out.update({f"{label}_{k}": v for k, v in forward_floor(model, targets, reference, out[f"{label}_learned_seconds"],
+                                                            refined_seconds).items()})
 
     if args.latency > 0:
         pose, ref = targets["pose"], reference
@@ -281,11 +285,35 @@ def kinematics_rates(sizes: Sequence[int], dof: int = 6, repeats: int = 20) -> d
     return out
 
 
-def gemm_fp64_gflops(size: int = 2048) -> float:
-    a = torch.rand(size, size, dtype=torch.float64)
-    b = torch.rand(size, size, dtype=torch.float64)
+def gemm_gflops(dtype: torch.dtype = torch.float64, size: int = 2048) -> float:
+    """The machine's product peak: GFLOP/s of one ``size`` x ``size`` matrix product in ``dtype`` (median of 5)."""
+    a = torch.rand(size, size, dtype=dtype)
+    b = torch.rand(size, size, dtype=dtype)
     _, seconds = timed(lambda: a @ b, 5)
     return 2 * size**3 / seconds / 1e9
+
+
+def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Tensor | None, learned_seconds: float,
+                  refined_seconds: float, rows: int = 1000) -> dict[str, float]:
+    """The forward pass's products against the machine's: its matrix-product FLOPs per target (counted by
+    ``torch.utils.flop_counter`` on ``rows`` targets: what ATen's mm/addmm/bmm/conv ran, whatever path the layer
+    took), the rate the ``learned`` row reached and its share of the float32 product peak (measured here), the time
+    a target's products would take at that peak (the floor no implementation of this model goes below), and the
+    refinement's time per target in ``refined`` (its time less the forward pass's)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    count = min(rows, len(targets["pose"]))
+    ref = None if reference is None else reference[:count]
+    with FlopCounterMode(display=False) as counter:
+        model.predict(targets["pose"][:count], targets["dh"], ref)
+    flops = counter.get_total_flops() / count
+    peak = gemm_gflops(torch.float32)
+    size = len(targets["pose"])
+    rate = flops * size / learned_seconds / 1e9
+    return {"learned_flops_per_target": flops, "learned_gflops": rate, "gemm_fp32_gflops": peak,
+            "learned_peak_share": rate / peak, "learned_floor_us_per_target": flops / (peak * 1e9) * 1e6,
+            "learned_us_per_target": learned_seconds / size * 1e6,
+            "refinement_us_per_target": (refined_seconds - learned_seconds) / size * 1e6}
 
 
 #: Floating-point operations of one entrywise chain evaluation per row and joint: 36 for the rotation product,
@@ -366,7 +394,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
         result = {"context": context(), "command": " ".join(["python", "benchmarks/ik.py",
                                                                *(argv if argv is not None else sys.argv[1:])]),
-                  "gemm_fp64_gflops": gemm_fp64_gflops(), **bench_speed(args)}
+                  "gemm_fp64_gflops": gemm_gflops(), **bench_speed(args)}
         table = markdown_speed(result)
         print(table)
         result["table"] = table
@@ -386,7 +414,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     result: dict[str, Any] = {"context": context(), "command": " ".join(["python", "benchmarks/ik.py", *shown])}
     if args.kinematics_sizes:
         result.update(kinematics_rates(args.kinematics_sizes))
-        result["gemm_fp64_gflops"] = gemm_fp64_gflops()
+        result["gemm_fp64_gflops"] = gemm_gflops()
         largest = max(args.kinematics_sizes)
         best = min(result[f"kinematics_{p}_us_per_call_{largest}"] for p in ("matrices", "entrywise"))
         gflops = KINEMATICS_FLOPS_PER_JOINT * 6 * largest / (best * 1e-6) / 1e9
@@ -430,6 +458,15 @@ def markdown(result: dict[str, Any], labels: Sequence[str]) -> str:
 
 def _print(result: dict[str, Any], models: dict[str, Path]) -> None:
     print(markdown(result, list(models)))
+    for label in models:
+        r = {k: result[f"{label}_{k}"] for k in ("learned_flops_per_target", "learned_gflops", "gemm_fp32_gflops",
+                                                  "learned_peak_share", "learned_floor_us_per_target",
+                                                  "learned_us_per_target", "refinement_us_per_target")}
+        print(f"{label}: forward pass {r['learned_flops_per_target'] / 1e3:,.1f} kFLOP of products per target, "
+              f"{r['learned_us_per_target']:.2f} us per target at {r['learned_gflops']:.1f} GFLOP/s = "
+              f"{r['learned_peak_share']:.1%} of the float32 product peak ({r['gemm_fp32_gflops']:.0f} GFLOP/s), "
+              f"{r['learned_floor_us_per_target']:.2f} us at that peak; the refinement after it "
+              f"{r['refinement_us_per_target']:.2f} us per target")
     if "kinematics_gflops" in result:
         print(f"chain evaluation (pose + Jacobian, 6 joints): {result['kinematics_gflops']:.2f} GFLOP/s, "
               f"{result['kinematics_peak_share']:.1%} of the float64 product peak "

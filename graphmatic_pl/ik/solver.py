@@ -42,6 +42,10 @@ __all__ = ["LearnedIK", "solve", "target_frames", "robot_targets", "robot_tolera
 DEFAULT_ITERATIONS = 30
 #: The old name of :data:`DEFAULT_ITERATIONS`.
 DEFAULT_REFINE = DEFAULT_ITERATIONS
+
+#: Rows of a block of the inference MLPs on the CPU (:func:`graphmatic_pl.models.kernels.chunked_mlp`): 4,096 rows of
+#: 35 float32 numbers are 0.55 MiB; 2,048 to 8,192 measured alike, 1,024 a little slower (docs/performance.md).
+INFERENCE_CHUNK_ROWS = 4096
 #: The module's constructor arguments a checkpoint's hyperparameters give (the optimizer and schedule are not
 #: needed to predict).
 _MODEL_ARGS = tuple(p for p in inspect.signature(GraphMaticModule.__init__).parameters
@@ -134,9 +138,17 @@ class LearnedIK:
         # Inference products by ATen (MKL), whatever the fit trained with: in inference mode (no backward, no
         # activations kept) oneDNN's 1x1-convolution form that pays in training loses here (measured on the AMD
         # EPYC, RG-N-6-4-35: 10,000 targets 36 ms against 49, one target 0.42 ms against 0.59; docs/performance.md).
+        # On the CPU the MLPs after their first layers also run over blocks of rows that stay in the caches, where
+        # a batch has more rows than a block (chunked_mlp; the same numbers): the bias copies and ReLUs of whole
+        # layers were half the forward pass (torch.profiler), RG-N-6-4-35 on 10,000 targets 67 ms against 114 on one
+        # core of the AMD EPYC (docs/performance.md). A GPU keeps whatever the fit had (blocks save memory there,
+        # not time).
+        on_cpu = torch.device(map_location).type == "cpu"
         for conv in module.modules():
             if hasattr(conv, "gemm"):
                 conv.gemm = "aten"
+                if on_cpu and getattr(conv, "chunk_rows", None) is None:
+                    conv.chunk_rows = INFERENCE_CHUNK_ROWS
         # The family the model was trained on, as the checkpoint keeps it (GraphMaticDataModule.state_dict); a
         # checkpoint written before it did names the family only, by its name or its file's path.
         stored = checkpoint.get("GraphMaticDataModule")

@@ -32,10 +32,13 @@ def _mlp_after_first(mlp: MLP, h: Tensor, linear: Callable = F.linear, chunk_row
     For the plain MLPs of :func:`_mlp` (no norm, no dropout, ReLU after every layer but the last) this is
     exactly ``MLP.forward`` after its first ``Linear``, each layer computed by ``linear(h, weight, bias)``;
     it skips MLP's identity norms and ``dropout(p=0)`` calls. With ``chunk_rows``, the
-    layers run block by block instead (:func:`graphmatic_pl.models.kernels.chunked_mlp`; ``linear`` unused), except
-    under autocast and for an MLP of one layer.
+    layers run block by block instead (:func:`graphmatic_pl.models.kernels.chunked_mlp`; ``linear`` unused), where
+    ``h`` has more rows than one block (one block is this plain computation, without the blocked function's own
+    cost: a single target's prediction 0.58 ms blocked against 0.44 plain, docs/performance.md), except under
+    autocast and for an MLP of one layer.
     """
-    if chunk_rows and len(mlp.lins) > 1 and not torch.is_autocast_enabled(h.device.type):
+    rows = h.numel() // max(h.shape[-1], 1)
+    if chunk_rows and rows > chunk_rows and len(mlp.lins) > 1 and not torch.is_autocast_enabled(h.device.type):
         return chunked_mlp(h, [lin.weight for lin in mlp.lins[1:]], [lin.bias for lin in mlp.lins[1:]], chunk_rows)
     for lin in mlp.lins[1:]:
         # Not in place: oneDNN's product returns a view of its output image, and an in-place ReLU on a view makes
@@ -336,8 +339,8 @@ class GraphMaticConv(MessagePassing):
 
         :attr:`gemm` picks the products (:data:`GEMMS`); :attr:`chunk_rows` runs both MLPs after their
         first layers over blocks of rows that stay in the caches, recomputed in the backward pass
-        (:func:`graphmatic_pl.models.kernels.chunked_mlp`; float32 and float64, not with
-        :attr:`message_dtype`); with :attr:`message_dtype` set
+        (:func:`graphmatic_pl.models.kernels.chunked_mlp`; float32 and float64; phi_e's not with
+        :attr:`message_dtype`) where a layer has more rows than one block; with :attr:`message_dtype` set
         (``torch.bfloat16``), phi_e runs under autocast in that dtype and its messages are cast back
         before they are summed; phi_v always runs in the input's dtype, so the predicted angle (and, in
         RG mode, the reference it refines) keeps full precision.
@@ -375,7 +378,7 @@ class GraphMaticConv(MessagePassing):
             w = torch.cat([_take(w_nodes, split[1]), w_messages], dim=1)
             h = linear(torch.cat([nodes, aggregated], dim=-1) if nodes.shape[-1] else aggregated, w)
             h += linear(pose, _take(w_nodes, split[0]), v.bias)  # once per graph, broadcast over the nodes
-        out = _mlp_after_first(self.phi_v, h, linear, self._chunk_rows())
+        out = _mlp_after_first(self.phi_v, h, linear, self.chunk_rows)  # in the input's dtype, whatever phi_e's
         return out.transpose(0, 1)
 
     def _split_columns(self, x: Tensor, columns: Sequence[int] | None) -> tuple[Columns, Columns] | None:
@@ -396,6 +399,8 @@ class GraphMaticConv(MessagePassing):
         return _as_columns(columns, x.device), _as_columns(others, x.device)
 
     def _chunk_rows(self) -> int | None:
+        """phi_e's blocks: none where it runs in :attr:`message_dtype` (autocast; phi_v takes :attr:`chunk_rows`
+        as it is, in the input's dtype)."""
         return self.chunk_rows if self.message_dtype is None else None
 
     def _messages_uniform(self, nodes: Tensor, edges: Tensor, sender: Tensor, receiver: Tensor, linear: Callable,

@@ -144,8 +144,10 @@ class GraphMaticModule(L.LightningModule):
             ``"auto"``).
         chunk_rows: run the fast path's MLPs in float32 over blocks of this many rows, recomputing each block's
             activations in the backward pass instead of keeping them (:func:`graphmatic_pl.models.kernels.chunked_mlp`;
-            the same function; ``docs/performance.md`` measures it); not used where phi_e runs in bfloat16
-            (``message_precision``) or under autocast (default: ``None``, whole tensors).
+            the same function; ``docs/performance.md`` measures it), where a layer has more rows than one block;
+            not used for phi_e where it runs in bfloat16 (``message_precision``: phi_v is float32 there too) or under
+            autocast (default: ``None``, whole tensors; a model loaded for inference on the CPU,
+            :meth:`graphmatic_pl.ik.LearnedIK.from_checkpoint`, takes blocks of 4,096 rows).
         target: what the layer outputs and the loss compares (:data:`graphmatic_pl.models.targets.TARGETS`):
             ``"angle"``, theta itself (the paper's); ``"residual"`` (ours, RG only), the residual
             ``wrap(theta - theta_ref)`` in [-pi, pi), the angle being ``theta_ref + residual``; ``"sincos"``

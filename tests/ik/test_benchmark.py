@@ -38,6 +38,28 @@ def test_the_benchmark_reports_every_method_with_the_issues_keys(rg_fit, de_fit,
     for path in ("matrices", "entrywise"):
         assert result[f"kinematics_{path}_us_per_call_300"] > 0
     assert 0 < result["kinematics_peak_share"] < 1
+    for label in ("dof3", "dof3_de"):  # the forward pass against the float32 product peak
+        assert result[f"{label}_learned_flops_per_target"] > 0
+        assert 0 < result[f"{label}_learned_peak_share"] < 1
+        assert result[f"{label}_learned_floor_us_per_target"] < result[f"{label}_learned_us_per_target"]
+
+
+def test_the_forward_floor_counts_the_products_a_prediction_runs(monkeypatch):
+    """forward_floor on a stand-in model whose prediction is one (B, 7) x (7, 5) product: 70 FLOPs a target,
+    whatever else it computes, and the figures derived from them and from the times given."""
+    class Model:
+        def predict(self, pose, dh, reference):
+            return torch.sin(pose[:, :7]) @ torch.ones(7, 5, dtype=pose.dtype)
+
+    monkeypatch.setattr(ik, "gemm_gflops", lambda dtype=torch.float64, size=2048: 35.0)
+    targets = {"pose": torch.rand(300, 7, dtype=torch.float64), "dh": None}
+    r = ik.forward_floor(Model(), targets, None, learned_seconds=0.03, refined_seconds=0.045, rows=100)
+    assert r["learned_flops_per_target"] == 70
+    assert r["learned_gflops"] == pytest.approx(70 * 300 / 0.03 / 1e9)
+    assert r["learned_peak_share"] == pytest.approx(r["learned_gflops"] / 35.0)
+    assert r["learned_floor_us_per_target"] == pytest.approx(70 / 35e9 * 1e6)
+    assert r["learned_us_per_target"] == pytest.approx(100.0)
+    assert r["refinement_us_per_target"] == pytest.approx(50.0)
 
 
 def test_the_independent_scoring_agrees_with_the_closed_form(rg_fit):

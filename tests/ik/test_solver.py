@@ -55,6 +55,20 @@ def test_a_checkpoint_loads_as_lightning_loads_it(rg_fit):
     predicted = model.predict(data["pose"], data["dh"], data["theta_ref"])
     torch.testing.assert_close(predicted, expected, rtol=0, atol=0)  # the same weights, the same products
     torch.testing.assert_close(predicted, trained, rtol=0, atol=1e-5)  # float32 rounding of the other products
+    # on the CPU the MLPs run over blocks of rows where a batch has more than one block: the same function
+    from graphmatic_pl.ik.solver import INFERENCE_CHUNK_ROWS
+
+    assert [c.chunk_rows for c in model.module.modules() if hasattr(c, "gemm")] == [INFERENCE_CHUNK_ROWS]
+    blocks = []
+    model.module.conv.chunk_rows = 7
+    with pytest.MonkeyPatch.context() as patch:
+        import graphmatic_pl.models.conv as conv_module
+
+        patch.setattr(conv_module, "chunked_mlp", lambda *a, f=conv_module.chunked_mlp: blocks.append(a[-1]) or f(*a))
+        blocked = model.predict(data["pose"], data["dh"], data["theta_ref"])
+    # phi_e's (not where it runs in bfloat16: message_precision auto on a CPU with bfloat16 products) and phi_v's
+    assert blocks == ([7] if model.module.conv.message_dtype is not None else [7, 7])
+    torch.testing.assert_close(blocked, expected, rtol=0, atol=1e-6)
 
 
 def test_solve_reaches_the_targets_and_reports_its_errors_truthfully(rg_fit):

@@ -312,6 +312,25 @@ def test_chunked_mlps_are_the_same_function_with_the_same_gradients(chunk_rows):
         torch.testing.assert_close(chunked, whole, rtol=1e-10, atol=1e-12)
 
 
+def test_an_mlp_of_one_block_of_rows_or_fewer_runs_unblocked(monkeypatch):
+    """chunk_rows blocks the MLPs only where a layer has more rows than one block (one block would be the plain
+    computation at the blocked function's extra cost)."""
+    import graphmatic_pl.models.conv as conv_module
+
+    layer = GraphMaticConv(8, 4, hidden_layers=2, hidden_units=16)
+    template = _edge_index(FULL_EDGES)  # 12 edges, 4 nodes per graph
+    calls = []
+    monkeypatch.setattr(conv_module, "chunked_mlp", lambda h, *a, f=conv_module.chunked_mlp:
+                        calls.append(h.shape[:-1].numel()) or f(h, *a))
+    layer.chunk_rows = 24
+    x, edge_attr = torch.randn(2, 4, 8), torch.randn(2, 12, 4)  # 24 edge rows, 8 node rows: one block each
+    whole = layer.forward_uniform(x, edge_attr, template)
+    assert calls == []
+    layer.chunk_rows = 23  # phi_e's 24 rows are two blocks now, phi_v's 8 one
+    torch.testing.assert_close(layer.forward_uniform(x, edge_attr, template), whole, rtol=0, atol=1e-6)
+    assert calls == [24]
+
+
 def test_forward_uniform_with_bf16_messages_is_close_and_keeps_phi_v_in_float32():
     layer = GraphMaticConv(8, 4, hidden_layers=4, hidden_units=35)
     template = _edge_index(FULL_EDGES)
