@@ -137,6 +137,11 @@ def main(argv: Sequence[str]) -> int:
         parser.error(f"--plot '{args.plot}': expected a .png file")
     if args.plot is not None and not args.plot.parent.is_dir():
         raise UserInputError(f"--plot '{args.plot}': folder '{args.plot.parent}' does not exist")
+    from graphmatic_pl.models.kernels import keep_freed_memory
+
+    # every batch allocates the same large activations: kept in the heap, they are not page-faulted in again (the
+    # forward pass of 10,000 dof6 targets 40-42 ms against 56-59 on one core; docs/performance.md)
+    keep_freed_memory()
     if args.output.resolve() == args.input.resolve():
         raise UserInputError(f"--output '{args.output}' is the input file; name another")
     if not args.output.parent.is_dir():
