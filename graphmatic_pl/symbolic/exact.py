@@ -200,11 +200,14 @@ def _shared_positive(s, c):
 
     sp = _sympy()
     (ns, ds), (nc, dc) = sp.fraction(s), sp.fraction(c)
-    shared = sp.gcd(ds, dc)
+    try:
+        shared = sp.gcd(ds, dc)
+        # a symbol the numerators share is real, never known positive (it may vanish): only a number passes
+        number = sp.gcd(ns, nc) * sp.gcd(ns.as_content_primitive()[0], nc.as_content_primitive()[0])
+    except Exception:  # sympy's polynomial gcd raises several kinds on trees it cannot read as polynomials
+        return s, c
     lengths = {u: sp.Symbol(str(u), positive=True) for u in shared.free_symbols if re.fullmatch(r"U_\d+", str(u))}
     shared = shared if shared.xreplace(lengths).is_positive else sp.Integer(1)
-    # a symbol the numerators share is real, never known positive (it may vanish): only a number passes
-    number = sp.gcd(ns, nc) * sp.gcd(ns.as_content_primitive()[0], nc.as_content_primitive()[0])
     number = number if number.is_positive else sp.Integer(1)
     forms = [(s, c)]
     for g_num, g_den in ((1, shared), (number, 1), (number, shared)):
