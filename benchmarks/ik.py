@@ -243,7 +243,7 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
     # where the time of `refined` goes: the forward pass (the `learned` row) against the refinement after it
     out[f"{label}_refined_forward_share"] = out[f"{label}_learned_seconds"] / refined_seconds
     out.update({f"{label}_{k}": v for k, v in forward_floor(model, targets, reference, out[f"{label}_learned_seconds"],
-                                                            refined_seconds).items()})
+                                                            refined_seconds, repeats=args.repeats).items()})
 
     if args.latency > 0:
         pose, ref = targets["pose"], reference
@@ -294,12 +294,14 @@ def gemm_gflops(dtype: torch.dtype = torch.float64, size: int = 2048) -> float:
 
 
 def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Tensor | None, learned_seconds: float,
-                  refined_seconds: float, rows: int = 1000) -> dict[str, float]:
+                  refined_seconds: float, rows: int = 1000, repeats: int = 0) -> dict[str, float]:
     """The forward pass's products against the machine's: its matrix-product FLOPs per target (counted by
     ``torch.utils.flop_counter`` on ``rows`` targets: what ATen's mm/addmm/bmm/conv ran, whatever path the layer
     took), the rate the ``learned`` row reached and its share of the float32 product peak (measured here), the time
     a target's products would take at that peak (the floor no implementation of this model goes below), and the
-    refinement's time per target in ``refined`` (its time less the forward pass's)."""
+    refinement's time per target in ``refined`` (its time less the forward pass's). With ``repeats``, also the
+    forward pass with its MLPs over whole tensors instead of the blocks of rows inference takes on the CPU
+    (``learned_unblocked_us_per_target``: ``chunk_rows`` off, median of ``repeats`` runs)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     count = min(rows, len(targets["pose"]))
@@ -310,7 +312,19 @@ def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Te
     peak = gemm_gflops(torch.float32)
     size = len(targets["pose"])
     rate = flops * size / learned_seconds / 1e9
-    return {"learned_flops_per_target": flops, "learned_gflops": rate, "gemm_fp32_gflops": peak,
+    out = {}
+    if repeats:
+        convs = [c for c in model.module.modules() if hasattr(c, "chunk_rows")]
+        kept = [c.chunk_rows for c in convs]
+        try:
+            for c in convs:
+                c.chunk_rows = None
+            _, seconds = timed(lambda: model.predict(targets["pose"], targets["dh"], reference), repeats)
+        finally:
+            for c, rows_kept in zip(convs, kept):
+                c.chunk_rows = rows_kept
+        out["learned_unblocked_us_per_target"] = seconds / size * 1e6
+    return {**out, "learned_flops_per_target": flops, "learned_gflops": rate, "gemm_fp32_gflops": peak,
             "learned_peak_share": rate / peak, "learned_floor_us_per_target": flops / (peak * 1e9) * 1e6,
             "learned_us_per_target": learned_seconds / size * 1e6,
             "refinement_us_per_target": (refined_seconds - learned_seconds) / size * 1e6}
@@ -456,6 +470,11 @@ def markdown(result: dict[str, Any], labels: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
+def _unblocked(result: dict[str, Any], label: str) -> str:
+    key = f"{label}_learned_unblocked_us_per_target"
+    return f"; over whole tensors instead of blocks of rows {result[key]:.2f} us per target" if key in result else ""
+
+
 def _print(result: dict[str, Any], models: dict[str, Path]) -> None:
     print(markdown(result, list(models)))
     for label in models:
@@ -466,7 +485,7 @@ def _print(result: dict[str, Any], models: dict[str, Path]) -> None:
               f"{r['learned_us_per_target']:.2f} us per target at {r['learned_gflops']:.1f} GFLOP/s = "
               f"{r['learned_peak_share']:.1%} of the float32 product peak ({r['gemm_fp32_gflops']:.0f} GFLOP/s), "
               f"{r['learned_floor_us_per_target']:.2f} us at that peak; the refinement after it "
-              f"{r['refinement_us_per_target']:.2f} us per target")
+              f"{r['refinement_us_per_target']:.2f} us per target" + _unblocked(result, label))
     if "kinematics_gflops" in result:
         print(f"chain evaluation (pose + Jacobian, 6 joints): {result['kinematics_gflops']:.2f} GFLOP/s, "
               f"{result['kinematics_peak_share']:.1%} of the float64 product peak "

@@ -42,13 +42,19 @@ def test_the_benchmark_reports_every_method_with_the_issues_keys(rg_fit, de_fit,
         assert result[f"{label}_learned_flops_per_target"] > 0
         assert 0 < result[f"{label}_learned_peak_share"] < 1
         assert result[f"{label}_learned_floor_us_per_target"] < result[f"{label}_learned_us_per_target"]
+        assert result[f"{label}_learned_unblocked_us_per_target"] > 0
 
 
 def test_the_forward_floor_counts_the_products_a_prediction_runs(monkeypatch):
     """forward_floor on a stand-in model whose prediction is one (B, 7) x (7, 5) product: 70 FLOPs a target,
     whatever else it computes, and the figures derived from them and from the times given."""
     class Model:
+        module = torch.nn.Module()
+        module.chunk_rows = 5
+        seen = []
+
         def predict(self, pose, dh, reference):
+            self.seen.append(self.module.chunk_rows)
             return torch.sin(pose[:, :7]) @ torch.ones(7, 5, dtype=pose.dtype)
 
     monkeypatch.setattr(ik, "gemm_gflops", lambda dtype=torch.float64, size=2048: 35.0)
@@ -60,6 +66,11 @@ def test_the_forward_floor_counts_the_products_a_prediction_runs(monkeypatch):
     assert r["learned_floor_us_per_target"] == pytest.approx(70 / 35e9 * 1e6)
     assert r["learned_us_per_target"] == pytest.approx(100.0)
     assert r["refinement_us_per_target"] == pytest.approx(50.0)
+    assert "learned_unblocked_us_per_target" not in r and Model.seen == [5]
+    # with repeats: the same predictions over whole tensors (no blocks), timed, and the blocks given back
+    r = ik.forward_floor(Model(), targets, None, learned_seconds=0.03, refined_seconds=0.045, rows=100, repeats=2)
+    assert Model.seen == [5, 5, None, None] and Model.module.chunk_rows == 5
+    assert r["learned_unblocked_us_per_target"] > 0
 
 
 def test_the_independent_scoring_agrees_with_the_closed_form(rg_fit):
