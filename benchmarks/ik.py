@@ -60,6 +60,7 @@ from graphmatic_pl.ik.refine import JointLimits, closeness  # noqa: E402
 from graphmatic_pl.kinematics import DHTable, dh_chain, dh_frames, matrix_to_quat  # noqa: E402
 from graphmatic_pl.kinematics.jacobian import _kinematics_entrywise, _kinematics_matrices  # noqa: E402
 from graphmatic_pl.metrics.pose_errors import geodesic_error_deg  # noqa: E402
+from graphmatic_pl.models.kernels import keep_freed_memory  # noqa: E402
 
 METHODS = ("learned", "refined", "dls_reference", "dls_reference_30", "dls_reference_60", "dls_random",
            "dls_random_999", "pk_pinv", "pk_pinv_reference")
@@ -242,8 +243,11 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
         put("pk_pinv_reference", summarize(theta, pk_iterations, seconds, targets, **tol))
     # where the time of `refined` goes: the forward pass (the `learned` row) against the refinement after it
     out[f"{label}_refined_forward_share"] = out[f"{label}_learned_seconds"] / refined_seconds
+    # the refinement `refined` runs after the forward pass, on its own: from the learned seed
+    _, refine_seconds = timed(lambda: refine(seed, position, rotation, dh, limits, max_iterations=args.refine, **tol),
+                              args.repeats)
     out.update({f"{label}_{k}": v for k, v in forward_floor(model, targets, reference, out[f"{label}_learned_seconds"],
-                                                            refined_seconds, repeats=args.repeats).items()})
+                                                            refine_seconds, repeats=args.repeats).items()})
 
     if args.latency > 0:
         pose, ref = targets["pose"], reference
@@ -294,12 +298,13 @@ def gemm_gflops(dtype: torch.dtype = torch.float64, size: int = 2048) -> float:
 
 
 def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Tensor | None, learned_seconds: float,
-                  refined_seconds: float, rows: int = 1000, repeats: int = 0) -> dict[str, float]:
+                  refine_seconds: float, rows: int = 1000, repeats: int = 0) -> dict[str, float]:
     """The forward pass's products against the machine's: its matrix-product FLOPs per target (counted by
     ``torch.utils.flop_counter`` on ``rows`` targets: what ATen's mm/addmm/bmm/conv ran, whatever path the layer
     took), the rate the ``learned`` row reached and its share of the float32 product peak (measured here), the time
     a target's products would take at that peak (the floor no implementation of this model goes below), and the
-    refinement's time per target in ``refined`` (its time less the forward pass's). With ``repeats``, also the
+    refinement's time per target (``refine_seconds``: the refinement from the learned seed, timed on its own). With
+    ``repeats``, also the
     forward pass with its MLPs over whole tensors instead of the blocks of rows inference takes on the CPU
     (``learned_unblocked_us_per_target``: ``chunk_rows`` off, median of ``repeats`` runs)."""
     from torch.utils.flop_counter import FlopCounterMode
@@ -327,7 +332,7 @@ def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Te
     return {**out, "learned_flops_per_target": flops, "learned_gflops": rate, "gemm_fp32_gflops": peak,
             "learned_peak_share": rate / peak, "learned_floor_us_per_target": flops / (peak * 1e9) * 1e6,
             "learned_us_per_target": learned_seconds / size * 1e6,
-            "refinement_us_per_target": (refined_seconds - learned_seconds) / size * 1e6}
+            "refinement_us_per_target": refine_seconds / size * 1e6}
 
 
 #: Floating-point operations of one entrywise chain evaluation per row and joint: 36 for the rotation product,
@@ -403,6 +408,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         return {"table": table}
     if args.threads is not None:
         set_threads(args.threads)
+    # as `fit` and `solve` do: the forward passes allocate the same large activations on every call, and a freed
+    # block returned to the system is page-faulted in again on the next (the first of several timings paid it)
+    keep_freed_memory()
     if args.speed:
         from benchmarks._speed import bench_speed, markdown_speed
 

@@ -59,7 +59,7 @@ def test_the_forward_floor_counts_the_products_a_prediction_runs(monkeypatch):
 
     monkeypatch.setattr(ik, "gemm_gflops", lambda dtype=torch.float64, size=2048: 35.0)
     targets = {"pose": torch.rand(300, 7, dtype=torch.float64), "dh": None}
-    r = ik.forward_floor(Model(), targets, None, learned_seconds=0.03, refined_seconds=0.045, rows=100)
+    r = ik.forward_floor(Model(), targets, None, learned_seconds=0.03, refine_seconds=0.015, rows=100)
     assert r["learned_flops_per_target"] == 70
     assert r["learned_gflops"] == pytest.approx(70 * 300 / 0.03 / 1e9)
     assert r["learned_peak_share"] == pytest.approx(r["learned_gflops"] / 35.0)
@@ -68,7 +68,7 @@ def test_the_forward_floor_counts_the_products_a_prediction_runs(monkeypatch):
     assert r["refinement_us_per_target"] == pytest.approx(50.0)
     assert "learned_unblocked_us_per_target" not in r and Model.seen == [5]
     # with repeats: the same predictions over whole tensors (no blocks), timed, and the blocks given back
-    r = ik.forward_floor(Model(), targets, None, learned_seconds=0.03, refined_seconds=0.045, rows=100, repeats=2)
+    r = ik.forward_floor(Model(), targets, None, learned_seconds=0.03, refine_seconds=0.015, rows=100, repeats=2)
     assert Model.seen == [5, 5, None, None] and Model.module.chunk_rows == 5
     assert r["learned_unblocked_us_per_target"] > 0
 
