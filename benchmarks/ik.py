@@ -246,8 +246,8 @@ def bench_model(label: str, ckpt: Path, args: argparse.Namespace) -> dict[str, A
     # the refinement `refined` runs after the forward pass, on its own: from the learned seed
     _, refine_seconds = timed(lambda: refine(seed, position, rotation, dh, limits, max_iterations=args.refine, **tol),
                               args.repeats)
-    out.update({f"{label}_{k}": v for k, v in forward_floor(model, targets, reference, out[f"{label}_learned_seconds"],
-                                                            refine_seconds, repeats=args.repeats).items()})
+    out.update({f"{label}_{k}": v for k, v in forward_floor(model, targets, reference, refine_seconds,
+                                                            repeats=args.repeats).items()})
 
     if args.latency > 0:
         pose, ref = targets["pose"], reference
@@ -297,16 +297,16 @@ def gemm_gflops(dtype: torch.dtype = torch.float64, size: int = 2048) -> float:
     return 2 * size**3 / seconds / 1e9
 
 
-def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Tensor | None, learned_seconds: float,
-                  refine_seconds: float, rows: int = 1000, repeats: int = 0) -> dict[str, float]:
+def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Tensor | None, refine_seconds: float,
+                  rows: int = 1000, repeats: int = 7) -> dict[str, float]:
     """The forward pass's products against the machine's: its matrix-product FLOPs per target (counted by
     ``torch.utils.flop_counter`` on ``rows`` targets: what ATen's mm/addmm/bmm/conv ran, whatever path the layer
-    took), the rate the ``learned`` row reached and its share of the float32 product peak (measured here), the time
-    a target's products would take at that peak (the floor no implementation of this model goes below), and the
-    refinement's time per target (``refine_seconds``: the refinement from the learned seed, timed on its own). With
-    ``repeats``, also the
-    forward pass with its MLPs over whole tensors instead of the blocks of rows inference takes on the CPU
-    (``learned_unblocked_us_per_target``: ``chunk_rows`` off, median of ``repeats`` runs)."""
+    took); its time on every target as inference runs it (the MLPs over blocks of rows on the CPU) and with the MLPs
+    over whole tensors (``learned_unblocked_us_per_target``: ``chunk_rows`` off), each warmed up, then the two in turn
+    ``repeats`` times (medians: the first calls of a process pay its heap's growth, whichever runs first); the rate
+    of the first and its share of the float32 product peak (measured here); the time a target's products would take
+    at that peak (the floor no implementation of this model goes below); and the refinement's time per target
+    (``refine_seconds``: the refinement from the learned seed, timed on its own)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     count = min(rows, len(targets["pose"]))
@@ -314,24 +314,32 @@ def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Te
     with FlopCounterMode(display=False) as counter:
         model.predict(targets["pose"][:count], targets["dh"], ref)
     flops = counter.get_total_flops() / count
-    peak = gemm_gflops(torch.float32)
+    convs = [c for c in model.module.modules() if hasattr(c, "chunk_rows")]
+    kept = [c.chunk_rows for c in convs]
+
+    def forward(blocks: bool) -> float:
+        for c, rows_kept in zip(convs, kept):
+            c.chunk_rows = rows_kept if blocks else None
+        started = time.perf_counter()
+        model.predict(targets["pose"], targets["dh"], reference)
+        return time.perf_counter() - started
+
+    times: dict[bool, list[float]] = {True: [], False: []}
+    try:
+        forward(True), forward(False)
+        for _ in range(max(1, repeats)):
+            for blocks in (True, False):
+                times[blocks].append(forward(blocks))
+    finally:
+        for c, rows_kept in zip(convs, kept):
+            c.chunk_rows = rows_kept
     size = len(targets["pose"])
-    rate = flops * size / learned_seconds / 1e9
-    out = {}
-    if repeats:
-        convs = [c for c in model.module.modules() if hasattr(c, "chunk_rows")]
-        kept = [c.chunk_rows for c in convs]
-        try:
-            for c in convs:
-                c.chunk_rows = None
-            _, seconds = timed(lambda: model.predict(targets["pose"], targets["dh"], reference), repeats)
-        finally:
-            for c, rows_kept in zip(convs, kept):
-                c.chunk_rows = rows_kept
-        out["learned_unblocked_us_per_target"] = seconds / size * 1e6
-    return {**out, "learned_flops_per_target": flops, "learned_gflops": rate, "gemm_fp32_gflops": peak,
+    blocked, whole = (float(np.median(times[b])) for b in (True, False))
+    peak = gemm_gflops(torch.float32)
+    rate = flops * size / blocked / 1e9
+    return {"learned_flops_per_target": flops, "learned_gflops": rate, "gemm_fp32_gflops": peak,
             "learned_peak_share": rate / peak, "learned_floor_us_per_target": flops / (peak * 1e9) * 1e6,
-            "learned_us_per_target": learned_seconds / size * 1e6,
+            "learned_us_per_target": blocked / size * 1e6, "learned_unblocked_us_per_target": whole / size * 1e6,
             "refinement_us_per_target": refine_seconds / size * 1e6}
 
 

@@ -47,30 +47,29 @@ def test_the_benchmark_reports_every_method_with_the_issues_keys(rg_fit, de_fit,
 
 def test_the_forward_floor_counts_the_products_a_prediction_runs(monkeypatch):
     """forward_floor on a stand-in model whose prediction is one (B, 7) x (7, 5) product: 70 FLOPs a target,
-    whatever else it computes, and the figures derived from them and from the times given."""
+    whatever else it computes; the blocked and whole-tensor forwards timed in turn, the blocks given back; and the
+    figures derived from them and from the refinement's time."""
     class Model:
         module = torch.nn.Module()
         module.chunk_rows = 5
         seen = []
 
         def predict(self, pose, dh, reference):
-            self.seen.append(self.module.chunk_rows)
+            self.seen.append((len(pose), self.module.chunk_rows))
             return torch.sin(pose[:, :7]) @ torch.ones(7, 5, dtype=pose.dtype)
 
     monkeypatch.setattr(ik, "gemm_gflops", lambda dtype=torch.float64, size=2048: 35.0)
     targets = {"pose": torch.rand(300, 7, dtype=torch.float64), "dh": None}
-    r = ik.forward_floor(Model(), targets, None, learned_seconds=0.03, refine_seconds=0.015, rows=100)
+    r = ik.forward_floor(Model(), targets, None, refine_seconds=0.015, rows=100, repeats=2)
+    # counted on 100 rows, then one warm-up each, then blocked and whole in turn
+    assert Model.seen == [(100, 5), (300, 5), (300, None), (300, 5), (300, None), (300, 5), (300, None)]
+    assert Model.module.chunk_rows == 5
     assert r["learned_flops_per_target"] == 70
-    assert r["learned_gflops"] == pytest.approx(70 * 300 / 0.03 / 1e9)
+    assert r["learned_gflops"] == pytest.approx(70 * 300 / (r["learned_us_per_target"] * 300 * 1e-6) / 1e9)
     assert r["learned_peak_share"] == pytest.approx(r["learned_gflops"] / 35.0)
     assert r["learned_floor_us_per_target"] == pytest.approx(70 / 35e9 * 1e6)
-    assert r["learned_us_per_target"] == pytest.approx(100.0)
+    assert r["learned_us_per_target"] > 0 and r["learned_unblocked_us_per_target"] > 0
     assert r["refinement_us_per_target"] == pytest.approx(50.0)
-    assert "learned_unblocked_us_per_target" not in r and Model.seen == [5]
-    # with repeats: the same predictions over whole tensors (no blocks), timed, and the blocks given back
-    r = ik.forward_floor(Model(), targets, None, learned_seconds=0.03, refine_seconds=0.015, rows=100, repeats=2)
-    assert Model.seen == [5, 5, None, None] and Model.module.chunk_rows == 5
-    assert r["learned_unblocked_us_per_target"] > 0
 
 
 def test_the_independent_scoring_agrees_with_the_closed_form(rg_fit):
