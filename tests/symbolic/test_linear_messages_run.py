@@ -57,3 +57,23 @@ def test_the_composed_expressions_are_dof3s_ik_on_arms_inside_and_far_outside_th
         assert result["exact"] and result["inverts_fk"], (j, result["expression"])
         assert all(result[f"max_error_{split}"] < 1e-9 for split in samples), result
         assert result["complexity"] <= 34  # as judged: the sides' shared 1 / U_2 dropped (docs/symbolic.md)
+
+
+@pytest.mark.slow
+def test_the_six_joint_runs_messages_are_exact_lines_in_the_lengths_and_its_joint_laws_are_not_claimed():
+    """The committed graph route on the 6R one-branch wrist (docs/symbolic.md, "A spherical wrist on one IK branch"):
+    every phi_e formula a line in its two ends' lengths, fitted to round-off on the fit and validation rows; no phi_v
+    formula claimed exact, and its composed rows in the benchmark JSON not exact either."""
+    distilled = json.loads((RUNS / "irb120-m6-linear" / "distilled" / "distilled.json").read_text())
+    assert distilled["options"]["node_target"] == "truth" and len(distilled["edges"]) == 30
+    for edge in distilled["edges"]:
+        # the lengths of the edge's two ends (U5, the IRB 120's zero length, is constant and dropped)
+        ends = sorted({sympy.Symbol(f"U{edge[k]}", real=True) for k in ("sender", "receiver")}, key=str)
+        assert len(edge["components"]) == 6
+        for component in edge["components"]:
+            assert component["exact_fit"], component["expression"]
+            expr = sympy.sympify(component["expression"], locals={str(u): u for u in ends})
+            assert expr.free_symbols <= set(ends) and sympy.Poly(expr, *ends).total_degree() <= 1, expr
+    assert not any(o["exact_fit"] for node in distilled["nodes"] for o in node["outputs"])
+    rows = json.loads((RUNS.parents[1] / "benchmarks" / "symbolic-ik-gnn-irb120.json").read_text())["rows"]
+    assert [r["joint"] for r in rows] == [1, 2, 3, 4, 5, 6] and not any(r["exact"] for r in rows)

@@ -1,0 +1,83 @@
+_instantiator: lightning.pytorch.cli.instantiate_module
+accept_if_better: null
+angle_loss: 1.0
+balance_solutions: false
+batch_size: 1000
+chunk_rows: null
+compile: false
+configs: 10
+connectivity: full
+early_stop_fraction: 0.2
+edge_channels: 4
+edge_features: pair
+eval_batch_size: null
+family: benchmarks/families/irb120-one-branch.yaml
+feedback: false
+flow_hidden: 64
+flow_passes: null
+flow_transforms: 3
+gemm: auto
+head: single
+hidden_layers: 2
+hidden_units: 64
+hypotheses: 1
+joints: 6
+length_columns:
+- 1
+- 3
+length_sampling: null
+lr_scheduler:
+  class_path: graphmatic_pl.models.module.OneCycleThenHold
+  init_args:
+    anneal_strategy: cos
+    base_momentum: 0.85
+    cycle_momentum: true
+    div_factor: 25.0
+    final_div_factor: 10000.0
+    last_epoch: -1
+    max_momentum: 0.95
+    pct_start: 0.3
+    three_phase: false
+max_lr: 0.002
+message_kl: 0.0
+message_l1: 0.0
+message_lengths: linear
+message_pose: false
+message_precision: auto
+message_rounds: 1
+message_size: 6
+mode: de
+node_channels: 13
+optimizer:
+  class_path: torch.optim.AdamW
+  init_args:
+    amsgrad: false
+    betas:
+    - 0.9
+    - 0.999
+    capturable: false
+    differentiable: false
+    eps: 1.0e-08
+    foreach: null
+    fused: true
+    maximize: false
+    weight_decay: 0.01
+orientation: matrix
+pose_channels: 12
+pose_loss: 1.0
+ref_range_deg: 10.0
+ref_seed: 0
+root: data
+round_loss: every
+rounds: 1
+samples_per_config: 50000
+schedule_epochs: 60
+seed: 0
+share_rounds: true
+split_seed: 0
+state_channels: 8
+target: sincos
+test_split: extrapolation
+validation_configs: 10
+validation_samples: 10000
+workers: 1
