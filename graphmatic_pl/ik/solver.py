@@ -143,7 +143,7 @@ class LearnedIK:
         # layers were half the forward pass (torch.profiler), RG-N-6-4-35 on 10,000 targets 67 ms against 114 on one
         # core of the AMD EPYC (docs/performance.md). A GPU keeps whatever the fit had (blocks save memory there,
         # not time).
-        on_cpu = torch.device(map_location).type == "cpu"
+        on_cpu = next(module.parameters()).device.type == "cpu"
         for conv in module.modules():
             if hasattr(conv, "gemm"):
                 conv.gemm = "aten"
