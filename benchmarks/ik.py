@@ -290,7 +290,9 @@ def kinematics_rates(sizes: Sequence[int], dof: int = 6, repeats: int = 20) -> d
 
 
 def gemm_gflops(dtype: torch.dtype = torch.float64, size: int = 2048) -> float:
-    """The machine's product peak: GFLOP/s of one ``size`` x ``size`` matrix product in ``dtype`` (median of 5)."""
+    """The machine's product peak: GFLOP/s of one ``size`` x ``size`` matrix product in ``dtype`` (median of 5;
+    keyed ``gemm_fp64_gflops`` and ``<label>_gemm_fp32_2048_gflops`` here; ``benchmarks/train.py``'s
+    ``gemm_fp32_gflops`` is the best of three sizes, a longer measurement the training benchmark can afford)."""
     a = torch.rand(size, size, dtype=dtype)
     b = torch.rand(size, size, dtype=dtype)
     _, seconds = timed(lambda: a @ b, 5)
@@ -337,7 +339,7 @@ def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Te
     blocked, whole = (float(np.median(times[b])) for b in (True, False))
     peak = gemm_gflops(torch.float32)
     rate = flops * size / blocked / 1e9
-    return {"learned_flops_per_target": flops, "learned_gflops": rate, "gemm_fp32_gflops": peak,
+    return {"learned_flops_per_target": flops, "learned_gflops": rate, "gemm_fp32_2048_gflops": peak,
             "learned_peak_share": rate / peak, "learned_floor_us_per_target": flops / (peak * 1e9) * 1e6,
             "learned_us_per_target": blocked / size * 1e6, "learned_unblocked_us_per_target": whole / size * 1e6,
             "refinement_us_per_target": refine_seconds / size * 1e6}
@@ -494,12 +496,12 @@ def _unblocked(result: dict[str, Any], label: str) -> str:
 def _print(result: dict[str, Any], models: dict[str, Path]) -> None:
     print(markdown(result, list(models)))
     for label in models:
-        r = {k: result[f"{label}_{k}"] for k in ("learned_flops_per_target", "learned_gflops", "gemm_fp32_gflops",
+        r = {k: result[f"{label}_{k}"] for k in ("learned_flops_per_target", "learned_gflops", "gemm_fp32_2048_gflops",
                                                   "learned_peak_share", "learned_floor_us_per_target",
                                                   "learned_us_per_target", "refinement_us_per_target")}
         print(f"{label}: forward pass {r['learned_flops_per_target'] / 1e3:,.1f} kFLOP of products per target, "
               f"{r['learned_us_per_target']:.2f} us per target at {r['learned_gflops']:.1f} GFLOP/s = "
-              f"{r['learned_peak_share']:.1%} of the float32 product peak ({r['gemm_fp32_gflops']:.0f} GFLOP/s), "
+              f"{r['learned_peak_share']:.1%} of the float32 product peak ({r['gemm_fp32_2048_gflops']:.0f} GFLOP/s), "
               f"{r['learned_floor_us_per_target']:.2f} us at that peak; the refinement after it "
               f"{r['refinement_us_per_target']:.2f} us per target" + _unblocked(result, label))
     if "kinematics_gflops" in result:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -265,7 +266,8 @@ def composed(args) -> dict:
             print(f"{label} theta_{j + 1}: exact {result['exact']}, {result['complexity']} nodes, max error "
                   + ", ".join(f"{k[10:]} {v:.2e}" for k, v in result.items() if k.startswith("max_error_"))
                   + "; teacher " + ", ".join(f"{k} {v[:, j].max():.2e}" for k, v in teacher.items()), flush=True)
-    return {"command": " ".join(sys.argv), "context": context(), "per_config": args.per_config, "rows": out_rows}
+    return {"command": " ".join(sys.argv), "context": context(), "per_config": args.per_config, "seed": args.seed,
+            "rows": out_rows}
 
 
 def rescore(paths: list[str]) -> None:
@@ -279,7 +281,9 @@ def rescore(paths: list[str]) -> None:
 
     for path in paths:
         result = json.loads(Path(path).read_text())
-        seed = result.get("seed", 0)
+        # the samples' seed: recorded since it was; before, only in the command line (its default 0 where absent)
+        found = re.search(r"--seed[ =](\d+)", result.get("command", ""))
+        seed = result.get("seed", int(found.group(1)) if found else 0)
         cache = {}
         for row in result["rows"]:
             key = row["family"] if row["route"] == "direct" else row["distilled"]

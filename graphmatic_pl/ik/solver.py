@@ -44,7 +44,8 @@ DEFAULT_ITERATIONS = 30
 DEFAULT_REFINE = DEFAULT_ITERATIONS
 
 #: Rows of a block of the inference MLPs on the CPU (:func:`graphmatic_pl.models.kernels.chunked_mlp`): 4,096 rows of
-#: 35 float32 numbers are 0.55 MiB; 2,048 to 8,192 measured alike, 1,024 a little slower (docs/performance.md).
+#: 35 float32 numbers are 0.55 MiB; 2,048 to 16,384 measured alike on two threads, 1,024 a little slower on one
+#: (docs/performance.md).
 INFERENCE_CHUNK_ROWS = 4096
 #: The module's constructor arguments a checkpoint's hyperparameters give (the optimizer and schedule are not
 #: needed to predict).
@@ -140,9 +141,9 @@ class LearnedIK:
         # EPYC, RG-N-6-4-35: 10,000 targets 36 ms against 49, one target 0.42 ms against 0.59; docs/performance.md).
         # On the CPU the MLPs after their first layers also run over blocks of rows that stay in the caches, where
         # a batch has more rows than a block (chunked_mlp; the same numbers): the bias copies and ReLUs of whole
-        # layers were half the forward pass (torch.profiler), RG-N-6-4-35 on 10,000 targets 67 ms against 114 on one
-        # core of the AMD EPYC (docs/performance.md). A GPU keeps whatever the fit had (blocks save memory there,
-        # not time).
+        # layers were half the forward pass (torch.profiler); RG-N-6-4-35 on 10,000 targets 1.20x faster on two
+        # threads of the AMD EPYC, 1.23x on one (docs/performance.md). A GPU keeps whatever the fit had (blocks
+        # save memory there, not time).
         on_cpu = next(module.parameters()).device.type == "cpu"
         for conv in module.modules():
             if hasattr(conv, "gemm"):

@@ -34,8 +34,8 @@ def _mlp_after_first(mlp: MLP, h: Tensor, linear: Callable = F.linear, chunk_row
     it skips MLP's identity norms and ``dropout(p=0)`` calls. With ``chunk_rows``, the
     layers run block by block instead (:func:`graphmatic_pl.models.kernels.chunked_mlp`; ``linear`` unused), where
     ``h`` has more rows than one block (one block is this plain computation, without the blocked function's own
-    cost: a single target's prediction 0.58 ms blocked against 0.44 plain, docs/performance.md), except under
-    autocast and for an MLP of one layer.
+    cost: a single dof6 target's prediction took 0.58 ms blocked against 0.44 plain, one core of the AMD EPYC, by
+    hand), except under autocast and for an MLP of one layer.
     """
     rows = h.numel() // max(h.shape[-1], 1)
     if chunk_rows and rows > chunk_rows and len(mlp.lins) > 1 and not torch.is_autocast_enabled(h.device.type):

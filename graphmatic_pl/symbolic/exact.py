@@ -202,8 +202,13 @@ def _shared_positive(s, c):
     (ns, ds), (nc, dc) = sp.fraction(s), sp.fraction(c)
     try:
         shared = sp.gcd(ds, dc)
-        # a symbol the numerators share is real, never known positive (it may vanish): only a number passes
-        number = sp.gcd(ns, nc) * sp.gcd(ns.as_content_primitive()[0], nc.as_content_primitive()[0])
+        # the numerators' common factor where it is a positive number (a symbol they share is real, never known
+        # positive: it may vanish), times the rational content the two quotients still share (the gcd of
+        # polynomials over the rationals leaves out a common rational factor)
+        number = sp.gcd(ns, nc)
+        number = number if number.is_number and number.is_positive else sp.Integer(1)
+        number *= sp.gcd(sp.expand(ns / number).as_content_primitive()[0],
+                         sp.expand(nc / number).as_content_primitive()[0])
     except Exception:  # sympy's polynomial gcd raises several kinds on trees it cannot read as polynomials
         return s, c
     lengths = {u: sp.Symbol(str(u), positive=True) for u in shared.free_symbols if re.fullmatch(r"U_\d+", str(u))}

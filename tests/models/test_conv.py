@@ -295,9 +295,14 @@ def test_forward_uniform_is_the_loop_reference(edges, node_channels, edge_channe
         torch.testing.assert_close(fast[k], expected, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("chunk_rows", [1, 5, 64, 10_000])
-def test_chunked_mlps_are_the_same_function_with_the_same_gradients(chunk_rows):
+@pytest.mark.parametrize("chunk_rows", [1, 5, 64, 107])  # 107: two blocks of phi_e's 108 rows, phi_v's 36 in one
+def test_chunked_mlps_are_the_same_function_with_the_same_gradients(chunk_rows, monkeypatch):
     """Float64: blocks of any size against whole tensors, values and every gradient (inputs and weights)."""
+    import graphmatic_pl.models.conv as conv_module
+
+    blocked = []
+    monkeypatch.setattr(conv_module, "chunked_mlp", lambda h, *a, f=conv_module.chunked_mlp:
+                        blocked.append(h.shape[:-1].numel()) or f(h, *a))
     layer = GraphMaticConv(8, 4, hidden_layers=4, hidden_units=16).double()
     template = _edge_index(FULL_EDGES)
     x = torch.randn(9, 4, 8, dtype=torch.float64, requires_grad=True)
@@ -307,6 +312,7 @@ def test_chunked_mlps_are_the_same_function_with_the_same_gradients(chunk_rows):
         layer.chunk_rows = rows
         out = layer.forward_uniform(x, edge_attr, template)
         results.append((out, torch.autograd.grad((out.sin() ** 2).sum(), [x, edge_attr, *layer.parameters()])))
+    assert blocked == ([108, 36] if chunk_rows < 36 else [108])  # the blocked run did take blocks
     torch.testing.assert_close(results[1][0], results[0][0], rtol=1e-12, atol=1e-12)
     for chunked, whole in zip(results[1][1], results[0][1]):
         torch.testing.assert_close(chunked, whole, rtol=1e-10, atol=1e-12)

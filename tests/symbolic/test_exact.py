@@ -230,6 +230,9 @@ def test_the_judged_form_drops_only_a_positive_factor_both_sides_share():
     assert exact.rounded_sides(x / (u2 - 1), y / (u2 - 1)) == (x / (u2 - 1), y / (u2 - 1))
     # a positive number both numerators share (a 45 deg offset's sqrt(2)/2), but not a symbol (it may vanish)
     assert exact.rounded_sides(sp.sqrt(2) / 2 * x, sp.sqrt(2) / 2 * (y - x)) == (x, y - x)
+    assert exact.rounded_sides(2 * x + 2 * y, 2 * y) == (x + y, y)  # an integer, not counted twice
+    assert exact.rounded_sides(3 * x + 3, 6 * y) == (x + 1, 2 * y)
+    assert exact.rounded_sides(1.001 * r13, -1.001 * x) == (r13, -x)  # a fitted constant, rounded to 1001/1000
     assert exact.rounded_sides(u2 * x, u2 * y) == (u2 * x, u2 * y)
     # the judged form is the same angle: on samples with every sign of r13
     rng = np.random.default_rng(0)
@@ -268,6 +271,21 @@ def test_rescore_judges_a_graph_rows_composed_expressions_again(tmp_path, monkey
     for old, new in zip(committed["rows"], again["rows"]):
         assert new["exact"] and new["inverts_fk"] and new["complexity"] == old["complexity"], new["expression"]
         assert new["max_error_outside"] == pytest.approx(old["max_error_outside"], abs=1e-12)
+    # the samples of another seed: recorded by `composed` now; a JSON from before held it in its command only
+    import argparse
+
+    module = _symbolic_ik_module()
+    drawn = module.composed(argparse.Namespace(distilled=[committed["rows"][0]["distilled"]], label=["s5"],
+                                               per_config=40, seed=5))
+    assert drawn["seed"] == 5
+    older = json.loads(json.dumps({k: v for k, v in drawn.items() if k != "seed"}))
+    older["command"] = "benchmarks/symbolic_ik.py composed ... --seed 5 --per-config 40"
+    for row in older["rows"]:
+        row["max_error_unrounded_train"] = 1.0
+    path.write_text(json.dumps(older))
+    module.rescore([str(path)])
+    for old, new in zip(drawn["rows"], json.loads(path.read_text())["rows"]):
+        assert new["max_error_unrounded_train"] == old["max_error_unrounded_train"]  # the same samples again
 
 
 @pytest.mark.slow
