@@ -38,9 +38,10 @@ def _mlp_after_first(mlp: MLP, h: Tensor, linear: Callable = F.linear, chunk_row
     hand), except under autocast and for an MLP of one layer.
     """
     rows = h.numel() // max(h.shape[-1], 1)
-    if chunk_rows and rows > chunk_rows and len(mlp.lins) > 1 and not torch.is_autocast_enabled(h.device.type):
-        return chunked_mlp(h, [lin.weight for lin in mlp.lins[1:]], [lin.bias for lin in mlp.lins[1:]], chunk_rows)
-    for lin in mlp.lins[1:]:
+    later = list(mlp.lins)[1:]  # a list: slicing the ModuleList builds a new ModuleList (12 us, twice a forward)
+    if chunk_rows and rows > chunk_rows and later and not torch.is_autocast_enabled(h.device.type):
+        return chunked_mlp(h, [lin.weight for lin in later], [lin.bias for lin in later], chunk_rows)
+    for lin in later:
         # Not in place: oneDNN's product returns a view of its output image, and an in-place ReLU on a view makes
         # autograd rebase the view in the backward (a copy, a fill and a strided ReLU backward of every hidden
         # layer: 370 us against 63 for the ReLU's backward of a (3, 5000, 32) layer; one training step of RG-F-6-4-35
