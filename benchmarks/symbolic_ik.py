@@ -218,11 +218,18 @@ def direct(args) -> dict:
             **({"tan_fit_within_deg": TAN_FIT_DEG} if args.target == "tan" else {}), "rows": rows}
 
 
+def composed_sides(entry: dict):
+    """A composed joint's ``sin`` and ``cos`` (``distilled.json``'s ``ik`` entry) as sympy expressions of real
+    symbols, the form :func:`graphmatic_pl.symbolic.exact.recovery` judges."""
+    import sympy
+
+    s, c = sympy.sympify(entry["sin"]), sympy.sympify(entry["cos"])
+    return tuple(e.xreplace({v: sympy.Symbol(str(v), real=True) for v in e.free_symbols}) for e in (s, c))
+
+
 def composed(args) -> dict:
     """A distillation's composed expressions against the closed form, with the MLP teacher's errors on the same
     samples."""
-    import sympy
-
     from graphmatic_pl.ik.solver import LearnedIK
     from graphmatic_pl.symbolic.distill import load_distilled
 
@@ -250,8 +257,7 @@ def composed(args) -> dict:
             entry = distilled["ik"][f"theta_{j + 1}"]
             if "sin" not in entry:
                 raise SystemExit(f"{path}: target {distilled['target']} (the benchmark takes sincos expressions)")
-            s, c = sympy.sympify(entry["sin"]), sympy.sympify(entry["cos"])
-            s, c = (e.xreplace({v: sympy.Symbol(str(v), real=True) for v in e.free_symbols}) for e in (s, c))
+            s, c = composed_sides(entry)
             result = exact.recovery(s, c, j + 1, family, samples, fk=fk)
             row = {"route": "gnn", "label": label, "family": data["family"], "joint": j + 1,
                    "distilled": str(path), "options": distilled["options"],
@@ -294,9 +300,9 @@ def rescore(paths: list[str]) -> None:
                                                "seed": seed})
                     ik = None
                 else:  # the samples `composed` drew: the model's own data settings
-                    ik, ckpt = load_distilled(key)
+                    distilled, ckpt = load_distilled(key)
                     family, arms = split_arms(dict(LearnedIK.from_checkpoint(ckpt).data))
-                    ik = ik["ik"]
+                    ik = distilled["ik"]
                 cache[key] = family, _samples(family, arms, result["per_config"], seed + 1), \
                     exact.symbolic_fk(family), ik
             family, samples, fk, ik = cache[key]
@@ -305,10 +311,8 @@ def rescore(paths: list[str]) -> None:
                                                       exact.POSE_NAMES["matrix"] + [exact.length_name(i + 1)
                                                                                      for i in range(family.dof)]})
                         for k in ("sin", "cos"))
-            else:  # as `composed` reads them
-                entry = ik[f"theta_{row['joint']}"]
-                s, c = sympy.sympify(entry["sin"]), sympy.sympify(entry["cos"])
-                s, c = (e.xreplace({v: sympy.Symbol(str(v), real=True) for v in e.free_symbols}) for e in (s, c))
+            else:
+                s, c = composed_sides(ik[f"theta_{row['joint']}"])
             row.update(exact.recovery(s, c, row["joint"], family, samples, fk=fk))
             print(f"{path}: {row.get('library', row.get('label'))} theta_{row['joint']}: exact {row['exact']}, "
                   f"{row['complexity']} nodes", flush=True)
