@@ -304,8 +304,9 @@ def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Te
     """The forward pass's products against the machine's: its matrix-product FLOPs per target (counted by
     ``torch.utils.flop_counter`` on ``rows`` targets: what ATen's mm/addmm/bmm/conv ran, whatever path the layer
     took); its time on every target as inference runs it (the MLPs over blocks of rows on the CPU) and with the MLPs
-    over whole tensors (``learned_unblocked_us_per_target``: ``chunk_rows`` off), each warmed up, then the two in turn
-    ``repeats`` times (medians: the first calls of a process pay its heap's growth, whichever runs first); the rate
+    over whole tensors (``learned_unblocked_us_per_target``: ``chunk_rows`` off) and with phi_e's first layer split
+    per node (``learned_split_first_us_per_target``: ``first_layer = "split"``, the layer's default before issue 21's
+    last session), each warmed up, then the three in turn ``repeats`` times (medians: the first calls of a process pay its heap's growth, whichever runs first); the rate
     of the first and its share of the float32 product peak (measured here); the time a target's products would take
     at that peak (the floor no implementation of this model goes below); and the refinement's time per target
     (``refine_seconds``: the refinement from the learned seed, timed on its own)."""
@@ -317,31 +318,35 @@ def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Te
         model.predict(targets["pose"][:count], targets["dh"], ref)
     flops = counter.get_total_flops() / count
     convs = [c for c in model.module.modules() if hasattr(c, "chunk_rows")]
-    kept = [c.chunk_rows for c in convs]
+    kept = [(c.chunk_rows, c.first_layer) for c in convs]
 
-    def forward(blocks: bool) -> float:
-        for c, rows_kept in zip(convs, kept):
-            c.chunk_rows = rows_kept if blocks else None
+    def forward(setting: str) -> float:
+        for c, (rows_kept, first_kept) in zip(convs, kept):
+            c.chunk_rows = None if setting == "whole" else rows_kept
+            c.first_layer = "split" if setting == "split" else first_kept
         started = time.perf_counter()
         model.predict(targets["pose"], targets["dh"], reference)
         return time.perf_counter() - started
 
-    times: dict[bool, list[float]] = {True: [], False: []}
+    settings = ("blocks", "whole", "split")
+    times: dict[str, list[float]] = {s: [] for s in settings}
     try:
-        forward(True), forward(False)
+        for setting in settings:
+            forward(setting)
         for _ in range(max(1, repeats)):
-            for blocks in (True, False):
-                times[blocks].append(forward(blocks))
+            for setting in settings:
+                times[setting].append(forward(setting))
     finally:
-        for c, rows_kept in zip(convs, kept):
-            c.chunk_rows = rows_kept
+        for c, (rows_kept, first_kept) in zip(convs, kept):
+            c.chunk_rows, c.first_layer = rows_kept, first_kept
     size = len(targets["pose"])
-    blocked, whole = (float(np.median(times[b])) for b in (True, False))
+    blocked, whole, split = (float(np.median(times[s])) for s in settings)
     peak = gemm_gflops(torch.float32)
     rate = flops * size / blocked / 1e9
     return {"learned_flops_per_target": flops, "learned_gflops": rate, "gemm_fp32_2048_gflops": peak,
             "learned_peak_share": rate / peak, "learned_floor_us_per_target": flops / (peak * 1e9) * 1e6,
             "learned_us_per_target": blocked / size * 1e6, "learned_unblocked_us_per_target": whole / size * 1e6,
+            "learned_split_first_us_per_target": split / size * 1e6,
             "refinement_us_per_target": refine_seconds / size * 1e6}
 
 
@@ -489,8 +494,11 @@ def markdown(result: dict[str, Any], labels: Sequence[str]) -> str:
 
 
 def _unblocked(result: dict[str, Any], label: str) -> str:
-    key = f"{label}_learned_unblocked_us_per_target"
-    return f"; over whole tensors instead of blocks of rows {result[key]:.2f} us per target" if key in result else ""
+    key, split = f"{label}_learned_unblocked_us_per_target", f"{label}_learned_split_first_us_per_target"
+    text = f"; over whole tensors instead of blocks of rows {result[key]:.2f} us per target" if key in result else ""
+    if split in result:
+        text += f"; with phi_e's first layer split per node {result[split]:.2f} us per target"
+    return text
 
 
 def _print(result: dict[str, Any], models: dict[str, Path]) -> None:

@@ -18,6 +18,9 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
   Lightning's ``trainer.precision=bf16-mixed`` does;
 * ``graph_terms``: ``default`` with the first layers' per-graph terms (the pose once per graph,
   :attr:`GraphMaticConv.graph_terms`);
+* ``split_first``: ``default`` with phi_e's first layer split into its sender, receiver and edge blocks, the
+  node blocks projected once per node (``GraphMaticConv.first_layer = "split"``, the default before issue 21's
+  last session) instead of one product on the gathered ``[v_i || v_j || e_ij]``;
 * ``reference``: a plain eager PyTorch implementation of the same layer written here, outside the package
   (:class:`EagerReference`: ``cat([x_sender, x_receiver, e]) -> MLP -> index_add -> cat -> MLP`` of
   ``torch.nn.Linear``), torch's ``AdamW`` at its defaults (for-loop) and ``OneCycleLR``, glibc's ``malloc``:
@@ -93,6 +96,7 @@ VARIANTS = {
     "autocast_bf16": {"path": "uniform", "gemm": "onednn", "message_precision": "32", "compile": False,
                       "fused": True, "keep_memory": True, "autocast": True},
     "graph_terms": {"graph_terms": True},  # the default's settings and these, filled in by the child
+    "split_first": {"first_layer": "split"},
     "reference": {"path": "reference", "keep_memory": False, "compile": False, "autocast": False},
     "default": None,  # what the configs train with (defaults.yaml), filled in by the child
 }
@@ -143,6 +147,7 @@ def child(spec: dict[str, Any]) -> dict[str, Any]:
             chunk_rows=settings.get("chunk_rows"))
         for conv in module.layers():
             conv.graph_terms = bool(settings.get("graph_terms"))
+            conv.first_layer = settings.get("first_layer", conv.first_layer)
         return _common.TrainStep(module, steps_per_epoch=len(loader), autocast=settings["autocast"])
 
     def batches():
@@ -368,7 +373,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         rate = statistics.median(v["graphs_per_s"] for v in values)
         gflops = statistics.median(v["gflops"] for v in values)
         settings = values[0]["settings"]
-        bf16 = variant in BF16 or (variant in ("default", "graph_terms") and settings["message_precision"] == "bf16")
+        bf16 = variant in BF16 or (variant in ("default", "graph_terms", "split_first")
+                                   and settings["message_precision"] == "bf16")
         peak = result["gemm_bf16_gflops" if bf16 else "gemm_fp32_gflops"]
         result[f"{name}_{variant}_graphs_per_s"] = rate
         result[f"{name}_{variant}_gflops"] = gflops

@@ -12,7 +12,7 @@ from torch_geometric.typing import Adj
 
 from graphmatic_pl.models.kernels import chunked_mlp, onednn_linear
 
-__all__ = ["GraphMaticConv", "GEMMS", "graph_columns"]
+__all__ = ["GraphMaticConv", "GEMMS", "FIRST_LAYERS", "graph_columns"]
 
 
 def _mlp(in_channels: int, out_channels: int, hidden_layers: int, hidden_units: int) -> MLP:
@@ -52,6 +52,16 @@ def _mlp_after_first(mlp: MLP, h: Tensor, linear: Callable = F.linear, chunk_row
 
 #: Products of the fast path: ``F.linear`` (ATen: MKL's sgemm for float32 on CPU) or oneDNN.
 GEMMS = {"aten": F.linear, "onednn": onednn_linear}
+
+#: How the fast path computes phi_e's first layer on ``[v_sender, v_receiver, e]`` (``forward_uniform``):
+#: ``"gather"`` (the default), the two ends' node features gathered per edge (E rows of F_v columns) and one product
+#: of the whole layer; ``"split"``, the layer split into its sender, receiver and edge blocks, each node's blocks
+#: projected once per node (n rows of the layer's width H) and those gathered per edge. The split does fewer
+#: products (n rows instead of E) but gathers and adds H-wide rows where the other gathers F_v-wide ones: on the
+#: 2-core AMD EPYC of docs/performance.md the gather is the faster on both benchmark models (RG-N-3-2-32 and
+#: RG-F-6-4-35, whose graphs have 1.3 and 5 edges per node).
+FIRST_LAYERS = ("gather", "split")
+
 
 #: A set of columns: a slice where they are consecutive (a view, no copy), else their indices.
 Columns = slice | Tensor
@@ -194,6 +204,8 @@ class GraphMaticConv(MessagePassing):
         #: compute the first layers' part of the per-graph node columns once per graph (off by default: measured
         #: slower on the CPU of docs/performance.md); see forward_uniform.
         self.graph_terms = False
+        #: how the fast path computes phi_e's first layer, one of :data:`FIRST_LAYERS`; see forward_uniform.
+        self.first_layer = "gather"
         #: keep the mean absolute message of the last forward in :attr:`message_norm` (an L1 penalty on messages)
         self.keep_message_norm = False
         self.message_norm: Tensor | None = None
@@ -316,9 +328,11 @@ class GraphMaticConv(MessagePassing):
         The batch is dense: ``B`` graphs of ``n`` nodes whose edges are ``template`` (one graph's
         ``(sender, receiver)`` rows, shape ``(2, E)``). It is processed node-major, ``(n, B, F)``, so that
         gathering a node's rows for its edges and summing an edge's messages into its receiver move
-        contiguous ``B x F`` blocks. phi_e's first layer is split into its sender, receiver and edge
-        blocks, :math:`W [v_i \Vert v_j \Vert e_{ij}] = W_s v_i + W_r v_j + W_e e_{ij}`, so the node
-        blocks are computed once per node, not once per edge.
+        contiguous ``B x F`` blocks. phi_e's first layer is computed as :attr:`first_layer` says
+        (:data:`FIRST_LAYERS`): by default on every edge's gathered ``[v_i || v_j || e_ij]``; ``"split"``
+        splits it into its sender, receiver and edge blocks,
+        :math:`W [v_i \Vert v_j \Vert e_{ij}] = W_s v_i + W_r v_j + W_e e_{ij}`, the node blocks computed
+        once per node, not once per edge (the per-graph columns below need it).
 
         **Per-graph columns.** Node columns that hold the same number on every node of a graph (the target
         pose ``x, y, z, <orientation>`` and the feedback columns of :func:`graphmatic_pl.data.features.node_features`)
@@ -415,8 +429,15 @@ class GraphMaticConv(MessagePassing):
         w_sender, w_receiver, w_edge = first.weight.split([self.node_channels, self.node_channels,
                                                            self.edge_channels], dim=1)
         if split is None:
-            h = (linear(nodes, w_sender).index_select(0, sender) + linear(nodes, w_receiver, first.bias)
-                 .index_select(0, receiver) + linear(edges, w_edge))
+            if self.first_layer not in FIRST_LAYERS:
+                raise ValueError(f"first_layer {self.first_layer!r}: expected one of {', '.join(FIRST_LAYERS)}")
+            if self.first_layer == "gather":
+                # the two ends' node features gathered per edge (F_v columns, not the layer's H) and one product
+                h = linear(torch.cat([nodes.index_select(0, sender), nodes.index_select(0, receiver), edges], dim=-1),
+                           first.weight, first.bias)
+            else:
+                h = (linear(nodes, w_sender).index_select(0, sender) + linear(nodes, w_receiver, first.bias)
+                     .index_select(0, receiver) + linear(edges, w_edge))
             return _mlp_after_first(self.phi_e, h, linear, self._chunk_rows())
         # every edge has one sender and one receiver of its own graph: the pose's part of both, once per graph
         graph = linear(pose, _take(w_sender, split[0]) + _take(w_receiver, split[0]), first.bias)  # (B, H)

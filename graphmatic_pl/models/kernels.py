@@ -53,9 +53,13 @@ def onednn_linear(x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tens
         bias: ``(out,)`` or ``None``.
 
     Returns:
-        ``(..., out)``; other dtypes and devices fall back to ``F.linear``.
+        ``(..., out)``; other dtypes and devices fall back to ``F.linear``, and so does a layer of one output (the
+        MLPs' last layer of phi_v): MKL's matrix-vector product is the faster there (15,000 x 32 -> 1, float32, two
+        threads of the AMD EPYC: forward 63 us against 170, forward and backward 274 against 645; one training step
+        of RG-N-3-2-32 7 % faster, ``docs/performance.md``).
     """
-    if x.device.type != "cpu" or x.dtype not in (torch.float32, torch.bfloat16) or x.numel() == 0:
+    if (x.device.type != "cpu" or x.dtype not in (torch.float32, torch.bfloat16) or x.numel() == 0
+            or weight.shape[0] == 1):
         return F.linear(x, weight, bias)
     rows = x.reshape(-1, x.shape[-1])
     if not rows.is_contiguous():

@@ -43,6 +43,7 @@ def test_the_benchmark_reports_every_method_with_the_issues_keys(rg_fit, de_fit,
         assert 0 < result[f"{label}_learned_peak_share"] < 1
         assert result[f"{label}_learned_floor_us_per_target"] < result[f"{label}_learned_us_per_target"]
         assert result[f"{label}_learned_unblocked_us_per_target"] > 0
+        assert result[f"{label}_learned_split_first_us_per_target"] > 0
 
 
 def test_the_forward_floor_counts_the_products_a_prediction_runs(monkeypatch):
@@ -51,24 +52,26 @@ def test_the_forward_floor_counts_the_products_a_prediction_runs(monkeypatch):
     figures derived from them and from the refinement's time."""
     class Model:
         module = torch.nn.Module()
-        module.chunk_rows = 5
+        module.chunk_rows, module.first_layer = 5, "gather"
         seen = []
 
         def predict(self, pose, dh, reference):
-            self.seen.append((len(pose), self.module.chunk_rows))
+            self.seen.append((len(pose), self.module.chunk_rows, self.module.first_layer))
             return torch.sin(pose[:, :7]) @ torch.ones(7, 5, dtype=pose.dtype)
 
     monkeypatch.setattr(ik, "gemm_gflops", lambda dtype=torch.float64, size=2048: 35.0)
     targets = {"pose": torch.rand(300, 7, dtype=torch.float64), "dh": None}
     r = ik.forward_floor(Model(), targets, None, refine_seconds=0.015, rows=100, repeats=2)
-    # counted on 100 rows, then one warm-up each, then blocked and whole in turn
-    assert Model.seen == [(100, 5), (300, 5), (300, None), (300, 5), (300, None), (300, 5), (300, None)]
-    assert Model.module.chunk_rows == 5
+    # counted on 100 rows, then one warm-up each, then blocked, whole and split first layer in turn
+    settings = [(300, 5, "gather"), (300, None, "gather"), (300, 5, "split")]
+    assert Model.seen == [(100, 5, "gather"), *settings * 3]
+    assert (Model.module.chunk_rows, Model.module.first_layer) == (5, "gather")
     assert r["learned_flops_per_target"] == 70
     assert r["learned_gflops"] == pytest.approx(70 * 300 / (r["learned_us_per_target"] * 300 * 1e-6) / 1e9)
     assert r["learned_peak_share"] == pytest.approx(r["learned_gflops"] / 35.0)
     assert r["learned_floor_us_per_target"] == pytest.approx(70 / 35e9 * 1e6)
     assert r["learned_us_per_target"] > 0 and r["learned_unblocked_us_per_target"] > 0
+    assert r["learned_split_first_us_per_target"] > 0
     assert r["refinement_us_per_target"] == pytest.approx(50.0)
 
 

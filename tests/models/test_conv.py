@@ -282,10 +282,12 @@ def test_edge_messages_rejects_bad_edge_index() -> None:
 
 # --- the fast path for batches of one topology -------------------------------------------------------
 
+@pytest.mark.parametrize("first_layer", ["gather", "split"])
 @pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["neighbour", "full"])
 @pytest.mark.parametrize(("node_channels", "edge_channels", "layers"), [(7, 4, 2), (8, 2, 4), (8, 3, 1)])
-def test_forward_uniform_is_the_loop_reference(edges, node_channels, edge_channels, layers):
+def test_forward_uniform_is_the_loop_reference(edges, node_channels, edge_channels, layers, first_layer):
     layer = GraphMaticConv(node_channels, edge_channels, hidden_layers=layers, hidden_units=16).double()
+    layer.first_layer = first_layer
     template = _edge_index(edges)
     graphs = [_random_graph(edges, 4, node_channels, edge_channels, torch.float64) for _ in range(5)]
     fast = layer.forward_uniform(torch.stack([g[0] for g in graphs]), torch.stack([g[2] for g in graphs]), template)
@@ -337,6 +339,13 @@ def test_an_mlp_of_one_block_of_rows_or_fewer_runs_unblocked(monkeypatch):
     assert calls == [24]
 
 
+def test_forward_uniform_refuses_an_unknown_first_layer():
+    layer = GraphMaticConv(8, 4, hidden_layers=2, hidden_units=16)
+    layer.first_layer = "fused"
+    with pytest.raises(ValueError, match="first_layer 'fused': expected one of gather, split"):
+        layer.forward_uniform(torch.randn(2, 4, 8), torch.randn(2, 6, 4), _edge_index(CHAIN_EDGES))
+
+
 def test_forward_uniform_with_bf16_messages_is_close_and_keeps_phi_v_in_float32():
     layer = GraphMaticConv(8, 4, hidden_layers=4, hidden_units=35)
     template = _edge_index(FULL_EDGES)
@@ -363,13 +372,14 @@ def test_module_takes_the_fast_path_for_fast_batches_only():
     assert calls == [1]
 
 
-@pytest.mark.parametrize(("gemm", "chunk_rows"), [("aten", None), ("onednn", None), ("aten", 7)])
+@pytest.mark.parametrize(("gemm", "chunk_rows", "first_layer"), [("aten", None, "gather"), ("onednn", None, "gather"),
+                                                                  ("aten", 7, "gather"), ("onednn", None, "split")])
 @pytest.mark.parametrize("edges", [CHAIN_EDGES, FULL_EDGES], ids=["neighbour", "full"])
-def test_forward_uniform_has_the_gradients_of_propagate(edges, gemm, chunk_rows):
+def test_forward_uniform_has_the_gradients_of_propagate(edges, gemm, chunk_rows, first_layer):
     """Same loss, same weight gradients as PyG's propagate (float32: the oneDNN path only runs float32); in blocks
-    of 7 rows, which do not divide the rows, the same."""
+    of 7 rows, which do not divide the rows, the same; phi_e's first layer gathered or split."""
     layer = GraphMaticConv(8, 4, hidden_layers=3, hidden_units=16)
-    layer.gemm, layer.chunk_rows = gemm, chunk_rows
+    layer.gemm, layer.chunk_rows, layer.first_layer = gemm, chunk_rows, first_layer
     template = _edge_index(edges)
     graphs = [_random_graph(edges, 4, 8, 4) for _ in range(32)]
     x, edge_attr = torch.stack([g[0] for g in graphs]), torch.stack([g[2] for g in graphs])

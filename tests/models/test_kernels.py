@@ -30,6 +30,20 @@ def test_onednn_linear_is_f_linear(shape, bias):
         torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-4)
 
 
+def test_onednn_linear_leaves_a_layer_of_one_output_to_f_linear(monkeypatch):
+    """A single output (phi_v's last layer) by F.linear (measured faster there, docs/performance.md), the others by
+    the convolution; the same values either way."""
+    import graphmatic_pl.models.kernels as kernels
+
+    convolutions = []
+    monkeypatch.setattr(kernels.F, "conv2d", lambda *a, f=F.conv2d: convolutions.append(a[1].shape[0]) or f(*a))
+    x = torch.randn(50, 8)
+    for outputs in (1, 2):
+        w, b = torch.randn(outputs, 8), torch.randn(outputs)
+        torch.testing.assert_close(onednn_linear(x, w, b), F.linear(x, w, b), rtol=1e-5, atol=1e-5)
+    assert convolutions == [2]
+
+
 def test_onednn_linear_takes_non_contiguous_and_other_dtypes():
     x = torch.randn(5, 4, 3).transpose(0, 1)  # (4, 5, 3), not contiguous
     w = torch.randn(2, 3)
