@@ -307,9 +307,10 @@ def forward_floor(model: LearnedIK, targets: dict[str, Any], reference: torch.Te
     over whole tensors (``learned_unblocked_us_per_target``: ``chunk_rows`` off) and with phi_e's first layer split
     per node (``learned_split_first_us_per_target``: ``first_layer = "split"``, the layer's default before a later
     session of issue 21), each warmed up, then the three in turn ``repeats`` times (medians: the first calls of a
-    process pay its heap's growth, whichever runs first); the rate of the first and its share of the float32 product peak (measured here); the time a target's products would take
-    at that peak (the floor no implementation of this model goes below); and the refinement's time per target
-    (``refine_seconds``: the refinement from the learned seed, timed on its own)."""
+    process pay its heap's growth, whichever runs first); the rate of the first and its share of the float32
+    product peak (measured here); the time a target's products would take at that peak (the floor no implementation
+    of this model goes below); and the refinement's time per target (``refine_seconds``: the refinement from the
+    learned seed, timed on its own)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     count = min(rows, len(targets["pose"]))

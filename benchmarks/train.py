@@ -19,8 +19,8 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
 * ``graph_terms``: ``default`` with the first layers' per-graph terms (the pose once per graph,
   :attr:`GraphMaticConv.graph_terms`);
 * ``split_first``: ``default`` with phi_e's first layer split into its sender, receiver and edge blocks, the
-  node blocks projected once per node (``GraphMaticConv.first_layer = "split"``, the default before issue 21's
-  last session) instead of one product on the gathered ``[v_i || v_j || e_ij]``;
+  node blocks projected once per node (``GraphMaticConv.first_layer = "split"``, the default before a later
+  session of issue 21) instead of one product on the gathered ``[v_i || v_j || e_ij]``;
 * ``reference``: a plain eager PyTorch implementation of the same layer written here, outside the package
   (:class:`EagerReference`: ``cat([x_sender, x_receiver, e]) -> MLP -> index_add -> cat -> MLP`` of
   ``torch.nn.Linear``), torch's ``AdamW`` at its defaults (for-loop) and ``OneCycleLR``, glibc's ``malloc``:
