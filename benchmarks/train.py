@@ -5,7 +5,8 @@ Models (``--models``): ``<mode>_<n|f>_<dof>_<layers>_<units>`` at the paper's si
 
 * ``eager``: the implementation before the fast path: PyG's ``propagate`` on the batch's edge list,
   float32 products by ``F.linear`` (MKL), the for-loop AdamW (``fused: false``), glibc's default ``malloc``;
-* ``uniform``: :meth:`GraphMaticConv.forward_uniform` (node-major, split first layer) with ``F.linear``,
+* ``uniform``: :meth:`GraphMaticConv.forward_uniform` (node-major; phi_e's first layer as the layer's default
+  ``first_layer`` says: gathered since a later session of issue 21, split before it) with ``F.linear``,
   fused AdamW and :func:`keep_freed_memory`;
 * ``onednn``: the same with the products by oneDNN (:func:`onednn_linear`);
 * ``onednn_glibc``: ``onednn`` with glibc's default ``malloc`` (no :func:`keep_freed_memory`);

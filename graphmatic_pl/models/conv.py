@@ -372,6 +372,8 @@ class GraphMaticConv(MessagePassing):
         """
         sender, receiver = (template[0], template[1]) if self.flow == "source_to_target" else (template[1],
                                                                                                 template[0])
+        if self.first_layer not in FIRST_LAYERS:
+            raise ValueError(f"first_layer {self.first_layer!r}: expected one of {', '.join(FIRST_LAYERS)}")
         linear = GEMMS[self.gemm]
         split = self._split_columns(x, graph_columns)
         edges = edge_attr.transpose(0, 1).contiguous()  # (E, B, F_e)
@@ -422,15 +424,13 @@ class GraphMaticConv(MessagePassing):
                           pose: Tensor | None = None, split: tuple[Columns, Columns] | None = None) -> Tensor:
         """phi_e of every edge, node-major: ``(E, B, message_channels)`` (times the lengths' ``L`` with
         :attr:`length_columns`: :meth:`times_lengths` makes them messages) from nodes ``(n, B, F)`` and edges
-        ``(E, B, F_e)``, with the first layer split into its sender, receiver and edge blocks; with ``split``,
-        ``nodes`` hold the per-node columns only and ``pose`` ``(B, P)`` the per-graph ones (see
-        :meth:`forward_uniform`)."""
+        ``(E, B, F_e)``, the first layer as :attr:`first_layer` says (on the gathered edges, or split into its
+        sender, receiver and edge blocks); with ``split`` (the per-graph columns, always the split layer), ``nodes``
+        hold the per-node columns only and ``pose`` ``(B, P)`` the per-graph ones (see :meth:`forward_uniform`)."""
         first = self.phi_e.lins[0]
         w_sender, w_receiver, w_edge = first.weight.split([self.node_channels, self.node_channels,
                                                            self.edge_channels], dim=1)
         if split is None:
-            if self.first_layer not in FIRST_LAYERS:
-                raise ValueError(f"first_layer {self.first_layer!r}: expected one of {', '.join(FIRST_LAYERS)}")
             if self.first_layer == "gather":
                 # the two ends' node features gathered per edge (F_v columns, not the layer's H) and one product
                 h = linear(torch.cat([nodes.index_select(0, sender), nodes.index_select(0, receiver), edges], dim=-1),

@@ -8,6 +8,7 @@ import itertools
 
 import pytest
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 from torch_geometric.data import Batch, Data
 
@@ -339,11 +340,30 @@ def test_an_mlp_of_one_block_of_rows_or_fewer_runs_unblocked(monkeypatch):
     assert calls == [24]
 
 
+@pytest.mark.parametrize(("first_layer", "widths"), [("gather", [2 * 8 + 4]), ("split", [8, 8, 4])])
+def test_first_layer_runs_the_product_it_names(first_layer, widths, monkeypatch):
+    """"gather": phi_e's first layer is one product on the 20 gathered columns; "split": three, on the sender's,
+    the receiver's and the edge's own columns (what the benchmarks' split_first setting measures)."""
+    import graphmatic_pl.models.conv as conv_module
+
+    inputs = []
+    monkeypatch.setitem(conv_module.GEMMS, "aten", lambda x, w, b=None: inputs.append(w.shape[1]) or F.linear(x, w, b))
+    layer = GraphMaticConv(8, 4, hidden_layers=2, hidden_units=16)
+    layer.first_layer = first_layer
+    layer.forward_uniform(torch.randn(2, 4, 8), torch.randn(2, 6, 4), _edge_index(CHAIN_EDGES))
+    # phi_e's first layer, its two later ones, then phi_v's three (on the node's 8 columns and 6 message components)
+    assert inputs == [*widths, 16, 16, 8 + 6, 16, 16]
+
+
 def test_forward_uniform_refuses_an_unknown_first_layer():
     layer = GraphMaticConv(8, 4, hidden_layers=2, hidden_units=16)
     layer.first_layer = "fused"
+    x = torch.randn(2, 4, 8)
     with pytest.raises(ValueError, match="first_layer 'fused': expected one of gather, split"):
-        layer.forward_uniform(torch.randn(2, 4, 8), torch.randn(2, 6, 4), _edge_index(CHAIN_EDGES))
+        layer.forward_uniform(x, torch.randn(2, 6, 4), _edge_index(CHAIN_EDGES))
+    x[:, :, :3] = x[:, :1, :3]  # per-graph columns: the split path of the pose, which refuses it too
+    with pytest.raises(ValueError, match="first_layer 'fused'"):
+        layer.forward_uniform(x, torch.randn(2, 6, 4), _edge_index(CHAIN_EDGES), graph_columns=[0, 1, 2])
 
 
 def test_forward_uniform_with_bf16_messages_is_close_and_keeps_phi_v_in_float32():
