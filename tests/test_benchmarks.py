@@ -13,7 +13,8 @@ from graphmatic_pl._compat import cpu_has_native_bf16
 @pytest.mark.slow
 def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
     out = tmp_path / "train.json"
-    result = train.main(["--models", "rg_n_3_2_32", "--variants", "eager", "default", "--samples-per-config", "300",
+    result = train.main(["--models", "rg_n_3_2_32", "--variants", "eager", "split_first", "default",
+                         "--samples-per-config", "300",
                          "--configs", "3", "--steps", "2", "--warmup", "1", "--repeats", "1", "--batch-size", "100",
                          "--gemm-sizes", "256", "--root", str(tmp_path / "data"), "--json", str(out)])
     assert json.loads(out.read_text()) == json.loads(json.dumps(result))
@@ -44,9 +45,10 @@ def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
         gbs = result[f"{key}_large_bytes_per_step"] / (result[f"{key}_step_ms"] / 1000) / 1e9
         assert result[f"{key}_large_gbs"] == pytest.approx(gbs)
         assert result[f"{key}_bandwidth_share"] == pytest.approx(gbs / result["memory_add_gbs"])
-    # The eager setting counts the products of PyG's per-edge propagate; the fast path's split first layer
-    # computes fewer of them for the same function.
-    assert result[f"{name}_default_flops_per_step"] < result[f"{name}_eager_flops_per_step"]
+    # The eager setting counts the products of PyG's per-edge propagate; the default's first layer on the gathered
+    # edges runs the same ones, and the split first layer fewer for the same function.
+    assert result[f"{name}_default_flops_per_step"] == result[f"{name}_eager_flops_per_step"]
+    assert result[f"{name}_split_first_flops_per_step"] < result[f"{name}_eager_flops_per_step"]
 
 
 def test_train_benchmark_steps_the_modules_own_optimizer_and_schedule():
