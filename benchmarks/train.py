@@ -52,7 +52,9 @@ by oneDNN, ``gemm_*_narrow_gflops`` the 150,000 x 35 x 35 product of a 6-DOF F h
 Keys: ``<name>_<setting>_graphs_per_s``, ``_gflops``, ``_peak_share``, ``_step_ms``, ``_cpu_ms`` (the process's CPU
 time a step, all threads: less sensitive than the wall time to other jobs on a loaded machine);
 ``<name>_graphs_per_s``, ``<name>_gflops`` and ``<name>_peak_share`` (the default setting), ``<name>_speedup``
-(default over eager) and ``<name>_speedup_reference`` (default over the plain eager reference).
+(default over eager) and ``<name>_speedup_reference`` (default over the plain eager reference), with
+``<name>_speedup_reference_all``, the same ratio in each repeat (its two settings minutes apart: the ratio's
+noise).
 
     python benchmarks/train.py --json train.json
     python benchmarks/train.py --models rg_f_6_4_35 rg_n_3_2_32 --variants eager default --json t.json
@@ -402,6 +404,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         if (name, "default") in runs and (name, "reference") in runs:
             result[f"{name}_speedup_reference"] = (result[f"{name}_default_graphs_per_s"]
                                                    / result[f"{name}_reference_graphs_per_s"])
+            # each repeat's own ratio: the two settings ran minutes apart in it, so its spread is the ratio's noise
+            pairs = zip(runs[(name, "default")], runs[(name, "reference")])
+            result[f"{name}_speedup_reference_all"] = [d["graphs_per_s"] / r["graphs_per_s"] for d, r in pairs]
     result.update({"batch_size": args.batch_size, "steps": args.steps, "warmup": args.warmup,
                    "repeats": args.repeats, "samples_per_config": args.samples_per_config, "seed": args.seed,
                    "torch_threads_requested": args.threads, **details, **_common.context()})
@@ -421,7 +426,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         if f"{name}_speedup" in result:
             print(f"{name:<14}{'speedup':<15}{result[name + '_speedup']:>11.2f}x")
         if f"{name}_speedup_reference" in result:
-            print(f"{name:<14}{'vs reference':<15}{result[name + '_speedup_reference']:>11.2f}x")
+            each = result[name + "_speedup_reference_all"]
+            print(f"{name:<14}{'vs reference':<15}{result[name + '_speedup_reference']:>11.2f}x"
+                  f"  (repeat by repeat {min(each):.2f}-{max(each):.2f}x)")
     return result
 
 

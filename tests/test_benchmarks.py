@@ -13,7 +13,7 @@ from graphmatic_pl._compat import cpu_has_native_bf16
 @pytest.mark.slow
 def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
     out = tmp_path / "train.json"
-    result = train.main(["--models", "rg_n_3_2_32", "--variants", "eager", "split_first", "default",
+    result = train.main(["--models", "rg_n_3_2_32", "--variants", "eager", "split_first", "reference", "default",
                          "--samples-per-config", "300",
                          "--configs", "3", "--steps", "2", "--warmup", "1", "--repeats", "1", "--batch-size", "100",
                          "--gemm-sizes", "256", "--root", str(tmp_path / "data"), "--json", str(out)])
@@ -37,6 +37,11 @@ def test_train_benchmark_reports_rates_flops_and_peak_shares(tmp_path):
     peak = result["gemm_bf16_gflops" if precision == "bf16" else "gemm_fp32_gflops"]
     assert result[f"{name}_peak_share"] == result[f"{name}_gflops"] / peak
     assert result[f"{name}_speedup"] == result[f"{name}_graphs_per_s"] / result[f"{name}_eager_graphs_per_s"]
+    # against the plain eager reference, overall and repeat by repeat
+    reference = result[f"{name}_reference_graphs_per_s"]
+    assert result[f"{name}_speedup_reference"] == result[f"{name}_graphs_per_s"] / reference
+    assert result[f"{name}_speedup_reference_all"] == [
+        d / r for d, r in zip(result[f"{name}_default_all_graphs_per_s"], result[f"{name}_reference_all_graphs_per_s"])]
     # the memory roofline: the large operands' bytes per step over the step's time, against the measured bandwidth
     assert result["memory_copy_gbs"] > 0 and result["memory_add_gbs"] > 0
     for variant in ("eager", "default"):
