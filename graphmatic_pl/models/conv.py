@@ -348,9 +348,9 @@ class GraphMaticConv(MessagePassing):
         the per-node products, whose rows are already ``n``, not ``E``, per graph: the finding costs a pass over
         ``x`` and the products left have 2 inputs; measured against the split per-node layer, before the gathered
         one, itself faster than the split, became the default); with them found, phi_e's first layer is split
-        whatever :attr:`first_layer` says (the per-graph term is a part of the split layer); never used (the per-node computation instead) when ``x``
-        requires a gradient (the per-graph term would put the gradient of a graph's pose on its first node
-        only) or under ``torch.compile``.
+        whatever :attr:`first_layer` says (the per-graph term is a part of the split layer); never used (the
+        per-node computation instead) when ``x`` requires a gradient (the per-graph term would put the gradient
+        of a graph's pose on its first node only) or under ``torch.compile``.
 
         The tests check it against :meth:`forward` (PyG's ``propagate``), values and gradients.
 
