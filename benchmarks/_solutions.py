@@ -28,6 +28,7 @@ one pose at a time).
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 from typing import Any
@@ -295,17 +296,18 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
 
         for k in args.solutions:
             generator = torch.Generator().manual_seed(args.seed)
+            draws = _draws(model, k, args)
             # the starts solve refines: the k most spread of the model's draws (LearnedIK.spread_candidates)
-            starts = model.spread_candidates(pose, dh, k, generator=torch.Generator().manual_seed(args.seed))
+            starts = model.spread_candidates(pose, dh, k, draws, generator=torch.Generator().manual_seed(args.seed))
             started = time.perf_counter()
-            ms = solve(model, pose, dh, solutions=k, iterations=args.refine, seed=args.seed, **tol)
+            ms = solve(model, pose, dh, solutions=k, iterations=args.refine, seed=args.seed, draws=draws, **tol)
             seconds = time.perf_counter() - started
             put("learned_multi", k, figures(ms, seconds, targets, oracle, turn, **tol, starts=starts))
             if oracle[2] == "eaik":
                 put("learned_multi", k, {"eaik_fk_ok": eaik_fk_share(ms, targets, **tol)})
-            def one(b: int, pose=pose, dh=dh, k=k) -> MultiSolution:
+            def one(b: int, pose=pose, dh=dh, k=k, draws=draws) -> MultiSolution:
                 return solve(model, pose[b:b + 1], {n: v[b:b + 1] for n, v in dh.items()}, solutions=k,
-                             iterations=args.refine, seed=args.seed, **tol)
+                             iterations=args.refine, seed=args.seed, draws=draws, **tol)
 
             put("learned_multi", k, {"latency_ms_median": _latency(one, args.latency_targets)})
 
@@ -340,9 +342,20 @@ def bench_solutions(label: str, ckpt: Path, args) -> dict[str, Any]:
     out[f"{label}_solutions_settings"] = {"family": model.family.name, "mode": model.mode,
                                           "head": model.module.hparams.get("head", "single"),
                                           "hypotheses": model.hypotheses, "refine": args.refine,
+                                          "draws_per_solution": getattr(args, "draws_per_solution", None),
                                           "oracle_starts": args.oracle_starts, "pk_targets": args.pk_targets,
                                           "pk_chunk": args.pk_chunk, **tol}
     return out
+
+
+def _draws(model: LearnedIK, k: int, args: argparse.Namespace) -> int | None:
+    """The candidates ``solve`` draws for ``k`` solutions: ``--draws-per-solution`` times ``k`` for a sampling head
+    where given, else ``None`` (solve's own rule)."""
+    head = model.module.head
+    per = getattr(args, "draws_per_solution", None)
+    if per is None or head is None or not head.draws:
+        return None
+    return per * k
 
 
 def markdown_solutions(result: dict[str, Any], labels, splits, ks) -> str:

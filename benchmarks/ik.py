@@ -405,6 +405,9 @@ def _parser() -> argparse.ArgumentParser:
     every.add_argument("--pk-targets", type=int, default=50, help="poses pk_pinv solves (the slowest; 0: none)")
     every.add_argument("--pk-chunk", type=int, default=25, help="poses per PseudoInverseIK call")
     every.add_argument("--latency-targets", type=int, default=30, help="single poses timed per method and K")
+    every.add_argument("--draws-per-solution", type=int, default=None, metavar="M",
+                       help="candidates a sampling head draws per refined one, M x K (default: solve's, "
+                            "graphmatic_pl.ik.solver.DRAWS_PER_SOLUTION)")
     return parser
 
 

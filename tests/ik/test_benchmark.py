@@ -116,6 +116,24 @@ def test_the_every_solution_benchmark_reports_the_issues_keys(ik_fit, tmp_path):
     assert again["dof3_validation_oracle"]["kind"].endswith("cached)")
 
 
+def test_draws_per_solution_reaches_a_sampling_head_only():
+    """--draws-per-solution M: M x K candidates for a head whose candidates are draws (the flow's); solve's own rule
+    (None) for ranked hypotheses, a single head, or without the option."""
+    from types import SimpleNamespace
+
+    from benchmarks._solutions import _draws
+
+    def model(head):
+        return SimpleNamespace(module=SimpleNamespace(head=head))
+
+    flow, wta = SimpleNamespace(draws=True), SimpleNamespace(draws=False)
+    assert _draws(model(flow), 32, SimpleNamespace(draws_per_solution=8)) == 256
+    assert _draws(model(flow), 32, SimpleNamespace(draws_per_solution=None)) is None
+    assert _draws(model(flow), 32, SimpleNamespace()) is None
+    assert _draws(model(wta), 32, SimpleNamespace(draws_per_solution=8)) is None
+    assert _draws(model(None), 32, SimpleNamespace(draws_per_solution=8)) is None
+
+
 @pytest.mark.slow
 def test_the_speed_benchmark_reports_the_issues_figures_beside_its_peers(tmp_path):
     """``--speed`` on small sizes: every figure finite, the compiled and torch paths solving the same targets, the
