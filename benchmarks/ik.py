@@ -414,6 +414,9 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser = _parser()
     args = parser.parse_args(argv)
+    if args.draws_per_solution is not None and args.draws_per_solution < 1:
+        parser.error(f"--draws-per-solution {args.draws_per_solution}: expected a number >= 1 of candidates drawn "
+                     "per refined one")
     if args.table:
         import json
 

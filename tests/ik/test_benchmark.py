@@ -134,6 +134,30 @@ def test_draws_per_solution_reaches_a_sampling_head_only():
     assert _draws(model(None), 32, SimpleNamespace(draws_per_solution=8)) is None
 
 
+def test_the_benchmark_refines_the_draws_it_counts(ik_fit, tmp_path, monkeypatch):
+    """With --draws-per-solution, the batch solve, the single-pose latency solve and the starts the best-of-K figure
+    scores all take the same number of draws (here forced onto the tiny WTA fit, whose head ignores the option)."""
+    from benchmarks import _solutions
+
+    seen = []
+    monkeypatch.setattr(_solutions, "_draws", lambda model, k, args: args.draws_per_solution * k)
+    monkeypatch.setattr(_solutions, "solve",
+                        lambda *a, f=_solutions.solve, **kw: seen.append(kw["draws"]) or f(*a, **kw))
+    spread = LearnedIK.spread_candidates
+    monkeypatch.setattr(LearnedIK, "spread_candidates",
+                        lambda self, *a, **kw: seen.append(("starts", a[3])) or spread(self, *a, **kw))
+    result = ik.main(["--models", f"dof3={best_checkpoint(ik_fit)}", "--solutions", "2", "--tenfold", "0",
+                      "--solution-targets", "4", "--oracle-starts", "10", "--pk-targets", "0", "--latency-targets",
+                      "1", "--oracle-cache", str(tmp_path / "oracle"), "--splits", "validation",
+                      "--draws-per-solution", "3"])
+    # the benchmark's own starts first, then the batch solve and the latency solves (each spreading its draws itself)
+    assert seen[:2] == [("starts", 6), 6] and seen.count(6) >= 2
+    assert all((x[1] if isinstance(x, tuple) else x) == 6 for x in seen)
+    assert result["dof3_solutions_settings"]["draws_per_solution"] == 3
+    with pytest.raises(SystemExit):
+        ik.main(["--models", f"dof3={best_checkpoint(ik_fit)}", "--solutions", "2", "--draws-per-solution", "0"])
+
+
 @pytest.mark.slow
 def test_the_speed_benchmark_reports_the_issues_figures_beside_its_peers(tmp_path):
     """``--speed`` on small sizes: every figure finite, the compiled and torch paths solving the same targets, the
