@@ -134,6 +134,7 @@ def test_draws_per_solution_reaches_a_sampling_head_only():
     assert _draws(model(None), 32, SimpleNamespace(draws_per_solution=8)) is None
 
 
+@pytest.mark.slow  # a benchmark's wiring (3.4 s): the whole suite, not the fast set
 def test_the_benchmark_refines_the_draws_it_counts(ik_fit, tmp_path, monkeypatch):
     """With --draws-per-solution, the batch solve, the single-pose latency solve and the starts the best-of-K figure
     scores all take the same number of draws (here forced onto the tiny WTA fit, whose head ignores the option)."""
