@@ -376,8 +376,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         rate = statistics.median(v["graphs_per_s"] for v in values)
         gflops = statistics.median(v["gflops"] for v in values)
         settings = values[0]["settings"]
-        bf16 = variant in BF16 or (variant in ("default", "graph_terms", "split_first")
-                                   and settings["message_precision"] == "bf16")
+        # a setting built on the default's (VARIANTS without a "path", as the child reads them) has its precision
+        from_default = VARIANTS[variant] is None or "path" not in VARIANTS[variant]
+        bf16 = variant in BF16 or (from_default and settings["message_precision"] == "bf16")
         peak = result["gemm_bf16_gflops" if bf16 else "gemm_fp32_gflops"]
         result[f"{name}_{variant}_graphs_per_s"] = rate
         result[f"{name}_{variant}_gflops"] = gflops

@@ -430,16 +430,17 @@ class GraphMaticConv(MessagePassing):
         sender, receiver and edge blocks); with ``split`` (the per-graph columns, always the split layer), ``nodes``
         hold the per-node columns only and ``pose`` ``(B, P)`` the per-graph ones (see :meth:`forward_uniform`)."""
         first = self.phi_e.lins[0]
+        if split is None and self.first_layer == "gather":
+            # the two ends' node features gathered per edge (F_v columns, not the layer's H) and one product
+            h = linear(torch.cat([nodes.index_select(0, sender), nodes.index_select(0, receiver), edges], dim=-1),
+                       first.weight, first.bias)
+            return _mlp_after_first(self.phi_e, h, linear, self._chunk_rows())
+        # the split layer: its blocks (a masked weight is computed once, on this one read of first.weight)
         w_sender, w_receiver, w_edge = first.weight.split([self.node_channels, self.node_channels,
                                                            self.edge_channels], dim=1)
         if split is None:
-            if self.first_layer == "gather":
-                # the two ends' node features gathered per edge (F_v columns, not the layer's H) and one product
-                h = linear(torch.cat([nodes.index_select(0, sender), nodes.index_select(0, receiver), edges], dim=-1),
-                           first.weight, first.bias)
-            else:
-                h = (linear(nodes, w_sender).index_select(0, sender) + linear(nodes, w_receiver, first.bias)
-                     .index_select(0, receiver) + linear(edges, w_edge))
+            h = (linear(nodes, w_sender).index_select(0, sender) + linear(nodes, w_receiver, first.bias)
+                 .index_select(0, receiver) + linear(edges, w_edge))
             return _mlp_after_first(self.phi_e, h, linear, self._chunk_rows())
         # every edge has one sender and one receiver of its own graph: the pose's part of both, once per graph
         graph = linear(pose, _take(w_sender, split[0]) + _take(w_receiver, split[0]), first.bias)  # (B, H)
